@@ -167,6 +167,32 @@ def prepare_face(
     return PreparedFace(crop, masks, local, box)
 
 
+def prepare_sequence(
+    images: np.ndarray, landmarks: np.ndarray, size: int = CROP_SIZE
+) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """A fixed-camera sequence (one identity's renders, a helmet take) with one crop box.
+
+    ``images`` (N, H, W, 3) uint8 and ``landmarks`` (N, 68, 2) source px -> crops
+    (N, size, size, 3) uint8 with black background and region masks region -> (N, size,
+    size) bool. The box is :func:`crop_box_from_landmarks` of the median landmarks, so the
+    face's motion inside the sequence is kept (a box per frame would grow with an open jaw);
+    margins scale with ``size`` (``DEFAULT_MARGIN`` at 256 px).
+    """
+    landmarks = np.asarray(landmarks, np.float32)
+    if len(images) != len(landmarks):
+        raise ValueError(f"{len(images)} images but {len(landmarks)} landmark sets")
+    if not len(images):
+        raise ValueError("an empty sequence has no crop box")
+    box = crop_box_from_landmarks(np.median(landmarks, axis=0))
+    margin = DEFAULT_MARGIN * size / CROP_SIZE
+    faces = [
+        prepare_face(im, lm, size, margin, crop_box=box)
+        for im, lm in zip(images, landmarks, strict=True)
+    ]
+    masks = {r: np.stack([f.masks[r] for f in faces]) for r in MASK_REGIONS}
+    return np.stack([f.image for f in faces]), masks
+
+
 def apply_background(images: np.ndarray, face_masks: np.ndarray) -> np.ndarray:
     """Black out (in place) pixels of (B, S, S, 3) images outside (B, S, S) bool masks."""
     images[~face_masks] = 0

@@ -91,7 +91,7 @@ def crop_landmarks(landmarks: np.ndarray, size: int = 256) -> np.ndarray:
 def relative_to_median(features: Features) -> Features:
     """Keypoints of one sequence relative to their per-point median over the sequence.
 
-    ``kp - median_N(kp)`` per region (Jacobians unchanged). A sequence is one identity's
+    ``kp - median_N(kp)`` and ``jac @ inv(median_N(jac))`` per region. A sequence is one identity's
     frames: a take, one identity's dataset samples, or the library posed on the target
     rig. The median face of a sequence of varied expressions is close to the identity's
     rest face, so subtracting it removes most of the identity's face shape and leaves the
@@ -101,14 +101,17 @@ def relative_to_median(features: Features) -> Features:
     out: Features = {}
     for region, (kp, jac) in features.items():
         kp = np.asarray(kp, np.float32)
-        out[region] = (kp - np.nanmedian(kp, axis=0, keepdims=True), jac)
+        jac = np.asarray(jac, np.float32)
+        out[region] = _relative(
+            kp, jac, np.nanmedian(kp, axis=0, keepdims=True), np.nanmedian(jac, 0, keepdims=True)
+        )
     return out
 
 
 def relative_to_rest(features: Features, rest_frame: int | None = None) -> Features:
     """Keypoints relative to the actor's rest face: frame ``rest_frame`` of the sequence.
 
-    ``kp - kp[rest_frame]`` per region (Jacobians unchanged). With ``rest_frame=None``
+    ``kp - kp[rest_frame]`` and ``jac @ inv(jac[rest_frame])`` per region. With ``rest_frame=None``
     this is :func:`relative_to_median`. A take whose actor holds a neutral face at a known
     frame should use it: the median face of a take that spends most of its time in
     expressions is not the actor's rest face, and its offset shows up as a wrong
@@ -123,11 +126,32 @@ def relative_to_rest(features: Features, rest_frame: int | None = None) -> Featu
             raise FeatureError(
                 f"rest frame {rest_frame} is outside the sequence of {len(kp)} frames"
             )
-        rest = kp[rest_frame : rest_frame + 1] if rest_frame >= 0 else kp[rest_frame:][:1]
+        jac = np.asarray(jac, np.float32)
+        index = slice(rest_frame, rest_frame + 1) if rest_frame != -1 else slice(-1, None)
+        rest, rest_jac = kp[index], jac[index]
         if not np.isfinite(rest).all():
             raise FeatureError(f"rest frame {rest_frame} has no face; choose another frame")
-        out[region] = (kp - rest, jac)
+        out[region] = _relative(kp, jac, rest, rest_jac)
     return out
+
+
+def _relative(kp, jac, kp_ref, jac_ref) -> tuple[np.ndarray, np.ndarray]:
+    """``(kp - kp_ref, jac @ inv(jac_ref))``: FOMM's relative motion of a driving sequence.
+
+    Shapes ``(N, k, 2)``, ``(N, k, 2, 2)`` with references ``(1, k, 2)``, ``(1, k, 2, 2)``.
+    A motion model's Jacobians carry the identity's local face shape as much as its
+    keypoints carry the face's layout (raw nearest-neighbour eq. 11 across identities went
+    from 0.09 to 0.33 when absolute Jacobians were added to the keypoints), so both are
+    taken relative to the reference. Identity Jacobians (exact landmarks) stay identity.
+    """
+    try:
+        ref_inv = np.linalg.inv(jac_ref.astype(np.float64))
+    except np.linalg.LinAlgError as exc:
+        raise FeatureError(
+            "a reference Jacobian is singular; the motion model's output is degenerate "
+            "(retrain or resume it)"
+        ) from exc
+    return (kp - kp_ref).astype(np.float32), (jac @ ref_inv).astype(np.float32)
 
 
 def fill_missing(landmarks: np.ndarray) -> tuple[np.ndarray, int]:

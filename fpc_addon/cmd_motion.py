@@ -152,7 +152,7 @@ def run_train_motion(args: argparse.Namespace) -> int:
             groups += groups_from_dataset(path, cfg.image_size, cfg.max_frames_per_group)
         for path in args.takes:
             groups.append(group_from_take(path, cfg.image_size, cfg.max_frames_per_group))
-        data = TrainingData(groups, cfg.p_render)
+        data = TrainingData(groups, cfg.p_render, cfg.flip_probability, cfg.colour_jitter)
     except (ValueError, FormatError, FileNotFoundError) as exc:
         raise CommandError(str(exc)) from exc
     renders, recordings = data.num_frames("render"), data.num_frames("recording")

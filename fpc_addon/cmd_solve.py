@@ -63,6 +63,22 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
         default=0,
         help="leave the last N identities out of training and report eq. 11 on them",
     )
+    p.add_argument(
+        "--actor-takes",
+        nargs="+",
+        default=[],
+        metavar="TAKE",
+        help=(
+            "preprocessed .fpctake folders whose actors join training as extra identities, "
+            "wearing the dataset's expressions by style transfer (Sec. 5.3; motion features)"
+        ),
+    )
+    p.add_argument(
+        "--actor-frames",
+        type=int,
+        default=200,
+        help="take frames (evenly spaced) searched for the actor's source face (default 200)",
+    )
     p.set_defaults(func=run_train_expression)
 
     p = subparsers.add_parser(
@@ -149,16 +165,47 @@ def image_features(
     """Motion-model features of one fixed-camera sequence of rendered images ``(N, H, W, 3)``
     with their landmarks ``(N, 68, 2)``: cropped with one box (as a helmet take), background
     blacked out, ``model.keypoints``, then relative to the sequence's median."""
-    from ..core.face_masks import crop_box_from_landmarks, prepare_face
+    from ..core.face_masks import prepare_sequence
 
-    box = crop_box_from_landmarks(np.nanmedian(landmarks, axis=0))
-    crops = np.stack(
-        [prepare_face(im, lm, crop_box=box).image for im, lm in zip(images, landmarks, strict=True)]
-    )
+    crops, _masks = prepare_sequence(images, landmarks)
     feats = ft.features_from_motion_model(
         model, (crops[i : i + batch] for i in range(0, len(crops), batch))
     )
     return ft.relative_to_median(feats)
+
+
+def actor_take_features(dataset, model, take_path: str, max_frames: int = 200) -> ft.Features:
+    """Sec. 5.3: the dataset's expressions (its target identity's renders) carried onto a
+    recorded take's actor by the motion model, as one more encoder identity."""
+    from ..core.actor_examples import actor_features, neutral_sample
+    from ..core.face_masks import prepare_sequence
+    from ..core.take import iter_faces
+
+    take = open_take(take_path, fps=0.0)
+    if isinstance(take, LandmarkTake):
+        raise CommandError(f"{take_path}: --actor-takes needs a preprocessed .fpctake folder")
+    found = np.flatnonzero(take.face_found)
+    if not len(found):
+        raise CommandError(f"{take_path}: no frame of the take has a face; check `fpc preprocess`")
+    frames = found[
+        np.unique(np.linspace(0, len(found) - 1, max(1, max_frames)).round().astype(int))
+    ]
+    images, masks = [], []
+    for _idx, imgs, msk in iter_faces(take, batch=32, frames=frames):
+        images.append(np.asarray(imgs))
+        masks.append(msk)
+    actor_masks = {r: np.concatenate([m[r] for m in masks]) for r in masks[0]}
+    lms = dataset.landmarks()[0]
+    renders = np.stack([dataset.load_image(0, s) for s in range(dataset.num_samples)])
+    crops, _ = prepare_sequence(renders, lms)
+    return actor_features(
+        model,
+        np.concatenate(images),
+        actor_masks,
+        crops,
+        neutral_sample(dataset.poses),
+        progress=lambda msg: print(f"train-expression: {Path(take_path).name}: {msg}"),
+    )
 
 
 def dataset_features(dataset, kind: str, model=None) -> list[ft.Features]:
@@ -509,20 +556,32 @@ def run_train_expression(args: argparse.Namespace) -> int:
             f"{args.data}: {len(feats)} identities, --hold-out {args.hold_out} leaves "
             f"{n_train} for training; at least 2 are needed"
         )
+    if args.actor_takes and model is None:
+        raise CommandError(
+            "--actor-takes needs motion features (--features motion MODEL.pt): the actors "
+            "are carried into the dataset's expressions by the motion model"
+        )
+    actors = []
+    for take_path in args.actor_takes:
+        try:
+            actors.append(actor_take_features(dataset, model, take_path, args.actor_frames))
+        except ft.FeatureError as exc:
+            raise CommandError(f"{take_path}: {exc}") from exc
     schedule = Schedule(jitter=not args.no_jitter, seed=args.seed)
     if args.schedule_scale != 1.0:
         schedule = schedule.scaled(args.schedule_scale)
     out = Path(args.out)
     partial = out.with_name(out.name + ".partial")
     print(
-        f"train-expression: {n_train} identities x {dataset.num_samples} samples, features "
-        f"{kind}, {schedule.iterations} iterations"
+        f"train-expression: {n_train} identities"
+        + (f" + {len(actors)} actor take(s)" if actors else "")
+        + f" x {dataset.num_samples} samples, features {kind}, {schedule.iterations} iterations"
     )
     started = time.monotonic()
     try:
         with cancel_on_signals() as should_cancel:
             bundle = train_expression_encoders(
-                feats[:n_train],
+                feats[:n_train] + actors,
                 schedule,
                 progress=cli_progress("train-expression"),
                 should_cancel=should_cancel,
@@ -538,7 +597,9 @@ def run_train_expression(args: argparse.Namespace) -> int:
         return 130
     bundle.extra["dataset"] = str(Path(args.data).resolve())
     bundle.extra["key_names"] = list(dataset.rig.key_names)
-    bundle.extra["train_identities"] = dataset.identities[:n_train]
+    bundle.extra["train_identities"] = dataset.identities[:n_train] + [
+        f"actor:{Path(t).name}" for t in args.actor_takes
+    ]
     if args.hold_out:
         report = {}
         for half in ("full", "upper", "lower"):

@@ -184,6 +184,15 @@ class FPC_PG_solve(bpy.types.PropertyGroup):
             "of the dataset's exact landmarks"
         ),
     )
+    learn_take_actor: bpy.props.BoolProperty(
+        name="Learn the Take's Actor",
+        default=True,
+        description=(
+            "With the landmark model, the take's actor joins encoder training wearing the "
+            "dataset's expressions by style transfer (Sec. 5.3), so the encoder has seen "
+            "this face"
+        ),
+    )
     rest_frame: bpy.props.IntProperty(
         name="Rest Frame",
         default=-1,

@@ -15,7 +15,8 @@ def train_expression_argv(scene) -> list[str]:
     """The ``fpc train-expression`` arguments for the scene's settings.
 
     Features are the dataset's exact landmarks, or the landmark model's keypoints when the
-    Solve panel's *Use Landmark Model* is on (the Motion Model panel's checkpoint).
+    Solve panel's *Use Landmark Model* is on (the Motion Model panel's checkpoint); then
+    *Learn the Take's Actor* adds the Solve panel's take as an actor (Sec. 5.3).
     """
     data = dataset_path(scene)
     if not data or not os.path.isfile(os.path.join(data, "manifest.json")):
@@ -35,6 +36,14 @@ def train_expression_argv(scene) -> list[str]:
                 "panel or turn off Use Landmark Model"
             )
         argv += ["--features", "motion", model]
+        take = abspath(scene.fpc_solve.take_path).rstrip("/\\")
+        if scene.fpc_solve.learn_take_actor and take:
+            if not os.path.isfile(os.path.join(take, "take.json")):
+                raise ValueError(
+                    f"{take}: not a preprocessed take; preprocess it in the Take panel, clear "
+                    "the Take path or turn off Learn the Take's Actor"
+                )
+            argv += ["--actor-takes", take]
     return argv
 
 

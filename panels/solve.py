@@ -43,6 +43,9 @@ class FPC_PT_solve(FPCSubPanel, bpy.types.Panel):
         else:
             row.operator("fpc.train_expression", text="", icon="PLAY")
         col.prop(s, "use_motion_model")
+        sub = col.row()
+        sub.active = s.use_motion_model
+        sub.prop(s, "learn_take_actor")
         col.prop(s, "take_path")
         col.prop(s, "rest_frame")
         col.prop(s, "inputs_dir")

@@ -40,3 +40,19 @@ def test_train_expression_argv_from_the_scene(registered, tmp_path):
     argv = train_expression_argv(scene)
     assert argv[-3:] == ["--features", "motion", str(tmp_path / "missing.pt")]
     assert cli.build_parser().parse_args(argv).features == ["motion", str(tmp_path / "missing.pt")]
+
+    # Sec. 5.3: the Solve panel's take joins training as an actor (on by default).
+    scene.fpc_solve.take_path = str(tmp_path / "t.fpctake")
+    with pytest.raises(ValueError, match="not a preprocessed take"):
+        train_expression_argv(scene)
+    (tmp_path / "t.fpctake").mkdir()
+    (tmp_path / "t.fpctake" / "take.json").write_text("{}")
+    argv = train_expression_argv(scene)
+    assert argv[-2:] == ["--actor-takes", str(tmp_path / "t.fpctake")]
+    assert cli.build_parser().parse_args(argv).actor_takes == [str(tmp_path / "t.fpctake")]
+    scene.fpc_solve.learn_take_actor = False
+    assert "--actor-takes" not in train_expression_argv(scene)
+    scene.fpc_solve.use_motion_model = False
+    scene.fpc_solve.learn_take_actor = True
+    assert "--actor-takes" not in train_expression_argv(scene)  # exact landmarks: no actor
+    scene.fpc_solve.take_path = ""

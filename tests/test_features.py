@@ -43,3 +43,33 @@ def test_bad_rest_frames_are_refused_clearly():
     kp[1] = np.nan
     with pytest.raises(ft.FeatureError, match="rest frame 1 has no face"):
         ft.relative_to_rest(_features(kp), rest_frame=1)
+
+
+def _diag(*pairs) -> np.ndarray:
+    return np.stack([np.diag(p) for p in pairs]).astype(np.float32)[:, None]  # (N, 1, 2, 2)
+
+
+def test_jacobians_become_relative_to_the_reference():
+    """FOMM's relative motion: J @ inv(J_ref), for the rest frame and for the median."""
+    kp = np.zeros((3, 1, 2), np.float32)
+    jac = _diag((1.0, 1.0), (2.0, 1.0), (4.0, 1.0))
+    rest = ft.relative_to_rest({"face": (kp, jac)}, rest_frame=0)["face"][1]
+    np.testing.assert_allclose(rest, _diag((1.0, 1.0), (2.0, 1.0), (4.0, 1.0)))
+    median = ft.relative_to_median({"face": (kp, jac)})["face"][1]  # median diag(2, 1)
+    np.testing.assert_allclose(median, _diag((0.5, 1.0), (1.0, 1.0), (2.0, 1.0)))
+
+    def rotation(deg):
+        c, s = np.cos(np.deg2rad(deg)), np.sin(np.deg2rad(deg))
+        return np.array([[c, -s], [s, c]], np.float32)
+
+    turned = np.stack([rotation(10.0), rotation(30.0)])[:, None]
+    rel = ft.relative_to_rest({"face": (kp[:2], turned)}, rest_frame=-1)["face"][1]
+    np.testing.assert_allclose(rel[0, 0], rotation(-20.0), atol=1e-6)
+    np.testing.assert_allclose(rel[1, 0], np.eye(2), atol=1e-6)
+
+
+def test_singular_reference_jacobian_is_refused():
+    kp = np.zeros((2, 1, 2), np.float32)
+    jac = np.zeros((2, 1, 2, 2), np.float32)
+    with pytest.raises(ft.FeatureError, match="reference Jacobian is singular"):
+        ft.relative_to_rest({"face": (kp, jac)}, rest_frame=0)

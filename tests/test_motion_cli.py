@@ -164,3 +164,45 @@ def test_takes_train_and_export_with_real_frames(tmp_path, shared_data, dataset,
     with np.load(kp_file, allow_pickle=False) as data:
         assert list(data["frames"]) == list(range(6)) and bool(data["shifted"])
         assert data["face_kp"].shape == (6, 24, 2)
+
+
+def test_actor_takes_join_expression_training(tmp_path, shared_data, dataset, capsys):
+    """Sec. 5.3 from the CLI: a real take's actor wears the dataset's expressions and is
+    one more encoder identity; exact features refuse actors clearly."""
+    import cv2
+
+    from fpc.core.encoder import EncoderBundle
+    from fpc.core.take import preprocess_take
+
+    video = shared_data / "videos" / "grid_bbaf2n.mpg"
+    if not video.is_file():
+        pytest.skip(f"{video} not found")
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    capture = cv2.VideoCapture(str(video))
+    for i in range(5):
+        ok, frame = capture.read()
+        assert ok
+        cv2.imwrite(str(frames / f"frame_{i:04d}.png"), frame)
+    capture.release()
+    take = preprocess_take(frames, tmp_path / "grid.fpctake", fps=25.0)
+    model = tmp_path / "m.pt"
+    args = ["train-motion", "--data", str(dataset), "--out", str(model), "--iterations", "1"]
+    assert cli.main([*args, *TINY_SET]) == 0
+    out = tmp_path / "enc.pt"
+    train = ["train-expression", "--data", str(dataset), "--out", str(out)]
+    train += ["--schedule-scale", "0.002", "--actor-takes", str(take.folder)]
+    assert cli.main(train) == 2
+    assert "--actor-takes needs motion features" in capsys.readouterr().err
+    assert cli.main([*train, "--features", "motion", str(model), "--actor-frames", "3"]) == 0
+    printed = capsys.readouterr().out
+    assert "2 identities + 1 actor take(s) x 4 samples" in printed
+    assert "grid.fpctake: actor frame " in printed
+    bundle = EncoderBundle.load(out)
+    assert bundle.config.identities == 3
+    assert bundle.extra["train_identities"][-1] == "actor:grid.fpctake"
+    missing = tmp_path / "nothing.fpctake"
+    assert (
+        cli.main([*train, "--features", "motion", str(model), "--actor-takes", str(missing)]) == 2
+    )
+    assert "nothing.fpctake" in capsys.readouterr().err

@@ -85,6 +85,9 @@ class MotionConfig:
     lr: float = 2e-4
     adam_betas: tuple[float, float] = (0.5, 0.999)
     p_render: float = 0.5
+    # Pair-consistent augmentation (FOMM vox: mirror half the pairs, colour jitter 0.1).
+    flip_probability: float = 0.5
+    colour_jitter: float = 0.1
     max_frames_per_group: int = 400
     seed: int = 0
 

@@ -16,6 +16,7 @@ import cv2
 import numpy as np
 
 from .. import regions as R
+from .augment import apply_colour, colour_params, flip_pair
 
 RENDER = "render"
 RECORDING = "recording"
@@ -58,9 +59,19 @@ class Batch:
 
 
 class TrainingData:
-    """Draws (source, driving) pairs from render and recording groups."""
+    """Draws (source, driving) pairs from render and recording groups.
 
-    def __init__(self, groups: Iterable[FrameGroup], p_render: float = 0.5):
+    ``flip`` (probability of a left-right mirror) and ``colour`` (strength of a colour
+    change) augment each pair consistently (``core.motion.augment``); 0 turns them off.
+    """
+
+    def __init__(
+        self,
+        groups: Iterable[FrameGroup],
+        p_render: float = 0.5,
+        flip: float = 0.0,
+        colour: float = 0.0,
+    ):
         groups = [g for g in groups if len(g) > 0]
         if not groups:
             raise ValueError(
@@ -76,6 +87,8 @@ class TrainingData:
         self.size = groups[0].images.shape[1]
         self.regions = set.intersection(*(set(g.masks) for g in groups))
         self.p_render = p_render
+        self.flip = flip
+        self.colour = colour
 
     def num_frames(self, kind: str | None = None) -> int:
         kinds = [kind] if kind else list(self.by_kind)
@@ -96,10 +109,17 @@ class TrainingData:
                 i, j = (int(v) for v in rng.choice(len(group), size=2, replace=False))
             else:
                 i = j = 0
-            src.append(group.images[i])
-            drv.append(group.images[j])
+            s_img, d_img = group.images[i], group.images[j]
+            d_masks = {r: group.masks[r][j] for r in self.regions}
+            if self.flip > 0 and rng.random() < self.flip:
+                s_img, d_img, d_masks = flip_pair(s_img, d_img, d_masks)
+            if self.colour > 0:
+                params = colour_params(rng, self.colour)
+                s_img, d_img = apply_colour(s_img, params), apply_colour(d_img, params)
+            src.append(s_img)
+            drv.append(d_img)
             for r in self.regions:
-                masks[r].append(group.masks[r][j])
+                masks[r].append(d_masks[r])
             kinds.append(kind)
         return Batch(
             np.stack(src), np.stack(drv), {r: np.stack(m) for r, m in masks.items()}, kinds
@@ -131,10 +151,12 @@ def _even_subset(n: int, most: int) -> np.ndarray:
 
 
 def groups_from_dataset(path: str | Path, size: int, max_frames: int) -> list[FrameGroup]:
-    """One render group per identity of a rendered dataset (``core.dataset``), each frame
-    cropped and masked by ``core.face_masks.prepare_face`` from its exact landmarks."""
+    """One render group per identity of a rendered dataset (``core.dataset``), cropped and
+    masked from its exact landmarks with one box per identity
+    (``core.face_masks.prepare_sequence``), as a helmet take and the encoder's features
+    are cropped."""
     from ..dataset import Dataset
-    from ..face_masks import DEFAULT_MARGIN, prepare_face
+    from ..face_masks import prepare_sequence
 
     ds = Dataset.open(path)
     landmarks = ds.landmarks()
@@ -142,23 +164,10 @@ def groups_from_dataset(path: str | Path, size: int, max_frames: int) -> list[Fr
     for i, name in enumerate(ds.identities):
         done = [s for s in range(landmarks.shape[1]) if np.isfinite(landmarks[i, s]).all()]
         done = [done[k] for k in _even_subset(len(done), max_frames)]
-        images, masks = [], {r: [] for r in R.REGIONS}
-        for s in done:
-            face = prepare_face(
-                ds.load_image(i, s), landmarks[i, s], size, DEFAULT_MARGIN * size / 256.0
-            )
-            images.append(face.image)
-            for r in R.REGIONS:
-                masks[r].append(face.masks[r])
-        if images:
-            groups.append(
-                FrameGroup(
-                    RENDER,
-                    f"{path}:{name}",
-                    np.stack(images),
-                    {r: np.stack(m) for r, m in masks.items()},
-                )
-            )
+        if done:
+            images = np.stack([ds.load_image(i, s) for s in done])
+            crops, masks = prepare_sequence(images, landmarks[i, done], size)
+            groups.append(FrameGroup(RENDER, f"{path}:{name}", crops, masks))
     if not groups:
         raise ValueError(
             f"{path}: the dataset has no finished images with landmarks; render it first "
