@@ -1,8 +1,8 @@
 """Matching accuracy (eq. 11) of the landmark model's keypoints on held-out identities.
 
 What Table 1 of the paper measures, on the sample rig: a motion model trained (or given)
-on renders of six identities plus recorded takes; expression encoders trained on the
-same six identities; eq. 11 of two identities that neither model saw, matched against the
+on renders of six identities (plus ``--sample-faces`` faces of a second sample rig)
+and recorded takes; expression encoders trained on the six identities; eq. 11 of two identities that neither model saw, matched against the
 target rig (identity 0), for the full face, the upper and the lower half. Rows, measured
 side by side on the same renders:
 
@@ -157,6 +157,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--schedule-scale", type=float, default=0.2, help="encoder schedule")
     parser.add_argument("--threads", type=int, default=2, help="torch threads for training")
     parser.add_argument(
+        "--sample-faces",
+        type=int,
+        default=15,
+        help="train-motion --sample-faces: faces of a second sample rig for the motion model",
+    )
+    parser.add_argument(
         "--extra-model",
         action="append",
         default=[],
@@ -188,11 +194,14 @@ def main(argv: list[str] | None = None) -> int:
         model_path = args.out / "motion.pt"
         print(
             f"training: fpc train-motion --preset cpu --iterations {args.iterations} "
-            f"--threads {args.threads}, {len(take_paths)} takes",
+            f"--threads {args.threads}; renders of the {TRAIN_IDS} training identities"
+            + (f" + {args.sample_faces} sample faces" if args.sample_faces else "")
+            + f", {len(take_paths)} takes",
             flush=True,
         )
         t0 = time.monotonic()
         cmd = ["train-motion", "--data", str(path_a), "--out", str(model_path)]
+        cmd += ["--sample-faces", str(args.sample_faces)]
         if take_paths:
             cmd += ["--takes", *map(str, take_paths)]
         cmd += ["--iterations", str(args.iterations), "--threads", str(args.threads)]

@@ -36,6 +36,16 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
         "--takes", nargs="*", default=[], metavar="TAKE", help="preprocessed .fpctake folders"
     )
     t.add_argument(
+        "--sample-faces",
+        type=int,
+        default=0,
+        metavar="N",
+        help=(
+            "also train on N sample-head faces, rendered once beside MODEL (needs bpy; "
+            "15 recommended: keypoints then generalise to faces unlike the rigs)"
+        ),
+    )
+    t.add_argument(
         "--out", required=True, metavar="MODEL", help="checkpoint to write (MODEL.json beside it)"
     )
     t.add_argument("--preset", choices=("cpu", "paper"), default="cpu")
@@ -113,6 +123,25 @@ def _overrides(items: list[str]) -> dict:
     return out
 
 
+def _sample_faces(model_path: str, count: int) -> str:
+    try:
+        import bpy  # noqa: F401  (the faces are rendered with Blender)
+    except ImportError as exc:
+        raise CommandError(
+            f"--sample-faces renders with Blender's bpy, which this Python lacks ({exc}); "
+            "run with the project's .venv or drop --sample-faces"
+        ) from exc
+    from .sample_faces import render_sample_faces, sample_faces_dir
+
+    folder = sample_faces_dir(model_path, count)
+    print(f"train-motion: {count} sample faces for the landmark model in {folder}")
+    try:
+        path = render_sample_faces(folder, count, cli_progress("train-motion: sample faces"))
+    except ValueError as exc:
+        raise CommandError(f"{folder}: {exc}") from exc
+    return str(path)
+
+
 def run_train_motion(args: argparse.Namespace) -> int:
     """Handler of ``fpc train-motion``."""
     from ..core.fileio import FormatError
@@ -126,6 +155,8 @@ def run_train_motion(args: argparse.Namespace) -> int:
         raise CommandError(
             "train-motion: no training frames; give --data DATASET and/or --takes TAKE ..."
         )
+    if args.sample_faces < 0:
+        raise CommandError("--sample-faces must be 0 or more")
     overrides = _overrides(args.set)
     if args.vgg_weights:
         overrides["perceptual"] = "vgg19"
@@ -146,9 +177,12 @@ def run_train_motion(args: argparse.Namespace) -> int:
             f"model {args.out}: already trained for {done} iterations (asked {iterations}); nothing to do"
         )
         return 0
+    datasets = list(args.data)
+    if args.sample_faces:
+        datasets.append(_sample_faces(args.out, args.sample_faces))
     groups = []
     try:
-        for path in args.data:
+        for path in datasets:
             groups += groups_from_dataset(path, cfg.image_size, cfg.max_frames_per_group)
         for path in args.takes:
             groups.append(group_from_take(path, cfg.image_size, cfg.max_frames_per_group))

@@ -28,6 +28,16 @@ class FPC_PG_motion(bpy.types.PropertyGroup):
         default="//",
         subtype="DIR_PATH",
     )
+    sample_faces: bpy.props.IntProperty(
+        name="Sample Faces",
+        description=(
+            "Also train on this many sample-head faces (rendered once beside the model, about "
+            "2 minutes for 15), so the keypoints generalise to faces unlike your rigs; 0: none"
+        ),
+        default=15,
+        min=0,
+        max=64,
+    )
     model_path: bpy.props.StringProperty(
         name="Model",
         description="Checkpoint to write and resume (a MODEL.json summary is written beside it)",

@@ -40,6 +40,8 @@ def train_motion_argv(scene) -> list[str]:
         argv += ["--data", data]
     if takes:
         argv += ["--takes", *takes]
+    if settings.sample_faces:
+        argv += ["--sample-faces", str(settings.sample_faces)]
     if settings.vgg_weights:
         argv += ["--vgg-weights", abspath(settings.vgg_weights)]
     return argv

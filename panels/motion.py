@@ -28,6 +28,7 @@ class FPC_PT_motion(FPCSubPanel, bpy.types.Panel):
             )
         col.prop(settings, "takes_dir")
         col.label(text=f"{len(take_paths(context.scene))} takes found", icon="FILE_MOVIE")
+        col.prop(settings, "sample_faces")
         layout.prop(settings, "model_path")
         col = layout.column(align=True)
         col.prop(settings, "preset")

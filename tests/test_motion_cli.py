@@ -123,7 +123,10 @@ def test_blender_operator_panel_and_job_arguments(registered, tmp_path, dataset)
         and argv[argv.index("--iterations") + 1] == "7"
     )
     assert argv[argv.index("--takes") + 1].endswith("a.fpctake")
+    assert argv[argv.index("--sample-faces") + 1] == "15"  # the panel's default
     assert cli.build_parser().parse_args(argv).regions == "all"  # the worker accepts them
+    settings.sample_faces = 0
+    assert "--sample-faces" not in train_motion_argv(scene)
     assert model_status(settings.model_path) is None
     write_status(
         tmp_path / "m.pt", {"preset": "cpu", "iteration": 5, "losses": {"reconstruction": 1.0}}
@@ -206,3 +209,27 @@ def test_actor_takes_join_expression_training(tmp_path, shared_data, dataset, ca
         cli.main([*train, "--features", "motion", str(model), "--actor-takes", str(missing)]) == 2
     )
     assert "nothing.fpctake" in capsys.readouterr().err
+
+
+def test_sample_faces_are_rendered_once_and_join_training(tmp_path, dataset, capsys):
+    """``--sample-faces N`` renders N sample-head faces beside the model (resumable) and
+    trains on them with the user's data."""
+    pytest.importorskip("bpy")
+    from fpc.core.dataset import Dataset
+    from fpc.fpc_addon import sample_faces
+
+    sample_faces.SAMPLES, sample_faces.SIZE = 3, 48  # small for the test
+    out = tmp_path / "m.pt"
+    args = ["train-motion", "--data", str(dataset), "--out", str(out), "--regions", "full"]
+    assert cli.main([*args, "--sample-faces", "2", "--iterations", "1", *TINY_SET]) == 0
+    printed = capsys.readouterr().out
+    folder = sample_faces.sample_faces_dir(out, 2)
+    assert f"2 sample faces for the landmark model in {folder}" in printed
+    assert "14 rendered and 0 recorded frames" in printed  # 2 x 4 + 2 x 3
+    faces = Dataset.open(folder / "renders")
+    assert faces.identities == ["FPC_Head_01", "FPC_Head_02"] and faces.is_complete()
+    stamp = (folder / "renders" / "manifest.json").stat().st_mtime_ns
+    assert cli.main([*args, "--sample-faces", "2", "--iterations", "2", *TINY_SET]) == 0
+    assert (folder / "renders" / "manifest.json").stat().st_mtime_ns == stamp  # not redone
+    assert cli.main([*args, "--sample-faces", "-1"]) == 2
+    assert "--sample-faces must be 0 or more" in capsys.readouterr().err
