@@ -265,7 +265,8 @@ def main(argv: list[str] | None = None) -> int:
         f"from {len(recordings)} takes"
     )
     train_groups, held = split(renders + recordings)
-    data = TrainingData(train_groups, 0.5)
+    default = make_config("cpu")  # the preset's pair augmentation, the same for every run
+    data = TrainingData(train_groups, 0.5, default.flip_probability, default.colour_jitter)
     picks = [g.images[len(g) // 2] for g in held if g.kind == RENDER][:1] + [
         g.images[len(g) // 2] for g in held if g.kind == RECORDING
     ][:3]

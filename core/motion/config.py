@@ -85,9 +85,10 @@ class MotionConfig:
     lr: float = 2e-4
     adam_betas: tuple[float, float] = (0.5, 0.999)
     p_render: float = 0.5
-    # Pair-consistent augmentation (FOMM vox: mirror half the pairs, colour jitter 0.1).
+    # Pair-consistent augmentation: mirror half the pairs (FOMM vox), colour jitter 0.3
+    # (FOMM uses 0.1; 0.3 matched unseen skin tones better, docs/motion_model.md).
     flip_probability: float = 0.5
-    colour_jitter: float = 0.1
+    colour_jitter: float = 0.3
     max_frames_per_group: int = 400
     seed: int = 0
 
