@@ -55,7 +55,16 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
         default=1.0,
         help="scale the paper's 30k/15k/15k iterations (default 1.0)",
     )
-    p.add_argument("--no-jitter", action="store_true", help="train without the input jitter")
+    p.add_argument(
+        "--jitter",
+        choices=("auto", "on", "off"),
+        default="auto",
+        help=(
+            "the paper's input jitter: auto = on for exact landmarks, off for motion features "
+            "(held-out eq. 11 0.08 without it against 0.12 with it, docs/solve.md)"
+        ),
+    )
+    p.add_argument("--no-jitter", action="store_true", help="same as --jitter off")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument(
         "--hold-out",
@@ -567,7 +576,8 @@ def run_train_expression(args: argparse.Namespace) -> int:
             actors.append(actor_take_features(dataset, model, take_path, args.actor_frames))
         except ft.FeatureError as exc:
             raise CommandError(f"{take_path}: {exc}") from exc
-    schedule = Schedule(jitter=not args.no_jitter, seed=args.seed)
+    jitter = args.jitter == "on" or (args.jitter == "auto" and kind == ft.EXACT)
+    schedule = Schedule(jitter=jitter and not args.no_jitter, seed=args.seed)
     if args.schedule_scale != 1.0:
         schedule = schedule.scaled(args.schedule_scale)
     out = Path(args.out)
@@ -576,6 +586,7 @@ def run_train_expression(args: argparse.Namespace) -> int:
         f"train-expression: {n_train} identities"
         + (f" + {len(actors)} actor take(s)" if actors else "")
         + f" x {dataset.num_samples} samples, features {kind}, {schedule.iterations} iterations"
+        + ("" if schedule.jitter else ", no jitter")
     )
     started = time.monotonic()
     try:
