@@ -19,6 +19,26 @@ TINY_SET = [
 ]  # fmt: skip
 
 
+def _grid_take(tmp_path, shared_data, count: int):
+    """A take of the first ``count`` frames of a shared GRID clip (skips without it)."""
+    import cv2
+
+    from fpc.core.take import preprocess_take
+
+    video = shared_data / "videos" / "grid_bbaf2n.mpg"
+    if not video.is_file():
+        pytest.skip(f"{video} not found")
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    capture = cv2.VideoCapture(str(video))
+    for i in range(count):
+        ok, frame = capture.read()
+        assert ok
+        cv2.imwrite(str(frames / f"frame_{i:04d}.png"), frame)
+    capture.release()
+    return preprocess_take(frames, tmp_path / "grid.fpctake", fps=25.0)
+
+
 @pytest.fixture(scope="module")
 def dataset(tmp_path_factory):
     root = tmp_path_factory.mktemp("motion") / "ds"
@@ -136,23 +156,9 @@ def test_blender_operator_panel_and_job_arguments(registered, tmp_path, dataset)
 
 def test_takes_train_and_export_with_real_frames(tmp_path, shared_data, dataset, capsys):
     """A take of real GRID frames feeds training (p_render mixing) and ``keypoints --take``."""
-    import cv2
-
     from fpc.core.motion.data import RECORDING, group_from_take
-    from fpc.core.take import preprocess_take
 
-    video = shared_data / "videos" / "grid_bbaf2n.mpg"
-    if not video.is_file():
-        pytest.skip(f"{video} not found")
-    frames = tmp_path / "frames"
-    frames.mkdir()
-    capture = cv2.VideoCapture(str(video))
-    for i in range(6):
-        ok, frame = capture.read()
-        assert ok
-        cv2.imwrite(str(frames / f"frame_{i:04d}.png"), frame)
-    capture.release()
-    take = preprocess_take(frames, tmp_path / "grid.fpctake", fps=25.0)
+    take = _grid_take(tmp_path, shared_data, 6)
     group = group_from_take(take.folder, 32, max_frames=4)
     assert group.kind == RECORDING and group.images.shape == (4, 32, 32, 3)
     assert (group.images[~group.masks["face"]] == 0).all()
@@ -172,23 +178,9 @@ def test_takes_train_and_export_with_real_frames(tmp_path, shared_data, dataset,
 def test_actor_takes_join_expression_training(tmp_path, shared_data, dataset, capsys):
     """Sec. 5.3 from the CLI: a real take's actor wears the dataset's expressions and is
     one more encoder identity; exact features refuse actors clearly."""
-    import cv2
-
     from fpc.core.encoder import EncoderBundle
-    from fpc.core.take import preprocess_take
 
-    video = shared_data / "videos" / "grid_bbaf2n.mpg"
-    if not video.is_file():
-        pytest.skip(f"{video} not found")
-    frames = tmp_path / "frames"
-    frames.mkdir()
-    capture = cv2.VideoCapture(str(video))
-    for i in range(5):
-        ok, frame = capture.read()
-        assert ok
-        cv2.imwrite(str(frames / f"frame_{i:04d}.png"), frame)
-    capture.release()
-    take = preprocess_take(frames, tmp_path / "grid.fpctake", fps=25.0)
+    take = _grid_take(tmp_path, shared_data, 5)
     model = tmp_path / "m.pt"
     args = ["train-motion", "--data", str(dataset), "--out", str(model), "--iterations", "1"]
     assert cli.main([*args, *TINY_SET]) == 0
