@@ -95,6 +95,9 @@ class EncoderConfig:
     # How a sequence's features are made relative before encoding ("median":
     # core.features.relative_to_median); encoding applies it per sequence, not per frame.
     reference: str = "median"
+    # Jacobians relative to the same rest face (J @ inv(J_ref)); motion encoders from before
+    # this field saw absolute Jacobians and are refused on load.
+    jacobians: str = "relative"
 
 
 @dataclass
@@ -163,6 +166,12 @@ class EncoderBundle:
             raise FormatError(
                 f"{path}: expression encoder version {data.get('version')!r} is not supported; "
                 f"this FPC reads version {ENCODER_VERSION}. Retrain with `fpc train-expression`."
+            )
+        if data["config"].get("features") == "motion" and "jacobians" not in data["config"]:
+            raise FormatError(
+                f"{path}: this landmark-model encoder was trained on absolute Jacobians by an "
+                "earlier FPC, which now feeds relative ones; retrain it with "
+                "`fpc train-expression --features motion MODEL`"
             )
         config = EncoderConfig(**data["config"])
         models = {}

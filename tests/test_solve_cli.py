@@ -198,6 +198,17 @@ def test_train_expression_on_motion_model_features(workspace, tmp_path, monkeypa
     assert EncoderBundle.load(workspace[3]).extra["schedule"]["jitter"] is True
     assert cli.main([*args, "--out", str(out), "--schedule-scale", "0.005", "--jitter", "on"]) == 0
     assert EncoderBundle.load(out).extra["schedule"]["jitter"] is True
+    # A motion encoder of an earlier FPC (absolute Jacobians) is refused with the fix.
+    import torch
+
+    from fpc.core.fileio import FormatError
+
+    payload = torch.load(out, weights_only=True)
+    del payload["config"]["jacobians"]
+    old = tmp_path / "old_motion_enc.pt"
+    torch.save(payload, old)
+    with pytest.raises(FormatError, match="absolute Jacobians.*retrain it"):
+        EncoderBundle.load(old)
 
 
 def test_cancelled_train_expression_keeps_a_resumable_state(workspace, tmp_path):
