@@ -121,10 +121,11 @@ def held_out_actors(model: MotionModel, ds_a: Dataset, ds_b: Dataset) -> list[ft
     renders = np.stack([ds_a.load_image(0, s) for s in range(ds_a.num_samples)])
     target_crops, _ = prepare_sequence(renders, ds_a.landmarks()[0])
     neutral = neutral_sample(ds_a.poses)
+    landmarks = ds_b.landmarks()
     out = []
     for i in range(len(ds_b.identities)):
         images = np.stack([ds_b.load_image(i, s) for s in range(ds_b.num_samples)])
-        crops, masks = prepare_sequence(images, ds_b.landmarks()[i])
+        crops, masks = prepare_sequence(images, landmarks[i])
         out.append(actor_features(model, crops, masks, target_crops, neutral))
     return out
 

@@ -127,8 +127,7 @@ def relative_to_rest(features: Features, rest_frame: int | None = None) -> Featu
                 f"rest frame {rest_frame} is outside the sequence of {len(kp)} frames"
             )
         jac = np.asarray(jac, np.float32)
-        index = slice(rest_frame, rest_frame + 1) if rest_frame != -1 else slice(-1, None)
-        rest, rest_jac = kp[index], jac[index]
+        rest, rest_jac = kp[[rest_frame]], jac[[rest_frame]]  # (1, k, 2), (1, k, 2, 2)
         if not np.isfinite(rest).all():
             raise FeatureError(f"rest frame {rest_frame} has no face; choose another frame")
         out[region] = _relative(kp, jac, rest, rest_jac)
