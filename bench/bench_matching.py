@@ -66,11 +66,11 @@ def ict_landmarks(npz: Path, identities: int, poses: int, seed: int = 0, size: i
 def main(argv: list[str] | None = None) -> int:
     import torch
 
-    from fpc.core import features as ft
-    from fpc.core.encoder_train import Schedule, train_expression_encoders
-    from fpc.core.matching import matching_accuracy, neutral_normalised
-    from fpc.core.regions import HALF_REGIONS, REGION_LANDMARKS
-    from fpc.core.rig import RigSpec
+    from fpc.core.common.regions import HALF_REGIONS, REGION_LANDMARKS
+    from fpc.core.expression import features as ft
+    from fpc.core.expression.matching import matching_accuracy, neutral_normalised
+    from fpc.core.expression.training import Schedule, train_expression_encoders
+    from fpc.core.rig.spec import RigSpec
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=None)

@@ -35,10 +35,10 @@ sys.path.insert(0, str(HERE))
 
 from run_all import machine_line  # noqa: E402
 
-from fpc.core import regions as R  # noqa: E402
-from fpc.core.images import contact_sheet, write_png  # noqa: E402
+from fpc.core.common import regions as R  # noqa: E402
+from fpc.core.common.images import contact_sheet, write_png  # noqa: E402
 from fpc.core.motion.config import ABLATIONS, TINY_OVERRIDES, make_config  # noqa: E402
-from fpc.core.motion.data import (  # noqa: E402
+from fpc.core.motion.data import (
     RECORDING,
     RENDER,
     FrameGroup,
@@ -65,7 +65,7 @@ COLOURS = {
 
 def _fpc(*args: str) -> bool:
     proc = subprocess.run(
-        [sys.executable, "-m", "fpc.fpc_addon.cli", *args], capture_output=True, text=True
+        [sys.executable, "-m", "fpc.fpc_addon.cli.main", *args], capture_output=True, text=True
     )
     if proc.returncode != 0:
         print(f"  ({' '.join(args[:1])} failed: {proc.stderr.strip().splitlines()[-1:] or '?'})")
@@ -76,7 +76,7 @@ def render_groups(work: Path, size: int, samples: int) -> tuple[list[FrameGroup]
     ds = work / "renders"
     try:
         code = (
-            "from fpc.fpc_addon.sample_rig import save_sample_rig\n"
+            "from fpc.fpc_addon.bpy_io.sample_rig import save_sample_rig\n"
             f"save_sample_rig({str(work / 'sample.blend')!r}, identities=4, seed=0)\n"
         )
         ok = subprocess.run([sys.executable, "-c", code], capture_output=True).returncode == 0

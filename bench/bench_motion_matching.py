@@ -37,15 +37,15 @@ sys.path.insert(0, str(HERE))
 
 from run_all import machine_line  # noqa: E402
 
-from fpc.core import features as ft  # noqa: E402
-from fpc.core.actor_examples import actor_features, neutral_sample  # noqa: E402
-from fpc.core.dataset import Dataset  # noqa: E402
-from fpc.core.encoder_train import Schedule, train_expression_encoders  # noqa: E402
-from fpc.core.face_masks import prepare_sequence  # noqa: E402
-from fpc.core.matching import matching_accuracy  # noqa: E402
+from fpc.core.common.regions import HALF_REGIONS  # noqa: E402
+from fpc.core.expression import features as ft  # noqa: E402
+from fpc.core.expression.actor_examples import actor_features, neutral_sample  # noqa: E402
+from fpc.core.expression.matching import matching_accuracy  # noqa: E402
+from fpc.core.expression.training import Schedule, train_expression_encoders  # noqa: E402
 from fpc.core.motion.inference import MotionModel  # noqa: E402
-from fpc.core.regions import HALF_REGIONS  # noqa: E402
-from fpc.fpc_addon.cmd_solve import dataset_features  # noqa: E402
+from fpc.core.rig.dataset import Dataset  # noqa: E402
+from fpc.core.take.face_masks import prepare_sequence  # noqa: E402
+from fpc.fpc_addon.cli.solve import dataset_features  # noqa: E402
 
 TRAIN_IDS = 6
 HELD_IDS = 2
@@ -56,7 +56,7 @@ HALVES = tuple(HALF_REGIONS)
 def fpc(*args: str, quiet: bool = True) -> None:
     """Run an ``fpc`` command as a user would; raise with its last error line."""
     proc = subprocess.run(
-        [sys.executable, "-m", "fpc.fpc_addon.cli", *args],
+        [sys.executable, "-m", "fpc.fpc_addon.cli.main", *args],
         capture_output=quiet,
         text=True,
     )

@@ -26,7 +26,7 @@ from run_all import machine_line  # noqa: E402
 
 def _sample_rig(identities: int):
     try:
-        from fpc.fpc_addon.sample_rig import build_sample_rig
+        from fpc.fpc_addon.bpy_io.sample_rig import build_sample_rig
     except ImportError:
         return None, "fpc_addon.sample_rig not available"
     return build_sample_rig(identities=identities, seed=0), ""
@@ -42,10 +42,10 @@ def _ict_rig(identities: int, data: str | None):
 
 
 def _bench(objects, engine: str, args, out: Path) -> dict:
-    from fpc.core.poses import augment
-    from fpc.fpc_addon import rig_io
-    from fpc.fpc_addon.pose_io import resolve_pose_library
-    from fpc.fpc_addon.render import frame_camera, render_poses
+    from fpc.core.rig.poses import augment
+    from fpc.fpc_addon.bpy_io import rig as rig_io
+    from fpc.fpc_addon.bpy_io.poses import resolve_pose_library
+    from fpc.fpc_addon.render.scene import frame_camera, render_poses
 
     spec = rig_io.rig_spec_from_object(objects[0])
     library, _ = resolve_pose_library("builtin", spec.key_names)

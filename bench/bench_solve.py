@@ -46,7 +46,7 @@ def _walk(poses: np.ndarray, frames: int, rng: np.random.Generator) -> np.ndarra
 
 def _legacy_sigma(codes: np.ndarray) -> float:
     """The sigma heuristic before it merged repeated keyframe codes (for the 'before' row)."""
-    from fpc.core.matching import pairwise_distances
+    from fpc.core.expression.matching import pairwise_distances
 
     d = pairwise_distances(codes, codes)
     np.fill_diagonal(d, np.inf)
@@ -74,12 +74,12 @@ def gp_vs_linear(npz: Path, scale: float) -> list[dict]:
     import torch
     from bench_matching import ict_landmarks
 
-    from fpc.core import features as ft
-    from fpc.core import gp_solve
-    from fpc.core import keyframes as kf
-    from fpc.core.encoder_train import Schedule, train_expression_encoders
-    from fpc.core.rig import RigSpec
-    from fpc.fpc_addon.demo_solve import acted_performance
+    from fpc.core.expression import features as ft
+    from fpc.core.expression.training import Schedule, train_expression_encoders
+    from fpc.core.rig.spec import RigSpec
+    from fpc.core.solve import gp as gp_solve
+    from fpc.core.solve import keyframes as kf
+    from fpc.fpc_addon.demo import acted_performance
 
     torch.set_num_threads(1)
     rng = np.random.default_rng(1)
@@ -172,7 +172,7 @@ def _projection_scale(npz: Path, size: int = 256) -> float:
 def fcurve_timing(frames: int = 10000, keys: int = 53, insert_frames: int = 200) -> dict:
     import bpy
 
-    from fpc.fpc_addon.fcurves import write_shape_key_action
+    from fpc.fpc_addon.bpy_io.fcurves import write_shape_key_action
 
     bpy.ops.wm.read_factory_settings(use_empty=True)
     mesh = bpy.data.meshes.new("Bench")

@@ -12,14 +12,14 @@ import time
 
 import bpy
 
-from ..core.dataset import DatasetError
-from ..core.fileio import FormatError
-from ..core.poses import PoseLibraryError
-from ..core.progress import Cancelled, eta_seconds, format_seconds
-from ..core.rig import RigError
-from ..fpc_addon import rig_io
-from ..fpc_addon.job_operator import end_modal_ui
-from ..fpc_addon.render_dataset import ACTIVE, DatasetRender, DatasetSettings
+from ..core.common.fileio import FormatError
+from ..core.common.progress import Cancelled, eta_seconds, format_seconds
+from ..core.rig.dataset import DatasetError
+from ..core.rig.poses import PoseLibraryError
+from ..core.rig.spec import RigError
+from ..fpc_addon.bpy_io import rig as rig_io
+from ..fpc_addon.jobs.modal import end_modal_ui
+from ..fpc_addon.render.dataset import ACTIVE, DatasetRender, DatasetSettings
 
 _KIND = "dataset"
 _USER_ERRORS = (RigError, PoseLibraryError, DatasetError, FormatError, ValueError, OSError)

@@ -8,9 +8,9 @@ from pathlib import Path
 
 import bpy
 
-from ..core import keyframes as kf
-from ..fpc_addon import props_solve
-from ..fpc_addon.job_operator import JobOperatorMixin
+from ..core.solve import keyframes as kf
+from ..fpc_addon.jobs.modal import JobOperatorMixin
+from ..fpc_addon.props import solve as props_solve
 
 
 def _settings(context):

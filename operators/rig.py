@@ -6,10 +6,11 @@ from collections.abc import Callable
 
 import bpy
 
-from ..core.poses import PoseLibraryError
-from ..core.rig import LOWER, UPPER, RigError, RigSpec
-from ..fpc_addon import landmarks, rig_io
-from ..fpc_addon.pose_io import resolve_pose_library
+from ..core.rig.poses import PoseLibraryError
+from ..core.rig.spec import LOWER, UPPER, RigError, RigSpec
+from ..fpc_addon.bpy_io import landmarks
+from ..fpc_addon.bpy_io import rig as rig_io
+from ..fpc_addon.bpy_io.poses import resolve_pose_library
 
 
 def _target(context) -> bpy.types.Object | None:
@@ -340,7 +341,7 @@ class FPC_OT_add_sample_rig(bpy.types.Operator):
         return context.mode == "OBJECT" and hasattr(context.scene, "fpc_rig")
 
     def execute(self, context):
-        from ..fpc_addon import sample_rig  # builds the head geometry: load only when used
+        from ..fpc_addon.bpy_io import sample_rig  # builds the head geometry: load only when used
 
         origin = tuple(context.scene.cursor.location)
         objects = sample_rig.build_sample_rig(self.identities, self.seed, origin=origin)

@@ -7,12 +7,12 @@ from pathlib import Path
 
 import bpy
 
-from ..core import gp_solve
-from ..core import keyframes as kf
-from ..core import weights_export as wx
-from ..core.rig import RigError
-from ..fpc_addon import props_solve
-from ..fpc_addon.fcurves import write_shape_key_action
+from ..core.rig.spec import RigError
+from ..core.solve import export as wx
+from ..core.solve import gp as gp_solve
+from ..core.solve import keyframes as kf
+from ..fpc_addon.bpy_io.fcurves import write_shape_key_action
+from ..fpc_addon.props import solve as props_solve
 from .keyframes import ready_to_solve
 
 

@@ -13,12 +13,13 @@ from pathlib import Path
 
 import bpy
 
-from ..core.fileio import FormatError
-from ..core.video import IMAGE_SUFFIXES
-from ..fpc_addon import jobs, props_take
-from ..fpc_addon.job_operator import JobOperatorMixin
+from ..core.common.fileio import FormatError
+from ..core.take.video import IMAGE_SUFFIXES
+from ..fpc_addon.bpy_io.scene_time import match_scene_to_take
+from ..fpc_addon.jobs import runner as jobs
+from ..fpc_addon.jobs.modal import JobOperatorMixin
 from ..fpc_addon.prefs import get_prefs
-from ..fpc_addon.scene_time import match_scene_to_take
+from ..fpc_addon.props import take as props_take
 
 _USER_ERRORS = (ValueError, OSError, RuntimeError, FormatError)
 
@@ -28,7 +29,7 @@ def _set_overrides(context, crop=None, clear_crop: bool = False, clear_masks=())
     Python has it, else with ``fpc take-override`` in the worker Python."""
     folder = context.scene.fpc_take.resolved_take()
     if props_take.preview_available():
-        from ..core.take import set_overrides
+        from ..core.take.preprocess import set_overrides
 
         set_overrides(folder, crop=crop, clear_crop=clear_crop, clear_masks=clear_masks)
         return
@@ -210,7 +211,7 @@ class FPC_OT_clear_take_overrides(bpy.types.Operator):
         return take is not None and bool(take.overrides.get("crop") or take.overrides.get("masks"))
 
     def execute(self, context):
-        from ..core.take import MASK_REGIONS
+        from ..core.take.preprocess import MASK_REGIONS
 
         try:
             _set_overrides(context, clear_crop=True, clear_masks=MASK_REGIONS)

@@ -6,9 +6,9 @@ import os
 
 import bpy
 
-from ..fpc_addon import jobs
-from ..fpc_addon.job_operator import JobOperatorMixin
-from ..fpc_addon.props_motion import abspath, dataset_path, model_status, take_paths
+from ..fpc_addon.jobs import runner as jobs
+from ..fpc_addon.jobs.modal import JobOperatorMixin
+from ..fpc_addon.props.motion import abspath, dataset_path, model_status, take_paths
 
 
 def train_motion_argv(scene) -> list[str]:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import bpy
 
-from ..fpc_addon import render_dataset
+from ..fpc_addon.render import dataset as render_dataset
 from .main import FPCSubPanel
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import bpy
 
-from ..fpc_addon import jobs
+from ..fpc_addon.jobs import runner as jobs
 
 
 class FPCSidebar:

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import bpy
 
-from ..fpc_addon import jobs
-from ..fpc_addon.props_motion import dataset_path, model_status, take_paths
+from ..fpc_addon.jobs import runner as jobs
+from ..fpc_addon.props.motion import dataset_path, model_status, take_paths
 from .main import FPCSubPanel
 
 _SHOWN_LOSSES = ("reconstruction", "equivariance_value", "bg", "dist", "reg")

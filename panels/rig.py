@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import bpy
 
-from ..core.rig import RigError
-from ..fpc_addon import landmarks, rig_io
+from ..core.rig.spec import RigError
+from ..fpc_addon.bpy_io import landmarks
+from ..fpc_addon.bpy_io import rig as rig_io
 from .main import FPCSubPanel
 
 

@@ -5,7 +5,8 @@ from __future__ import annotations
 
 import bpy
 
-from ..fpc_addon import jobs, props_solve
+from ..fpc_addon.jobs import runner as jobs
+from ..fpc_addon.props import solve as props_solve
 from .main import FPCSubPanel
 
 

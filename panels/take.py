@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import bpy
 
-from ..fpc_addon import jobs, props_take
+from ..fpc_addon.jobs import runner as jobs
+from ..fpc_addon.props import take as props_take
 from .main import FPCSubPanel
 
 

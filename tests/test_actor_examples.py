@@ -5,15 +5,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fpc.core import actor_examples as ax
-from fpc.core import regions as R
-from fpc.core.face_masks import (
+from fpc.core.common import regions as R
+from fpc.core.expression import actor_examples as ax
+from fpc.core.motion.synthetic import synthetic_group, synthetic_groups
+from fpc.core.take.face_masks import (
     DEFAULT_MARGIN,
     crop_box_from_landmarks,
     prepare_face,
     prepare_sequence,
 )
-from fpc.core.motion.synthetic import synthetic_group, synthetic_groups
 
 
 def test_neutral_sample_is_the_smallest_total_weight():

@@ -77,8 +77,8 @@ def _run(script: str, tmp_path: Path) -> str:
 
 
 def _check_dataset(folder: Path, identities: int, samples: int, size: int) -> None:
-    from fpc.core.dataset import Dataset
-    from fpc.core.images import read_png
+    from fpc.core.common.images import read_png
+    from fpc.core.rig.dataset import Dataset
 
     ds = Dataset.open(folder)
     assert ds.count_finished() == identities * samples
@@ -121,7 +121,7 @@ def test_register_sample_rig_render_apply_and_panels(tmp_path):
         assert bpy.ops.fpc.render_dataset() == {"FINISHED"}
 
         # F-curves from an existing solve (weights already computed).
-        from fpc.fpc_addon import props_solve
+        from fpc.fpc_addon.props import solve as props_solve
 
         target = scene.fpc_rig.target
         keys = [k.name for k in target.data.shape_keys.key_blocks[1:4]]
@@ -139,7 +139,7 @@ def test_register_sample_rig_render_apply_and_panels(tmp_path):
         # The take preview needs OpenCV in Blender itself: its operator says so.
         assert not bpy.ops.fpc.refresh_take_preview.poll()
         scene.fpc_take.video = str(tmp / "clip.mp4")
-        from fpc.fpc_addon import props_take
+        from fpc.fpc_addon.props import take as props_take
 
         assert props_take.update_preview(scene) == props_take.PREVIEW_NEEDS_OPENCV
 
@@ -190,7 +190,7 @@ def test_cli_sample_rig_and_render_dataset(tmp_path):
         """
         from pathlib import Path
 
-        from fpc.fpc_addon import cli
+        from fpc.fpc_addon.cli import main as cli
 
         tmp = Path(sys.argv[1])
         blend = tmp / "heads.blend"
@@ -198,8 +198,8 @@ def test_cli_sample_rig_and_render_dataset(tmp_path):
         argv = ["render-dataset", "--blend", str(blend), "--out", str(tmp / "ds_cli")]
         assert cli.main(argv + ["--samples", "2", "--size", "48"]) == 0
         # A contact sheet of the renders, labelled with the built-in font.
-        from fpc.core.dataset import Dataset
-        from fpc.core.images import contact_sheet, write_png
+        from fpc.core.rig.dataset import Dataset
+        from fpc.core.common.images import contact_sheet, write_png
 
         ds = Dataset.open(tmp / "ds_cli")
         grid = [[ds.load_image(i, s) for s in range(2)] for i in range(2)]
@@ -211,7 +211,7 @@ def test_cli_sample_rig_and_render_dataset(tmp_path):
     )
     assert (tmp_path / "heads.blend").is_file()
     _check_dataset(tmp_path / "ds_cli", identities=2, samples=2, size=48)
-    from fpc.core.images import read_png
+    from fpc.core.common.images import read_png
 
     sheet = read_png(tmp_path / "sheet.png")
     assert sheet[:20].max() > 150  # the column labels were drawn
@@ -221,7 +221,7 @@ def test_take_step_without_opencv(tmp_path):
     """Status and preview message draw; crop edits run in the worker Python."""
     from test_take import write_take_video
 
-    from fpc.core.take import preprocess_take
+    from fpc.core.take.preprocess import preprocess_take
 
     video = tmp_path / "actor.avi"
     write_take_video(video)
@@ -233,7 +233,7 @@ def test_take_step_without_opencv(tmp_path):
         import bpy
 
         import fpc
-        from fpc.fpc_addon import props_take
+        from fpc.fpc_addon.props import take as props_take
         from fpc.panels.take import FPC_PT_take
 
         bpy.ops.wm.read_factory_settings(use_empty=True)

@@ -7,16 +7,16 @@ import json
 import numpy as np
 import pytest
 
-from fpc.core.dataset import (
+from fpc.core.common.images import write_png
+from fpc.core.rig.dataset import (
     DATASET_FORMAT,
     Dataset,
     DatasetError,
     make_manifest,
     manifest_differences,
 )
-from fpc.core.images import write_png
-from fpc.core.poses import augment
-from fpc.core.rig import RigSpec
+from fpc.core.rig.poses import augment
+from fpc.core.rig.spec import RigSpec
 
 KEYS = ["browDown_L", "browDown_R", "jawOpen", "mouthSmile_L", "mouthSmile_R"]
 
@@ -179,7 +179,7 @@ class _Log:
 
 def test_console_progress_eta_counts_only_this_runs_work(monkeypatch):
     """A resumed job: 90 of 100 units were on disk; this run did 5 in 5 s -> 5 s left."""
-    from fpc.core import progress
+    from fpc.core.common import progress
 
     clock = [100.0]
     monkeypatch.setattr(progress.time, "monotonic", lambda: clock[0])
@@ -196,7 +196,7 @@ def test_console_progress_eta_counts_only_this_runs_work(monkeypatch):
 
 
 def test_cli_progress_json_reports_the_start(monkeypatch, capsys):
-    from fpc.core import progress
+    from fpc.core.common import progress
 
     monkeypatch.setenv(progress.PROGRESS_ENV, "1")
     progress.cli_progress("render", start=7)(8, 10, "x")

@@ -6,19 +6,19 @@ import numpy as np
 import pytest
 import torch
 
-from fpc.core import encoder as enc
-from fpc.core.encoder_train import (
+from fpc.core.common.fileio import FormatError
+from fpc.core.common.progress import Cancelled
+from fpc.core.common.regions import HALF_REGIONS, REGION_LANDMARKS
+from fpc.core.expression import encoder as enc
+from fpc.core.expression.features import features_from_landmarks
+from fpc.core.expression.matching import matching_accuracy, neutral_normalised
+from fpc.core.expression.training import (
     Schedule,
     _Grouped,
     apply_jitter,
     jitter_params,
     train_expression_encoders,
 )
-from fpc.core.features import features_from_landmarks
-from fpc.core.fileio import FormatError
-from fpc.core.matching import matching_accuracy, neutral_normalised
-from fpc.core.progress import Cancelled
-from fpc.core.regions import HALF_REGIONS, REGION_LANDMARKS
 
 
 def toy_rig(identities: int, samples: int, keys: int = 12, seed: int = 0, size: int = 64):

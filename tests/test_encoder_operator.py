@@ -8,7 +8,7 @@ import pytest
 def test_train_expression_argv_from_the_scene(registered, tmp_path):
     import bpy
 
-    from fpc.fpc_addon import cli
+    from fpc.fpc_addon.cli import main as cli
     from fpc.operators.encoder import train_expression_argv
 
     scene = bpy.context.scene

@@ -6,8 +6,8 @@ import cv2
 import numpy as np
 import pytest
 
-from fpc.core import face_detect
-from fpc.core.face_detect import FaceModelError, estimate_landmarks, load_face_finder
+from fpc.core.take import face_detect
+from fpc.core.take.face_detect import FaceModelError, estimate_landmarks, load_face_finder
 
 
 def draw_face(
@@ -120,7 +120,7 @@ def test_shared_clips_get_a_face_on_95_percent_of_frames(shared_data):
     clips = sorted(videos.glob("liveportrait_*.mp4")) + sorted(videos.glob("grid_*.mpg"))
     if not clips:
         pytest.skip("no LivePortrait / GRID clips in the shared data")
-    from fpc.core.video import open_video
+    from fpc.core.take.video import open_video
 
     finder = load_face_finder()
     for clip in clips:

@@ -21,7 +21,7 @@ def _rig(bpy):
 
 def test_write_then_read_back_and_evaluate_in_scene(clean_scene, tmp_path):
     bpy = pytest.importorskip("bpy")
-    from fpc.fpc_addon.fcurves import read_shape_key_action, write_shape_key_action
+    from fpc.fpc_addon.bpy_io.fcurves import read_shape_key_action, write_shape_key_action
 
     obj = _rig(bpy)
     key = obj.data.shape_keys
@@ -58,8 +58,8 @@ def test_write_then_read_back_and_evaluate_in_scene(clean_scene, tmp_path):
 
 def test_errors_name_the_problem(clean_scene):
     bpy = pytest.importorskip("bpy")
-    from fpc.core.rig import RigError
-    from fpc.fpc_addon.fcurves import write_shape_key_action
+    from fpc.core.rig.spec import RigError
+    from fpc.fpc_addon.bpy_io.fcurves import write_shape_key_action
 
     key = _rig(bpy).data.shape_keys
     with pytest.raises(RigError, match="Face: shape keys browDown_L not found"):
@@ -70,9 +70,9 @@ def test_errors_name_the_problem(clean_scene):
 
 def _solve_cache(folder, keys, frames=48):
     """A synthetic solve cache: library of 4 poses, a take sweeping between them."""
-    from fpc.core.images import write_png
-    from fpc.core.proposals import SolveInputs
-    from fpc.core.rig import RigSpec
+    from fpc.core.common.images import write_png
+    from fpc.core.rig.spec import RigSpec
+    from fpc.core.solve.proposals import SolveInputs
 
     rig = RigSpec.from_names(keys)
     lib = np.vstack([np.zeros(len(keys)), np.eye(len(keys))]).astype(np.float32)
@@ -99,8 +99,8 @@ def _solve_cache(folder, keys, frames=48):
 
 def test_keyframe_and_solve_operators(registered, tmp_path):
     bpy = pytest.importorskip("bpy")
-    from fpc.fpc_addon import props_solve
-    from fpc.fpc_addon.fcurves import read_shape_key_action
+    from fpc.fpc_addon.bpy_io.fcurves import read_shape_key_action
+    from fpc.fpc_addon.props import solve as props_solve
 
     scene = registered
     obj = _rig(bpy)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fpc.core import features as ft
+from fpc.core.expression import features as ft
 
 
 def _features(kp: np.ndarray) -> ft.Features:

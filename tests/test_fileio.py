@@ -8,8 +8,8 @@ import time
 
 import pytest
 
-from fpc.core.fileio import atomic_output
-from fpc.core.progress import sigterm_as_interrupt
+from fpc.core.common.fileio import atomic_output
+from fpc.core.common.progress import sigterm_as_interrupt
 
 
 def test_atomic_output_renames_into_place_and_keeps_the_suffix(tmp_path):

@@ -7,11 +7,11 @@ import math
 import numpy as np
 import pytest
 
-from fpc.core import weights_export as wx
-from fpc.core.fileio import FormatError
-from fpc.core.gp_solve import default_sigma, gp_mean, linear_in_time, smooth_in_time, solve
-from fpc.core.keyframes import Keyframe, KeyframeError, Pick
-from fpc.core.rig import RigSpec
+from fpc.core.common.fileio import FormatError
+from fpc.core.rig.spec import RigSpec
+from fpc.core.solve import export as wx
+from fpc.core.solve.gp import default_sigma, gp_mean, linear_in_time, smooth_in_time, solve
+from fpc.core.solve.keyframes import Keyframe, KeyframeError, Pick
 
 KEYS = ["browInnerUp_L", "eyeBlink_L", "jawOpen", "mouthSmile_L"]
 
@@ -167,7 +167,7 @@ def test_linear_trend_keeps_keyframes_and_does_not_collapse_between():
 
 
 def test_neutral_index_and_solve_inputs_neutral_codes():
-    from fpc.core.proposals import SolveInputs, neutral_index
+    from fpc.core.solve.proposals import SolveInputs, neutral_index
 
     w = np.array([[0.2, 0.0], [0.0, 0.0], [0.0, 0.0]], np.float32)
     assert neutral_index(w) == 1
@@ -188,7 +188,7 @@ def test_neutral_index_and_solve_inputs_neutral_codes():
 
 
 def test_acted_performance_builds_holds_and_releases_from_neutral():
-    from fpc.fpc_addon.demo_solve import acted_performance
+    from fpc.fpc_addon.demo import acted_performance
 
     library = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 0.8]], np.float32)
     weights, events = acted_performance(library, seconds=6.0, fps=24, seed=3, skip=(0,))

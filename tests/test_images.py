@@ -9,8 +9,8 @@ import cv2
 import numpy as np
 import pytest
 
-from fpc.core import images
-from fpc.core.images import (
+from fpc.core.common import images
+from fpc.core.common.images import (
     ImageError,
     as_rgb_uint8,
     contact_sheet,

@@ -5,9 +5,17 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fpc.core import features as ft
-from fpc.core.fileio import FormatError
-from fpc.core.keyframes import (
+from fpc.core.common.fileio import FormatError
+from fpc.core.common.regions import REGION_LANDMARKS
+from fpc.core.expression import features as ft
+from fpc.core.expression.matching import (
+    cross_identity_accuracy,
+    match,
+    matching_accuracy,
+    neutral_normalised,
+    normalised_ranks,
+)
+from fpc.core.solve.keyframes import (
     Keyframe,
     KeyframeError,
     Pick,
@@ -20,15 +28,7 @@ from fpc.core.keyframes import (
     suggest_keyframes,
     uniform_keyframes,
 )
-from fpc.core.matching import (
-    cross_identity_accuracy,
-    match,
-    matching_accuracy,
-    neutral_normalised,
-    normalised_ranks,
-)
-from fpc.core.proposals import propose
-from fpc.core.regions import REGION_LANDMARKS
+from fpc.core.solve.proposals import propose
 
 
 def test_features_from_landmarks_normalise_and_group_by_region():

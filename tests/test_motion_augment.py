@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from fpc.core import regions as R
+from fpc.core.common import regions as R
 from fpc.core.motion.augment import apply_colour, colour_params, flip_pair
 from fpc.core.motion.data import RENDER, FrameGroup, TrainingData
 

@@ -9,7 +9,7 @@ import pytest
 
 from fpc.core.motion.status import read_status
 from fpc.core.motion.synthetic import write_synthetic_dataset
-from fpc.fpc_addon import cli
+from fpc.fpc_addon.cli import main as cli
 
 TINY_SET = [
     "--threads", "1",
@@ -23,7 +23,7 @@ def _grid_take(tmp_path, shared_data, count: int):
     """A take of the first ``count`` frames of a shared GRID clip (skips without it)."""
     import cv2
 
-    from fpc.core.take import preprocess_take
+    from fpc.core.take.preprocess import preprocess_take
 
     video = shared_data / "videos" / "grid_bbaf2n.mpg"
     if not video.is_file():
@@ -121,7 +121,7 @@ def test_blender_operator_panel_and_job_arguments(registered, tmp_path, dataset)
     import bpy
 
     from fpc.core.motion.status import write_status
-    from fpc.fpc_addon.props_motion import model_status
+    from fpc.fpc_addon.props.motion import model_status
     from fpc.operators.train import train_motion_argv
 
     scene = bpy.context.scene
@@ -178,7 +178,7 @@ def test_takes_train_and_export_with_real_frames(tmp_path, shared_data, dataset,
 def test_actor_takes_join_expression_training(tmp_path, shared_data, dataset, capsys):
     """Sec. 5.3 from the CLI: a real take's actor wears the dataset's expressions and is
     one more encoder identity; exact features refuse actors clearly."""
-    from fpc.core.encoder import EncoderBundle
+    from fpc.core.expression.encoder import EncoderBundle
 
     take = _grid_take(tmp_path, shared_data, 5)
     model = tmp_path / "m.pt"
@@ -207,8 +207,8 @@ def test_sample_faces_are_rendered_once_and_join_training(tmp_path, dataset, cap
     """``--sample-faces N`` renders N sample-head faces beside the model (resumable) and
     trains on them with the user's data."""
     pytest.importorskip("bpy")
-    from fpc.core.dataset import Dataset
-    from fpc.fpc_addon import sample_faces
+    from fpc.core.rig.dataset import Dataset
+    from fpc.fpc_addon.render import sample_faces
 
     sample_faces.SAMPLES, sample_faces.SIZE = 3, 48  # small for the test
     out = tmp_path / "m.pt"

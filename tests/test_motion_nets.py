@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from fpc.core import regions as R
+from fpc.core.common import regions as R
 from fpc.core.motion.blocks import Hourglass, coordinate_grid, inverse_2x2, keypoint_gaussians
 from fpc.core.motion.config import MotionConfig, make_config
 from fpc.core.motion.model import MotionNetwork, merge_regions, relative_keypoints

@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 import torch
 
-from fpc.core import regions as R
-from fpc.core.fileio import FormatError
+from fpc.core.common import regions as R
+from fpc.core.common.fileio import FormatError
+from fpc.core.common.progress import Cancelled
 from fpc.core.motion.checkpoint import CHECKPOINT_FORMAT, MotionModelError, load_checkpoint
 from fpc.core.motion.config import TINY_OVERRIDES, make_config
 from fpc.core.motion.data import RECORDING, RENDER, FrameGroup, TrainingData, groups_from_dataset
@@ -16,7 +17,6 @@ from fpc.core.motion.losses import background_loss
 from fpc.core.motion.status import read_status
 from fpc.core.motion.synthetic import synthetic_groups, write_synthetic_dataset
 from fpc.core.motion.train import Trainer, images_to_tensor, train_motion
-from fpc.core.progress import Cancelled
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 

@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from fpc.core.poses import (
+from fpc.core.rig.poses import (
     POSES_FORMAT,
     PoseLibrary,
     PoseLibraryError,
@@ -17,7 +17,7 @@ from fpc.core.poses import (
     load_library,
     match_key_names,
 )
-from fpc.core.rig import RigSpec
+from fpc.core.rig.spec import RigSpec
 
 KEYS = ["brow_L", "brow_R", "eyeBlink_L", "eyeBlink_R", "jawOpen", "mouthSmile_L", "mouthSmile_R"]
 UPPER = np.array([True, True, True, True, False, False, False])
@@ -313,5 +313,5 @@ def test_builtin_poses_avoid_contradictory_keys():
 
 
 def test_builtin_keys_are_the_sample_rig_keys():
-    sample = pytest.importorskip("fpc.core.sample_head_keys")
+    sample = pytest.importorskip("fpc.core.sample_head.keys")
     assert sorted(builtin_library().key_names) == sorted(sample.KEY_NAMES)

@@ -1,6 +1,6 @@
 """ETA arithmetic shared by the console, the job runner and the render operator."""
 
-from fpc.core.progress import eta_seconds, format_seconds
+from fpc.core.common.progress import eta_seconds, format_seconds
 
 
 def test_eta_uses_only_this_runs_rate():

@@ -9,10 +9,10 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from fpc.core.dataset import Dataset, DatasetError  # noqa: E402
-from fpc.core.images import read_png  # noqa: E402
-from fpc.core.progress import Cancelled  # noqa: E402
-from fpc.core.rig import RigError  # noqa: E402
+from fpc.core.common.images import read_png  # noqa: E402
+from fpc.core.common.progress import Cancelled  # noqa: E402
+from fpc.core.rig.dataset import Dataset, DatasetError  # noqa: E402
+from fpc.core.rig.spec import RigError  # noqa: E402
 
 KEYS = ["jawOpen", "eyeBlink_L", "eyeBlink_R"]
 SIZE = 64
@@ -73,7 +73,7 @@ def library_file(tmp_path):
 
 
 def _settings(out, library_file, **kw):
-    from fpc.fpc_addon.render_dataset import DatasetSettings
+    from fpc.fpc_addon.render.dataset import DatasetSettings
 
     # seed 3 with no noise gives samples [blink_R], [neutral], [neutral], [jaw + blink_R]
     args = dict(out_dir=str(out), samples=4, size=SIZE, seed=3, noise=0.0, poses=str(library_file))
@@ -89,7 +89,7 @@ def _check_on_face(image: np.ndarray, landmarks: np.ndarray) -> None:
 
 
 def test_render_poses_images_follow_poses_and_scene_is_restored(two_heads, tmp_path):
-    from fpc.fpc_addon.render import frame_camera, render_poses
+    from fpc.fpc_addon.render.scene import frame_camera, render_poses
 
     a, b = two_heads
     scene = bpy.context.scene
@@ -128,14 +128,14 @@ def test_render_poses_images_follow_poses_and_scene_is_restored(two_heads, tmp_p
 
 
 def test_render_poses_rejects_clashing_names(two_heads, tmp_path):
-    from fpc.fpc_addon.render import render_poses
+    from fpc.fpc_addon.render.scene import render_poses
 
     with pytest.raises(ValueError, match="same file name"):
         render_poses(list(two_heads), np.zeros((2, 3)), KEYS, tmp_path, name_pattern="{:05d}.png")
 
 
 def test_dataset_render_two_identities_four_samples(two_heads, tmp_path, library_file):
-    from fpc.fpc_addon.render_dataset import DatasetRender
+    from fpc.fpc_addon.render.dataset import DatasetRender
 
     job = DatasetRender(bpy.context.scene, _settings(tmp_path / "ds", library_file))
     assert [o.name for o in job.objects] == ["HeadA", "HeadB"]
@@ -164,7 +164,7 @@ def test_dataset_render_two_identities_four_samples(two_heads, tmp_path, library
 
 
 def test_cancelled_render_resumes_with_the_rest(two_heads, tmp_path, library_file):
-    from fpc.fpc_addon.render_dataset import DatasetRender
+    from fpc.fpc_addon.render.dataset import DatasetRender
 
     out = tmp_path / "ds"
     first = DatasetRender(bpy.context.scene, _settings(out, library_file))
@@ -186,7 +186,7 @@ def test_cancelled_render_resumes_with_the_rest(two_heads, tmp_path, library_fil
 
 
 def test_different_parameters_refuse_unless_overwrite(two_heads, tmp_path, library_file):
-    from fpc.fpc_addon.render_dataset import DatasetRender
+    from fpc.fpc_addon.render.dataset import DatasetRender
 
     out = tmp_path / "ds"
     DatasetRender(bpy.context.scene, _settings(out, library_file, samples=1)).run()
@@ -199,7 +199,7 @@ def test_different_parameters_refuse_unless_overwrite(two_heads, tmp_path, libra
 
 
 def test_clear_errors_for_bad_rigs(clean_scene, tmp_path, library_file):
-    from fpc.fpc_addon.render_dataset import DatasetRender
+    from fpc.fpc_addon.render.dataset import DatasetRender
 
     bpy.ops.mesh.primitive_cube_add()
     bpy.context.object.name = "Plain"
@@ -225,7 +225,7 @@ def test_clear_errors_for_bad_rigs(clean_scene, tmp_path, library_file):
 
 
 def test_cli_end_to_end_with_blend_and_open_file(two_heads, tmp_path, library_file, capsys):
-    from fpc.fpc_addon import cli
+    from fpc.fpc_addon.cli import main as cli
 
     blend = tmp_path / "heads.blend"
     bpy.ops.wm.save_as_mainfile(filepath=str(blend))
@@ -262,7 +262,7 @@ def test_operator_and_panel(two_heads, tmp_path, library_file):
         assert bpy.ops.fpc.render_dataset.poll()
         assert bpy.ops.fpc.render_dataset() == {"FINISHED"}
         assert Dataset.open(tmp_path / "ds").is_complete()
-        from fpc.fpc_addon.render_dataset import disk_status
+        from fpc.fpc_addon.render.dataset import disk_status
 
         assert disk_status(props.output_dir, max_age=0) == "4 of 4 images on disk"
         props.size = SIZE * 2
@@ -305,7 +305,7 @@ def test_modal_operator_renders_one_image_per_tick_and_esc_cancels(
 
     fpc.register()
     try:
-        from fpc.fpc_addon.render_dataset import ACTIVE
+        from fpc.fpc_addon.render.dataset import ACTIVE
         from fpc.operators.dataset import FPC_OT_render_dataset as Op
 
         scene = bpy.context.scene
@@ -394,7 +394,7 @@ def test_panel_draws_settings_button_and_disk_status(two_heads, tmp_path):
 
     fpc.register()
     try:
-        from fpc.fpc_addon.render_dataset import ACTIVE
+        from fpc.fpc_addon.render.dataset import ACTIVE
         from fpc.panels.dataset import FPC_PT_dataset
 
         scene = bpy.context.scene
@@ -426,7 +426,7 @@ def test_panel_draws_settings_button_and_disk_status(two_heads, tmp_path):
 
 
 def test_cycles_and_a_rig_without_landmarks(clean_scene, tmp_path):
-    from fpc.fpc_addon.render import render_poses
+    from fpc.fpc_addon.render.scene import render_poses
 
     obj = _make_identity("Bare", 0.0)
     obj.data.attributes.remove(obj.data.attributes["fpc_landmark"])
@@ -456,8 +456,8 @@ def test_cycles_and_a_rig_without_landmarks(clean_scene, tmp_path):
 def test_ctrl_c_in_the_cli_keeps_finished_images(
     two_heads, tmp_path, library_file, monkeypatch, capsys
 ):
-    from fpc.fpc_addon import cli
-    from fpc.fpc_addon.render_dataset import DatasetRender
+    from fpc.fpc_addon.cli import main as cli
+    from fpc.fpc_addon.render.dataset import DatasetRender
 
     step = DatasetRender.step
 
@@ -474,8 +474,8 @@ def test_ctrl_c_in_the_cli_keeps_finished_images(
     assert len(bpy.data.objects) == 2 and bpy.context.scene.camera is None  # scene restored
     assert len(Dataset.open(tmp_path / "ds").missing()) == 2
     monkeypatch.setattr(DatasetRender, "step", step)
-    from fpc.core import progress
-    from fpc.fpc_addon import cmd_dataset
+    from fpc.core.common import progress
+    from fpc.fpc_addon.cli import dataset as cmd_dataset
 
     starts = []
 
@@ -492,7 +492,7 @@ def test_ctrl_c_in_the_cli_keeps_finished_images(
 def test_pose_file_given_relative_or_absolute_resumes(
     two_heads, tmp_path, library_file, monkeypatch
 ):
-    from fpc.fpc_addon.render_dataset import DatasetRender
+    from fpc.fpc_addon.render.dataset import DatasetRender
 
     out = tmp_path / "ds"
     monkeypatch.chdir(library_file.parent)
@@ -527,8 +527,8 @@ def _clutter(head):
 
 @pytest.mark.parametrize("engine", ["workbench", "cycles"])
 def test_user_objects_and_lights_are_hidden_and_restored(clean_scene, tmp_path, engine):
-    from fpc.core.progress import Progress
-    from fpc.fpc_addon.render import frame_camera, render_poses
+    from fpc.core.common.progress import Progress
+    from fpc.fpc_addon.render.scene import frame_camera, render_poses
 
     head = _make_identity("HeadA", 0.0)
     other = _make_identity("HeadB", 3.0)
@@ -566,8 +566,8 @@ def test_user_objects_and_lights_are_hidden_and_restored(clean_scene, tmp_path, 
 
 
 def _posed_landmarks(objects, framing, weights, keys):
-    from fpc.fpc_addon.render import SceneRenderer
-    from fpc.fpc_addon.rig_io import set_pose
+    from fpc.fpc_addon.bpy_io.rig import set_pose
+    from fpc.fpc_addon.render.scene import SceneRenderer
 
     out = []
     with SceneRenderer(objects, framing, SIZE) as renderer:
@@ -585,8 +585,8 @@ def _inside(lm: np.ndarray, margin: float) -> bool:
 
 
 def test_framing_keeps_a_wide_open_jaw_in_the_image(clean_scene, tmp_path, library_file):
-    from fpc.fpc_addon.render import frame_camera
-    from fpc.fpc_addon.render_dataset import DatasetRender
+    from fpc.fpc_addon.render.dataset import DatasetRender
+    from fpc.fpc_addon.render.scene import frame_camera
 
     head = _make_identity("HeadA", 0.0, jaw=1.0)
     framing = frame_camera(head)
@@ -607,9 +607,9 @@ def test_framing_keeps_a_wide_open_jaw_in_the_image(clean_scene, tmp_path, libra
 
 
 def test_sample_rig_jaw_open_stays_inside(clean_scene):
-    sample_rig = pytest.importorskip("fpc.fpc_addon.sample_rig")
-    from fpc.fpc_addon import rig_io
-    from fpc.fpc_addon.render import frame_camera
+    sample_rig = pytest.importorskip("fpc.fpc_addon.bpy_io.sample_rig")
+    from fpc.fpc_addon.bpy_io import rig as rig_io
+    from fpc.fpc_addon.render.scene import frame_camera
 
     head = sample_rig.build_sample_rig(identities=1)[0]
     keys = rig_io.shape_key_names(head)
@@ -628,7 +628,7 @@ def test_ict_rig_eyes_show_pupil_iris_and_white(clean_scene, shared_data, tmp_pa
 
     from mathutils import Euler, Matrix, Vector
 
-    from fpc.fpc_addon.render import CameraFraming, basis_coords, render_poses
+    from fpc.fpc_addon.render.scene import CameraFraming, basis_coords, render_poses
     from fpc.tests.conftest import REPO
 
     sys.path.insert(0, str(REPO / "bench"))
@@ -672,8 +672,8 @@ def test_ict_rig_eyes_show_pupil_iris_and_white(clean_scene, shared_data, tmp_pa
 
 def test_background_job_eta_ignores_units_done_before_a_resume(monkeypatch):
     """fpc_addon.jobs reads the "start" that cli_progress sends for a resumed render."""
-    from fpc.core.progress import PROGRESS_PREFIX
-    from fpc.fpc_addon import jobs
+    from fpc.core.common.progress import PROGRESS_PREFIX
+    from fpc.fpc_addon.jobs import runner as jobs
 
     job = jobs.Job("Render", [])
     job.started = 0.0

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fpc.core.rig import (
+from fpc.core.rig.spec import (
     RigError,
     RigSpec,
     check_same_keys,

@@ -9,9 +9,11 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from fpc.core.poses import POSES_FORMAT, PoseLibraryError  # noqa: E402
-from fpc.core.rig import RigError  # noqa: E402
-from fpc.fpc_addon import landmarks, pose_io, rig_io  # noqa: E402
+from fpc.core.rig.poses import POSES_FORMAT, PoseLibraryError  # noqa: E402
+from fpc.core.rig.spec import RigError  # noqa: E402
+from fpc.fpc_addon.bpy_io import landmarks  # noqa: E402
+from fpc.fpc_addon.bpy_io import poses as pose_io
+from fpc.fpc_addon.bpy_io import rig as rig_io
 
 KEYS = ["eyeBlink_L", "eyeBlink_R", "jawOpen", "mouthSmile_L", "mouthSmile_R", "phoneme_x"]
 ARKIT_KEYS = ["eyeBlinkLeft", "eyeBlinkRight", "browInnerUp", "jawOpen", "mouthSmileLeft",

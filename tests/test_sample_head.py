@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fpc.core import sample_head as sh
-from fpc.core.rig import RigSpec
+from fpc.core.rig.spec import RigSpec
+from fpc.core.sample_head import head as sh
 
 
 @pytest.fixture(scope="module")

@@ -7,9 +7,10 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from fpc.core import sample_head as sh  # noqa: E402
-from fpc.core import sample_head_keys  # noqa: E402
-from fpc.fpc_addon import cli, landmarks, sample_rig  # noqa: E402
+from fpc.core.sample_head import head as sh  # noqa: E402
+from fpc.core.sample_head import keys as sample_head_keys  # noqa: E402
+from fpc.fpc_addon.bpy_io import landmarks, sample_rig  # noqa: E402
+from fpc.fpc_addon.cli import main as cli  # noqa: E402
 
 
 def _co(data) -> np.ndarray:

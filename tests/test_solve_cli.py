@@ -11,8 +11,8 @@ import torch
 def workspace(tmp_path_factory):
     """A 3-identity sample rig saved as .blend, a 32-px dataset of it, a trained encoder."""
     bpy = pytest.importorskip("bpy")
-    from fpc.fpc_addon import cli
-    from fpc.fpc_addon.sample_rig import save_sample_rig
+    from fpc.fpc_addon.bpy_io.sample_rig import save_sample_rig
+    from fpc.fpc_addon.cli import main as cli
 
     torch.set_num_threads(1)
     root = tmp_path_factory.mktemp("solve")
@@ -56,7 +56,7 @@ def workspace(tmp_path_factory):
 
 
 def test_train_expression_writes_a_loadable_encoder(workspace):
-    from fpc.core.encoder import EncoderBundle
+    from fpc.core.expression.encoder import EncoderBundle
 
     _, _, _, encoder = workspace
     bundle = EncoderBundle.load(encoder)
@@ -70,13 +70,13 @@ def test_train_expression_writes_a_loadable_encoder(workspace):
 def test_solve_writes_a_new_action_and_weights(workspace, capsys):
     import bpy
 
-    from fpc.core import keyframes as kf
-    from fpc.core import weights_export as wx
-    from fpc.fpc_addon import cli
-    from fpc.fpc_addon.cmd_solve import project_landmarks
-    from fpc.fpc_addon.fcurves import read_shape_key_action
-    from fpc.fpc_addon.pose_io import resolve_pose_library
-    from fpc.fpc_addon.rig_io import rig_spec_from_object, shape_key_names
+    from fpc.core.solve import export as wx
+    from fpc.core.solve import keyframes as kf
+    from fpc.fpc_addon.bpy_io.fcurves import read_shape_key_action
+    from fpc.fpc_addon.bpy_io.poses import resolve_pose_library
+    from fpc.fpc_addon.bpy_io.rig import rig_spec_from_object, shape_key_names
+    from fpc.fpc_addon.cli import main as cli
+    from fpc.fpc_addon.cli.solve import project_landmarks
 
     root, blend, _, encoder = workspace
     bpy.ops.wm.open_mainfile(filepath=str(blend))
@@ -131,7 +131,7 @@ def test_solve_writes_a_new_action_and_weights(workspace, capsys):
 
 
 def test_cli_errors_are_clear(workspace, tmp_path, capsys):
-    from fpc.fpc_addon import cli
+    from fpc.fpc_addon.cli import main as cli
 
     root, blend, data, encoder = workspace
     bad = tmp_path / "bad.pt"
@@ -166,7 +166,7 @@ class _FakeMotionModel:
     """Stands in for core.motion's model: keypoints from coarse image statistics."""
 
     def keypoints(self, images):
-        from fpc.core.regions import KEYPOINTS_PER_REGION
+        from fpc.core.common.regions import KEYPOINTS_PER_REGION
 
         b = len(images)
         small = images.reshape(b, 8, 32, 8, 32, 3).mean(axis=(2, 4, 5)) / 255.0  # (B, 8, 8)
@@ -181,8 +181,9 @@ class _FakeMotionModel:
 
 
 def test_train_expression_on_motion_model_features(workspace, tmp_path, monkeypatch):
-    from fpc.core.encoder import EncoderBundle
-    from fpc.fpc_addon import cli, cmd_solve
+    from fpc.core.expression.encoder import EncoderBundle
+    from fpc.fpc_addon.cli import main as cli
+    from fpc.fpc_addon.cli import solve as cmd_solve
 
     _, _, data, _ = workspace
     monkeypatch.setattr(cmd_solve, "_motion_model", lambda path: _FakeMotionModel())
@@ -201,7 +202,7 @@ def test_train_expression_on_motion_model_features(workspace, tmp_path, monkeypa
     # A motion encoder of an earlier FPC (absolute Jacobians) is refused with the fix.
     import torch
 
-    from fpc.core.fileio import FormatError
+    from fpc.core.common.fileio import FormatError
 
     payload = torch.load(out, weights_only=True)
     del payload["config"]["jacobians"]
@@ -222,7 +223,7 @@ def test_cancelled_train_expression_keeps_a_resumable_state(workspace, tmp_path)
     root, blend, data, encoder = workspace
     out = tmp_path / "e.pt"
     env = dict(os.environ, FPC_PROGRESS_JSON="1", OMP_NUM_THREADS="1")
-    cmd = [sys.executable, "-m", "fpc.fpc_addon.cli", "train-expression"]
+    cmd = [sys.executable, "-m", "fpc.fpc_addon.cli.main", "train-expression"]
     cmd += ["--data", str(data), "--out", str(out), "--schedule-scale", "0.5"]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     done = 0
@@ -245,9 +246,9 @@ def test_estimated_take_landmarks_are_flagged(workspace, capsys):
     """An exact-landmark encoder on a take whose 68 points were only estimated warns."""
     from types import SimpleNamespace
 
-    from fpc.core.dataset import Dataset
-    from fpc.core.encoder import EncoderBundle
-    from fpc.fpc_addon.cmd_solve import take_codes
+    from fpc.core.expression.encoder import EncoderBundle
+    from fpc.core.rig.dataset import Dataset
+    from fpc.fpc_addon.cli.solve import take_codes
 
     root, blend, data, encoder = workspace
     bundle = EncoderBundle.load(encoder)

@@ -9,11 +9,12 @@ import numpy as np
 import pytest
 from test_face_detect import draw_face
 
-from fpc.core import face_masks, regions
-from fpc.core.face_detect import FaceModelError
-from fpc.core.fileio import FormatError
-from fpc.core.progress import Cancelled
-from fpc.core.take import (
+from fpc.core.common import regions
+from fpc.core.common.fileio import FormatError
+from fpc.core.common.progress import Cancelled
+from fpc.core.take import face_masks
+from fpc.core.take.face_detect import FaceModelError
+from fpc.core.take.preprocess import (
     DETECTED,
     FILLED,
     MISSING,
@@ -23,7 +24,7 @@ from fpc.core.take import (
     preprocess_take,
     set_overrides,
 )
-from fpc.fpc_addon import cli
+from fpc.fpc_addon.cli import main as cli
 
 FRAMES = 16
 BLANK = 7  # a frame without a face
@@ -59,7 +60,7 @@ def clip(tmp_path_factory):
 def test_prepare_face_on_exact_landmarks():
     image, truth = draw_face()
     # Exact landmarks as a renderer would give them: template shape fitted to the truth.
-    from fpc.core.face_detect import estimate_landmarks
+    from fpc.core.take.face_detect import estimate_landmarks
 
     pts = estimate_landmarks(
         (38, 30, 122, 140), (truth["right_eye"], truth["left_eye"]), truth["mouth"]
@@ -268,7 +269,7 @@ def test_cli_preprocess_summary_and_errors(clip, tmp_path, capsys):
 
 def test_contact_sheets_of_shared_clips(shared_data, tmp_path):
     """Preprocess a few real clips (subsampled) and write sheets with mask outlines."""
-    from fpc.core.take import contact_sheet
+    from fpc.core.take.preprocess import contact_sheet
 
     videos = shared_data / "videos"
     clips = [
@@ -293,7 +294,7 @@ def test_worker_job_cancel_keeps_detections_and_resumes(tmp_path):
     import sys
     import time
 
-    from fpc.fpc_addon import jobs
+    from fpc.fpc_addon.jobs import runner as jobs
 
     video = tmp_path / "long.avi"
     write_take_video(video, frames=300, blank=())

@@ -76,7 +76,7 @@ def _draw_panel(scene):
 
 
 def test_panel_draws_take_status(registered, video, tmp_path):
-    from fpc.core.take import preprocess_take
+    from fpc.core.take.preprocess import preprocess_take
 
     scene = registered
     texts = [c[2].get("text") for c in _draw_panel(scene) if c[0] == "label"]
@@ -128,8 +128,8 @@ def test_preprocess_job_command_line(registered, video, tmp_path):
 
 
 def test_preview_and_crop_override(registered, video, tmp_path):
-    from fpc.core.take import preprocess_take
-    from fpc.fpc_addon import props_take
+    from fpc.core.take.preprocess import preprocess_take
+    from fpc.fpc_addon.props import take as props_take
 
     scene = registered
     props = scene.fpc_take

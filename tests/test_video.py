@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
-from fpc.core.video import VideoError, open_video
+from fpc.core.take.video import VideoError, open_video
 
 
 def _frame(i: int, size: int = 64) -> np.ndarray:
@@ -88,7 +88,7 @@ def test_bad_inputs_name_the_file(tmp_path):
 
 
 def test_random_access_reader_forward_backward_and_jumps(tmp_path):
-    from fpc.core.video import RandomAccessReader
+    from fpc.core.take.video import RandomAccessReader
 
     path = tmp_path / "clip.avi"
     write_video(path, 30)

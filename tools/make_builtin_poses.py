@@ -315,7 +315,7 @@ def build() -> dict[str, dict[str, float]]:
 
 
 def main() -> int:
-    from fpc.core.poses import PoseLibrary
+    from fpc.core.rig.poses import PoseLibrary
 
     poses = build()
     col = {k: i for i, k in enumerate(KEY_NAMES)}

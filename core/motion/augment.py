@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import regions as R
+from ..common import regions as R
 
 
 def flip_pair(

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import torch
 
-from ..fileio import FormatError, atomic_write, check_header
+from ..common.fileio import FormatError, atomic_write, check_header
 from . import status as status_module
 
 CHECKPOINT_FORMAT = "fpc-motion-model"

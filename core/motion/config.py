@@ -8,7 +8,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 
-from .. import regions as R
+from ..common import regions as R
 
 PRESETS = ("cpu", "paper")
 ABLATIONS = ("none", "no-seg", "no-extra", "fomm")

@@ -15,7 +15,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from .. import regions as R
+from ..common import regions as R
 from .augment import apply_colour, colour_params, flip_pair
 
 RENDER = "render"
@@ -155,8 +155,8 @@ def groups_from_dataset(path: str | Path, size: int, max_frames: int) -> list[Fr
     masked from its exact landmarks with one box per identity
     (``core.face_masks.prepare_sequence``), as a helmet take and the encoder's features
     are cropped."""
-    from ..dataset import Dataset
-    from ..face_masks import prepare_sequence
+    from ..rig.dataset import Dataset
+    from ..take.face_masks import prepare_sequence
 
     ds = Dataset.open(path)
     landmarks = ds.landmarks()
@@ -179,7 +179,7 @@ def groups_from_dataset(path: str | Path, size: int, max_frames: int) -> list[Fr
 def group_from_take(path: str | Path, size: int, max_frames: int, batch: int = 32) -> FrameGroup:
     """One recording group from a preprocessed take (``core.take``): ``max_frames`` evenly
     spaced face crops with black background and region masks, resized to ``size``."""
-    from .. import take as take_module
+    from ..take import preprocess as take_module
 
     take = take_module.Take.open(path)
     found = np.flatnonzero(take.face_found)

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..fileio import FormatError, atomic_write_json, read_json
+from ..common.fileio import FormatError, atomic_write_json, read_json
 
 STATUS_FORMAT = "fpc-motion-status"
 STATUS_VERSION = 1

@@ -13,8 +13,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from .. import regions as R
-from ..face_masks import DEFAULT_MARGIN, region_masks
+from ..common import regions as R
+from ..take.face_masks import DEFAULT_MARGIN, region_masks
 from .data import RENDER, FrameGroup
 
 
@@ -165,9 +165,9 @@ def write_synthetic_dataset(
 ):
     """A ``core.dataset`` folder of synthetic faces with landmark sidecars (for tests and
     benchmarks where no rendered rig is at hand). Returns the opened Dataset."""
-    from ..dataset import Dataset, make_manifest
-    from ..images import write_png
-    from ..rig import RigSpec
+    from ..common.images import write_png
+    from ..rig.dataset import Dataset, make_manifest
+    from ..rig.spec import RigSpec
 
     keys = ["jawOpen", "mouthStretch", "eyeWide", "browRaise"]
     rig = RigSpec.from_names(keys)

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..progress import Cancelled, Progress
+from ..common.progress import Cancelled, Progress
 from .checkpoint import MotionModelError, load_checkpoint, save_checkpoint
 from .config import MotionConfig
 from .data import Batch, TrainingData

@@ -1,0 +1,89 @@
+"""Per-frame shape-key weights as CSV and JSON, in the rig's key order and names.
+
+CSV: a header ``frame,time_s,<key names...>`` then one row per frame (weights with 6
+decimals). JSON: ``{"format": "fpc-weights", "version": 1, "key_names": [...],
+"frame_start": F, "fps": fps, "weights": [[...], ...]}``. Key names are written as they
+are on the rig (ARKit names stay ARKit names).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+from pathlib import Path
+
+import numpy as np
+
+from ..common.fileio import FormatError, atomic_write_json, atomic_write_text, read_json
+
+WEIGHTS_FORMAT = "fpc-weights"
+WEIGHTS_VERSION = 1
+
+
+def _check(key_names: list[str], weights: np.ndarray) -> np.ndarray:
+    weights = np.asarray(weights, np.float64)
+    if weights.ndim != 2 or weights.shape[1] != len(key_names):
+        raise ValueError(f"weights {weights.shape} do not match {len(key_names)} key names")
+    return weights
+
+
+def write_weights_csv(
+    path: str | Path,
+    key_names: list[str],
+    weights: np.ndarray,
+    frame_start: int = 1,
+    fps: float = 24.0,
+) -> Path:
+    """Write ``weights (T, m)`` as CSV; frames are ``frame_start ... frame_start + T - 1``."""
+    weights = _check(key_names, weights)
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(["frame", "time_s", *key_names])
+    for i, row in enumerate(weights):
+        frame = frame_start + i
+        writer.writerow([frame, f"{(frame - frame_start) / fps:.6f}", *(f"{w:.6f}" for w in row)])
+    return atomic_write_text(path, buf.getvalue())
+
+
+def read_weights_csv(path: str | Path) -> tuple[list[str], np.ndarray, np.ndarray]:
+    """Read what :func:`write_weights_csv` wrote: ``(key_names, frames (T,), weights (T, m))``."""
+    path = Path(path)
+    with path.open(newline="", encoding="utf-8") as handle:
+        rows = list(csv.reader(handle))
+    if not rows or rows[0][:2] != ["frame", "time_s"]:
+        raise FormatError(f"{path}: not an FPC weights CSV (header must start with frame,time_s)")
+    names = rows[0][2:]
+    data = np.array([[float(v) for v in r] for r in rows[1:]], np.float64).reshape(
+        -1, len(names) + 2
+    )
+    return names, data[:, 0].astype(int), data[:, 2:].astype(np.float32)
+
+
+def write_weights_json(
+    path: str | Path,
+    key_names: list[str],
+    weights: np.ndarray,
+    frame_start: int = 1,
+    fps: float = 24.0,
+) -> Path:
+    """Write ``weights (T, m)`` as versioned JSON (6 decimals)."""
+    weights = _check(key_names, weights)
+    return atomic_write_json(
+        path,
+        {
+            "format": WEIGHTS_FORMAT,
+            "version": WEIGHTS_VERSION,
+            "key_names": list(key_names),
+            "frame_start": int(frame_start),
+            "fps": float(fps),
+            "weights": np.round(weights, 6).tolist(),
+        },
+    )
+
+
+def read_weights_json(path: str | Path) -> tuple[list[str], int, float, np.ndarray]:
+    """``(key_names, frame_start, fps, weights (T, m) float32)`` from :func:`write_weights_json`."""
+    data = read_json(path, WEIGHTS_FORMAT, WEIGHTS_VERSION)
+    names = list(data["key_names"])
+    weights = np.asarray(data["weights"], np.float32).reshape(-1, len(names))
+    return names, int(data["frame_start"]), float(data["fps"]), weights

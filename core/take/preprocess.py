@@ -1,0 +1,627 @@
+"""A recorded take, preprocessed: face crop, landmarks and region masks per frame.
+
+``preprocess_take(video, out)`` finds the face in the frames, fixes square crops and
+region masks (Sec. 4.2-4.3) and caches them in a folder ``<name>.fpctake/``:
+
+* ``take.json`` -- format ``"fpc-take"`` version 1: video path, fps, frame count, mode
+  (``"helmet"``: the face is fixed to the camera, one crop and one set of masks for
+  the whole take; ``"free"``: per-frame crops, temporally smoothed), detector,
+  ``landmark_source`` ("lbf", "dlib" or "estimated"), margin, the user's overrides and a
+  summary;
+* ``take.npz`` -- the arrays (see :class:`Take`), written atomically, then take.json.
+  Masks are stored only where they are fixed (helmet mode's one set, user polygons);
+  free-mode masks are rebuilt per frame from the cached landmarks and the margin.
+
+Reopening costs nothing (:meth:`Take.open`); the pixels are re-read from the video when
+needed (:func:`iter_faces`), so a long take never sits in memory. The user's overrides
+(a fixed crop box, region polygons) live in take.json; :func:`set_overrides` applies
+them without re-detecting, and re-running preprocessing keeps them.
+
+Per-frame status: ``DETECTED`` (the detector found the face in this frame),
+``FILLED`` (not examined, or no face here: landmarks interpolated from the nearest
+detections, at most ``max_gap`` seconds away; in helmet mode always), ``MISSING`` (no
+detection near enough: the frame is skipped by :func:`iter_faces`).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import time
+from collections.abc import Callable, Iterator, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from ..common import fileio, regions
+from ..common.optional import cv2
+from ..common.progress import Cancelled, Progress, sigterm_as_interrupt
+from . import face_masks
+from .face_detect import FaceFinder, load_face_finder
+from .video import VideoError, open_video
+
+TAKE_FORMAT = "fpc-take"
+TAKE_VERSION = 1
+TAKE_SUFFIX = ".fpctake"
+SIZE = face_masks.CROP_SIZE
+HELMET, FREE = "helmet", "free"
+DETECTED, FILLED, MISSING = 0, 1, 2
+STATUS_NAMES = ("detected", "filled", "missing")
+MASK_REGIONS = (regions.MOUTH, regions.LEFT_EYE, regions.RIGHT_EYE, regions.FACE)
+HELMET_SAMPLES = 48  # frames examined in helmet mode when --every is not given
+_PARTIAL = "detect.partial.npz"
+_SAVE_EVERY_S = 2.0
+
+
+class TakeError(ValueError):
+    """A take that cannot be made or read; the message names the file and the fix."""
+
+
+def take_dir(path: str | Path) -> Path:
+    """The take folder for ``path`` (a folder, its take.json, or a name without suffix)."""
+    path = Path(path)
+    if path.name == "take.json":
+        return path.parent
+    return path
+
+
+def default_take_path(video: str | Path, blend_dir: str | Path | None = None) -> Path:
+    """``<blend dir or video dir>/<video stem>.fpctake``."""
+    video = Path(video)
+    return Path(blend_dir or video.parent) / (video.stem + TAKE_SUFFIX)
+
+
+# ----------------------------------------------------------------------------- file
+
+
+class Take:
+    """A preprocessed take, opened from its folder. Arrays (T = frame count):
+
+    ``status`` (T,) int8 DETECTED/FILLED/MISSING; ``face_found`` (T,) bool (not
+    MISSING); ``detected`` (T,) bool; ``raw_landmarks`` (T, 68, 2) float32 source px
+    (NaN where not detected); ``crop_boxes`` (T, 4) float32 x0, y0, x1, y1 source px
+    (square, may extend past the frame); ``landmarks`` (T, 68, 2) float32 in 256-crop
+    px (NaN where MISSING). Masks: :meth:`masks_at`.
+    """
+
+    def __init__(self, folder: Path, meta: dict, arrays: dict[str, np.ndarray]) -> None:
+        self.folder = folder
+        self.meta = meta
+        self.status = arrays["status"].astype(np.int8)
+        self.detected = arrays["detected"].astype(bool)
+        self.examined = arrays["examined"].astype(bool)
+        self.raw_landmarks = arrays["raw_landmarks"].astype(np.float32)
+        self.crop_boxes = arrays["crop_boxes"].astype(np.float32)
+        self.landmarks = arrays["landmarks"].astype(np.float32)
+        self._packed = {r: arrays[f"mask_{r}"] for r in MASK_REGIONS}
+
+    @classmethod
+    def open(cls, path: str | Path) -> Take:
+        """Open ``<name>.fpctake`` (or its take.json). Raises TakeError / FormatError."""
+        folder = take_dir(path)
+        meta_path = folder / "take.json"
+        if not meta_path.is_file():
+            raise TakeError(
+                f"{folder}: not a preprocessed take (no take.json); run `fpc preprocess`"
+            )
+        meta = fileio.read_json(meta_path, TAKE_FORMAT, TAKE_VERSION)
+        npz = folder / "take.npz"
+        if not npz.is_file():
+            raise TakeError(f"{npz}: file missing; re-run `fpc preprocess` for this take")
+        with np.load(npz, allow_pickle=False) as data:
+            arrays = {k: data[k] for k in data.files}
+        missing = {"status", "detected", "examined", "raw_landmarks", "crop_boxes", "landmarks"}
+        missing |= {f"mask_{r}" for r in MASK_REGIONS}
+        missing -= set(arrays)
+        if missing:
+            raise TakeError(f"{npz}: arrays {sorted(missing)} missing; re-run `fpc preprocess`")
+        if len(arrays["status"]) != meta["frame_count"]:
+            raise TakeError(f"{npz}: frame count does not match take.json; re-run `fpc preprocess`")
+        return cls(folder, meta, arrays)
+
+    @property
+    def fps(self) -> float:
+        return float(self.meta["fps"])
+
+    @property
+    def frame_count(self) -> int:
+        return int(self.meta["frame_count"])
+
+    @property
+    def face_found(self) -> np.ndarray:
+        return self.status != MISSING
+
+    @property
+    def mode(self) -> str:
+        return str(self.meta["mode"])
+
+    @property
+    def landmark_source(self) -> str:
+        return str(self.meta["landmark_source"])
+
+    @property
+    def overrides(self) -> dict:
+        return dict(self.meta.get("overrides") or {})
+
+    @property
+    def summary(self) -> dict:
+        return dict(self.meta["summary"])
+
+    @property
+    def video_path(self) -> Path:
+        """The video, found by its stored absolute path or relative to the take folder."""
+        stored = Path(self.meta["video"])
+        if stored.exists():
+            return stored
+        relative = (self.folder / self.meta.get("video_relative", "")).resolve()
+        if self.meta.get("video_relative") and relative.exists():
+            return relative
+        raise TakeError(
+            f"{self.folder / 'take.json'}: its video {stored} is missing; put it back or "
+            "re-run `fpc preprocess --video NEW_PATH` (overrides are kept)"
+        )
+
+    def masks_at(self, frame: int) -> dict[str, np.ndarray]:
+        """Region name -> (256, 256) bool masks of one frame (all False if MISSING).
+
+        Fixed masks (helmet mode, user polygons) are stored; per-frame masks (free
+        mode) are rebuilt from the cached landmarks, which is exact and keeps a long
+        take's cache small."""
+        if self.status[frame] == MISSING:
+            return {r: np.zeros((SIZE, SIZE), bool) for r in MASK_REGIONS}
+        out = {}
+        computed = None
+        for region, packed in self._packed.items():
+            if len(packed):
+                out[region] = np.unpackbits(packed[0], count=SIZE * SIZE).reshape(SIZE, SIZE) > 0
+                continue
+            if computed is None:
+                computed = face_masks.region_masks(self.landmarks[frame], SIZE, self.margin)
+            out[region] = computed[region]
+        return out
+
+    @property
+    def margin(self) -> float:
+        """Region mask margin in crop pixels."""
+        return float(self.meta["margin"])
+
+    def describe(self) -> str:
+        """One line: frames, fps, faces detected/examined, filled, missing, landmarks."""
+        s = self.summary
+        text = (
+            f"{self.frame_count} frames @ {self.fps:.3g} fps, {self.mode} mode, "
+            f"faces {s['detected']}/{s['examined']}, filled {s['filled']}, missing {s['missing']}, "
+            f"landmarks {self.landmark_source}"
+        )
+        if self.landmark_source == "estimated":
+            text += " (no 68-point model: placed from face box, eyes and mouth)"
+        return text
+
+
+def iter_faces(
+    take: Take, batch: int = 32, frames: Sequence[int] | None = None
+) -> Iterator[tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]]:
+    """Stream the take's model inputs, re-reading the video.
+
+    Yields ``(frame_indices (B,) int64, images (B, 256, 256, 3) uint8 RGB with black
+    background, masks dict region -> (B, 256, 256) bool)`` for the frames with a face
+    (``take.face_found``), optionally restricted to ``frames``; B <= ``batch``.
+    """
+    wanted = np.flatnonzero(take.face_found)
+    if frames is not None:
+        wanted = np.intersect1d(wanted, np.asarray(frames, np.int64))
+    if not len(wanted):
+        return
+    source = open_video(take.video_path, fps=take.fps)
+    idx: list[int] = []
+    images: list[np.ndarray] = []
+    masks: dict[str, list[np.ndarray]] = {r: [] for r in MASK_REGIONS}
+
+    def flush():
+        out = (
+            np.asarray(idx, np.int64),
+            np.stack(images),
+            {r: np.stack(v) for r, v in masks.items()},
+        )
+        idx.clear()
+        images.clear()
+        for v in masks.values():
+            v.clear()
+        return out
+
+    for index, frame in source.iter_frames(wanted.tolist()):
+        m = take.masks_at(index)
+        image = face_masks.crop_image(frame, take.crop_boxes[index], SIZE)
+        image[~m[regions.FACE]] = 0
+        idx.append(index)
+        images.append(image)
+        for r in MASK_REGIONS:
+            masks[r].append(m[r])
+        if len(idx) >= batch:
+            yield flush()
+    if idx:
+        yield flush()
+
+
+def face_at(take: Take, frame: int) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """The unmasked 256 crop (RGB uint8) and masks of one frame, for previews."""
+    image = open_video(take.video_path, fps=take.fps).read(frame)
+    return face_masks.crop_image(image, take.crop_boxes[frame], SIZE), take.masks_at(frame)
+
+
+# ----------------------------------------------------------------------------- making
+
+
+def _signature(
+    video: Path, mode: str, every: int, finder: FaceFinder, models: Sequence[str]
+) -> str:
+    st = video.stat() if video.is_file() else None
+    key = {
+        "video": str(video.resolve()),
+        "size": st.st_size if st else None,
+        "mtime": int(st.st_mtime) if st else None,
+        "mode": mode,
+        "every": every,
+        "models": [str(Path(m).resolve()) for m in models],
+        "detect_size": finder.detect_size,
+    }
+    return hashlib.sha1(json.dumps(key, sort_keys=True).encode()).hexdigest()
+
+
+def _detect(
+    finder: FaceFinder,
+    video: Path,
+    fps: float | None,
+    every: int,
+    folder: Path,
+    signature: str,
+    on_update,
+    should_cancel,
+) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
+    """Run the detector on every ``every``-th frame, resuming from a partial file.
+
+    Returns (frame count, examined (T,), detected (T,), raw landmarks (T, 68, 2)).
+    """
+    source = open_video(video, fps=fps)
+    partial = folder / _PARTIAL
+    examined: list[bool] = []
+    detected: list[bool] = []
+    points: list[np.ndarray] = []
+    boxes: list[np.ndarray] = []
+    if partial.is_file():
+        try:
+            with np.load(partial, allow_pickle=False) as data:
+                if str(data["signature"]) == signature:
+                    examined = data["examined"].tolist()
+                    detected = data["detected"].tolist()
+                    points = list(data["landmarks"])
+                    boxes = list(data["boxes"])
+        except (OSError, ValueError, KeyError):
+            examined, detected, points, boxes = [], [], [], []  # unreadable: start again
+    resumed = len(examined)
+
+    def save() -> None:
+        fileio.atomic_save_npz(
+            partial,
+            signature=np.array(signature),
+            examined=np.array(examined, bool),
+            detected=np.array(detected, bool),
+            landmarks=np.array(points, np.float32).reshape(-1, 68, 2),
+            boxes=np.array(boxes, np.float32).reshape(-1, 4),
+        )
+
+    progress = Progress(max(source.info.frame_count, 1), on_update, should_cancel)
+    progress.done = resumed
+    last_save = time.monotonic()
+    # The detector searches near the last face first; restore it so that a resumed
+    # run finds exactly what an uninterrupted one would.
+    found_boxes = [b for b, d in zip(boxes, detected, strict=True) if d]
+    prior = found_boxes[-1] if found_boxes else None
+    nan = np.full((68, 2), np.nan, np.float32)
+    try:
+        for index, frame in source.scan(every, skip_before=resumed):
+            if index < resumed:
+                continue
+            found = None
+            if frame is not None:
+                found = finder.find(frame, prior)
+            examined.append(frame is not None)
+            detected.append(found is not None)
+            points.append(found.landmarks if found is not None else nan)
+            boxes.append(found.box if found is not None else nan[0].repeat(2))
+            if found is not None:
+                prior = found.box
+            progress.total = max(progress.total, index + 1)
+            progress.step(1, f"faces {sum(detected)}/{sum(examined)}")
+            if time.monotonic() - last_save > _SAVE_EVERY_S:
+                save()
+                last_save = time.monotonic()
+    except (Cancelled, KeyboardInterrupt):
+        save()
+        raise
+    if not examined:
+        raise TakeError(f"{video}: the video has zero frames; check the file")
+    return (
+        len(examined),
+        np.array(examined, bool),
+        np.array(detected, bool),
+        np.array(points, np.float32).reshape(-1, 68, 2),
+    )
+
+
+def _fill(
+    raw: np.ndarray, detected: np.ndarray, max_gap: int | None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Interpolate landmarks (T, 68, 2) of undetected frames from detected neighbours.
+
+    A frame is filled when a detection lies within ``max_gap`` frames on each side
+    (or on one side at the ends of the take); ``max_gap=None``: always. Returns
+    (landmarks with NaN where not filled, status (T,))."""
+    count = len(detected)
+    have = np.flatnonzero(detected)
+    out = raw.copy()
+    status = np.full(count, MISSING, np.int8)
+    status[detected] = DETECTED
+    frames = np.arange(count)
+    after = np.searchsorted(have, frames)
+    for t in np.flatnonzero(~detected):
+        j = after[t]
+        prev_t = have[j - 1] if j > 0 else None
+        next_t = have[j] if j < len(have) else None
+        near_prev = prev_t is not None and (max_gap is None or t - prev_t <= max_gap)
+        near_next = next_t is not None and (max_gap is None or next_t - t <= max_gap)
+        if prev_t is not None and next_t is not None and (near_prev and near_next):
+            w = (t - prev_t) / (next_t - prev_t)
+            out[t] = (1 - w) * raw[prev_t] + w * raw[next_t]
+        elif near_prev and next_t is None:
+            out[t] = raw[prev_t]
+        elif near_next and prev_t is None:
+            out[t] = raw[next_t]
+        else:
+            continue
+        status[t] = FILLED
+    return out, status
+
+
+def _gaussian_smooth(values: np.ndarray, sigma: float) -> np.ndarray:
+    """Smooth (n, k) along n with a Gaussian of ``sigma`` samples (edges reflected)."""
+    if sigma <= 0 or len(values) < 2:
+        return values.copy()
+    radius = int(3 * sigma + 0.5)
+    kernel = np.exp(-0.5 * (np.arange(-radius, radius + 1) / sigma) ** 2)
+    kernel /= kernel.sum()
+    padded = np.pad(
+        values, ((radius, radius), (0, 0)), mode="reflect" if len(values) > radius else "edge"
+    )
+    return np.stack(
+        [np.convolve(padded[:, k], kernel, mode="valid") for k in range(values.shape[1])], 1
+    )
+
+
+def _layout(
+    meta: dict, raw: np.ndarray, detected: np.ndarray, examined: np.ndarray
+) -> dict[str, np.ndarray]:
+    """Crops, crop-px landmarks, status and packed masks from raw detections + settings."""
+    count = len(detected)
+    mode, margin, fps = meta["mode"], float(meta["margin"]), float(meta["fps"])
+    overrides = meta.get("overrides") or {}
+    if mode == HELMET:
+        filled, status = _fill(raw, detected, None)
+        found = np.flatnonzero(detected)
+        boxes = np.stack([face_masks.crop_box_from_landmarks(raw[t]) for t in found])
+        centre = np.median((boxes[:, :2] + boxes[:, 2:]) / 2, axis=0)
+        side = float(np.median(boxes[:, 2] - boxes[:, 0]))
+        crops = np.repeat(face_masks.square_box(centre[0], centre[1], side)[None], count, 0)
+    else:
+        max_gap = max(int(round(meta.get("max_gap_s", 0.5) * fps)), 2 * int(meta.get("every", 1)))
+        filled, status = _fill(raw, detected, max_gap)
+        crops = np.full((count, 4), np.nan, np.float32)
+        ok = np.flatnonzero(status != MISSING)
+        boxes = np.stack([face_masks.crop_box_from_landmarks(filled[t]) for t in ok])
+        geometry = np.column_stack([(boxes[:, :2] + boxes[:, 2:]) / 2, boxes[:, 2] - boxes[:, 0]])
+        sigma = float(meta.get("smooth_s", 0.1)) * fps
+        # Smooth each run of consecutive usable frames on its own (no bleeding across gaps).
+        runs = np.split(np.arange(len(ok)), np.flatnonzero(np.diff(ok) > 1) + 1)
+        for run in runs:
+            g = _gaussian_smooth(geometry[run], sigma)
+            for i, (cx, cy, s) in zip(run, g, strict=True):
+                crops[ok[i]] = face_masks.square_box(cx, cy, s)
+    if overrides.get("crop") is not None:
+        box = np.asarray(overrides["crop"], np.float32)
+        crops[:] = face_masks.square_box(
+            (box[0] + box[2]) / 2, (box[1] + box[3]) / 2, box[2] - box[0]
+        )
+    landmarks = np.full((count, 68, 2), np.nan, np.float32)
+    usable = np.flatnonzero(status != MISSING)
+    for t in usable:
+        landmarks[t] = face_masks.to_crop(filled[t], crops[t], SIZE)
+    # Stored masks: helmet mode keeps one set, the union over the detected frames (it
+    # covers the fixed face's whole range of motion); a user polygon replaces a region
+    # in any mode. Free-mode masks are rebuilt per frame from landmarks (Take.masks_at).
+    rows = 0 if mode == FREE else 1
+    packed = {r: np.zeros((rows, SIZE * SIZE // 8), np.uint8) for r in MASK_REGIONS}
+    if mode != FREE:
+        union = {r: np.zeros((SIZE, SIZE), bool) for r in MASK_REGIONS}
+        for t in np.flatnonzero(detected):
+            for r, m in face_masks.region_masks(landmarks[t], SIZE, margin).items():
+                union[r] |= m
+        for r in MASK_REGIONS:
+            packed[r] = np.packbits(union[r])[None]
+    for r, points in (overrides.get("masks") or {}).items():
+        packed[r] = np.packbits(face_masks.polygon_mask(np.asarray(points, np.float32), SIZE))[None]
+    arrays = {
+        "status": status,
+        "detected": detected,
+        "examined": examined,
+        "raw_landmarks": raw.astype(np.float32),
+        "crop_boxes": crops.astype(np.float32),
+        "landmarks": landmarks,
+    }
+    arrays.update({f"mask_{r}": v for r, v in packed.items()})
+    return arrays
+
+
+def _summary(status: np.ndarray, detected: np.ndarray, examined: np.ndarray) -> dict:
+    return {
+        "examined": int(examined.sum()),
+        "detected": int(detected.sum()),
+        "filled": int((status == FILLED).sum()),
+        "missing": int((status == MISSING).sum()),
+        "missing_frames": np.flatnonzero(status == MISSING)[:200].tolist(),
+    }
+
+
+def _write(folder: Path, meta: dict, arrays: dict[str, np.ndarray]) -> None:
+    # Arrays first: a take.json always points at a complete take.npz.
+    fileio.atomic_save_npz(folder / "take.npz", **arrays)
+    fileio.atomic_write_json(folder / "take.json", meta)
+
+
+def _read_overrides(folder: Path) -> dict:
+    meta_path = folder / "take.json"
+    if not meta_path.is_file():
+        return {}
+    return dict(fileio.read_json(meta_path, TAKE_FORMAT, TAKE_VERSION).get("overrides") or {})
+
+
+def preprocess_take(
+    video: str | Path,
+    out: str | Path,
+    *,
+    helmet: bool = False,
+    face_models: Sequence[str | Path] = (),
+    margin: float = face_masks.DEFAULT_MARGIN,
+    every: int | None = None,
+    fps: float | None = None,
+    max_gap_s: float = 0.5,
+    smooth_s: float = 0.1,
+    on_update: Callable[[int, int, str], None] | None = None,
+    should_cancel: Callable[[], bool] | None = None,
+) -> Take:
+    """Detect, crop and mask a take; write ``out`` (a ``.fpctake`` folder); return it.
+
+    ``helmet``: one crop and mask set for the whole take from every ``every``-th frame
+    (default: about 48 frames spread over the take); else per-frame detection on every
+    ``every``-th frame (default 1) with crops smoothed over ``smooth_s`` seconds and
+    gaps up to ``max_gap_s`` seconds filled. ``margin`` grows the region masks (crop
+    px). Overrides already in ``out`` are kept. Cancelling (``should_cancel`` or
+    Ctrl-C / SIGTERM) keeps the detections so far; the next call resumes.
+    """
+    video = Path(video)
+    folder = take_dir(out)
+    if margin < 0 or margin > SIZE / 4:
+        raise TakeError(f"margin {margin} px is out of range; use 0 to {SIZE // 4} crop pixels")
+    try:
+        source = open_video(video, fps=fps)
+    except VideoError as exc:
+        raise TakeError(str(exc)) from exc
+    overrides = _read_overrides(folder)
+    finder = load_face_finder([str(m) for m in face_models])
+    mode = HELMET if helmet else FREE
+    if every is None:
+        every = max(1, source.info.frame_count // HELMET_SAMPLES) if helmet else 1
+    every = max(int(every), 1)
+    folder.mkdir(parents=True, exist_ok=True)
+    signature = _signature(video, mode, every, finder, [str(m) for m in face_models])
+    started = time.monotonic()
+    with sigterm_as_interrupt():
+        count, examined, detected, raw = _detect(
+            finder, video, fps, every, folder, signature, on_update, should_cancel
+        )
+    if not detected.any():
+        (folder / _PARTIAL).unlink(missing_ok=True)
+        raise TakeError(
+            f"{video}: no face found in any of the {int(examined.sum())} frames examined; "
+            "check that the face is frontal and visible, or give a better detector with "
+            "--face-model (YuNet .onnx)"
+        )
+    meta = {
+        "format": TAKE_FORMAT,
+        "version": TAKE_VERSION,
+        "video": str(video.resolve()),
+        "video_relative": os.path.relpath(video.resolve(), folder.resolve()),
+        "fps": source.info.fps,
+        "frame_count": count,
+        "width": source.info.width,
+        "height": source.info.height,
+        "mode": mode,
+        "every": every,
+        "detector": finder.detector_name,
+        "face_models": [str(Path(m).resolve()) for m in face_models],
+        "landmark_source": finder.landmark_source,
+        "margin": float(margin),
+        "max_gap_s": float(max_gap_s),
+        "smooth_s": float(smooth_s),
+        "crop_size": SIZE,
+        "overrides": overrides,
+    }
+    arrays = _layout(meta, raw, detected, examined)
+    meta["summary"] = _summary(arrays["status"], detected, examined)
+    meta["summary"]["seconds"] = round(time.monotonic() - started, 3)
+    _write(folder, meta, arrays)
+    (folder / _PARTIAL).unlink(missing_ok=True)
+    return Take.open(folder)
+
+
+def set_overrides(
+    path: str | Path,
+    crop: Sequence[float] | None = None,
+    masks: dict[str, Sequence[Sequence[float]]] | None = None,
+    clear_crop: bool = False,
+    clear_masks: Sequence[str] = (),
+    margin: float | None = None,
+) -> Take:
+    """Store the user's crop box (x0, y0, x1, y1 source px, made square) and/or region
+    polygons ((n, 2) crop px per region) in a take, recompute its crops and masks from
+    the cached detections (no video pass), and return it reopened."""
+    take = Take.open(path)
+    meta = dict(take.meta)
+    overrides = take.overrides
+    if clear_crop:
+        overrides.pop("crop", None)
+    if crop is not None:
+        box = [float(v) for v in crop]
+        if len(box) != 4 or box[2] <= box[0] or box[3] <= box[1]:
+            raise TakeError(
+                f"crop override {list(crop)}: give x0 y0 x1 y1 with x1 > x0 and y1 > y0"
+            )
+        overrides["crop"] = box
+    poly = dict(overrides.get("masks") or {})
+    for region in clear_masks:
+        poly.pop(region, None)
+    for region, points in (masks or {}).items():
+        if region not in MASK_REGIONS:
+            raise TakeError(
+                f"mask override: unknown region {region!r}; use one of {', '.join(MASK_REGIONS)}"
+            )
+        pts = np.asarray(points, np.float32)
+        if pts.ndim != 2 or pts.shape[1] != 2 or len(pts) < 3:
+            raise TakeError(
+                f"mask override for {region}: give at least 3 x,y points in crop pixels"
+            )
+        poly[region] = pts.tolist()
+    overrides["masks"] = poly
+    meta["overrides"] = overrides
+    if margin is not None:
+        meta["margin"] = float(margin)
+    arrays = _layout(meta, take.raw_landmarks, take.detected, take.examined)
+    meta["summary"] = {**take.summary, **_summary(arrays["status"], take.detected, take.examined)}
+    _write(take.folder, meta, arrays)
+    return Take.open(take.folder)
+
+
+def contact_sheet(take: Take, count: int = 8, columns: int = 4, tile: int = 192) -> np.ndarray:
+    """RGB uint8 grid of ``count`` evenly spread crops with mask outlines (for checks)."""
+    found = np.flatnonzero(take.face_found)
+    picks = found[np.linspace(0, len(found) - 1, min(count, len(found))).round().astype(int)]
+    source = open_video(take.video_path, fps=take.fps)
+    tiles = []
+    for index, frame in source.iter_frames(picks.tolist()):
+        crop = face_masks.crop_image(frame, take.crop_boxes[index], SIZE)
+        drawn = face_masks.draw_outlines(crop, take.masks_at(index))
+        tiles.append(cv2.resize(drawn, (tile, tile), interpolation=cv2.INTER_AREA))
+    while len(tiles) % columns:
+        tiles.append(np.zeros((tile, tile, 3), np.uint8))
+    rows = [np.hstack(tiles[i : i + columns]) for i in range(0, len(tiles), columns)]
+    return np.vstack(rows)

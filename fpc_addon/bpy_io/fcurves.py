@@ -1,0 +1,116 @@
+"""Solved weights <-> shape-key F-curves on a rig's Key, with Blender 5's layered actions.
+
+Blender 5 keeps F-curves in a channelbag per action slot; a shape-key curve belongs to
+the Key datablock with data path ``key_blocks["name"].value``. Curves are written in
+bulk (``keyframe_points.add(n)`` + ``foreach_set("co", float32)``), linear between
+frames, into a *new* action: an action the Key already had keeps a fake user so it
+survives, and the user can switch back to it.
+"""
+
+from __future__ import annotations
+
+import bpy
+import numpy as np
+from bpy_extras import anim_utils
+
+from ...core.rig.spec import RigError
+
+_LINEAR = 1  # index of 'LINEAR' in the keyframe interpolation enum (CONSTANT, LINEAR, BEZIER...)
+
+
+def shape_key_data_path(name: str) -> str:
+    """``key_blocks["name"].value`` with the name escaped as Blender does."""
+    return f'key_blocks["{bpy.utils.escape_identifier(name)}"].value'
+
+
+def curve_factory(action: bpy.types.Action, anim, key: bpy.types.Key, group: str):
+    """A function ``new(data_path) -> FCurve`` adding curves of ``key`` to ``action``.
+
+    Blender 5: into the channelbag of a new slot for the Key. Blender 4.2-4.5 lack
+    ``action_ensure_channelbag_for_slot`` but still have the flat ``action.fcurves``
+    (whose group keyword is ``action_group``). ``action`` must already be assigned.
+    """
+    ensure = getattr(anim_utils, "action_ensure_channelbag_for_slot", None)
+    if ensure is None:
+        return lambda path: action.fcurves.new(path, index=0, action_group=group)
+    slot = action.slots.new(id_type="KEY", name=key.name)
+    anim.action_slot = slot
+    curves = ensure(action, slot).fcurves
+    return lambda path: curves.new(path, index=0, group_name=group)
+
+
+def action_curves(action: bpy.types.Action | None, anim) -> list:
+    """Every F-curve of ``action`` that animates ``anim``'s slot (all curves before 4.4)."""
+    if action is None:
+        return []
+    if not hasattr(action, "layers"):
+        return list(action.fcurves)
+    bag = anim_utils.action_get_channelbag_for_slot(action, getattr(anim, "action_slot", None))
+    return list(bag.fcurves) if bag is not None else []
+
+
+def _check_keys(key: bpy.types.Key, key_names: list[str]) -> None:
+    missing = [n for n in key_names if n not in key.key_blocks]
+    if missing:
+        owner = getattr(key.user, "name", key.name)
+        raise RigError(
+            f"{owner}: shape keys {', '.join(missing[:8])} not found on the rig; solve for "
+            "this rig's keys (the encoder/keyframes were made for another rig)"
+        )
+
+
+def write_shape_key_action(
+    key: bpy.types.Key,
+    key_names: list[str],
+    weights: np.ndarray,
+    frame_start: int = 1,
+    action_name: str = "FPC",
+) -> bpy.types.Action:
+    """Write ``weights (T, m)`` as one linear F-curve per key into a new action on ``key``.
+
+    Frame of row t is ``frame_start + t``. Returns the new action (assigned to the Key with
+    its own slot). A previously assigned action gets ``use_fake_user`` and is kept.
+    """
+    weights = np.asarray(weights, np.float32)
+    if weights.ndim != 2 or weights.shape[1] != len(key_names):
+        raise ValueError(f"weights {weights.shape} do not match {len(key_names)} shape keys")
+    _check_keys(key, key_names)
+    anim = key.animation_data or key.animation_data_create()
+    if anim.action is not None:
+        anim.action.use_fake_user = True
+    action = bpy.data.actions.new(action_name)
+    anim.action = action
+    new_curve = curve_factory(action, anim, key, "FPC")
+    t = len(weights)
+    co = np.empty((t, 2), np.float32)
+    co[:, 0] = frame_start + np.arange(t, dtype=np.float32)
+    interpolation = np.full(t, _LINEAR, np.int32)
+    for j, name in enumerate(key_names):
+        curve = new_curve(shape_key_data_path(name))
+        curve.keyframe_points.add(t)
+        co[:, 1] = weights[:, j]
+        curve.keyframe_points.foreach_set("co", co.ravel())
+        curve.keyframe_points.foreach_set("interpolation", interpolation)
+        curve.update()
+    return action
+
+
+def read_shape_key_action(
+    key: bpy.types.Key, key_names: list[str], frames: np.ndarray | list[float]
+) -> np.ndarray:
+    """Evaluate the Key's assigned action at ``frames``: ``(T, m)`` float32.
+
+    Keys without a curve read their current static value.
+    """
+    _check_keys(key, key_names)
+    frames = np.asarray(frames, np.float64)
+    out = np.empty((len(frames), len(key_names)), np.float32)
+    anim = key.animation_data
+    by_path = {c.data_path: c for c in action_curves(getattr(anim, "action", None), anim)}
+    for j, name in enumerate(key_names):
+        curve = by_path.get(shape_key_data_path(name))
+        if curve is None:
+            out[:, j] = key.key_blocks[name].value
+        else:
+            out[:, j] = [curve.evaluate(f) for f in frames]
+    return out

@@ -1,0 +1,108 @@
+"""``fpc render-dataset``: render augmented training images of every identity rig."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from ...core.common.progress import Cancelled, cli_progress
+from .main import CommandError
+
+
+def add_commands(subparsers: argparse._SubParsersAction) -> None:
+    """Register ``render-dataset``."""
+    p = subparsers.add_parser(
+        "render-dataset",
+        help="render augmented training images (+ exact landmarks) of the identity rigs",
+        description=(
+            "Render S augmented library poses on every identity rig of a .blend into DIR "
+            "(manifest.json, poses.npy, images/<ii>/<sssss>.png, landmarks.npy). Re-running "
+            "with the same parameters resumes; Ctrl-C stops after the current image."
+        ),
+    )
+    p.add_argument("--blend", help="the .blend to render (default: the file open in Blender)")
+    p.add_argument("--out", required=True, help="output dataset folder")
+    p.add_argument("--samples", type=int, default=2000, help="augmented poses S (default 2000)")
+    p.add_argument("--size", type=int, default=256, help="image side in pixels (default 256)")
+    p.add_argument("--engine", choices=("workbench", "cycles"), default="workbench")
+    p.add_argument("--cycles-samples", type=int, default=16, help="Cycles samples per pixel")
+    p.add_argument("--seed", type=int, default=0, help="augmentation seed")
+    p.add_argument("--noise", type=float, default=0.15, help="U(-noise, noise) on used weights")
+    p.add_argument("--mirror-probability", type=float, default=0.5)
+    p.add_argument(
+        "--poses", default="builtin", help="pose library: builtin | ACTION name | file.json"
+    )
+    p.add_argument("--identities", help="comma-separated identity object names (default: all)")
+    p.add_argument("--target", help="target rig object (default: fpc_identity == 0 or first rig)")
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace a dataset made with other parameters (only the dataset's own files)",
+    )
+    p.set_defaults(func=run_render_dataset)
+
+
+def open_blend(path: str | None) -> None:
+    """Open ``path`` in the bpy module; None keeps the file Blender already has open."""
+    import bpy
+
+    if path is None:
+        return
+    blend = Path(path)
+    if not blend.is_file():
+        raise CommandError(f"{blend}: .blend file not found; check the --blend path")
+    try:
+        bpy.ops.wm.open_mainfile(filepath=str(blend.resolve()))
+    except RuntimeError as exc:
+        raise CommandError(f"{blend}: Blender could not open it ({exc})") from exc
+
+
+def run_render_dataset(args: argparse.Namespace) -> int:
+    """Handler of ``fpc render-dataset``."""
+    import bpy
+
+    from ...core.common.fileio import FormatError
+    from ...core.rig.dataset import DatasetError
+    from ...core.rig.poses import PoseLibraryError
+    from ...core.rig.spec import RigError
+    from ..render.dataset import DatasetRender, DatasetSettings
+
+    open_blend(args.blend)
+    names = (
+        [n.strip() for n in args.identities.split(",") if n.strip()] if args.identities else None
+    )
+    settings = DatasetSettings(
+        out_dir=args.out,
+        samples=args.samples,
+        size=args.size,
+        engine=args.engine,
+        seed=args.seed,
+        noise=args.noise,
+        mirror_probability=args.mirror_probability,
+        poses=args.poses,
+        identities=names,
+        target=args.target,
+        overwrite=args.overwrite,
+        cycles_samples=args.cycles_samples,
+    )
+    source = args.blend or bpy.data.filepath or "the open scene"
+    try:
+        job = DatasetRender(bpy.context.scene, settings)
+    except (RigError, PoseLibraryError) as exc:
+        raise CommandError(f"{source}: {exc}") from exc
+    except (DatasetError, FormatError, ValueError) as exc:
+        raise CommandError(str(exc)) from exc
+    if job.unknown_keys:
+        print(f"fpc: note: the pose library sets keys the rig lacks: {', '.join(job.unknown_keys)}")
+    names = ", ".join(o.name for o in job.objects)
+    print(
+        f"render-dataset: {len(job.objects)} identities ({names}) x {settings.samples} samples, "
+        f"{settings.size} px, {settings.engine}; {job.done} already done -> {job.out_dir}"
+    )
+    try:
+        rendered = job.run(cli_progress("render-dataset", start=job.done))
+    except Cancelled:
+        print("render-dataset: cancelled; re-run the same command to resume")
+        return 130
+    print(f"render-dataset: rendered {rendered} images; dataset complete in {job.out_dir}")
+    return 0

@@ -1,0 +1,138 @@
+"""``fpc preprocess`` and ``fpc take-override``: turn a recorded take into model inputs."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from ...core.common.progress import Cancelled, cli_progress
+from .main import CommandError
+
+
+def add_commands(subparsers: argparse._SubParsersAction) -> None:
+    """Register ``preprocess`` and ``take-override``."""
+    p = subparsers.add_parser(
+        "preprocess",
+        help="find the face in a take, fix 256 px crops and region masks (<name>.fpctake)",
+        description=(
+            "Detect the face on the frames of VIDEO (a video file, a folder of images or a "
+            "frame_%%04d.png pattern), fix square 256 px crops and the mouth / eye-and-brow "
+            "masks, and write TAKE (a .fpctake folder: take.json + take.npz). Re-running "
+            "resumes an interrupted run and keeps the take's overrides."
+        ),
+    )
+    p.add_argument("--video", required=True, help="video file, image folder or %%d pattern")
+    p.add_argument("--out", required=True, help="take folder to write (e.g. shot1.fpctake)")
+    p.add_argument(
+        "--helmet",
+        action="store_true",
+        help="head-mounted camera: one crop and one mask set for the whole take",
+    )
+    p.add_argument(
+        "--face-model",
+        action="append",
+        default=[],
+        metavar="FILE",
+        help="YuNet .onnx, FacemarkLBF .yaml or dlib .dat (repeatable; default: Haar cascades)",
+    )
+    p.add_argument("--margin", type=float, default=None, help="region mask margin, crop px (10)")
+    p.add_argument(
+        "--every",
+        type=int,
+        default=None,
+        help="detect on every N-th frame (default: 1; helmet: ~48 frames over the take)",
+    )
+    p.add_argument("--fps", type=float, default=None, help="frame rate of an image sequence")
+    p.add_argument("--sheet", help="also write a PNG contact sheet of crops with mask outlines")
+    p.set_defaults(func=run_preprocess)
+
+    o = subparsers.add_parser(
+        "take-override",
+        help="set or clear a take's crop box / region mask polygons (kept on re-runs)",
+    )
+    o.add_argument("--take", required=True, help="the .fpctake folder")
+    o.add_argument(
+        "--crop", nargs=4, type=float, metavar=("X0", "Y0", "X1", "Y1"), help="crop box, video px"
+    )
+    o.add_argument("--clear-crop", action="store_true", help="back to the automatic crop")
+    o.add_argument(
+        "--mask",
+        nargs=2,
+        action="append",
+        default=[],
+        metavar=("REGION", "POINTS"),
+        help="region polygon in 256-crop px, POINTS as 'x,y;x,y;...' (repeatable)",
+    )
+    o.add_argument("--clear-mask", action="append", default=[], metavar="REGION")
+    o.add_argument("--margin", type=float, default=None, help="new region margin, crop px")
+    o.set_defaults(func=run_take_override)
+
+
+def _parse_points(region: str, text: str) -> list[list[float]]:
+    try:
+        return [[float(v) for v in pair.split(",")] for pair in text.split(";") if pair.strip()]
+    except ValueError as exc:
+        raise CommandError(
+            f"--mask {region}: cannot read points {text!r}; write them as 'x,y;x,y;x,y'"
+        ) from exc
+
+
+def run_preprocess(args: argparse.Namespace) -> int:
+    """Handler of ``fpc preprocess``; prints a one-line summary with ``faces N/M``."""
+    from ...core.common.fileio import FormatError
+    from ...core.take import face_masks
+    from ...core.take.face_detect import FaceModelError
+    from ...core.take.preprocess import TakeError, contact_sheet, preprocess_take
+
+    margin = face_masks.DEFAULT_MARGIN if args.margin is None else args.margin
+    try:
+        take = preprocess_take(
+            args.video,
+            args.out,
+            helmet=args.helmet,
+            face_models=args.face_model,
+            margin=margin,
+            every=args.every,
+            fps=args.fps,
+            on_update=cli_progress("preprocess"),
+        )
+    except (TakeError, FaceModelError, FormatError, FileNotFoundError) as exc:
+        raise CommandError(str(exc)) from exc
+    except Cancelled:
+        print("fpc: preprocess cancelled; re-run the same command to resume")
+        return 130
+    if args.sheet:
+        import cv2
+
+        from ...core.common.fileio import atomic_write_bytes
+
+        ok, png = cv2.imencode(".png", cv2.cvtColor(contact_sheet(take), cv2.COLOR_RGB2BGR))
+        if ok:
+            atomic_write_bytes(args.sheet, png.tobytes())
+    print(f"take {Path(args.out)}: {take.describe()}")
+    if take.summary["missing"]:
+        frames = take.summary["missing_frames"]
+        print(f"  no face on {take.summary['missing']} frames (skipped): {json.dumps(frames[:20])}")
+    return 0
+
+
+def run_take_override(args: argparse.Namespace) -> int:
+    """Handler of ``fpc take-override``."""
+    from ...core.common.fileio import FormatError
+    from ...core.take.preprocess import TakeError, set_overrides
+
+    masks = {region: _parse_points(region, text) for region, text in args.mask}
+    try:
+        take = set_overrides(
+            args.take,
+            crop=args.crop,
+            masks=masks,
+            clear_crop=args.clear_crop,
+            clear_masks=args.clear_mask,
+            margin=args.margin,
+        )
+    except (TakeError, FormatError, FileNotFoundError) as exc:
+        raise CommandError(str(exc)) from exc
+    print(f"take {take.folder}: overrides {json.dumps(take.overrides)}")
+    return 0
