@@ -38,7 +38,7 @@ from run_all import machine_line  # noqa: E402
 from fpc.core.common import regions as R  # noqa: E402
 from fpc.core.common.images import contact_sheet, write_png  # noqa: E402
 from fpc.core.motion.config import ABLATIONS, TINY_OVERRIDES, make_config  # noqa: E402
-from fpc.core.motion.data import (
+from fpc.core.motion.data import (  # noqa: E402
     RECORDING,
     RENDER,
     FrameGroup,

@@ -43,9 +43,9 @@ from fpc.core.expression.actor_examples import actor_features, neutral_sample  #
 from fpc.core.expression.matching import matching_accuracy  # noqa: E402
 from fpc.core.expression.training import Schedule, train_expression_encoders  # noqa: E402
 from fpc.core.motion.inference import MotionModel  # noqa: E402
+from fpc.core.pipeline.feature_sets import dataset_features  # noqa: E402
 from fpc.core.rig.dataset import Dataset  # noqa: E402
 from fpc.core.take.face_masks import prepare_sequence  # noqa: E402
-from fpc.fpc_addon.cli.solve import dataset_features  # noqa: E402
 
 TRAIN_IDS = 6
 HELD_IDS = 2

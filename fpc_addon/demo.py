@@ -17,6 +17,7 @@ performed expressions' main keys), ``solved_weights.csv``, ``true_weights.csv``,
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import cv2
@@ -28,13 +29,14 @@ from ..core.common.progress import Progress, cli_progress
 from ..core.common.regions import HALF_REGIONS, REGION_LANDMARKS
 from ..core.expression.matching import matching_accuracy, neutral_normalised
 from ..core.expression.training import Schedule, train_expression_encoders
+from ..core.pipeline.feature_sets import dataset_features, landmark_features
 from ..core.rig.dataset import Dataset
 from ..core.solve import gp as gp_solve
 from ..core.solve import keyframes as kf
 from ..core.solve.export import write_weights_csv
 from ..core.solve.proposals import SolveInputs, neutral_index
 from .bpy_io.poses import resolve_pose_library
-from .cli.solve import dataset_features, landmark_features, project_landmarks
+from .render.library import project_landmarks
 from .render.scene import frame_camera, render_poses
 
 FPS = 24
@@ -200,8 +202,10 @@ def run_solve_demo(
     size: int = 96,
     schedule_scale: float = 0.1,
     seed: int = 0,
+    report: Callable[[str], None] = lambda _line: None,
 ) -> dict:
-    """Solve a known performance of ``held_out[0]`` onto the target rig; returns the summary.
+    """Solve a known performance of ``held_out[0]`` onto the target rig; returns the summary
+    (its headline figures also go to ``report``, one line each).
 
     Args:
         objects: identity meshes of the sample rig; the target is the one named like the
@@ -378,7 +382,7 @@ def run_solve_demo(
         "seconds": round(time.monotonic() - started, 1),
     }
     atomic_write_json(out / "summary.json", summary)
-    print(
+    report(
         "demo solve: eq.11 (actor -> target, lower is better, 0.5 chance) "
         + ", ".join(
             f"{h} {v['encoder']:.3f} (raw NN {v['raw_landmarks_nn']:.3f})" for h, v in eq11.items()
@@ -386,7 +390,7 @@ def run_solve_demo(
     )
     for method in suggestions:
         row = err[method]
-        print(
+        report(
             f"demo solve: {method} ({len(row['keyframes'])} keyframes) weight MAE: auto "
             f"{row['default']['auto_mae']:.4f} (paper eq. 7-8 {row['paper_eq7_8']['auto_mae']:.4f})"
             f", GP with true key weights {row['default']['true_keys_gp_mae']:.4f} (paper "
@@ -394,5 +398,5 @@ def run_solve_demo(
             f"weights {row['true_keys_linear_in_time_mae']:.4f}, all-neutral "
             f"{err['all_neutral_mae']:.4f}"
         )
-    print(f"demo solve: {summary['seconds']:.0f} s -> {out}")
+    report(f"demo solve: {summary['seconds']:.0f} s -> {out}")
     return summary

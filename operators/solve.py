@@ -7,11 +7,11 @@ from pathlib import Path
 
 import bpy
 
+from ..core.pipeline import solving
+from ..core.pipeline.errors import PipelineError
 from ..core.rig.spec import RigError
 from ..core.solve import export as wx
-from ..core.solve import gp as gp_solve
-from ..core.solve import keyframes as kf
-from ..fpc_addon.bpy_io.fcurves import write_shape_key_action
+from ..fpc_addon.bpy_io.scene_time import apply_solve
 from ..fpc_addon.props import solve as props_solve
 from .keyframes import ready_to_solve
 
@@ -31,10 +31,8 @@ class FPC_OT_solve_take(bpy.types.Operator):
         inputs = props_solve.current_inputs(s)
         keyframes = props_solve.keyframes_from_settings(s, inputs)
         try:
-            result = gp_solve.solve_take(
-                inputs, keyframes, s.sigma_upper, s.sigma_lower, s.smoothing
-            )
-        except (kf.KeyframeError, ValueError) as exc:
+            result = solving.solve(inputs, keyframes, s.sigma_upper, s.sigma_lower, s.smoothing)
+        except PipelineError as exc:
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}
         props_solve.STATE.weights = result.weights
@@ -63,17 +61,8 @@ class FPC_OT_apply_solve(bpy.types.Operator):
     def execute(self, context):
         inputs = props_solve.STATE.inputs
         target = context.scene.fpc_rig.target
-        if target.data.shape_keys is None:
-            self.report({"ERROR"}, f"{target.name}: has no shape keys")
-            return {"CANCELLED"}
         try:
-            action = write_shape_key_action(
-                target.data.shape_keys,
-                inputs.key_names,
-                props_solve.STATE.weights,
-                inputs.frame_start,
-                inputs.take_name,
-            )
+            action = apply_solve(context.scene, target, inputs, props_solve.STATE.weights)
         except (RigError, ValueError) as exc:
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}

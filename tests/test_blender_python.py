@@ -126,7 +126,7 @@ def test_register_sample_rig_render_apply_and_panels(tmp_path):
         target = scene.fpc_rig.target
         keys = [k.name for k in target.data.shape_keys.key_blocks[1:4]]
         props_solve.STATE.inputs = types.SimpleNamespace(
-            key_names=keys, frame_start=5, take_name="take1"
+            key_names=keys, frame_start=5, take_name="take1", fps=30.0, frame_count=4
         )
         props_solve.STATE.weights = np.linspace(0, 1, 12, dtype=np.float32).reshape(4, 3)
         assert bpy.ops.fpc.apply_solve() == {"FINISHED"}
@@ -135,6 +135,8 @@ def test_register_sample_rig_render_apply_and_panels(tmp_path):
         target.data.shape_keys.key_blocks[keys[2]]  # exists
         scene.frame_set(8)  # frame_start 5 + 3: the last solved frame
         assert abs(target.data.shape_keys.key_blocks[keys[2]].value - 1.0) < 1e-5
+        # The UI's apply matches scene time to the take, as the CLI does.
+        assert (scene.frame_start, scene.frame_end, scene.render.fps) == (5, 8, 30)
 
         # The take preview needs OpenCV in Blender itself: its operator says so.
         assert not bpy.ops.fpc.refresh_take_preview.poll()

@@ -12,8 +12,8 @@ bpy = pytest.importorskip("bpy")
 from fpc.core.rig.poses import POSES_FORMAT, PoseLibraryError  # noqa: E402
 from fpc.core.rig.spec import RigError  # noqa: E402
 from fpc.fpc_addon.bpy_io import landmarks  # noqa: E402
-from fpc.fpc_addon.bpy_io import poses as pose_io
-from fpc.fpc_addon.bpy_io import rig as rig_io
+from fpc.fpc_addon.bpy_io import poses as pose_io  # noqa: E402
+from fpc.fpc_addon.bpy_io import rig as rig_io  # noqa: E402
 
 KEYS = ["eyeBlink_L", "eyeBlink_R", "jawOpen", "mouthSmile_L", "mouthSmile_R", "phoneme_x"]
 ARKIT_KEYS = ["eyeBlinkLeft", "eyeBlinkRight", "browInnerUp", "jawOpen", "mouthSmileLeft",

@@ -76,7 +76,7 @@ def test_solve_writes_a_new_action_and_weights(workspace, capsys):
     from fpc.fpc_addon.bpy_io.poses import resolve_pose_library
     from fpc.fpc_addon.bpy_io.rig import rig_spec_from_object, shape_key_names
     from fpc.fpc_addon.cli import main as cli
-    from fpc.fpc_addon.cli.solve import project_landmarks
+    from fpc.fpc_addon.render.library import project_landmarks
 
     root, blend, _, encoder = workspace
     bpy.ops.wm.open_mainfile(filepath=str(blend))
@@ -182,11 +182,11 @@ class _FakeMotionModel:
 
 def test_train_expression_on_motion_model_features(workspace, tmp_path, monkeypatch):
     from fpc.core.expression.encoder import EncoderBundle
+    from fpc.core.pipeline import training
     from fpc.fpc_addon.cli import main as cli
-    from fpc.fpc_addon.cli import solve as cmd_solve
 
     _, _, data, _ = workspace
-    monkeypatch.setattr(cmd_solve, "_motion_model", lambda path: _FakeMotionModel())
+    monkeypatch.setattr(training, "load_motion_model", lambda path: _FakeMotionModel())
     out = tmp_path / "motion_enc.pt"
     args = ["train-expression", "--data", str(data), "--features", "motion", str(tmp_path / "m.pt")]
     assert cli.main([*args, "--out", str(out), "--schedule-scale", "0.005"]) == 0
@@ -247,8 +247,8 @@ def test_estimated_take_landmarks_are_flagged(workspace, capsys):
     from types import SimpleNamespace
 
     from fpc.core.expression.encoder import EncoderBundle
+    from fpc.core.pipeline.takes import take_codes
     from fpc.core.rig.dataset import Dataset
-    from fpc.fpc_addon.cli.solve import take_codes
 
     root, blend, data, encoder = workspace
     bundle = EncoderBundle.load(encoder)
@@ -259,9 +259,11 @@ def test_estimated_take_landmarks_are_flagged(workspace, capsys):
         frame_count=len(landmarks),
         landmark_source="estimated",
     )
-    codes, filled = take_codes(take, bundle)
+    said: list[str] = []
+    codes, filled = take_codes(take, bundle, notify=said.append)
     assert codes["upper"].shape[0] == len(landmarks) and filled == 0
-    assert "landmarks were estimated from the face box" in capsys.readouterr().out
+    assert any("landmarks were estimated from the face box" in m for m in said)
+    said.clear()
     take.landmark_source = "lbf"
-    take_codes(take, bundle)
-    assert "estimated" not in capsys.readouterr().out
+    take_codes(take, bundle, notify=said.append)
+    assert not any("estimated" in m for m in said)

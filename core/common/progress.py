@@ -9,6 +9,8 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 
+ProgressCallback = Callable[[int, int, str], None]  # (done, total, message)
+
 
 class Cancelled(Exception):
     """Raised inside a long job when the user asked it to stop."""

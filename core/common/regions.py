@@ -12,6 +12,12 @@ from __future__ import annotations
 
 import numpy as np
 
+LANDMARK_COUNT = 68  # points of the iBUG-68 layout every landmark array in FPC uses
+
+UPPER = "upper"
+LOWER = "lower"
+HALVES: tuple[str, ...] = (UPPER, LOWER)  # the two halves solved separately (Sec. 5.1)
+
 FACE = "face"
 MOUTH = "mouth"
 LEFT_EYE = "left_eye"
@@ -28,11 +34,11 @@ NOSE = tuple(range(27, 36))
 RIGHT_EYE_POINTS = tuple(range(36, 42))
 LEFT_EYE_POINTS = tuple(range(42, 48))
 OUTER_LIPS = tuple(range(48, 60))
-INNER_LIPS = tuple(range(60, 68))
+INNER_LIPS = tuple(range(60, LANDMARK_COUNT))
 
 # Landmarks whose convex hull (grown by a margin) is each region's mask.
 REGION_LANDMARKS: dict[str, tuple[int, ...]] = {
-    FACE: tuple(range(68)),
+    FACE: tuple(range(LANDMARK_COUNT)),
     MOUTH: OUTER_LIPS + INNER_LIPS,
     LEFT_EYE: LEFT_BROW + LEFT_EYE_POINTS,
     RIGHT_EYE: RIGHT_BROW + RIGHT_EYE_POINTS,
@@ -41,8 +47,8 @@ REGION_LANDMARKS: dict[str, tuple[int, ...]] = {
 # Which regions feed the upper- and lower-half expression encoders (Sec. 5.1).
 HALF_REGIONS: dict[str, tuple[str, ...]] = {
     "full": (FACE,),
-    "upper": (LEFT_EYE, RIGHT_EYE),
-    "lower": (MOUTH,),
+    UPPER: (LEFT_EYE, RIGHT_EYE),
+    LOWER: (MOUTH,),
 }
 
 

@@ -12,9 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-UPPER = "upper"
-LOWER = "lower"
-HALVES = (UPPER, LOWER)
+from ..common.regions import HALVES, LOWER, UPPER
 
 # Checked in order on the lower-cased name with separators removed; first hit wins.
 # Lower-face words come first so that "cheekPuff" and "mouthFrown" land in the lower

@@ -1,1 +1,2 @@
-"""TODO"""
+"""The embedded default rig: a procedural head with 53 ARKit shape keys and several
+identities, built from code alone (mesh, keys, identities)."""

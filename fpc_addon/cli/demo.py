@@ -62,6 +62,7 @@ def run_demo(args: argparse.Namespace) -> int:
             objects=objects,
             dataset_dir=out / "dataset",
             held_out=held_out,
+            report=print,
         )
     summary["seconds"] = round(time.monotonic() - started, 1)
     atomic_write_json(out / "summary.json", summary)

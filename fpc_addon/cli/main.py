@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import importlib.util
 import sys
 
 COMMAND_MODULES: tuple[str, ...] = (
@@ -29,7 +30,50 @@ COMMAND_MODULES: tuple[str, ...] = (
 
 
 class CommandError(Exception):
-    """A user-facing failure: printed as ``fpc: error: ...`` with exit code 2."""
+    """A user-facing failure of argument handling: printed as ``fpc: error: ...``, exit 2."""
+
+
+def user_errors() -> tuple[type[Exception], ...]:
+    """The library's typed errors whose message is meant for the user (each names the file
+    or option and the fix): the CLI prints them as ``fpc: error: ...`` with exit code 2."""
+    from ...core.common.fileio import FormatError
+    from ...core.common.images import ImageError
+    from ...core.common.optional import MissingDependency
+    from ...core.expression.features import FeatureError
+    from ...core.pipeline.errors import PipelineError
+    from ...core.rig.dataset import DatasetError
+    from ...core.rig.poses import PoseLibraryError
+    from ...core.rig.spec import RigError
+    from ...core.solve.keyframes import KeyframeError
+    from ...core.take.face_detect import FaceModelError
+    from ...core.take.preprocess import TakeError
+    from ...core.take.video import VideoError
+
+    return (
+        CommandError,
+        PipelineError,
+        FormatError,
+        ImageError,
+        MissingDependency,
+        FeatureError,
+        DatasetError,
+        PoseLibraryError,
+        RigError,
+        KeyframeError,
+        FaceModelError,
+        TakeError,
+        VideoError,
+        FileNotFoundError,
+        *_loaded_error("...core.motion.checkpoint", "MotionModelError"),
+    )
+
+
+def _loaded_error(module: str, name: str) -> tuple[type[Exception], ...]:
+    """``(module.name,)`` if ``module`` is already imported (it can only raise then), else
+    ``()``: keeps torch out of commands that never load a motion model."""
+    full = importlib.util.resolve_name(module, __package__)
+    loaded = sys.modules.get(full)
+    return (getattr(loaded, name),) if loaded is not None else ()
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -57,7 +101,7 @@ def main(argv: list[str] | None = None) -> int:
             file=sys.stderr,
         )
         return 130
-    except CommandError as exc:
+    except user_errors() as exc:  # evaluated when raised: sees modules loaded by then
         print(f"fpc: error: {exc}", file=sys.stderr)
         return 2
 

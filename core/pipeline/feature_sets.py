@@ -1,0 +1,105 @@
+"""Keypoint features of whole sequences: a take's landmarks, a dataset's identities, a
+motion model's keypoints of rendered images, and Sec. 5.3's actor examples."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from ..expression import features as ft
+from .errors import PipelineError
+
+LANDMARK_CROP = 256  # face-crop side the landmark features are expressed in
+
+Notify = Callable[[str], None]
+
+
+def _silent(_message: str) -> None:
+    pass
+
+
+def landmark_features(landmarks: np.ndarray, rest_frame: int | None = None) -> ft.Features:
+    """Features of one fixed-camera sequence of 68 landmarks ``(N, 68, 2)`` px (any size):
+    one face crop for the sequence (:func:`core.expression.features.crop_landmarks`),
+    :func:`core.expression.features.features_from_landmarks`, then relative to the rest
+    face: frame ``rest_frame``, or the sequence's median when None."""
+    feats = ft.features_from_landmarks(ft.crop_landmarks(landmarks, LANDMARK_CROP), LANDMARK_CROP)
+    return ft.relative_to_rest(feats, rest_frame)
+
+
+def load_motion_model(path: str | Path):
+    """The trained landmark model at ``path`` (:class:`core.motion.inference.MotionModel`)."""
+    from ..motion.inference import MotionModel
+
+    if not Path(path).is_file():
+        raise PipelineError(f"{path}: motion model not found; train one with `fpc train-motion`")
+    return MotionModel.load(path)
+
+
+def image_features(
+    model, images: np.ndarray, landmarks: np.ndarray, batch: int = 16
+) -> ft.Features:
+    """Motion-model features of one fixed-camera sequence of rendered images ``(N, H, W, 3)``
+    with their landmarks ``(N, 68, 2)``: cropped with one box (as a helmet take), background
+    blacked out, ``model.keypoints``, then relative to the sequence's median."""
+    from ..take.face_masks import prepare_sequence
+
+    crops, _masks = prepare_sequence(images, landmarks)
+    feats = ft.features_from_motion_model(
+        model, (crops[i : i + batch] for i in range(0, len(crops), batch))
+    )
+    return ft.relative_to_median(feats)
+
+
+def dataset_features(dataset, kind: str, model=None) -> list[ft.Features]:
+    """One feature set per dataset identity (same samples, in order); ``kind`` is
+    ``features.EXACT`` (projected landmarks) or ``features.MOTION`` (``model``'s keypoints)."""
+    lms = dataset.landmarks()
+    out = []
+    for i in range(len(dataset.identities)):
+        if kind == ft.EXACT:
+            out.append(landmark_features(lms[i]))
+        else:
+            images = np.stack([dataset.load_image(i, s) for s in range(dataset.num_samples)])
+            out.append(image_features(model, images, lms[i]))
+    return out
+
+
+def actor_take_features(
+    dataset, model, take_path: str | Path, max_frames: int = 200, notify: Notify = _silent
+) -> ft.Features:
+    """Sec. 5.3: the dataset's expressions (its target identity's renders) carried onto a
+    recorded take's actor by the motion model, as one more encoder identity."""
+    from ..expression.actor_examples import actor_features, neutral_sample
+    from ..take.face_masks import prepare_sequence
+    from ..take.preprocess import iter_faces
+    from .takes import LandmarkTake, open_take
+
+    take = open_take(take_path, fps=0.0)
+    if isinstance(take, LandmarkTake):
+        raise PipelineError(f"{take_path}: --actor-takes needs a preprocessed .fpctake folder")
+    found = np.flatnonzero(take.face_found)
+    if not len(found):
+        raise PipelineError(f"{take_path}: no frame of the take has a face; check `fpc preprocess`")
+    frames = found[
+        np.unique(np.linspace(0, len(found) - 1, max(1, max_frames)).round().astype(int))
+    ]
+    images, masks = [], []
+    for _idx, imgs, msk in iter_faces(take, batch=32, frames=frames):
+        images.append(np.asarray(imgs))
+        masks.append(msk)
+    actor_masks = {r: np.concatenate([m[r] for m in masks]) for r in masks[0]}
+    lms = dataset.landmarks()[0]
+    renders = np.stack([dataset.load_image(0, s) for s in range(dataset.num_samples)])
+    crops, _ = prepare_sequence(renders, lms)
+    name = Path(take_path).name
+    return actor_features(
+        model,
+        np.concatenate(images),
+        actor_masks,
+        crops,
+        neutral_sample(dataset.poses),
+        progress=lambda msg: notify(f"{name}: {msg}"),
+    )

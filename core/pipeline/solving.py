@@ -1,0 +1,53 @@
+"""The solve as one call: keyframes from a spec ("auto", "spread" or a file), then the
+Gaussian-process solve of Sec. 5.2, on prepared :class:`core.solve.proposals.SolveInputs`."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from ..solve import gp
+from ..solve import keyframes as kf
+from ..solve.proposals import SolveInputs
+from .errors import PipelineError
+
+KEYFRAME_SPECS = ("auto", "spread")
+
+
+def choose_keyframes(
+    inputs: SolveInputs, spec: str, per_second: float = 1.0, label: str = "--keyframes"
+) -> list[kf.Keyframe]:
+    """Keyframes from ``spec``: "auto" (about ``per_second`` a second, with automatic
+    picks), "spread" (latent farthest-point) or the path of a keyframes JSON file."""
+    if not per_second > 0:
+        raise PipelineError(f"--per-second must be positive, not {per_second}")
+    if spec in KEYFRAME_SPECS:
+        method = "uniform" if spec == "auto" else "spread"
+        return kf.suggest_take_keyframes(inputs, method, per_second)
+    if not Path(spec).is_file():
+        raise PipelineError(f"{spec}: keyframes file not found ({label} auto|spread|FILE)")
+    try:
+        return kf.load_keyframes(spec, inputs.key_names)
+    except (ValueError, FileNotFoundError) as exc:
+        raise PipelineError(str(exc)) from exc
+
+
+def solve(
+    inputs: SolveInputs,
+    keyframes: list[kf.Keyframe],
+    sigma_upper: float = 0.0,
+    sigma_lower: float = 0.0,
+    smoothing: float = 0.0,
+) -> gp.SolveResult:
+    """Weights of every frame from ``keyframes`` (sigma 0: the heuristic; ``smoothing``:
+    temporal sigma in frames). The one solve behind the CLI, the Solve panel and the demo."""
+    for name, value in (
+        ("--sigma-upper", sigma_upper),
+        ("--sigma-lower", sigma_lower),
+        ("--smoothing", smoothing),
+    ):
+        if not value >= 0:
+            raise PipelineError(f"{name} must be zero or positive, not {value}")
+    try:
+        return gp.solve_take(inputs, keyframes, sigma_upper, sigma_lower, smoothing)
+    except kf.KeyframeError as exc:
+        raise PipelineError(str(exc)) from exc
