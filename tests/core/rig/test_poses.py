@@ -284,7 +284,7 @@ def test_builtin_json_is_in_sync_with_its_generator():
     import importlib.util
     from pathlib import Path
 
-    path = Path(__file__).resolve().parent.parent / "tools" / "make_builtin_poses.py"
+    path = Path(__file__).resolve().parents[3] / "tools" / "make_builtin_poses.py"
     spec = importlib.util.spec_from_file_location("make_builtin_poses", path)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
