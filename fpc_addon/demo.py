@@ -31,10 +31,13 @@ from ..core.expression.matching import matching_accuracy, neutral_normalised
 from ..core.expression.training import Schedule, train_expression_encoders
 from ..core.pipeline.feature_sets import dataset_features, landmark_features
 from ..core.rig.dataset import Dataset
+from ..core.rig.poses import augment
+from ..core.solve import dense
 from ..core.solve import gp as gp_solve
 from ..core.solve import keyframes as kf
 from ..core.solve.export import write_weights_csv
-from ..core.solve.proposals import SolveInputs, neutral_index
+from ..core.solve.inputs import SolveInputs
+from ..core.solve.proposals import neutral_index
 from .bpy_io.poses import resolve_pose_library
 from .render.library import project_landmarks
 from .render.scene import frame_camera, render_poses
@@ -193,6 +196,41 @@ def _video(left_dir: Path, right_dir: Path, frames: int, path: Path, fps: int = 
             writer.release()
 
 
+def _dense_figures(
+    take_codes,
+    encode,
+    library_weights,
+    rig,
+    target,
+    keys,
+    framing,
+    neutral_lm,
+    weights_true,
+    seed,
+    count=1000,
+) -> dict:
+    """Weight MAE of the dense solve (:mod:`core.solve.dense`) on the demo performance, with
+    the library poses alone and with ``count`` Sec. 4.3 augmented poses as examples."""
+    extra, _ = augment(library_weights, rig, count, seed=seed)
+    poses = np.vstack([np.zeros((1, len(keys)), np.float32), library_weights, extra])
+    lms = project_landmarks([target], poses, keys, 256, framing)[0]
+    np.testing.assert_allclose(lms[0], neutral_lm, atol=1e-3)
+    feats = landmark_features(lms, rest_frame=0)  # relative to the neutral, as the take
+    ex_codes = encode(feats)
+    n_lib = 1 + len(library_weights)
+    lib_only = dense.dense_solve(
+        take_codes, {h: c[:n_lib] for h, c in ex_codes.items()}, poses[:n_lib], rig.halves
+    )
+    augmented = dense.dense_solve(take_codes, ex_codes, poses, rig.halves)
+    return {
+        "k": dense.DEFAULT_K,
+        "examples": count,
+        "library_only_mae": _mae(lib_only, weights_true),
+        "augmented_mae": _mae(augmented, weights_true),
+        "augmented_filtered_mae": _mae(dense.filter_weights(augmented, FPS), weights_true),
+    }
+
+
 def run_solve_demo(
     out_dir: str | Path,
     objects: list,
@@ -325,6 +363,18 @@ def run_solve_demo(
             }
             runs[method, name] = (key_frames, keyframes, auto)
         err[method] = row
+    err["dense"] = _dense_figures(
+        codes,
+        lambda f: {h: bundle.encode(f, h) for h in halves},
+        library.weights,
+        dataset.rig,
+        target,
+        keys,
+        framing,
+        neutral_t,
+        weights_true,
+        seed,
+    )
     key_frames, keyframes, result = runs["uniform_1_per_s", "default"]
     solved = result.weights
     write_weights_csv(out / "solved_weights.csv", keys, solved, 1, FPS)
@@ -398,5 +448,11 @@ def run_solve_demo(
             f"weights {row['true_keys_linear_in_time_mae']:.4f}, all-neutral "
             f"{err['all_neutral_mae']:.4f}"
         )
+    d = err["dense"]
+    report(
+        f"demo solve: dense (every frame, k = {d['k']}) weight MAE: library poses only "
+        f"{d['library_only_mae']:.4f}, + {d['examples']} augmented poses "
+        f"{d['augmented_mae']:.4f}, filtered {d['augmented_filtered_mae']:.4f}"
+    )
     report(f"demo solve: {summary['seconds']:.0f} s -> {out}")
     return summary

@@ -5,9 +5,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..solve import gp
+import numpy as np
+
+from ..common.regions import HALVES
+from ..solve import dense, gp
 from ..solve import keyframes as kf
-from ..solve.proposals import SolveInputs
+from ..solve.inputs import SolveInputs
 from .errors import PipelineError
 
 KEYFRAME_SPECS = ("auto", "spread")
@@ -51,3 +54,36 @@ def solve(
         return gp.solve_take(inputs, keyframes, sigma_upper, sigma_lower, smoothing)
     except kf.KeyframeError as exc:
         raise PipelineError(str(exc)) from exc
+
+
+METHODS = ("dense", "gp")
+
+
+def solve_dense(
+    inputs: SolveInputs,
+    keyframes: list[kf.Keyframe] | None = None,
+    k: int = dense.DEFAULT_K,
+    temporal_filter: bool = True,
+    radius_s: float = 0.5,
+) -> gp.SolveResult:
+    """Weights of every frame from the nearest examples in latent space
+    (:func:`core.solve.dense.dense_solve`, ``k`` neighbours per half), One-Euro filtered
+    at the take's fps (blinks and plosives kept), then ``keyframes`` (the user's picks)
+    override the result within ``radius_s`` seconds of each."""
+    codes, weights = inputs.examples()
+    try:
+        out = dense.dense_solve(inputs.take_codes, codes, weights, inputs.halves, k=k)
+        if temporal_filter and inputs.frame_count > 2:
+            out = dense.filter_weights(out, inputs.fps)
+        if keyframes:
+            picks = [
+                (key.frame, half, np.asarray(pick.weights, np.float32))
+                for key in keyframes
+                for half, pick in key.picks.items()
+            ]
+            radius = max(2.0, radius_s * inputs.fps)
+            out = dense.apply_keyframes(out, picks, inputs.halves, radius)
+    except dense.DenseSolveError as exc:
+        raise PipelineError(f"dense solve: {exc}") from exc
+    per_half = {h: sum(h in key.picks for key in keyframes or []) for h in HALVES}
+    return gp.SolveResult(np.clip(out, 0.0, 1.0).astype(np.float32), {}, per_half)

@@ -7,10 +7,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ..common.regions import HALVES, LANDMARK_COUNT
+from ..common.regions import HALVES, LANDMARK_COUNT, LOWER
 from ..expression import features as ft
+from ..take.landmark_geometry import LandmarkGeometryError, align_to_reference, auto_rest_frames
 from .errors import PipelineError
-from .feature_sets import Notify, _silent, landmark_features, load_motion_model
+from .feature_sets import LANDMARK_CROP, Notify, _silent, load_motion_model
 
 
 class LandmarkTake:
@@ -47,14 +48,29 @@ def open_take(path: str | Path, fps: float):
     return Take.open(path)
 
 
+def rest_frames(landmarks: np.ndarray, rest_frame: int | None = None) -> dict[str, int]:
+    """Half -> the take frame used as the actor's rest face: ``rest_frame`` for both when
+    given, else :func:`core.take.landmark_geometry.auto_rest_frames` (lower: a closed mouth
+    of median width; upper: open eyes at median brow height). A talking take's median face
+    has the mouth half open, so the median is no rest face."""
+    if rest_frame is not None:
+        return {h: int(rest_frame) for h in HALVES}
+    try:
+        return auto_rest_frames(landmarks)
+    except LandmarkGeometryError as exc:
+        raise PipelineError(f"cannot choose a rest frame: {exc}; give --rest-frame") from exc
+
+
 def take_codes(
     take, bundle, rest_frame: int | None = None, notify: Notify = _silent
 ) -> tuple[dict[str, np.ndarray], int]:
     """Upper/lower codes ``(T, c)`` of a take under encoder ``bundle``, and the number of
     frames filled in (no face there: interpolated from the nearest frames).
 
-    ``rest_frame``: take frame (0-based) where the actor holds a neutral face; None uses
-    the take's median face as the rest face. Warnings go to ``notify``.
+    ``rest_frame``: take frame (0-based) where the actor holds a neutral face; None picks
+    one per half (:func:`rest_frames`). Landmark takes are first aligned frame by frame to
+    the rest face on the eye corners and nose (head roll, scale and position removed).
+    Warnings go to ``notify``.
     """
     if rest_frame is not None and not 0 <= rest_frame < take.frame_count:
         raise PipelineError(
@@ -74,8 +90,12 @@ def take_codes(
                 "with --face-model (LBF or dlib 68 points) or use a landmark-model encoder"
             )
         landmarks, filled = ft.fill_missing(take.landmarks)
-        feats = landmark_features(landmarks, rest_frame)
-        return {h: bundle.encode(feats, h) for h in HALVES}, filled
+        rest = rest_frames(landmarks, rest_frame)
+        aligned = align_to_reference(landmarks, landmarks[rest[LOWER]])
+        crop = ft.crop_landmarks(aligned, LANDMARK_CROP)
+        feats = ft.features_from_landmarks(crop, LANDMARK_CROP)
+        codes = {h: bundle.encode(ft.relative_to_rest(feats, rest[h]), h) for h in HALVES}
+        return codes, filled
     from ..take.preprocess import iter_faces
 
     model = load_motion_model(bundle.config.motion_model)

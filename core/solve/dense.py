@@ -45,7 +45,11 @@ __all__ = [
 from ..common.regions import HALVES
 
 KERNELS = ("gaussian", "inverse")
-DEFAULT_K = 16
+# k and kernel measured on the demo's held-out performance (weight MAE, 1000 augmented
+# examples): k 1 / 2 / 4 / 8 / 16 / 32 gave 0.0191 / 0.0178 / 0.0182 / 0.0176 / 0.0230 /
+# 0.0258 with inverse-distance weights, and 0.0178 / 0.0256 at k 8 / 16 with the Gaussian.
+DEFAULT_K = 8
+DEFAULT_KERNEL = "inverse"
 DEFAULT_MIN_CUTOFF = 1.0  # Hz: cutoff of the One-Euro filter at rest
 DEFAULT_BETA = 4.0  # Hz per (weight unit / s): how fast the cutoff opens with speed
 DEFAULT_D_CUTOFF = 2.0  # Hz: low pass of the speed estimate
@@ -92,7 +96,7 @@ def knn_regress(
     weights: np.ndarray,
     k: int = DEFAULT_K,
     chunk: int = 4096,
-    kernel: str = "gaussian",
+    kernel: str = DEFAULT_KERNEL,
 ) -> np.ndarray:
     """Distance-weighted k-nearest-neighbour regression (Nadaraya-Watson), ``(T, m)`` float32.
 
@@ -181,7 +185,7 @@ def dense_solve(
     example_weights: np.ndarray,
     half_of_key: Sequence[str],
     k: int = DEFAULT_K,
-    kernel: str = "gaussian",
+    kernel: str = DEFAULT_KERNEL,
 ) -> np.ndarray:
     """Weights ``(T, m)`` float32 for every take frame; each half's keys from its own codes.
 

@@ -49,7 +49,7 @@ from ..rig.spec import HALVES, RigSpec
 from .keyframes import Keyframe, KeyframeError
 
 if TYPE_CHECKING:
-    from .proposals import SolveInputs
+    from .inputs import SolveInputs
 
 DEFAULT_JITTER = 1e-6
 

@@ -31,7 +31,8 @@ import numpy as np
 from ..common.fileio import atomic_write_json, read_json
 from ..expression.matching import pairwise_distances
 from ..rig.spec import HALVES
-from .proposals import MIN_FRAME_GAP, MIN_WEIGHT_DISTANCE, SolveInputs, propose
+from .inputs import SolveInputs
+from .proposals import MIN_FRAME_GAP, MIN_WEIGHT_DISTANCE, propose
 
 KEYFRAMES_FORMAT = "fpc-keyframes"
 KEYFRAMES_VERSION = 1

@@ -7,6 +7,8 @@ and position do not change them; frames with NaN (no face) are skipped.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
 

@@ -20,6 +20,7 @@ from pathlib import Path
 
 from ...core.common.progress import Cancelled, cancel_on_signals, cli_progress
 from ...core.expression import features as ft
+from ...core.pipeline import solving
 from ...core.pipeline.errors import PipelineError
 from ..render.library import THUMBNAIL_SIZE
 from .main import CommandError
@@ -105,7 +106,18 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
         ),
     )
     _solve_inputs_args(p)
-    p.add_argument("--keyframes", default="auto", help="auto | spread | keyframes.json")
+    p.add_argument(
+        "--method",
+        choices=solving.METHODS,
+        default="dense",
+        help="dense: every frame from its nearest examples in latent space, keyframes from a "
+        "file override it (default); gp: the paper's keyframes + Gaussian process",
+    )
+    p.add_argument(
+        "--keyframes",
+        default="auto",
+        help="auto | spread | keyframes.json (with --method dense, auto and spread mean none)",
+    )
     p.add_argument("--per-second", type=float, default=1.0, help="auto keyframes per second")
     p.add_argument("--out", required=True, help="the .blend to write")
     p.add_argument("--csv", help="also write per-frame weights as CSV")
@@ -130,8 +142,9 @@ def _solve_inputs_args(p: argparse.ArgumentParser) -> None:
         "--rest-frame",
         type=int,
         default=None,
-        help="take frame (0 = first) where the actor holds a neutral face; default: the "
-        "take's median face",
+        help="take frame (0 = first) where the actor holds a neutral face; default: one per "
+        "half, chosen automatically (a closed mouth of median width, open eyes at median brow "
+        "height)",
     )
     p.add_argument("--encoder", required=True, help="expression encoder (fpc train-expression)")
     p.add_argument("--poses", default="builtin", help="pose library: builtin | ACTION | file.json")
@@ -222,7 +235,6 @@ def run_solve(args: argparse.Namespace) -> int:
     """Handler of ``fpc solve``."""
     import bpy
 
-    from ...core.pipeline import solving
     from ...core.solve import export as wx
     from ...core.solve import keyframes as kf
     from ..bpy_io.scene_time import apply_solve
@@ -230,8 +242,16 @@ def run_solve(args: argparse.Namespace) -> int:
     started = time.monotonic()
     cache = Path(args.out).with_suffix(".solve")
     inputs, target = prepare(args, cache if args.thumbnails > 0 else None)
-    keyframes = solving.choose_keyframes(inputs, args.keyframes, args.per_second)
-    result = solving.solve(inputs, keyframes, args.sigma_upper, args.sigma_lower, args.smoothing)
+    if args.method == "dense" and args.keyframes in solving.KEYFRAME_SPECS:
+        keyframes = []
+    else:
+        keyframes = solving.choose_keyframes(inputs, args.keyframes, args.per_second)
+    if args.method == "dense":
+        result = solving.solve_dense(inputs, keyframes)
+    else:
+        result = solving.solve(
+            inputs, keyframes, args.sigma_upper, args.sigma_lower, args.smoothing
+        )
     action = apply_solve(bpy.context.scene, target, inputs, result.weights)
     out = save_blend(args.out)
     if args.save_keyframes:
@@ -240,8 +260,13 @@ def run_solve(args: argparse.Namespace) -> int:
         if path:
             writer(path, inputs.key_names, result.weights, inputs.frame_start, inputs.fps)
     print(
-        f"solve: {inputs.frame_count} frames, {len(keyframes)} keyframes, sigma upper "
-        f"{result.sigma.get('upper', 0):.3g} lower {result.sigma.get('lower', 0):.3g}; action "
+        f"solve ({args.method}): {inputs.frame_count} frames, {len(keyframes)} keyframes"
+        + (
+            f", sigma upper {result.sigma['upper']:.3g} lower {result.sigma['lower']:.3g}"
+            if result.sigma
+            else ""
+        )
+        + f"; action "
         f"{action.name!r} on {target.name} -> {out} ({time.monotonic() - started:.1f} s)"
     )
     return 0

@@ -16,8 +16,8 @@ import numpy as np
 from bpy.app.handlers import persistent
 from bpy.utils import previews
 
+from ...core.solve.inputs import SolveInputs
 from ...core.solve.keyframes import Keyframe, Pick, proposals_for
-from ...core.solve.proposals import SolveInputs
 
 
 @dataclass

@@ -18,10 +18,13 @@ from ...core.expression import features as ft
 from ...core.pipeline.errors import PipelineError
 from ...core.pipeline.feature_sets import image_features, landmark_features, load_motion_model
 from ...core.pipeline.takes import take_codes
-from ...core.solve.proposals import SolveInputs
+from ...core.rig.poses import augment
+from ...core.solve.inputs import SolveInputs
+from ...core.solve.proposals import neutral_index
 from .scene import SceneRenderer, frame_camera, render_poses
 
 THUMBNAIL_SIZE = 96
+DENSE_EXAMPLES = 1000  # augmented poses encoded for the dense solve (projection only)
 
 
 def project_landmarks(
@@ -51,9 +54,14 @@ def library_codes(
     cache_dir: Path | None,
     thumbnail_size: int = THUMBNAIL_SIZE,
     progress: ProgressCallback | None = None,
-) -> tuple[dict[str, np.ndarray], list[str]]:
-    """Codes of every library pose on ``target``: half -> ``(M, c)``, and thumbnail paths
-    relative to ``cache_dir`` (rendered small with Workbench; existing ones are reused)."""
+    rig=None,
+    examples: int = DENSE_EXAMPLES,
+):
+    """Codes of every library pose on ``target``: half -> ``(M, c)``, thumbnail paths
+    relative to ``cache_dir`` (rendered small with Workbench; existing ones are reused),
+    and the dense solve's examples ``(half -> (M + examples, c), weights)`` or None: with
+    exact landmarks, ``examples`` Sec. 4.3 augmented poses of the library (``rig``: their
+    halves and mirror pairs) are projected on ``target`` too (no render)."""
     key_names = list(library.key_names)
     thumbs: list[str] = []
     landmarks = None
@@ -77,7 +85,19 @@ def library_codes(
                 f"{target.name}: the target rig has no 68 landmarks (attribute fpc_landmark); "
                 "assign them in the Rig panel"
             )
-        feats = landmark_features(landmarks)
+        rest = neutral_index(library.weights)
+        feats = landmark_features(landmarks, rest)
+        if examples > 0 and rig is not None:
+            extra, _recipes = augment(library.weights, rig, examples, seed=0)
+            extra_lms = project_landmarks([target], extra, key_names)[0]
+            both = landmark_features(np.concatenate([landmarks, extra_lms]), rest)
+            codes = {h: bundle.encode(both, h) for h in HALVES}
+            example_weights = np.concatenate([library.weights, extra]).astype(np.float32)
+            return (
+                {h: c[: len(library)] for h, c in codes.items()},
+                thumbs,
+                (codes, example_weights),
+            )
     else:
         model = load_motion_model(bundle.config.motion_model)
         with tempfile.TemporaryDirectory() as tmp:
@@ -86,7 +106,7 @@ def library_codes(
             )[0]
             images = np.stack([read_png(Path(tmp) / f"{j:05d}.png") for j in range(len(library))])
         feats = image_features(model, images, lms)
-    return {h: bundle.encode(feats, h) for h in HALVES}, thumbs
+    return {h: bundle.encode(feats, h) for h in HALVES}, thumbs, None
 
 
 def solve_inputs(
@@ -106,8 +126,8 @@ def solve_inputs(
     ``library``, encoder ``bundle``): take codes, library codes and thumbnails."""
     try:
         codes, filled = take_codes(take, bundle, rest_frame, notify)
-        lib_codes, thumbs = library_codes(
-            target, library, bundle, cache_dir, thumbnail_size, progress
+        lib_codes, thumbs, examples = library_codes(
+            target, library, bundle, cache_dir, thumbnail_size, progress, rig
         )
     except ft.FeatureError as exc:
         raise PipelineError(f"{take.folder}: {exc}") from exc
@@ -125,4 +145,6 @@ def solve_inputs(
         frame_start=int(scene.frame_start),
         take_name=take.folder.stem,
         thumbnails=thumbs,
+        example_codes=examples[0] if examples else None,
+        example_weights=examples[1] if examples else None,
     )

@@ -56,7 +56,9 @@ def test_hand_computed_kernel_weights():
     weights = np.array([[1.0], [0.0], [0.5]])
     # k = 2: distances 1 and 2; gaussian bandwidth h = 2
     g1, g2 = math.exp(-0.5 * (1 / 2) ** 2), math.exp(-0.5)
-    assert knn_regress([[0.0]], codes, weights, k=2)[0, 0] == pytest.approx(g1 / (g1 + g2))
+    assert knn_regress([[0.0]], codes, weights, k=2, kernel="gaussian")[0, 0] == pytest.approx(
+        g1 / (g1 + g2)
+    )
     # inverse distance: 1/1 and 1/2 -> 2/3
     out = knn_regress([[0.0]], codes, weights, k=2, kernel="inverse")
     assert out[0, 0] == pytest.approx(2 / 3)

@@ -167,7 +167,8 @@ def test_linear_trend_keeps_keyframes_and_does_not_collapse_between():
 
 
 def test_neutral_index_and_solve_inputs_neutral_codes():
-    from fpc.core.solve.proposals import SolveInputs, neutral_index
+    from fpc.core.solve.inputs import SolveInputs
+    from fpc.core.solve.proposals import neutral_index
 
     w = np.array([[0.2, 0.0], [0.0, 0.0], [0.0, 0.0]], np.float32)
     assert neutral_index(w) == 1

@@ -72,7 +72,7 @@ def _solve_cache(folder, keys, frames=48):
     """A synthetic solve cache: library of 4 poses, a take sweeping between them."""
     from fpc.core.common.images import write_png
     from fpc.core.rig.spec import RigSpec
-    from fpc.core.solve.proposals import SolveInputs
+    from fpc.core.solve.inputs import SolveInputs
 
     rig = RigSpec.from_names(keys)
     lib = np.vstack([np.zeros(len(keys)), np.eye(len(keys))]).astype(np.float32)

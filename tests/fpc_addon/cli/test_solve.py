@@ -103,8 +103,8 @@ def test_solve_writes_a_new_action_and_weights(workspace, capsys):
     args += ["--poses", str(root / "lib.json")]
     args += ["--csv", str(root / "w.csv"), "--json", str(root / "w.json")]
     args += ["--save-keyframes", str(root / "k.json")]
-    assert cli.main(args) == 0
-    assert "solve: 30 frames, 6 keyframes" in capsys.readouterr().out
+    assert cli.main([*args, "--method", "gp"]) == 0
+    assert "solve (gp): 30 frames, 6 keyframes" in capsys.readouterr().out
     assert len(list((root / "solved.solve" / "thumbnails").glob("*.png"))) == 12
 
     names, frames, weights = wx.read_weights_csv(root / "w.csv")
@@ -128,6 +128,16 @@ def test_solve_writes_a_new_action_and_weights(workspace, capsys):
     assert user_action in bpy.data.actions and bpy.data.actions[user_action].use_fake_user
     back = read_shape_key_action(key, keys, frames)
     np.testing.assert_allclose(back, weights, atol=1e-5)
+
+    # The default dense solve follows the held-out actor's performance frame by frame.
+    dense_json = root / "dense.json"
+    dense_args = [a if a != str(root / "w.json") else str(dense_json) for a in args]
+    assert cli.main([*dense_args, "--out", str(root / "dense.blend")]) == 0
+    assert "solve (dense): 30 frames, 0 keyframes" in capsys.readouterr().out
+    dense = wx.read_weights_json(dense_json)[3]
+    # (this encoder trains for 1 % of the schedule: quality is measured in the demo/bench)
+    assert dense.shape == perf_weights.shape and 0 <= dense.min() and dense.max() <= 1
+    assert dense.std(0).max() > 0.05  # it moves with the performance, not a flat pose
 
 
 def test_cli_errors_are_clear(workspace, tmp_path, capsys):

@@ -1,0 +1,110 @@
+"""A take's solve inputs: take codes, library codes and weights, thumbnails and the dense
+solve's examples, cached in a folder beside the take (``solve_inputs.json`` + ``arrays.npz``)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..common.fileio import atomic_save_npz, atomic_write_json, read_json
+from ..common.regions import HALVES
+from .proposals import neutral_index
+
+SOLVE_INPUTS_FORMAT = "fpc-solve-inputs"
+SOLVE_INPUTS_VERSION = 1
+
+
+@dataclass
+class SolveInputs:
+    """Everything the keyframe UI and the GP need, cached in a folder next to the take.
+
+    ``take_codes`` / ``library_codes``: half -> ``(T, c)`` / ``(M, c)``;
+    ``library_weights`` ``(M, m)`` in ``key_names`` order; ``thumbnails[j]`` is the image
+    of library pose j on the target rig, relative to the folder ("" if none).
+    ``example_codes`` / ``example_weights``: half -> ``(N, c)`` / ``(N, m)``, the dense
+    solve's examples (library poses and Sec. 4.3 augmented poses on the target; optional).
+    Files: ``solve_inputs.json`` (format "fpc-solve-inputs", version 1) + ``arrays.npz``.
+    """
+
+    key_names: list[str]
+    halves: list[str]
+    take_codes: dict[str, np.ndarray]
+    library_codes: dict[str, np.ndarray]
+    library_weights: np.ndarray
+    library_names: list[str]
+    library_frames: list[float] | None = None
+    fps: float = 24.0
+    frame_start: int = 1
+    take_name: str = "take"
+    thumbnails: list[str] = field(default_factory=list)
+    example_codes: dict[str, np.ndarray] | None = None
+    example_weights: np.ndarray | None = None
+
+    @property
+    def frame_count(self) -> int:
+        return len(next(iter(self.take_codes.values())))
+
+    def neutral_codes(self) -> dict[str, np.ndarray] | None:
+        """Half -> ``(c,)`` code of the library's neutral pose on the target, or None."""
+        j = neutral_index(self.library_weights)
+        return None if j is None else {h: c[j] for h, c in self.library_codes.items()}
+
+    def half_masks(self) -> dict[str, np.ndarray]:
+        """Half -> ``(m,)`` bool mask of its keys."""
+        return {h: np.array([x == h for x in self.halves]) for h in HALVES}
+
+    def save(self, folder: str | Path) -> Path:
+        folder = Path(folder)
+        arrays = {f"take_{h}": v for h, v in self.take_codes.items()}
+        arrays |= {f"library_{h}": v for h, v in self.library_codes.items()}
+        arrays["library_weights"] = self.library_weights
+        if self.example_codes is not None and self.example_weights is not None:
+            arrays |= {f"example_{h}": v for h, v in self.example_codes.items()}
+            arrays["example_weights"] = self.example_weights
+        atomic_save_npz(folder / "arrays.npz", **arrays)
+        meta = {
+            "format": SOLVE_INPUTS_FORMAT,
+            "version": SOLVE_INPUTS_VERSION,
+            "key_names": self.key_names,
+            "halves": self.halves,
+            "library_names": self.library_names,
+            "library_frames": self.library_frames,
+            "fps": self.fps,
+            "frame_start": self.frame_start,
+            "take_name": self.take_name,
+            "thumbnails": self.thumbnails,
+        }
+        return atomic_write_json(folder / "solve_inputs.json", meta)
+
+    @classmethod
+    def load(cls, folder: str | Path) -> SolveInputs:
+        folder = Path(folder)
+        meta = read_json(folder / "solve_inputs.json", SOLVE_INPUTS_FORMAT, SOLVE_INPUTS_VERSION)
+        with np.load(folder / "arrays.npz", allow_pickle=False) as data:
+            arrays = {k: data[k] for k in data.files}
+        halves = HALVES
+        examples = "example_weights" in arrays
+        return cls(
+            key_names=list(meta["key_names"]),
+            halves=list(meta["halves"]),
+            take_codes={h: arrays[f"take_{h}"] for h in halves},
+            library_codes={h: arrays[f"library_{h}"] for h in halves},
+            library_weights=arrays["library_weights"],
+            library_names=list(meta["library_names"]),
+            library_frames=meta.get("library_frames"),
+            fps=float(meta["fps"]),
+            frame_start=int(meta["frame_start"]),
+            take_name=str(meta["take_name"]),
+            thumbnails=list(meta.get("thumbnails", [])),
+            example_codes={h: arrays[f"example_{h}"] for h in halves} if examples else None,
+            example_weights=arrays["example_weights"] if examples else None,
+        )
+
+    def examples(self) -> tuple[dict[str, np.ndarray], np.ndarray]:
+        """The dense solve's examples: half -> codes ``(N, c)`` and weights ``(N, m)``; the
+        library poses alone when no augmented examples were encoded."""
+        if self.example_codes is not None and self.example_weights is not None:
+            return self.example_codes, self.example_weights
+        return self.library_codes, self.library_weights
