@@ -221,7 +221,7 @@ def test_cli_sample_rig_and_render_dataset(tmp_path):
 
 def test_take_step_without_opencv(tmp_path):
     """Status and preview message draw; crop edits run in the worker Python."""
-    from test_take import write_take_video
+    from synthetic_media import write_take_video
 
     from fpc.core.take.preprocess import preprocess_take
 

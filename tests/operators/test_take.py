@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from test_take import FRAMES, write_take_video
+from synthetic_media import FRAMES, write_take_video
 
 bpy = pytest.importorskip("bpy")
 

@@ -7,7 +7,7 @@ import json
 import cv2
 import numpy as np
 import pytest
-from test_face_detect import draw_face
+from synthetic_media import BLANK, FRAMES, draw_face, write_take_video
 
 from fpc.core.common import regions
 from fpc.core.common.fileio import FormatError
@@ -25,27 +25,6 @@ from fpc.core.take.preprocess import (
     set_overrides,
 )
 from fpc.fpc_addon.cli import main as cli
-
-FRAMES = 16
-BLANK = 7  # a frame without a face
-
-
-def _face_frame(i: int):
-    return draw_face(cx=76 + 0.5 * i, s=1.0 + 0.003 * i, mouth=0.2 * (i % 4) / 3)
-
-
-def write_take_video(path, frames=FRAMES, blank=(BLANK,)):
-    """An MJPEG clip of the synthetic face; returns the true feature centres per frame."""
-    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 25.0, (160, 160))
-    truths = []
-    for i in range(frames):
-        image, truth = _face_frame(i)
-        if i in blank:
-            image = np.full_like(image, 90)
-        writer.write(cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
-        truths.append(truth)
-    writer.release()
-    return truths
 
 
 @pytest.fixture(scope="module")
