@@ -5,6 +5,8 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.fpc-installed
 DEMO_OUT ?= demo_out
 BENCH_OUT ?= bench_out
+# The face-mesh landmark model; --no-deps: it asks for the non-headless OpenCV.
+MEDIAPIPE := mediapipe==0.10.14
 
 .PHONY: venv test demo bench lint clean
 
@@ -14,6 +16,7 @@ $(STAMP): requirements.txt requirements-dev.txt pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --upgrade pip setuptools wheel
 	$(PY) -m pip install -r requirements.txt -r requirements-dev.txt
+	$(PY) -m pip install --no-deps $(MEDIAPIPE)
 	$(PY) -m pip install --no-deps --no-build-isolation -e .
 	touch $(STAMP)
 

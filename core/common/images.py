@@ -8,7 +8,6 @@ a tiny bitmap font for contact-sheet labels; both paths give identical pixels.
 
 from __future__ import annotations
 
-import functools
 import struct
 import zlib
 from collections.abc import Sequence
@@ -18,6 +17,7 @@ from types import ModuleType
 import numpy as np
 
 from .fileio import atomic_write_bytes
+from .optional import module_if_available
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 # PNG colour type -> channels (0 grey, 2 RGB, 3 palette, 4 grey+alpha, 6 RGBA).
@@ -28,14 +28,9 @@ class ImageError(ValueError):
     """An image file that cannot be read or an array that is not an image."""
 
 
-@functools.lru_cache(maxsize=1)
 def _cv2() -> ModuleType | None:
     """OpenCV when importable, else ``None`` (Blender's bundled Python)."""
-    try:
-        import cv2
-    except ImportError:
-        return None
-    return cv2
+    return module_if_available("cv2")
 
 
 def has_opencv() -> bool:

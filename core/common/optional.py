@@ -45,6 +45,12 @@ def require(name: str, purpose: str = "this step") -> ModuleType:
     return sys.modules[name]
 
 
+def module_if_available(name: str) -> ModuleType | None:
+    """``name`` imported, or None where it is not installed: for code with a fallback
+    (PNG I/O without OpenCV) rather than a hard need (:data:`cv2`, :func:`require`)."""
+    return sys.modules[name] if available(name) else None
+
+
 class LazyModule:
     """A stand-in for a module that imports it on first attribute access."""
 

@@ -25,7 +25,7 @@ from collections.abc import Callable, Iterable
 
 import numpy as np
 
-from ..common.regions import REGION_LANDMARKS, REGIONS, pixels_to_normalised
+from ..common.regions import LANDMARK_COUNT, REGION_LANDMARKS, REGIONS, pixels_to_normalised
 from ..take.face_masks import crop_box_from_landmarks, to_crop
 
 Features = dict[str, tuple[np.ndarray, np.ndarray]]
@@ -52,7 +52,7 @@ def features_from_landmarks(
         region -> ``(kp (N, k, 2) in [-1, 1], jac (N, k, 2, 2) identity)``.
     """
     landmarks = np.asarray(landmarks, dtype=np.float32)
-    if landmarks.ndim != 3 or landmarks.shape[1:] != (68, 2):
+    if landmarks.ndim != 3 or landmarks.shape[1:] != (LANDMARK_COUNT, 2):
         raise FeatureError(f"landmarks must have shape (N, 68, 2), got {landmarks.shape}")
     if not np.isfinite(landmarks).all():
         bad = int((~np.isfinite(landmarks).all(axis=(1, 2))).sum())
@@ -80,7 +80,7 @@ def crop_landmarks(landmarks: np.ndarray, size: int = 256) -> np.ndarray:
     expression motion inside the sequence is kept.
     """
     landmarks = np.asarray(landmarks, dtype=np.float32)
-    if landmarks.ndim != 3 or landmarks.shape[1:] != (68, 2):
+    if landmarks.ndim != 3 or landmarks.shape[1:] != (LANDMARK_COUNT, 2):
         raise FeatureError(f"landmarks must have shape (N, 68, 2), got {landmarks.shape}")
     reference = np.nanmedian(landmarks, axis=0)
     if not np.isfinite(reference).all():

@@ -12,10 +12,10 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from ..common import regions as R
+from ..common.optional import cv2
 from .augment import apply_colour, colour_params, flip_pair
 
 RENDER = "render"

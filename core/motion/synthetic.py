@@ -10,10 +10,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from ..common import regions as R
+from ..common.optional import cv2
+from ..common.regions import LANDMARK_COUNT
 from ..take.face_masks import DEFAULT_MARGIN, region_masks
 from .data import RENDER, FrameGroup
 
@@ -46,7 +47,7 @@ def synthetic_face(
         -1,
         cv2.LINE_AA,
     )
-    lm = np.zeros((68, 2), np.float64)
+    lm = np.zeros((LANDMARK_COUNT, 2), np.float64)
     lm[0:17] = _ring(cx, cy, fw, fh, 17, np.pi + 0.35, -0.35, closed=False)
     eye_h = (0.5 + 2.5 * eo) * s
     for side, brow, eye in (
@@ -141,7 +142,7 @@ def synthetic_group(
     rng = np.random.default_rng([seed, identity, 1])
     expr = rng.uniform(0, 1, (frames, 4)).astype(np.float32)
     images = np.zeros((frames, size, size, 3), np.uint8)
-    landmarks = np.zeros((frames, 68, 2), np.float32)
+    landmarks = np.zeros((frames, LANDMARK_COUNT, 2), np.float32)
     masks = {r: np.zeros((frames, size, size), bool) for r in R.REGIONS}
     for f in range(frames):
         img, lm = synthetic_face(params, expr[f], size)

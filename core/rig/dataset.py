@@ -27,6 +27,7 @@ import numpy as np
 
 from ..common.fileio import FormatError, atomic_save_npy, atomic_write_json, read_json
 from ..common.images import read_png
+from ..common.regions import LANDMARK_COUNT
 from .spec import RigSpec
 
 DATASET_FORMAT = "fpc-dataset"
@@ -36,7 +37,7 @@ POSES_NAME = "poses.npy"
 LIBRARY_NAME = "library.npy"
 LANDMARKS_NAME = "landmarks.npy"
 IMAGES_DIR = "images"
-N_LANDMARKS = 68
+
 
 # Manifest entries that do not define the dataset's content (ignored by the resume check).
 _VOLATILE_KEYS = ("created_by",)
@@ -103,7 +104,7 @@ def make_manifest(
         "samples": [dict(r) for r in recipes],
         "landmarks": {
             "file": LANDMARKS_NAME,
-            "count": N_LANDMARKS,
+            "count": LANDMARK_COUNT,
             "units": "pixels, x right, y down, origin at the top-left image corner",
         },
         "images": f"{IMAGES_DIR}/<identity:02d>/<sample:05d>.png",
@@ -273,8 +274,8 @@ class Dataset:
     def write_sidecar(self, identity: int, sample: int, landmarks: np.ndarray) -> Path:
         """Store the ``(68, 2)`` pixel landmarks of one finished image (atomically)."""
         landmarks = np.asarray(landmarks, dtype=np.float32)
-        if landmarks.shape != (N_LANDMARKS, 2):
-            raise ValueError(f"landmarks must be ({N_LANDMARKS}, 2), got {landmarks.shape}")
+        if landmarks.shape != (LANDMARK_COUNT, 2):
+            raise ValueError(f"landmarks must be ({LANDMARK_COUNT}, 2), got {landmarks.shape}")
         return atomic_save_npy(self.sidecar_path(identity, sample), landmarks)
 
     def missing(self) -> list[tuple[int, int]]:
@@ -299,7 +300,7 @@ class Dataset:
     def landmarks(self) -> np.ndarray:
         """``(I, S, 68, 2)`` float32 pixel landmarks; NaN for unfinished images or no rig
         landmarks. Reads ``landmarks.npy`` when present, else the sidecars."""
-        shape = (len(self.identities), self.num_samples, N_LANDMARKS, 2)
+        shape = (len(self.identities), self.num_samples, LANDMARK_COUNT, 2)
         path = self.root / LANDMARKS_NAME
         if path.is_file():
             data = np.load(path, allow_pickle=False)

@@ -16,6 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..common.regions import LANDMARK_COUNT
+
 # Part labels stored per vertex (``HeadGeometry.parts``).
 (
     SKIN,
@@ -649,7 +651,7 @@ def _pick_landmarks(
     u0, u1, l1, l0 = skin.cut_rows
     c_right, c_left = skin.corner_cols
     brow_cols = BROW_COLUMNS
-    lm = np.full(68, -1, dtype=np.int64)
+    lm = np.full(LANDMARK_COUNT, -1, dtype=np.int64)
 
     def nearest_skin(x: float, z: float, rows: range) -> int:
         block = all_pts[rows.start : rows.stop]

@@ -44,6 +44,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ..common.smoothing import gaussian_smooth
 from ..expression.matching import pairwise_distances
 from ..rig.spec import HALVES, RigSpec
 from .keyframes import Keyframe, KeyframeError
@@ -120,20 +121,8 @@ def gp_mean(
 
 
 def smooth_in_time(weights: np.ndarray, sigma_frames: float) -> np.ndarray:
-    """Gaussian filter along axis 0 (frames), edges reflected; ``sigma_frames <= 0`` is a no-op."""
-    weights = np.asarray(weights, np.float64)
-    if sigma_frames <= 0 or len(weights) < 2:
-        return weights
-    radius = max(1, int(3 * sigma_frames))
-    taps = np.exp(-0.5 * (np.arange(-radius, radius + 1) / sigma_frames) ** 2)
-    taps /= taps.sum()
-    padded = np.pad(
-        weights, ((radius, radius), (0, 0)), mode="reflect" if len(weights) > radius else "edge"
-    )
-    out = np.empty_like(weights)
-    for j in range(weights.shape[1]):
-        out[:, j] = np.convolve(padded[:, j], taps, mode="valid")
-    return out
+    """Per-key weights ``(T, m)`` smoothed along frames (:func:`gaussian_smooth`)."""
+    return gaussian_smooth(weights, sigma_frames)
 
 
 @dataclass

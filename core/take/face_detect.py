@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from ..common.optional import cv2
+from ..common.regions import LANDMARK_COUNT
 
 # Longest side of the image the box detectors see; faces in our takes are >= 60 px.
 DETECT_SIZE = 400
@@ -47,7 +48,7 @@ class FaceObservation:
 
 def _template() -> np.ndarray:
     """Mean 68-point shape (iBUG order) in the unit square of a Haar frontal-face box."""
-    pts = np.zeros((68, 2), np.float64)
+    pts = np.zeros((LANDMARK_COUNT, 2), np.float64)
     theta = np.linspace(0.0, np.pi, 17)
     # Jaw: an ellipse from ear to ear through the chin, squared a little at the cheeks.
     pts[0:17, 0] = 0.5 - 0.44 * np.cos(theta)
@@ -240,7 +241,7 @@ class FaceFinder:
             raise FaceModelError(
                 f"{path}: not a FacemarkLBF landmark model; use OpenCV's 68-point lbfmodel.yaml"
             ) from exc
-        if not ok or np.asarray(shapes[0]).reshape(-1, 2).shape[0] != 68:
+        if not ok or np.asarray(shapes[0]).reshape(-1, 2).shape[0] != LANDMARK_COUNT:
             raise FaceModelError(f"{path}: this FacemarkLBF model does not give 68 points")
         return facemark
 
@@ -410,7 +411,7 @@ class FaceFinder:
             rect = dlib.rectangle(*(int(round(v)) for v in box))
             shape = self._dlib(gray, rect)
             pts = np.array([[p.x, p.y] for p in shape.parts()], np.float32) + 0.5
-            if pts.shape == (68, 2):
+            if pts.shape == (LANDMARK_COUNT, 2):
                 return FaceObservation(box, pts, score, "dlib")
         if five is not None:
             # YuNet: right eye, left eye, nose tip, right and left mouth corner (image order).

@@ -20,6 +20,7 @@ import numpy as np
 
 from ..common import regions
 from ..common.optional import cv2
+from ..common.regions import LANDMARK_COUNT
 
 CROP_SIZE = 256
 DEFAULT_MARGIN = 10.0  # crop pixels (of 256) by which region hulls grow
@@ -44,7 +45,7 @@ class PreparedFace:
 
 def _check_landmarks(landmarks: np.ndarray) -> np.ndarray:
     pts = np.asarray(landmarks, np.float32)
-    if pts.shape != (68, 2):
+    if pts.shape != (LANDMARK_COUNT, 2):
         raise ValueError(f"expected 68 landmarks of shape (68, 2), got {pts.shape}")
     if not np.isfinite(pts).all():
         raise ValueError("landmarks contain NaN or infinite values")

@@ -11,6 +11,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from ..common.regions import LANDMARK_COUNT
+
 
 class LandmarkGeometryError(ValueError):
     """Landmarks of the wrong shape, or no usable frame; the message says which."""
@@ -31,7 +33,7 @@ _BROWS = tuple(range(17, 27))
 
 def _landmarks(value: object) -> np.ndarray:
     lm = np.asarray(value, np.float64)
-    if lm.ndim != 3 or lm.shape[1:] != (68, 2):
+    if lm.ndim != 3 or lm.shape[1:] != (LANDMARK_COUNT, 2):
         raise LandmarkGeometryError(f"landmarks must be (T, 68, 2) iBUG-68 points, got {lm.shape}")
     return lm
 
@@ -130,10 +132,10 @@ def align_to_reference(
     """
     lm = _landmarks(landmarks)
     ref = np.asarray(reference, np.float64)
-    if ref.shape != (68, 2):
+    if ref.shape != (LANDMARK_COUNT, 2):
         raise LandmarkGeometryError(f"reference must be (68, 2), got {ref.shape}")
     idx = list(anchors)
-    if len(idx) < 2 or any(not 0 <= i < 68 for i in idx):
+    if len(idx) < 2 or any(not 0 <= i < LANDMARK_COUNT for i in idx):
         raise LandmarkGeometryError(f"anchors must be at least 2 indices in 0..67, got {idx}")
     scale, rot, trans = fit_similarity(lm[:, idx], ref[idx])
     return scale[:, None, None] * np.einsum("tij,tnj->tni", rot, lm) + trans[:, None]

@@ -36,7 +36,9 @@ import numpy as np
 
 from ..common import fileio, regions
 from ..common.optional import cv2
-from ..common.progress import Cancelled, Progress, sigterm_as_interrupt
+from ..common.progress import Cancelled, Progress
+from ..common.regions import LANDMARK_COUNT
+from ..common.smoothing import gaussian_smooth
 from . import face_masks
 from .face_detect import FaceFinder, load_face_finder
 from .video import VideoError, open_video
@@ -307,7 +309,7 @@ def _detect(
             signature=np.array(signature),
             examined=np.array(examined, bool),
             detected=np.array(detected, bool),
-            landmarks=np.array(points, np.float32).reshape(-1, 68, 2),
+            landmarks=np.array(points, np.float32).reshape(-1, LANDMARK_COUNT, 2),
             boxes=np.array(boxes, np.float32).reshape(-1, 4),
         )
 
@@ -318,7 +320,7 @@ def _detect(
     # run finds exactly what an uninterrupted one would.
     found_boxes = [b for b, d in zip(boxes, detected, strict=True) if d]
     prior = found_boxes[-1] if found_boxes else None
-    nan = np.full((68, 2), np.nan, np.float32)
+    nan = np.full((LANDMARK_COUNT, 2), np.nan, np.float32)
     try:
         for index, frame in source.scan(every, skip_before=resumed):
             if index < resumed:
@@ -346,7 +348,7 @@ def _detect(
         len(examined),
         np.array(examined, bool),
         np.array(detected, bool),
-        np.array(points, np.float32).reshape(-1, 68, 2),
+        np.array(points, np.float32).reshape(-1, LANDMARK_COUNT, 2),
     )
 
 
@@ -384,21 +386,6 @@ def _fill(
     return out, status
 
 
-def _gaussian_smooth(values: np.ndarray, sigma: float) -> np.ndarray:
-    """Smooth (n, k) along n with a Gaussian of ``sigma`` samples (edges reflected)."""
-    if sigma <= 0 or len(values) < 2:
-        return values.copy()
-    radius = int(3 * sigma + 0.5)
-    kernel = np.exp(-0.5 * (np.arange(-radius, radius + 1) / sigma) ** 2)
-    kernel /= kernel.sum()
-    padded = np.pad(
-        values, ((radius, radius), (0, 0)), mode="reflect" if len(values) > radius else "edge"
-    )
-    return np.stack(
-        [np.convolve(padded[:, k], kernel, mode="valid") for k in range(values.shape[1])], 1
-    )
-
-
 def _layout(
     meta: dict, raw: np.ndarray, detected: np.ndarray, examined: np.ndarray
 ) -> dict[str, np.ndarray]:
@@ -424,7 +411,7 @@ def _layout(
         # Smooth each run of consecutive usable frames on its own (no bleeding across gaps).
         runs = np.split(np.arange(len(ok)), np.flatnonzero(np.diff(ok) > 1) + 1)
         for run in runs:
-            g = _gaussian_smooth(geometry[run], sigma)
+            g = gaussian_smooth(geometry[run], sigma)
             for i, (cx, cy, s) in zip(run, g, strict=True):
                 crops[ok[i]] = face_masks.square_box(cx, cy, s)
     if overrides.get("crop") is not None:
@@ -432,7 +419,7 @@ def _layout(
         crops[:] = face_masks.square_box(
             (box[0] + box[2]) / 2, (box[1] + box[3]) / 2, box[2] - box[0]
         )
-    landmarks = np.full((count, 68, 2), np.nan, np.float32)
+    landmarks = np.full((count, LANDMARK_COUNT, 2), np.nan, np.float32)
     usable = np.flatnonzero(status != MISSING)
     for t in usable:
         landmarks[t] = face_masks.to_crop(filled[t], crops[t], SIZE)
@@ -525,10 +512,9 @@ def preprocess_take(
     folder.mkdir(parents=True, exist_ok=True)
     signature = _signature(video, mode, every, finder, [str(m) for m in face_models])
     started = time.monotonic()
-    with sigterm_as_interrupt():
-        count, examined, detected, raw = _detect(
-            finder, video, fps, every, folder, signature, on_update, should_cancel
-        )
+    count, examined, detected, raw = _detect(
+        finder, video, fps, every, folder, signature, on_update, should_cancel
+    )
     if not detected.any():
         (folder / _PARTIAL).unlink(missing_ok=True)
         raise TakeError(

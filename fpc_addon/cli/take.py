@@ -6,7 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
-from ...core.common.progress import Cancelled, cli_progress
+from ...core.common.progress import Cancelled, cli_progress, sigterm_as_interrupt
 from .main import CommandError
 
 
@@ -80,36 +80,29 @@ def _parse_points(region: str, text: str) -> list[list[float]]:
 
 def run_preprocess(args: argparse.Namespace) -> int:
     """Handler of ``fpc preprocess``; prints a one-line summary with ``faces N/M``."""
-    from ...core.common.fileio import FormatError
     from ...core.take import face_masks
-    from ...core.take.face_detect import FaceModelError
-    from ...core.take.preprocess import TakeError, contact_sheet, preprocess_take
+    from ...core.take.preprocess import contact_sheet, preprocess_take
 
     margin = face_masks.DEFAULT_MARGIN if args.margin is None else args.margin
     try:
-        take = preprocess_take(
-            args.video,
-            args.out,
-            helmet=args.helmet,
-            face_models=args.face_model,
-            margin=margin,
-            every=args.every,
-            fps=args.fps,
-            on_update=cli_progress("preprocess"),
-        )
-    except (TakeError, FaceModelError, FormatError, FileNotFoundError) as exc:
-        raise CommandError(str(exc)) from exc
-    except Cancelled:
+        with sigterm_as_interrupt():  # a cancelled background job keeps what it detected
+            take = preprocess_take(
+                args.video,
+                args.out,
+                helmet=args.helmet,
+                face_models=args.face_model,
+                margin=margin,
+                every=args.every,
+                fps=args.fps,
+                on_update=cli_progress("preprocess"),
+            )
+    except (Cancelled, KeyboardInterrupt):
         print("fpc: preprocess cancelled; re-run the same command to resume")
         return 130
     if args.sheet:
-        import cv2
+        from ...core.common.images import write_png
 
-        from ...core.common.fileio import atomic_write_bytes
-
-        ok, png = cv2.imencode(".png", cv2.cvtColor(contact_sheet(take), cv2.COLOR_RGB2BGR))
-        if ok:
-            atomic_write_bytes(args.sheet, png.tobytes())
+        write_png(args.sheet, contact_sheet(take))
     print(f"take {Path(args.out)}: {take.describe()}")
     if take.summary["missing"]:
         frames = take.summary["missing_frames"]

@@ -27,7 +27,7 @@ from mathutils import Euler, Matrix, Vector
 
 from ...core.common.fileio import atomic_output
 from ...core.common.progress import Progress
-from ...core.rig.dataset import N_LANDMARKS
+from ...core.common.regions import LANDMARK_COUNT
 from ...core.rig.spec import RigError
 from ..bpy_io.landmarks import landmark_vertices
 from ..bpy_io.rig import set_pose
@@ -411,7 +411,7 @@ class SceneRenderer:
 
     def project_landmarks(self, index: int) -> np.ndarray:
         """``(68, 2)`` pixel positions of identity ``index``'s landmarks as posed now."""
-        out = np.full((N_LANDMARKS, 2), np.nan, dtype=np.float32)
+        out = np.full((LANDMARK_COUNT, 2), np.nan, dtype=np.float32)
         idx = self._landmarks[index]
         if idx is None:
             return out
@@ -490,7 +490,7 @@ def render_poses(
     if len({p for row in paths for p in row}) != len(objects) * len(weights):
         raise ValueError(f"name_pattern {name_pattern!r} gives several images the same file name")
     framing = camera or frame_camera(objects[0])
-    out = np.full((len(objects), len(weights), N_LANDMARKS, 2), np.nan, dtype=np.float32)
+    out = np.full((len(objects), len(weights), LANDMARK_COUNT, 2), np.nan, dtype=np.float32)
     with SceneRenderer(objects, framing, size, engine, cycles_samples) as renderer:
         for i in range(len(objects)):
             for t, w in enumerate(weights):

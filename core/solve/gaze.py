@@ -1,0 +1,284 @@
+"""Eye gaze from MediaPipe Face Mesh iris points, as ARKit eyeLook shape-key weights.
+
+Input points are ``(T, 478, 3)`` MediaPipe points with the refined irises (468-472 the
+subject's right iris, centre 468; 473-477 the left, centre 473), preferably frontalised
+(``head_pose.frontalise``) so that a head turn is not read as a glance. Only x and y
+are used (an orthographic view of the frontalised face).
+
+Conventions. Eye 0 is the subject's right eye (image left in a frontal view), eye 1
+the subject's left. An offset is ``(horizontal, vertical)`` of the iris centre from the
+middle of the eye (halfway between its corners), in eye widths (corner-to-corner
+distance): horizontal along the corner-to-corner axis, positive towards the subject's
+left (image right); vertical perpendicular to it, positive up. ARKit "Left"/"Right" is
+the subject's own side; "In" is towards the nose, so the right eye looks in when its
+iris moves towards the subject's left, the left eye when it moves towards their right.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Iterable, Mapping
+
+import numpy as np
+
+N_POINTS = 478
+RIGHT, LEFT = 0, 1
+
+# (subject's-right end, subject's-left end, iris centre) per eye.
+_EYE_AXES = ((33, 133, 468), (362, 263, 473))
+# Lid pairs (upper, lower) at the middle of each eye, for the lid gap.
+_LID_PAIRS = (((159, 145), (158, 153), (160, 144)), ((386, 374), (385, 380), (387, 373)))
+
+# Gains: the offset change (eye widths) at which a key reaches weight 1, measured by
+# least squares on MediaPipe points of frontal sample-head renders (measure_renders.py,
+# NOTES.md) with iris_offsets(frontalised, reference). The sample head's eyeLook keys
+# turn the eye by EYE_LOOK_HORIZONTAL = 0.5 rad and EYE_LOOK_VERTICAL = 0.38 rad at 1,
+# which moves the pupil by 0.24 (horizontal) and 0.19 (vertical) of the rig's own eye
+# width; MediaPipe reads about 60% of the horizontal motion against its wider eye
+# corners, 40% upwards and 25% downwards (the lowered upper lid covers the iris).
+# For other faces, measure: offset at a known extreme look minus the rest offset.
+GAIN_HORIZONTAL = 0.14
+GAIN_UP = 0.08
+GAIN_DOWN = 0.045
+# An eye whose lid gap falls below this fraction of its rest-frame gap counts as closed:
+# on real video MediaPipe reads blinks at 0.15-0.3 of the open gap; on the sample head a
+# full blink reads 0.26-0.53 and looking fully down 0.76-0.88.
+CLOSED_RATIO = 0.6
+
+GAZE_KEYS: tuple[str, ...] = (
+    "eyeLookInLeft",
+    "eyeLookInRight",
+    "eyeLookOutLeft",
+    "eyeLookOutRight",
+    "eyeLookUpLeft",
+    "eyeLookUpRight",
+    "eyeLookDownLeft",
+    "eyeLookDownRight",
+)
+
+
+class GazeError(ValueError):
+    """Points, offsets or parameters unusable for gaze estimation."""
+
+
+def _check_points(points: np.ndarray) -> np.ndarray:
+    p = np.asarray(points, dtype=np.float64)
+    if p.ndim != 3 or p.shape[2] not in (2, 3):
+        raise GazeError(f"points must be (T, {N_POINTS}, 3), got shape {p.shape}")
+    if p.shape[1] < N_POINTS:
+        raise GazeError(
+            f"points have {p.shape[1]} landmarks; iris points need {N_POINTS} "
+            "(MediaPipe FaceMesh with refine_landmarks=True)"
+        )
+    return p[..., :2]
+
+
+def _check_reference(reference: np.ndarray | None, n: int) -> np.ndarray | None:
+    if reference is None:
+        return None
+    ref = np.asarray(reference, dtype=np.float64)
+    if ref.ndim != 2 or ref.shape[0] < N_POINTS or ref.shape[1] not in (2, 3):
+        raise GazeError(f"reference must be ({N_POINTS}, 3), got shape {ref.shape}")
+    return np.broadcast_to(ref[None, :, :2], (n, *ref[:, :2].shape))
+
+
+def _eye_frame(xy: np.ndarray, eye: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Middle ``(T, 2)``, unit axis towards the subject's left ``(T, 2)``, width ``(T,)``."""
+    a, b, _ = _EYE_AXES[eye]
+    span = xy[:, b] - xy[:, a]
+    width = np.linalg.norm(span, axis=-1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        u = span / width[:, None]
+    return (xy[:, a] + xy[:, b]) / 2.0, u, width
+
+
+def iris_offsets(points: np.ndarray, reference: np.ndarray | None = None) -> np.ndarray:
+    """``(T, 2, 2)`` iris offsets in eye widths: [eye (right, left), (horizontal, vertical)].
+
+    Args:
+        points: ``(T, 478, 3)`` MediaPipe points, frontalised (``head_pose.frontalise``).
+        reference: ``(478, 3)`` shape in the same frame (``HeadPose.reference``) whose eye
+            corners give every frame's eye middle, axis and width. Recommended with
+            frontalised points: there the eye does not move, and a frame's own corners
+            jitter with the iris (MediaPipe drags them along), which shrinks and
+            blurs the offsets. Default: each frame's own corners.
+    Returns:
+        0 is the middle of the eye; horizontal positive towards the subject's left,
+        vertical positive up (module docstring). Missing points give NaN.
+    """
+    xy = _check_points(points)
+    corners = _check_reference(reference, len(xy))
+    frame_xy = xy if corners is None else corners
+    out = np.full((len(xy), 2, 2), np.nan)
+    for eye in (RIGHT, LEFT):
+        mid, u, width = _eye_frame(frame_xy, eye)
+        up = np.stack([u[:, 1], -u[:, 0]], axis=-1)  # u turned a quarter towards image up
+        d = xy[:, _EYE_AXES[eye][2]] - mid
+        with np.errstate(invalid="ignore", divide="ignore"):
+            out[:, eye, 0] = np.einsum("tc,tc->t", d, u) / width
+            out[:, eye, 1] = np.einsum("tc,tc->t", d, up) / width
+    return out
+
+
+def eye_openness(points: np.ndarray, reference: np.ndarray | None = None) -> np.ndarray:
+    """``(T, 2)`` lid gap of each eye (right, left) in eye widths, mean of 3 lid pairs.
+
+    ``reference``: as in :func:`iris_offsets`, the shape whose corners give the width.
+    """
+    xy = _check_points(points)
+    corners = _check_reference(reference, len(xy))
+    frame_xy = xy if corners is None else corners
+    out = np.empty((len(xy), 2))
+    for eye in (RIGHT, LEFT):
+        _, _, width = _eye_frame(frame_xy, eye)
+        gaps = [np.linalg.norm(xy[:, a] - xy[:, b], axis=-1) for a, b in _LID_PAIRS[eye]]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            out[:, eye] = np.mean(gaps, axis=0) / width
+    return out
+
+
+def _hold(values: np.ndarray, bad: np.ndarray) -> np.ndarray:
+    """Replace ``values[t]`` where ``bad[t]`` by the last good value (the first good one
+    before any good frame); ``(T, ...)`` values, ``(T,)`` mask."""
+    good = np.flatnonzero(~bad)
+    if len(good) == 0:
+        return np.zeros_like(values)
+    last = np.maximum.accumulate(np.where(~bad, np.arange(len(bad)), -1))
+    last = np.where(last < 0, good[0], last)
+    return values[last]
+
+
+def gaze_weights(
+    offsets: np.ndarray,
+    rest_frame: int = 0,
+    gain_horizontal: float = GAIN_HORIZONTAL,
+    gain_up: float = GAIN_UP,
+    gain_down: float = GAIN_DOWN,
+    openness: np.ndarray | None = None,
+    closed_ratio: float = CLOSED_RATIO,
+    conjugate_vertical: bool = True,
+) -> dict[str, np.ndarray]:
+    """ARKit eyeLook weights ``{name: (T,)}`` in [0, 1] from :func:`iris_offsets`.
+
+    Args:
+        offsets: ``(T, 2, 2)`` iris offsets (eye widths).
+        rest_frame: a frame looking straight ahead; its offsets are gaze zero, so every
+            key is 0 there.
+        gain_horizontal, gain_up, gain_down: offset change from the rest (eye widths)
+            at which In/Out, Up and Down keys reach 1; weights are clamped to [0, 1].
+        openness: ``(T, 2)`` :func:`eye_openness`; where an eye's lid gap is below
+            ``closed_ratio`` times its rest-frame gap (a blink: the iris is covered), or
+            its offsets are missing, that eye's gaze holds its last open-eye value
+            (before the first open frame: the first open value).
+        conjugate_vertical: give both eyes the mean of their vertical offsets (eyes
+            move vertically together; one eye's vertical reading is noisy); an eye
+            that is held or missing does not count towards the mean.
+    """
+    off = np.asarray(offsets, dtype=np.float64)
+    if off.ndim != 3 or off.shape[1:] != (2, 2):
+        raise GazeError(f"offsets must be (T, 2, 2), got shape {off.shape}")
+    n = len(off)
+    if not -n <= rest_frame < n:
+        raise GazeError(f"rest_frame {rest_frame} is outside the take's {n} frames")
+    gains = {"gain_horizontal": gain_horizontal, "gain_up": gain_up, "gain_down": gain_down}
+    for name, gain in gains.items():
+        if not gain > 0:
+            raise GazeError(f"{name} must be positive, got {gain}")
+    if not np.isfinite(off[rest_frame]).all():
+        raise GazeError(f"rest frame {rest_frame} has no iris offsets (no face or no iris)")
+    rel = off - off[rest_frame]
+    bad = ~np.isfinite(rel).all(axis=-1)  # (T, 2)
+    if openness is not None:
+        op = np.asarray(openness, dtype=np.float64)
+        if op.shape != (n, 2):
+            raise GazeError(f"openness must be ({n}, 2), got shape {op.shape}")
+        rest_open = op[rest_frame]
+        if not (np.isfinite(rest_open).all() and (rest_open > 0).all()):
+            raise GazeError(f"rest frame {rest_frame} has closed or missing eyes")
+        with np.errstate(invalid="ignore"):
+            bad |= ~(op >= closed_ratio * rest_open)
+    h = np.empty((n, 2))  # + towards the subject's left
+    v = np.empty((n, 2))  # + up
+    for eye in (RIGHT, LEFT):
+        h[:, eye] = _hold(rel[:, eye, 0], bad[:, eye])
+        v[:, eye] = _hold(rel[:, eye, 1], bad[:, eye])
+    if conjugate_vertical:
+        none_open = bad.all(axis=1)
+        fresh = np.where(bad, 0.0, rel[..., 1]).sum(axis=1) / np.maximum((~bad).sum(axis=1), 1)
+        v[:] = _hold(fresh, none_open)[:, None]
+
+    def ramp(x: np.ndarray, gain: float) -> np.ndarray:
+        return np.clip(x / gain, 0.0, 1.0)
+
+    return {
+        "eyeLookInRight": ramp(h[:, RIGHT], gain_horizontal),
+        "eyeLookOutRight": ramp(-h[:, RIGHT], gain_horizontal),
+        "eyeLookInLeft": ramp(-h[:, LEFT], gain_horizontal),
+        "eyeLookOutLeft": ramp(h[:, LEFT], gain_horizontal),
+        "eyeLookUpRight": ramp(v[:, RIGHT], gain_up),
+        "eyeLookDownRight": ramp(-v[:, RIGHT], gain_down),
+        "eyeLookUpLeft": ramp(v[:, LEFT], gain_up),
+        "eyeLookDownLeft": ramp(-v[:, LEFT], gain_down),
+    }
+
+
+# ---------------------------------------------------------------------------------------
+# key names
+
+_SIDE_WORDS = {"l": "L", "left": "L", "r": "R", "right": "R"}
+_SUFFIX = re.compile(r"^(?P<base>.+?)[_.\- ]?(?P<side>Left|Right|L|R)$")
+_SUFFIX_SEP = re.compile(r"^(?P<base>.+?)[_.\- ](?P<side>left|right|l|r)$", re.IGNORECASE)
+_PREFIX = re.compile(r"^(?P<side>left|right|l|r)[_.\- ](?P<base>.+)$", re.IGNORECASE)
+
+
+def split_side(name: str) -> tuple[str, str | None]:
+    """``(base, side)`` of a shape-key name: side "L", "R" or None; base lower-cased
+    without separators. ``eyeLookInLeft``, ``eyeLookIn_L``, ``eyeLookIn.L``, ``eyeLookInL``,
+    ``L_eyeLookIn`` and ``eyeLookIn_left`` all give ``("eyelookin", "L")``.
+    """
+    for pattern in (_SUFFIX_SEP, _PREFIX, _SUFFIX):
+        m = pattern.match(name)
+        if m:
+            base = re.sub(r"[_.\- ]", "", m["base"]).lower()
+            return base, _SIDE_WORDS[m["side"].lower()]
+    return re.sub(r"[_.\- ]", "", name).lower(), None
+
+
+def match_key_names(
+    names: Iterable[str], rig_names: Iterable[str], swap_sides: bool = False
+) -> dict[str, str]:
+    """Map each name in ``names`` (e.g. :data:`GAZE_KEYS`) to the rig key with the same
+    base and side, whatever the rig's side style; names the rig lacks are left out.
+
+    ``swap_sides``: the rig's Left/Right are the viewer's, not the subject's.
+    """
+    swap = {"L": "R", "R": "L", None: None}
+    table: dict[tuple[str, str | None], str] = {}
+    for rig_name in rig_names:
+        key = split_side(rig_name)
+        table.setdefault(key, rig_name)  # the first of duplicate spellings wins
+    out = {}
+    for name in names:
+        base, side = split_side(name)
+        found = table.get((base, swap[side] if swap_sides else side))
+        if found is not None:
+            out[name] = found
+    return out
+
+
+def weights_for_rig(
+    weights: Mapping[str, np.ndarray],
+    rig_names: Iterable[str],
+    swap_sides: bool = False,
+    strict: bool = False,
+) -> dict[str, np.ndarray]:
+    """Rename ``weights`` (ARKit names, as from :func:`gaze_weights`) to a rig's key names.
+
+    Keys the rig lacks are dropped, or raise :class:`GazeError` when ``strict``.
+    """
+    rig_names = list(rig_names)
+    mapping = match_key_names(weights, rig_names, swap_sides)
+    missing = [k for k in weights if k not in mapping]
+    if strict and missing:
+        raise GazeError(f"rig has no shape key for {', '.join(missing)}")
+    return {mapping[k]: np.asarray(v) for k, v in weights.items() if k in mapping}
