@@ -57,3 +57,11 @@ def write_take_video(path, frames=FRAMES, blank=(BLANK,)):
         truths.append(truth)
     writer.release()
     return truths
+
+
+def preprocess_haar(video, out, **options):
+    """``preprocess_take`` with the OpenCV Haar path: the cartoon face above is made for the
+    Haar cascades (the face mesh is tested on renders and real frames)."""
+    from fpc.core.take.preprocess import preprocess_take
+
+    return preprocess_take(video, out, detector="haar", **options)

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from ..common.regions import HALVES
-from ..solve import dense, gp
+from ..solve import dense, gp, landmark_fit
 from ..solve import keyframes as kf
 from ..solve.inputs import SolveInputs
 from .errors import PipelineError
@@ -51,12 +51,22 @@ def solve(
         if not value >= 0:
             raise PipelineError(f"{name} must be zero or positive, not {value}")
     try:
-        return gp.solve_take(inputs, keyframes, sigma_upper, sigma_lower, smoothing)
+        result = gp.solve_take(inputs, keyframes, sigma_upper, sigma_lower, smoothing)
     except kf.KeyframeError as exc:
         raise PipelineError(str(exc)) from exc
+    result.weights = inputs.with_direct(result.weights)
+    return result
 
 
 METHODS = ("dense", "gp")
+
+
+# Share of the landmark fit in the dense solve (the rest is latent-space matching).
+# Measured with bench/bench_real.py (16 real clips, an independent detector, mean r of
+# jaw / blink / brow / smile), ICT-FaceKit rig: matching alone 0.93 / 0.70 / 0.53 / 0.51,
+# fit alone 0.90 / 0.77 / 0.52 / 0.70, half and half 0.92 / 0.73 / 0.51 / 0.69; the
+# sample head: 0.88 / 0.66 / 0.47 / 0.28, 0.94 / 0.78 / 0.50 / 0.61, 0.94 / 0.74 / 0.49 / 0.63.
+FIT_SHARE = 0.5
 
 
 def solve_dense(
@@ -65,14 +75,25 @@ def solve_dense(
     k: int = dense.DEFAULT_K,
     temporal_filter: bool = True,
     radius_s: float = 0.5,
+    fit_share: float = FIT_SHARE,
+    ridge: float = landmark_fit.DEFAULT_RIDGE,
 ) -> gp.SolveResult:
     """Weights of every frame from the nearest examples in latent space
-    (:func:`core.solve.dense.dense_solve`, ``k`` neighbours per half), One-Euro filtered
+    (:func:`core.solve.dense.dense_solve`, ``k`` neighbours per half), blended with the
+    direct landmark fit (:mod:`core.solve.landmark_fit`, share ``fit_share``) where the
+    inputs have it, One-Euro filtered
     at the take's fps (blinks and plosives kept), then ``keyframes`` (the user's picks)
-    override the result within ``radius_s`` seconds of each."""
+    override the result within ``radius_s`` seconds of each. Keys measured directly on
+    the take (gaze) replace the result for those keys."""
     codes, weights = inputs.examples()
     try:
         out = dense.dense_solve(inputs.take_codes, codes, weights, inputs.halves, k=k)
+        if inputs.fit_basis is not None and inputs.fit_offsets is not None and fit_share > 0:
+            fit = np.zeros_like(out)
+            for half in HALVES:
+                basis = inputs.fit_basis[half]
+                fit += landmark_fit.fit_weights(inputs.fit_offsets[half], basis, ridge)
+            out = (1.0 - fit_share) * out + fit_share * fit
         if temporal_filter and inputs.frame_count > 2:
             out = dense.filter_weights(out, inputs.fps)
         if keyframes:
@@ -83,7 +104,8 @@ def solve_dense(
             ]
             radius = max(2.0, radius_s * inputs.fps)
             out = dense.apply_keyframes(out, picks, inputs.halves, radius)
-    except dense.DenseSolveError as exc:
+    except (dense.DenseSolveError, landmark_fit.LandmarkFitError) as exc:
         raise PipelineError(f"dense solve: {exc}") from exc
     per_half = {h: sum(h in key.picks for key in keyframes or []) for h in HALVES}
-    return gp.SolveResult(np.clip(out, 0.0, 1.0).astype(np.float32), {}, per_half)
+    weights = inputs.with_direct(np.clip(out, 0.0, 1.0))
+    return gp.SolveResult(weights, {}, per_half)

@@ -3,15 +3,58 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from ..common.regions import HALVES, LANDMARK_COUNT, LOWER
+from ..common.regions import HALF_REGIONS, HALVES, LANDMARK_COUNT, LOWER, UPPER
 from ..expression import features as ft
 from ..take.landmark_geometry import LandmarkGeometryError, align_to_reference, auto_rest_frames
 from .errors import PipelineError
 from .feature_sets import LANDMARK_CROP, Notify, _silent, load_motion_model
+
+
+@dataclass
+class TakeMotion:
+    """What a take's landmarks say before any encoder: the 68 points the encoder reads,
+    and what is measured directly from the face mesh.
+
+    ``landmarks`` (T, 68, 2) px: frontalised face-mesh points (head rotation, scale and
+    position removed, :mod:`core.take.head_pose`) where the take has a mesh, else the
+    take's own landmarks; NaN where no face. ``head_euler`` (T, 3) degrees (yaw, pitch,
+    roll) relative to the take's median head, ``gaze`` ARKit eyeLook name -> (T,) weights
+    in [0, 1] (:mod:`core.solve.gaze`); both None without a mesh."""
+
+    landmarks: np.ndarray
+    head_euler: np.ndarray | None = None
+    gaze: dict[str, np.ndarray] | None = None
+
+
+def take_motion(take, rest_frame: int | None = None) -> TakeMotion:
+    """:class:`TakeMotion` of ``take`` (gaze calibrated on the upper rest frame)."""
+    mesh = getattr(take, "mesh_points", None)
+    if mesh is None or not np.isfinite(mesh).any():
+        return TakeMotion(np.asarray(take.landmarks, np.float32))
+    from ..solve import gaze
+    from ..take.face_mesh import to_ibug68
+    from ..take.head_pose import HeadPoseError, estimate_head_pose, frontalise
+
+    try:
+        pose = estimate_head_pose(mesh)
+    except HeadPoseError as exc:
+        raise PipelineError(f"{take.folder}: head pose: {exc}") from exc
+    front = frontalise(mesh, pose)
+    landmarks = to_ibug68(front)
+    filled, _ = ft.fill_missing(landmarks)
+    rest = rest_frames(filled, rest_frame)[UPPER]
+    weights = None
+    try:
+        offsets = gaze.iris_offsets(front, pose.reference)
+        weights = gaze.gaze_weights(offsets, rest, openness=gaze.eye_openness(front))
+    except gaze.GazeError:
+        weights = None  # no iris at the rest frame: leave the eyes to the solve
+    return TakeMotion(landmarks.astype(np.float32), pose.euler.astype(np.float32), weights)
 
 
 class LandmarkTake:
@@ -48,12 +91,21 @@ def open_take(path: str | Path, fps: float):
     return Take.open(path)
 
 
+def check_rest_frame(rest_frame: int | None, frame_count: int) -> None:
+    """Raise :class:`PipelineError` when a user's rest frame is outside the take."""
+    if rest_frame is not None and not 0 <= rest_frame < frame_count:
+        raise PipelineError(
+            f"--rest-frame {rest_frame} is outside the take's frames 0..{frame_count - 1}"
+        )
+
+
 def rest_frames(landmarks: np.ndarray, rest_frame: int | None = None) -> dict[str, int]:
     """Half -> the take frame used as the actor's rest face: ``rest_frame`` for both when
     given, else :func:`core.take.landmark_geometry.auto_rest_frames` (lower: a closed mouth
     of median width; upper: open eyes at median brow height). A talking take's median face
     has the mouth half open, so the median is no rest face."""
     if rest_frame is not None:
+        check_rest_frame(rest_frame, len(landmarks))
         return {h: int(rest_frame) for h in HALVES}
     try:
         return auto_rest_frames(landmarks)
@@ -61,8 +113,39 @@ def rest_frames(landmarks: np.ndarray, rest_frame: int | None = None) -> dict[st
         raise PipelineError(f"cannot choose a rest frame: {exc}; give --rest-frame") from exc
 
 
+def take_features(
+    take, rest_frame: int | None = None, motion: TakeMotion | None = None
+) -> tuple[dict[str, ft.Features], int]:
+    """Half -> landmark features of every frame relative to that half's rest frame, and the
+    number of frames filled in. The landmarks (:func:`take_motion`) are aligned frame by
+    frame to the rest face on the eye corners and nose, then cropped with one box."""
+    motion = motion or take_motion(take, rest_frame)
+    landmarks, filled = ft.fill_missing(motion.landmarks)
+    rest = rest_frames(landmarks, rest_frame)
+    aligned = align_to_reference(landmarks, landmarks[rest[LOWER]])
+    feats = ft.features_from_landmarks(ft.crop_landmarks(aligned, LANDMARK_CROP), LANDMARK_CROP)
+    return {h: ft.relative_to_rest(feats, rest[h]) for h in HALVES}, filled
+
+
+def keypoint_offsets(features: dict[str, ft.Features] | ft.Features) -> dict[str, np.ndarray]:
+    """Half -> flat keypoint offsets ``(N, 2K)`` of the half's regions (no Jacobians: for
+    landmarks they carry nothing), the input of :mod:`core.solve.landmark_fit`. Takes
+    per-half features (from :func:`take_features`) or one feature set for both halves."""
+    out = {}
+    for half in HALVES:
+        feats = features[half] if half in features else features
+        regions = HALF_REGIONS[half]
+        flat = ft.flatten_features(feats, regions)
+        out[half] = flat[:, : 2 * ft.keypoint_count(feats, regions)]
+    return out
+
+
 def take_codes(
-    take, bundle, rest_frame: int | None = None, notify: Notify = _silent
+    take,
+    bundle,
+    rest_frame: int | None = None,
+    notify: Notify = _silent,
+    motion: TakeMotion | None = None,
 ) -> tuple[dict[str, np.ndarray], int]:
     """Upper/lower codes ``(T, c)`` of a take under encoder ``bundle``, and the number of
     frames filled in (no face there: interpolated from the nearest frames).
@@ -70,12 +153,9 @@ def take_codes(
     ``rest_frame``: take frame (0-based) where the actor holds a neutral face; None picks
     one per half (:func:`rest_frames`). Landmark takes are first aligned frame by frame to
     the rest face on the eye corners and nose (head roll, scale and position removed).
-    Warnings go to ``notify``.
+    Warnings go to ``notify``; ``motion``: the take's :func:`take_motion` if already known.
     """
-    if rest_frame is not None and not 0 <= rest_frame < take.frame_count:
-        raise PipelineError(
-            f"--rest-frame {rest_frame} is outside the take's frames 0..{take.frame_count - 1}"
-        )
+    check_rest_frame(rest_frame, take.frame_count)
     kind = bundle.config.features
     if isinstance(take, LandmarkTake) and kind != ft.EXACT:
         raise PipelineError(
@@ -89,13 +169,8 @@ def take_codes(
                 "box (no 68-point model), so they follow little of the expression; preprocess "
                 "with --face-model (LBF or dlib 68 points) or use a landmark-model encoder"
             )
-        landmarks, filled = ft.fill_missing(take.landmarks)
-        rest = rest_frames(landmarks, rest_frame)
-        aligned = align_to_reference(landmarks, landmarks[rest[LOWER]])
-        crop = ft.crop_landmarks(aligned, LANDMARK_CROP)
-        feats = ft.features_from_landmarks(crop, LANDMARK_CROP)
-        codes = {h: bundle.encode(ft.relative_to_rest(feats, rest[h]), h) for h in HALVES}
-        return codes, filled
+        feats, filled = take_features(take, rest_frame, motion)
+        return {h: bundle.encode(feats[h], h) for h in HALVES}, filled
     from ..take.preprocess import iter_faces
 
     model = load_motion_model(bundle.config.motion_model)

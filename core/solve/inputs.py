@@ -25,6 +25,11 @@ class SolveInputs:
     of library pose j on the target rig, relative to the folder ("" if none).
     ``example_codes`` / ``example_weights``: half -> ``(N, c)`` / ``(N, m)``, the dense
     solve's examples (library poses and Sec. 4.3 augmented poses on the target; optional).
+    ``fit_offsets`` / ``fit_basis``: half -> ``(T, D)`` the take's keypoint offsets from its
+    rest face and ``(m, D)`` each key's offset on the target (:mod:`core.solve.landmark_fit`).
+    ``direct_names`` / ``direct_weights`` ``(T, len(names))``: rig keys measured directly
+    on the take (gaze from the irises), which replace the solve's values for those keys;
+    ``head_euler`` ``(T, 3)`` degrees (yaw, pitch, roll) of the actor's head, or None.
     Files: ``solve_inputs.json`` (format "fpc-solve-inputs", version 1) + ``arrays.npz``.
     """
 
@@ -41,6 +46,11 @@ class SolveInputs:
     thumbnails: list[str] = field(default_factory=list)
     example_codes: dict[str, np.ndarray] | None = None
     example_weights: np.ndarray | None = None
+    fit_offsets: dict[str, np.ndarray] | None = None
+    fit_basis: dict[str, np.ndarray] | None = None
+    direct_names: list[str] = field(default_factory=list)
+    direct_weights: np.ndarray | None = None
+    head_euler: np.ndarray | None = None
 
     @property
     def frame_count(self) -> int:
@@ -63,6 +73,13 @@ class SolveInputs:
         if self.example_codes is not None and self.example_weights is not None:
             arrays |= {f"example_{h}": v for h, v in self.example_codes.items()}
             arrays["example_weights"] = self.example_weights
+        if self.fit_offsets is not None and self.fit_basis is not None:
+            arrays |= {f"fit_offsets_{h}": v for h, v in self.fit_offsets.items()}
+            arrays |= {f"fit_basis_{h}": v for h, v in self.fit_basis.items()}
+        if self.direct_weights is not None:
+            arrays["direct_weights"] = self.direct_weights
+        if self.head_euler is not None:
+            arrays["head_euler"] = self.head_euler
         atomic_save_npz(folder / "arrays.npz", **arrays)
         meta = {
             "format": SOLVE_INPUTS_FORMAT,
@@ -75,6 +92,7 @@ class SolveInputs:
             "frame_start": self.frame_start,
             "take_name": self.take_name,
             "thumbnails": self.thumbnails,
+            "direct_names": self.direct_names,
         }
         return atomic_write_json(folder / "solve_inputs.json", meta)
 
@@ -86,6 +104,7 @@ class SolveInputs:
             arrays = {k: data[k] for k in data.files}
         halves = HALVES
         examples = "example_weights" in arrays
+        fit = all(f"fit_basis_{h}" in arrays for h in halves)
         return cls(
             key_names=list(meta["key_names"]),
             halves=list(meta["halves"]),
@@ -100,7 +119,20 @@ class SolveInputs:
             thumbnails=list(meta.get("thumbnails", [])),
             example_codes={h: arrays[f"example_{h}"] for h in halves} if examples else None,
             example_weights=arrays["example_weights"] if examples else None,
+            fit_offsets={h: arrays[f"fit_offsets_{h}"] for h in halves} if fit else None,
+            fit_basis={h: arrays[f"fit_basis_{h}"] for h in halves} if fit else None,
+            direct_names=list(meta.get("direct_names", [])),
+            direct_weights=arrays.get("direct_weights"),
+            head_euler=arrays.get("head_euler"),
         )
+
+    def with_direct(self, weights: np.ndarray) -> np.ndarray:
+        """``weights (T, m)`` with the directly measured keys put in (a copy)."""
+        out = np.array(weights, np.float32)
+        if self.direct_weights is not None:
+            for j, name in enumerate(self.direct_names):
+                out[:, self.key_names.index(name)] = self.direct_weights[:, j]
+        return out
 
     def examples(self) -> tuple[dict[str, np.ndarray], np.ndarray]:
         """The dense solve's examples: half -> codes ``(N, c)`` and weights ``(N, m)``; the

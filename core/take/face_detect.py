@@ -1,17 +1,18 @@
 """Find the face in a frame and place its 68 iBUG landmarks (Sec. 4.2).
 
-Default: OpenCV's own Haar cascades (``cv2.data.haarcascades``), no files needed. The
-user may give model files that do better, recognised by their content:
+Default: MediaPipe's face mesh (:mod:`core.take.face_mesh`, Apache-2.0 weights inside the
+``mediapipe`` wheel): 478 points with irises, mapped to the 68 iBUG points. The user may
+instead give model files, recognised by their content:
 
 * ``*.onnx`` -- YuNet face detector (``cv2.FaceDetectorYN``): box + 5 points;
 * ``*.yaml`` / ``*.yml`` -- FacemarkLBF 68-point model (``cv2.face.createFacemarkLBF``);
 * ``*.dat`` -- dlib's 68-point shape predictor (needs the ``dlib`` package).
 
-Without a 68-point model the 68 points are *estimated*: a mean face shape is placed in
-the face box and aligned to the eyes (Haar eye cascade, or YuNet's eye points) and the
-mouth (Haar smile cascade, or YuNet's mouth corners). That is accurate to a few pixels
-on a frontal face -- enough for region masks grown by a margin, not for tracking lips.
-:attr:`FaceFinder.landmark_source` says which ("lbf", "dlib" or "estimated").
+Where neither exists (a Python without MediaPipe), OpenCV's Haar cascades find the box and
+the 68 points are *estimated*: a mean face shape is placed in the face box and aligned to
+the eyes and mouth. That is accurate to a few pixels on a frontal face -- enough for region
+masks grown by a margin, not for tracking lips -- and the take says so.
+:attr:`FaceFinder.landmark_source` says which ("mesh", "lbf", "dlib" or "estimated").
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ import numpy as np
 
 from ..common.optional import cv2
 from ..common.regions import LANDMARK_COUNT
+from . import face_mesh
 
 # Longest side of the image the box detectors see; faces in our takes are >= 60 px.
 DETECT_SIZE = 400
@@ -44,6 +46,7 @@ class FaceObservation:
     landmarks: np.ndarray
     score: float
     landmark_source: str
+    mesh: np.ndarray | None = None  # (478, 3) face-mesh points px, where the mesh found it
 
 
 def _template() -> np.ndarray:
@@ -193,11 +196,31 @@ def _box_from_xywh(x: float, y: float, w: float, h: float, scale: float) -> np.n
 class FaceFinder:
     """Face box + 68 landmarks for RGB frames. Build with :func:`load_face_finder`."""
 
-    def __init__(self, models: Sequence[str | Path] = (), detect_size: int = DETECT_SIZE):
+    def __init__(
+        self,
+        models: Sequence[str | Path] = (),
+        detect_size: int = DETECT_SIZE,
+        mesh: bool | None = None,
+        video_mode: bool = True,
+    ):
         self.detect_size = int(detect_size)
         self._yunet = None
         self._lbf = None
         self._dlib = None
+        self._mesh = None
+        self.fallback_reason = ""
+        if mesh is None:  # the default: the face mesh unless model files are given
+            mesh = not models
+            if mesh and not face_mesh.available():
+                mesh = False
+                self.fallback_reason = (
+                    "MediaPipe face mesh is not installed in this Python, so the landmarks "
+                    f"are a template placed from the face box; {face_mesh.INSTALL_HINT}"
+                )
+        if mesh:
+            self._mesh = face_mesh.FaceMeshDetector(video_mode=video_mode, max_faces=2)
+            self._face = self._eye = self._smile = None
+            return
         for model in models:
             kind = model_kind(model)
             if kind == "yunet":
@@ -212,13 +235,22 @@ class FaceFinder:
 
     @property
     def detector_name(self) -> str:
-        """``"yunet"`` or ``"haar"``."""
+        """``"mediapipe"``, ``"yunet"`` or ``"haar"``."""
+        if self._mesh is not None:
+            return "mediapipe"
         return "yunet" if self._yunet is not None else "haar"
 
     @property
     def landmark_source(self) -> str:
-        """``"lbf"``, ``"dlib"`` or ``"estimated"``."""
+        """``"mesh"``, ``"lbf"``, ``"dlib"`` or ``"estimated"``."""
+        if self._mesh is not None:
+            return "mesh"
         return "lbf" if self._lbf is not None else "dlib" if self._dlib is not None else "estimated"
+
+    def close(self) -> None:
+        """Release the face mesh's graph (a no-op for the OpenCV detectors)."""
+        if self._mesh is not None:
+            self._mesh.close()
 
     @staticmethod
     def _load_yunet(path: Path):
@@ -389,6 +421,11 @@ class FaceFinder:
         """
         if rgb.ndim != 3 or rgb.shape[2] != 3:
             raise ValueError(f"expected an RGB image (H, W, 3), got shape {rgb.shape}")
+        if self._mesh is not None:
+            found = self._mesh.detect_rgb(rgb)
+            if found is None:
+                return None
+            return FaceObservation(found.box, found.ibug68(), 1.0, "mesh", found.points)
         boxes, fives, scores = self._boxes(rgb, prior)
         if not boxes:
             return None
@@ -438,11 +475,17 @@ def _iou(a: np.ndarray, b: np.ndarray) -> float:
 
 
 def load_face_finder(
-    models: Sequence[str | Path] = (), detect_size: int = DETECT_SIZE
+    models: Sequence[str | Path] = (),
+    detect_size: int = DETECT_SIZE,
+    mesh: bool | None = None,
+    video_mode: bool = True,
 ) -> FaceFinder:
-    """A :class:`FaceFinder` using the given model files (none: Haar + estimated points).
+    """A :class:`FaceFinder`: by default MediaPipe's face mesh (real landmarks on lips,
+    lids, brows and irises), model files when given (YuNet / LBF / dlib), and Haar with
+    template landmarks only as a fallback where the mesh is missing (``fallback_reason``
+    says so). ``mesh``: True/False forces it; ``video_mode``: frames come in order.
 
     Raises :class:`FaceModelError` naming the file when a model is missing or of the
     wrong kind.
     """
-    return FaceFinder(models, detect_size)
+    return FaceFinder(models, detect_size, mesh, video_mode)

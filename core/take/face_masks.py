@@ -62,6 +62,27 @@ def crop_box_from_landmarks(landmarks: np.ndarray, scale: float = CROP_SCALE) ->
     return square_box(cx, cy, side)
 
 
+# Eye corners and nose: points that stay put when the jaw opens or the brows rise.
+STABLE_POINTS = (36, 39, 42, 45, 27, 28, 29, 30, 31, 33, 35)
+# Side of the crop in inter-ocular distances (36-45), and the centre's offset below the
+# stable points' mean in the same unit: the median of :func:`crop_box_from_landmarks` on
+# the resting first frames of 8 real clips (face-mesh landmarks; range 1.95-2.24 / 0.09-0.26).
+STABLE_SIDE = 2.05
+STABLE_DROP = 0.21
+
+
+def stable_crop_box(landmarks: np.ndarray) -> np.ndarray:
+    """Square box (4,) like :func:`crop_box_from_landmarks`, placed from the eye corners
+    and nose only, so its size and position do not follow an opening jaw (a box from all
+    68 points grows by up to a quarter with the mouth, and the face shrinks in the crop)."""
+    pts = _check_landmarks(landmarks)
+    eyes = pts[45] - pts[36]
+    iod = max(float(np.hypot(*eyes)), 1e-3)
+    down = np.array([-eyes[1], eyes[0]]) / iod  # perpendicular to the eye line, downwards
+    centre = pts[list(STABLE_POINTS)].mean(0) + STABLE_DROP * iod * down
+    return square_box(float(centre[0]), float(centre[1]), max(STABLE_SIDE * iod, 8.0))
+
+
 def square_box(cx: float, cy: float, side: float) -> np.ndarray:
     """The square (x0, y0, x1, y1) with integer corners nearest to centre and side px."""
     s = max(int(round(side)), 1)

@@ -42,6 +42,15 @@ class FaceMeshUnavailable(RuntimeError):
     """MediaPipe (the face mesh model) cannot be imported in this Python."""
 
 
+def available() -> bool:
+    """Whether MediaPipe's face mesh can be loaded in this Python (imports it)."""
+    try:
+        _load_face_mesh()
+    except FaceMeshUnavailable:
+        return False
+    return True
+
+
 def _load_face_mesh() -> ModuleType:
     """Import ``mediapipe.python.solutions.face_mesh`` or raise :class:`FaceMeshUnavailable`."""
     try:
@@ -262,9 +271,13 @@ class FaceMeshDetector:
 
     def detect_all(self, frame_bgr: np.ndarray) -> list[FaceMeshResult]:
         """All faces in ``frame_bgr`` (H, W, 3) uint8 BGR, largest box first."""
+        return self.detect_all_rgb(_to_rgb(frame_bgr))
+
+    def detect_all_rgb(self, rgb: np.ndarray) -> list[FaceMeshResult]:
+        """All faces in an RGB ``(H, W, 3)`` uint8 frame, largest box first."""
         if self._mesh is None:
             raise RuntimeError("FaceMeshDetector is closed")
-        rgb = _to_rgb(frame_bgr)
+        rgb = np.ascontiguousarray(rgb, dtype=np.uint8)
         h, w = rgb.shape[:2]
         out = self._mesh.process(rgb)
         faces = []
@@ -282,7 +295,13 @@ class FaceMeshDetector:
 
         The largest face by landmark-box area (in video mode: the one returned last while it
         is still comparable in size, see the class doc)."""
-        faces = self.detect_all(frame_bgr)
+        return self._pick(self.detect_all(frame_bgr))
+
+    def detect_rgb(self, rgb: np.ndarray) -> FaceMeshResult | None:
+        """:meth:`detect` on an RGB ``(H, W, 3)`` uint8 frame (as video readers give it)."""
+        return self._pick(self.detect_all_rgb(rgb))
+
+    def _pick(self, faces: list[FaceMeshResult]) -> FaceMeshResult | None:
         if not faces:
             self._last_box = None
             return None

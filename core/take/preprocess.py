@@ -6,7 +6,8 @@ region masks (Sec. 4.2-4.3) and caches them in a folder ``<name>.fpctake/``:
 * ``take.json`` -- format ``"fpc-take"`` version 1: video path, fps, frame count, mode
   (``"helmet"``: the face is fixed to the camera, one crop and one set of masks for
   the whole take; ``"free"``: per-frame crops, temporally smoothed), detector,
-  ``landmark_source`` ("lbf", "dlib" or "estimated"), margin, the user's overrides and a
+  ``landmark_source`` ("mesh", "lbf", "dlib" or "estimated"; ``landmark_note`` says why
+  when the face mesh was wanted but missing), margin, the user's overrides and a
   summary;
 * ``take.npz`` -- the arrays (see :class:`Take`), written atomically, then take.json.
   Masks are stored only where they are fixed (helmet mode's one set, user polygons);
@@ -29,6 +30,7 @@ import hashlib
 import json
 import os
 import time
+import zipfile
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 
@@ -39,7 +41,7 @@ from ..common.optional import cv2
 from ..common.progress import Cancelled, Progress
 from ..common.regions import LANDMARK_COUNT
 from ..common.smoothing import gaussian_smooth
-from . import face_masks
+from . import face_masks, face_mesh
 from .face_detect import FaceFinder, load_face_finder
 from .video import VideoError, open_video
 
@@ -51,6 +53,7 @@ HELMET, FREE = "helmet", "free"
 DETECTED, FILLED, MISSING = 0, 1, 2
 STATUS_NAMES = ("detected", "filled", "missing")
 MASK_REGIONS = (regions.MOUTH, regions.LEFT_EYE, regions.RIGHT_EYE, regions.FACE)
+DETECTORS = ("auto", "mesh", "haar")
 HELMET_SAMPLES = 48  # frames examined in helmet mode when --every is not given
 _PARTIAL = "detect.partial.npz"
 _SAVE_EVERY_S = 2.0
@@ -84,7 +87,8 @@ class Take:
     MISSING); ``detected`` (T,) bool; ``raw_landmarks`` (T, 68, 2) float32 source px
     (NaN where not detected); ``crop_boxes`` (T, 4) float32 x0, y0, x1, y1 source px
     (square, may extend past the frame); ``landmarks`` (T, 68, 2) float32 in 256-crop
-    px (NaN where MISSING). Masks: :meth:`masks_at`.
+    px (NaN where MISSING); ``mesh_points`` (T, 478, 3) float32 source px of the face mesh
+    (NaN where MISSING), or None for takes made without it. Masks: :meth:`masks_at`.
     """
 
     def __init__(self, folder: Path, meta: dict, arrays: dict[str, np.ndarray]) -> None:
@@ -96,6 +100,8 @@ class Take:
         self.raw_landmarks = arrays["raw_landmarks"].astype(np.float32)
         self.crop_boxes = arrays["crop_boxes"].astype(np.float32)
         self.landmarks = arrays["landmarks"].astype(np.float32)
+        mesh = arrays.get("mesh_points")
+        self.mesh_points = None if mesh is None else mesh.astype(np.float32)
         self._packed = {r: arrays[f"mask_{r}"] for r in MASK_REGIONS}
 
     @classmethod
@@ -111,8 +117,13 @@ class Take:
         npz = folder / "take.npz"
         if not npz.is_file():
             raise TakeError(f"{npz}: file missing; re-run `fpc preprocess` for this take")
-        with np.load(npz, allow_pickle=False) as data:
-            arrays = {k: data[k] for k in data.files}
+        try:
+            with np.load(npz, allow_pickle=False) as data:
+                arrays = {k: data[k] for k in data.files}
+        except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+            raise TakeError(
+                f"{npz}: damaged ({type(exc).__name__}); re-run `fpc preprocess` for this take"
+            ) from exc
         missing = {"status", "detected", "examined", "raw_landmarks", "crop_boxes", "landmarks"}
         missing |= {f"mask_{r}" for r in MASK_REGIONS}
         missing -= set(arrays)
@@ -267,6 +278,7 @@ def _signature(
         "every": every,
         "models": [str(Path(m).resolve()) for m in models],
         "detect_size": finder.detect_size,
+        "detector": finder.detector_name,
     }
     return hashlib.sha1(json.dumps(key, sort_keys=True).encode()).hexdigest()
 
@@ -283,7 +295,8 @@ def _detect(
 ) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
     """Run the detector on every ``every``-th frame, resuming from a partial file.
 
-    Returns (frame count, examined (T,), detected (T,), raw landmarks (T, 68, 2)).
+    Returns (frame count, examined (T,), detected (T,), raw landmarks (T, 68, 2), face-mesh
+    points (T, 478, 3) or None when the detector gives no mesh), NaN where not detected.
     """
     source = open_video(video, fps=fps)
     partial = folder / _PARTIAL
@@ -291,6 +304,8 @@ def _detect(
     detected: list[bool] = []
     points: list[np.ndarray] = []
     boxes: list[np.ndarray] = []
+    meshes: list[np.ndarray] = []
+    with_mesh = finder.landmark_source == "mesh"
     if partial.is_file():
         try:
             with np.load(partial, allow_pickle=False) as data:
@@ -299,8 +314,9 @@ def _detect(
                     detected = data["detected"].tolist()
                     points = list(data["landmarks"])
                     boxes = list(data["boxes"])
-        except (OSError, ValueError, KeyError):
-            examined, detected, points, boxes = [], [], [], []  # unreadable: start again
+                    meshes = list(data["mesh"]) if with_mesh else []
+        except (OSError, ValueError, KeyError, zipfile.BadZipFile, EOFError):
+            examined, detected, points, boxes, meshes = [], [], [], [], []  # unreadable: redo
     resumed = len(examined)
 
     def save() -> None:
@@ -311,6 +327,7 @@ def _detect(
             detected=np.array(detected, bool),
             landmarks=np.array(points, np.float32).reshape(-1, LANDMARK_COUNT, 2),
             boxes=np.array(boxes, np.float32).reshape(-1, 4),
+            mesh=np.array(meshes, np.float32).reshape(-1, face_mesh.NUM_POINTS, 3),
         )
 
     progress = Progress(max(source.info.frame_count, 1), on_update, should_cancel)
@@ -321,6 +338,7 @@ def _detect(
     found_boxes = [b for b, d in zip(boxes, detected, strict=True) if d]
     prior = found_boxes[-1] if found_boxes else None
     nan = np.full((LANDMARK_COUNT, 2), np.nan, np.float32)
+    nan_mesh = np.full((face_mesh.NUM_POINTS, 3), np.nan, np.float32)
     try:
         for index, frame in source.scan(every, skip_before=resumed):
             if index < resumed:
@@ -332,6 +350,8 @@ def _detect(
             detected.append(found is not None)
             points.append(found.landmarks if found is not None else nan)
             boxes.append(found.box if found is not None else nan[0].repeat(2))
+            if with_mesh:
+                meshes.append(found.mesh if found is not None else nan_mesh)
             if found is not None:
                 prior = found.box
             progress.total = max(progress.total, index + 1)
@@ -349,6 +369,7 @@ def _detect(
         np.array(examined, bool),
         np.array(detected, bool),
         np.array(points, np.float32).reshape(-1, LANDMARK_COUNT, 2),
+        np.array(meshes, np.float32).reshape(-1, face_mesh.NUM_POINTS, 3) if with_mesh else None,
     )
 
 
@@ -387,16 +408,21 @@ def _fill(
 
 
 def _layout(
-    meta: dict, raw: np.ndarray, detected: np.ndarray, examined: np.ndarray
+    meta: dict,
+    raw: np.ndarray,
+    detected: np.ndarray,
+    examined: np.ndarray,
+    raw_mesh: np.ndarray | None = None,
 ) -> dict[str, np.ndarray]:
     """Crops, crop-px landmarks, status and packed masks from raw detections + settings."""
     count = len(detected)
     mode, margin, fps = meta["mode"], float(meta["margin"]), float(meta["fps"])
     overrides = meta.get("overrides") or {}
+    max_gap = None
     if mode == HELMET:
-        filled, status = _fill(raw, detected, None)
+        filled, status = _fill(raw, detected, max_gap)
         found = np.flatnonzero(detected)
-        boxes = np.stack([face_masks.crop_box_from_landmarks(raw[t]) for t in found])
+        boxes = np.stack([face_masks.stable_crop_box(raw[t]) for t in found])
         centre = np.median((boxes[:, :2] + boxes[:, 2:]) / 2, axis=0)
         side = float(np.median(boxes[:, 2] - boxes[:, 0]))
         crops = np.repeat(face_masks.square_box(centre[0], centre[1], side)[None], count, 0)
@@ -405,7 +431,7 @@ def _layout(
         filled, status = _fill(raw, detected, max_gap)
         crops = np.full((count, 4), np.nan, np.float32)
         ok = np.flatnonzero(status != MISSING)
-        boxes = np.stack([face_masks.crop_box_from_landmarks(filled[t]) for t in ok])
+        boxes = np.stack([face_masks.stable_crop_box(filled[t]) for t in ok])
         geometry = np.column_stack([(boxes[:, :2] + boxes[:, 2:]) / 2, boxes[:, 2] - boxes[:, 0]])
         sigma = float(meta.get("smooth_s", 0.1)) * fps
         # Smooth each run of consecutive usable frames on its own (no bleeding across gaps).
@@ -446,6 +472,10 @@ def _layout(
         "landmarks": landmarks,
     }
     arrays.update({f"mask_{r}": v for r, v in packed.items()})
+    if raw_mesh is not None:  # filled like the 68 points (same status), NaN where MISSING
+        mesh, _ = _fill(raw_mesh, detected, max_gap)
+        mesh[status == MISSING] = np.nan
+        arrays["mesh_points"] = mesh.astype(np.float32)
     return arrays
 
 
@@ -485,8 +515,12 @@ def preprocess_take(
     smooth_s: float = 0.1,
     on_update: Callable[[int, int, str], None] | None = None,
     should_cancel: Callable[[], bool] | None = None,
+    detector: str = "auto",
 ) -> Take:
     """Detect, crop and mask a take; write ``out`` (a ``.fpctake`` folder); return it.
+
+    ``detector``: "auto" (the face mesh, or the model files given; Haar with template
+    landmarks only where the mesh is not installed), "mesh" or "haar".
 
     ``helmet``: one crop and mask set for the whole take from every ``every``-th frame
     (default: about 48 frames spread over the take); else per-frame detection on every
@@ -504,17 +538,26 @@ def preprocess_take(
     except VideoError as exc:
         raise TakeError(str(exc)) from exc
     overrides = _read_overrides(folder)
-    finder = load_face_finder([str(m) for m in face_models])
+    if detector not in DETECTORS:
+        raise TakeError(f"detector {detector!r}: use one of {', '.join(DETECTORS)}")
     mode = HELMET if helmet else FREE
     if every is None:
         every = max(1, source.info.frame_count // HELMET_SAMPLES) if helmet else 1
     every = max(int(every), 1)
+    mesh = {"auto": None, "mesh": True, "haar": False}[detector]
+    try:
+        finder = load_face_finder([str(m) for m in face_models], mesh=mesh, video_mode=every == 1)
+    except face_mesh.FaceMeshUnavailable as exc:
+        raise TakeError(str(exc)) from exc
     folder.mkdir(parents=True, exist_ok=True)
     signature = _signature(video, mode, every, finder, [str(m) for m in face_models])
     started = time.monotonic()
-    count, examined, detected, raw = _detect(
-        finder, video, fps, every, folder, signature, on_update, should_cancel
-    )
+    try:
+        count, examined, detected, raw, raw_mesh = _detect(
+            finder, video, fps, every, folder, signature, on_update, should_cancel
+        )
+    finally:
+        finder.close()
     if not detected.any():
         (folder / _PARTIAL).unlink(missing_ok=True)
         raise TakeError(
@@ -536,13 +579,14 @@ def preprocess_take(
         "detector": finder.detector_name,
         "face_models": [str(Path(m).resolve()) for m in face_models],
         "landmark_source": finder.landmark_source,
+        "landmark_note": finder.fallback_reason,
         "margin": float(margin),
         "max_gap_s": float(max_gap_s),
         "smooth_s": float(smooth_s),
         "crop_size": SIZE,
         "overrides": overrides,
     }
-    arrays = _layout(meta, raw, detected, examined)
+    arrays = _layout(meta, raw, detected, examined, raw_mesh)
     meta["summary"] = _summary(arrays["status"], detected, examined)
     meta["summary"]["seconds"] = round(time.monotonic() - started, 3)
     _write(folder, meta, arrays)
@@ -592,6 +636,8 @@ def set_overrides(
     if margin is not None:
         meta["margin"] = float(margin)
     arrays = _layout(meta, take.raw_landmarks, take.detected, take.examined)
+    if take.mesh_points is not None:  # the mesh does not depend on crops or masks
+        arrays["mesh_points"] = take.mesh_points
     meta["summary"] = {**take.summary, **_summary(arrays["status"], take.detected, take.examined)}
     _write(take.folder, meta, arrays)
     return Take.open(take.folder)

@@ -23,20 +23,50 @@ def shape_key_data_path(name: str) -> str:
     return f'key_blocks["{bpy.utils.escape_identifier(name)}"].value'
 
 
-def curve_factory(action: bpy.types.Action, anim, key: bpy.types.Key, group: str):
-    """A function ``new(data_path) -> FCurve`` adding curves of ``key`` to ``action``.
+def curve_factory(action: bpy.types.Action, anim, owner: bpy.types.ID, group: str):
+    """A function ``new(data_path, index=0) -> FCurve`` adding curves of ``owner`` (a Key,
+    an Object...) to ``action``.
 
-    Blender 5: into the channelbag of a new slot for the Key. Blender 4.2-4.5 lack
+    Blender 5: into the channelbag of a new slot for the owner. Blender 4.2-4.5 lack
     ``action_ensure_channelbag_for_slot`` but still have the flat ``action.fcurves``
     (whose group keyword is ``action_group``). ``action`` must already be assigned.
     """
     ensure = getattr(anim_utils, "action_ensure_channelbag_for_slot", None)
     if ensure is None:
-        return lambda path: action.fcurves.new(path, index=0, action_group=group)
-    slot = action.slots.new(id_type="KEY", name=key.name)
+        return lambda path, index=0: action.fcurves.new(path, index=index, action_group=group)
+    slot = action.slots.new(id_type=owner.id_type, name=owner.name)
     anim.action_slot = slot
     curves = ensure(action, slot).fcurves
-    return lambda path: curves.new(path, index=0, group_name=group)
+    return lambda path, index=0: curves.new(path, index=index, group_name=group)
+
+
+def write_action(
+    owner: bpy.types.ID,
+    curves: list[tuple[str, int, np.ndarray]],
+    frame_start: int = 1,
+    action_name: str = "FPC",
+) -> bpy.types.Action:
+    """A new action on ``owner`` with one linear F-curve per ``(data_path, index, values
+    (T,))``, row t at frame ``frame_start + t``, written in bulk. The owner's previous
+    action gets ``use_fake_user`` and is kept."""
+    anim = owner.animation_data or owner.animation_data_create()
+    if anim.action is not None:
+        anim.action.use_fake_user = True
+    action = bpy.data.actions.new(action_name)
+    anim.action = action
+    new_curve = curve_factory(action, anim, owner, "FPC")
+    for path, index, values in curves:
+        values = np.asarray(values, np.float32)
+        t = len(values)
+        co = np.empty((t, 2), np.float32)
+        co[:, 0] = frame_start + np.arange(t, dtype=np.float32)
+        co[:, 1] = values
+        curve = new_curve(path, index)
+        curve.keyframe_points.add(t)
+        curve.keyframe_points.foreach_set("co", co.ravel())
+        curve.keyframe_points.foreach_set("interpolation", np.full(t, _LINEAR, np.int32))
+        curve.update()
+    return action
 
 
 def action_curves(action: bpy.types.Action | None, anim) -> list:
@@ -75,24 +105,8 @@ def write_shape_key_action(
     if weights.ndim != 2 or weights.shape[1] != len(key_names):
         raise ValueError(f"weights {weights.shape} do not match {len(key_names)} shape keys")
     _check_keys(key, key_names)
-    anim = key.animation_data or key.animation_data_create()
-    if anim.action is not None:
-        anim.action.use_fake_user = True
-    action = bpy.data.actions.new(action_name)
-    anim.action = action
-    new_curve = curve_factory(action, anim, key, "FPC")
-    t = len(weights)
-    co = np.empty((t, 2), np.float32)
-    co[:, 0] = frame_start + np.arange(t, dtype=np.float32)
-    interpolation = np.full(t, _LINEAR, np.int32)
-    for j, name in enumerate(key_names):
-        curve = new_curve(shape_key_data_path(name))
-        curve.keyframe_points.add(t)
-        co[:, 1] = weights[:, j]
-        curve.keyframe_points.foreach_set("co", co.ravel())
-        curve.keyframe_points.foreach_set("interpolation", interpolation)
-        curve.update()
-    return action
+    curves = [(shape_key_data_path(n), 0, weights[:, j]) for j, n in enumerate(key_names)]
+    return write_action(key, curves, frame_start, action_name)
 
 
 def read_shape_key_action(

@@ -25,6 +25,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     ".motion",
     ".solve",
     ".rig",
+    ".capture",
     ".demo",
 )
 

@@ -34,7 +34,15 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
         action="append",
         default=[],
         metavar="FILE",
-        help="YuNet .onnx, FacemarkLBF .yaml or dlib .dat (repeatable; default: Haar cascades)",
+        help="YuNet .onnx, FacemarkLBF .yaml or dlib .dat (repeatable; default: MediaPipe's "
+        "face mesh)",
+    )
+    p.add_argument(
+        "--detector",
+        choices=("auto", "mesh", "haar"),
+        default="auto",
+        help="auto: the face mesh (or the --face-model files), Haar + template landmarks only "
+        "where MediaPipe is missing; mesh: require it; haar: the old OpenCV path",
     )
     p.add_argument("--margin", type=float, default=None, help="region mask margin, crop px (10)")
     p.add_argument(
@@ -95,6 +103,7 @@ def run_preprocess(args: argparse.Namespace) -> int:
                 every=args.every,
                 fps=args.fps,
                 on_update=cli_progress("preprocess"),
+                detector=args.detector,
             )
     except (Cancelled, KeyboardInterrupt):
         print("fpc: preprocess cancelled; re-run the same command to resume")
@@ -104,6 +113,8 @@ def run_preprocess(args: argparse.Namespace) -> int:
 
         write_png(args.sheet, contact_sheet(take))
     print(f"take {Path(args.out)}: {take.describe()}")
+    if take.meta.get("landmark_note"):
+        print(f"  note: {take.meta['landmark_note']}")
     if take.summary["missing"]:
         frames = take.summary["missing_frames"]
         print(f"  no face on {take.summary['missing']} frames (skipped): {json.dumps(frames[:20])}")

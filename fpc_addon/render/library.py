@@ -17,11 +17,18 @@ from ...core.common.regions import HALVES, LANDMARK_COUNT
 from ...core.expression import features as ft
 from ...core.pipeline.errors import PipelineError
 from ...core.pipeline.feature_sets import image_features, landmark_features, load_motion_model
-from ...core.pipeline.takes import take_codes
+from ...core.pipeline.takes import keypoint_offsets, take_codes, take_features, take_motion
 from ...core.rig.poses import augment
+from ...core.solve.gaze import weights_for_rig
 from ...core.solve.inputs import SolveInputs
-from ...core.solve.proposals import neutral_index
-from .scene import SceneRenderer, frame_camera, render_poses
+from .scene import (
+    SceneRenderer,
+    _key_deltas,
+    basis_coords,
+    frame_camera,
+    render_poses,
+    rig_landmarks,
+)
 
 THUMBNAIL_SIZE = 96
 DENSE_EXAMPLES = 1000  # augmented poses encoded for the dense solve (projection only)
@@ -31,11 +38,52 @@ def project_landmarks(
     objects, weights: np.ndarray, key_names: list[str], size: int = 256, framing=None
 ) -> np.ndarray:
     """``(len(objects), T, 68, 2)`` landmark pixels of every pose on every object, projected
-    through the renderer's framing without rendering (NaN for rigs without landmarks)."""
-    from ..bpy_io.rig import set_pose
+    through the renderer's framing without rendering (NaN for rigs without landmarks).
 
+    Shape keys are evaluated in numpy at the 68 landmark vertices (a few microseconds a
+    pose); an object whose geometry also depends on modifiers is posed and evaluated by
+    Blender instead (the same numbers, a thousand times slower)."""
     framing = framing or frame_camera(objects[0])
     weights = np.atleast_2d(np.asarray(weights, np.float32))
+    out = np.full((len(objects), len(weights), LANDMARK_COUNT, 2), np.nan, np.float32)
+    slow = []
+    for i, obj in enumerate(objects):
+        rows = rig_landmarks(obj)
+        if rows is None:
+            continue
+        if any(m.show_render for m in obj.modifiers):
+            slow.append(i)
+            continue
+        rows = np.asarray(rows, np.int64)
+        local = basis_coords(obj)[rows][None] + np.einsum(
+            "tk,kpc->tpc", weights, _key_deltas(obj, list(key_names), rows)
+        )
+        out[i] = _pinhole(local, obj, framing, size)
+    if slow:
+        out[slow] = _project_evaluated(
+            [objects[i] for i in slow], weights, key_names, size, framing
+        )
+    return out
+
+
+def _pinhole(local: np.ndarray, obj, framing, size: int) -> np.ndarray:
+    """Object-local points ``(..., 3)`` -> pixels ``(..., 2)`` through ``framing``'s camera
+    placed in front of ``obj`` (Blender camera: looks down -Z, +Y up, horizontal fit)."""
+    world = np.array(obj.matrix_world, np.float64)
+    camera = np.array(framing.world_matrix(obj), np.float64)
+    to_cam = np.linalg.inv(camera) @ world
+    pts = local @ to_cam[:3, :3].T + to_cam[:3, 3]
+    f = framing.intrinsics(size)["fx"]
+    depth = -pts[..., 2]
+    x = size / 2.0 + f * pts[..., 0] / depth
+    y = size / 2.0 - f * pts[..., 1] / depth
+    return np.stack([x, y], -1).astype(np.float32)
+
+
+def _project_evaluated(objects, weights, key_names, size, framing) -> np.ndarray:
+    """:func:`project_landmarks` through Blender's evaluated mesh (modifiers applied)."""
+    from ..bpy_io.rig import set_pose
+
     out = np.full((len(objects), len(weights), LANDMARK_COUNT, 2), np.nan, np.float32)
     with SceneRenderer(objects, framing, size) as renderer:
         for i, obj in enumerate(objects):
@@ -45,6 +93,16 @@ def project_landmarks(
                 bpy.context.view_layer.update()
                 out[i, t] = renderer.project_landmarks(i)
     return out
+
+
+def key_basis(target, rig, key_names: list[str], framing=None) -> dict[str, np.ndarray]:
+    """Half -> ``(m, D)``: each key's keypoint offset at weight 1 on ``target`` from its
+    neutral (projected, no render); rows of the other half's keys are zero."""
+    single = np.vstack([np.zeros((1, len(key_names)), np.float32), np.eye(len(key_names))])
+    lms = project_landmarks([target], single, key_names, 256, framing)[0]
+    offsets = keypoint_offsets(landmark_features(lms, rest_frame=0))
+    halves = np.asarray(rig.halves)
+    return {h: np.where((halves == h)[:, None], offsets[h][1:], 0.0) for h in HALVES}
 
 
 def library_codes(
@@ -78,26 +136,25 @@ def library_codes(
         )[0]
         thumbs = [f"thumbnails/{j:05d}.png" for j in range(len(library))]
     if bundle.config.features == ft.EXACT:
-        if landmarks is None:
-            landmarks = project_landmarks([target], library.weights, key_names)[0]
+        # Projected at 256 px (the thumbnails' landmarks are at their own size), after an
+        # explicit neutral: every pose is relative to the target's rest face, as a take is
+        # relative to the actor's.
+        extra = np.zeros((0, len(key_names)), np.float32)
+        if examples > 0 and rig is not None:
+            extra = augment(library.weights, rig, examples, seed=0)[0]
+        poses = np.vstack([np.zeros((1, len(key_names)), np.float32), library.weights, extra])
+        landmarks = project_landmarks([target], poses, key_names)[0]
         if not np.isfinite(landmarks).all():
             raise PipelineError(
                 f"{target.name}: the target rig has no 68 landmarks (attribute fpc_landmark); "
                 "assign them in the Rig panel"
             )
-        rest = neutral_index(library.weights)
-        feats = landmark_features(landmarks, rest)
-        if examples > 0 and rig is not None:
-            extra, _recipes = augment(library.weights, rig, examples, seed=0)
-            extra_lms = project_landmarks([target], extra, key_names)[0]
-            both = landmark_features(np.concatenate([landmarks, extra_lms]), rest)
-            codes = {h: bundle.encode(both, h) for h in HALVES}
-            example_weights = np.concatenate([library.weights, extra]).astype(np.float32)
-            return (
-                {h: c[: len(library)] for h, c in codes.items()},
-                thumbs,
-                (codes, example_weights),
-            )
+        feats = landmark_features(landmarks, rest_frame=0)
+        codes = {h: bundle.encode(feats, h) for h in HALVES}
+        lib_codes = {h: c[1 : 1 + len(library)] for h, c in codes.items()}
+        if rig is None:
+            return lib_codes, thumbs, None
+        return lib_codes, thumbs, (codes, poses, key_basis(target, rig, key_names))
     else:
         model = load_motion_model(bundle.config.motion_model)
         with tempfile.TemporaryDirectory() as tmp:
@@ -124,8 +181,16 @@ def solve_inputs(
 ) -> SolveInputs:
     """Everything the solve needs for ``take`` on ``target`` (rig spec ``rig``, pose
     ``library``, encoder ``bundle``): take codes, library codes and thumbnails."""
+    exact = bundle.config.features == ft.EXACT
+    motion = take_motion(take, rest_frame) if exact else None
+    offsets = None
     try:
-        codes, filled = take_codes(take, bundle, rest_frame, notify)
+        if exact:  # one set of features for the encoder and the landmark fit
+            feats, filled = take_features(take, rest_frame, motion)
+            codes = {h: bundle.encode(feats[h], h) for h in HALVES}
+            offsets = keypoint_offsets(feats)
+        else:
+            codes, filled = take_codes(take, bundle, rest_frame, notify)
         lib_codes, thumbs, examples = library_codes(
             target, library, bundle, cache_dir, thumbnail_size, progress, rig
         )
@@ -133,6 +198,9 @@ def solve_inputs(
         raise PipelineError(f"{take.folder}: {exc}") from exc
     if filled:
         notify(f"note: {filled} take frames without a face were interpolated")
+    direct = {}
+    if motion is not None and motion.gaze is not None:
+        direct = weights_for_rig(motion.gaze, rig.key_names)
     return SolveInputs(
         key_names=list(rig.key_names),
         halves=list(rig.halves),
@@ -147,4 +215,9 @@ def solve_inputs(
         thumbnails=thumbs,
         example_codes=examples[0] if examples else None,
         example_weights=examples[1] if examples else None,
+        fit_offsets=offsets if examples else None,
+        fit_basis=examples[2] if examples else None,
+        direct_names=list(direct),
+        direct_weights=np.stack(list(direct.values()), 1).astype(np.float32) if direct else None,
+        head_euler=None if motion is None else motion.head_euler,
     )

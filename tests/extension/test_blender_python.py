@@ -221,13 +221,11 @@ def test_cli_sample_rig_and_render_dataset(tmp_path):
 
 def test_take_step_without_opencv(tmp_path):
     """Status and preview message draw; crop edits run in the worker Python."""
-    from synthetic_media import write_take_video
-
-    from fpc.core.take.preprocess import preprocess_take
+    from synthetic_media import preprocess_haar, write_take_video
 
     video = tmp_path / "actor.avi"
     write_take_video(video)
-    preprocess_take(video, tmp_path / "p.fpctake")  # made by the worker in real use
+    preprocess_haar(video, tmp_path / "p.fpctake")  # made by the worker in real use
     _run(
         f"""
         from pathlib import Path

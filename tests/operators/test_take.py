@@ -76,7 +76,7 @@ def _draw_panel(scene):
 
 
 def test_panel_draws_take_status(registered, video, tmp_path):
-    from fpc.core.take.preprocess import preprocess_take
+    from synthetic_media import preprocess_haar
 
     scene = registered
     texts = [c[2].get("text") for c in _draw_panel(scene) if c[0] == "label"]
@@ -85,7 +85,7 @@ def test_panel_draws_take_status(registered, video, tmp_path):
     scene.fpc_take.take_path = str(tmp_path / "panel.fpctake")
     texts = [c[2].get("text") for c in _draw_panel(scene) if c[0] == "label"]
     assert "Not preprocessed yet" in texts
-    preprocess_take(video, scene.fpc_take.take_path)
+    preprocess_haar(video, scene.fpc_take.take_path)
     scene.frame_set(2)
     calls = _draw_panel(scene)
     texts = [c[2].get("text") for c in calls if c[0] == "label"]
@@ -128,14 +128,15 @@ def test_preprocess_job_command_line(registered, video, tmp_path):
 
 
 def test_preview_and_crop_override(registered, video, tmp_path):
-    from fpc.core.take.preprocess import preprocess_take
+    from synthetic_media import preprocess_haar
+
     from fpc.fpc_addon.props import take as props_take
 
     scene = registered
     props = scene.fpc_take
     props.video = str(video)
     props.take_path = str(tmp_path / "p.fpctake")
-    preprocess_take(video, props.take_path)
+    preprocess_haar(video, props.take_path)
     scene.frame_set(3)  # the frame_change_post handler draws the preview
     assert scene.fpc_take_status == "frame 2: detected"
     image = bpy.data.images[props_take.PREVIEW_NAME]

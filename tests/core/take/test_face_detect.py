@@ -50,7 +50,7 @@ def test_estimate_landmarks_follows_box_eyes_and_mouth():
 
 
 def test_haar_finds_the_synthetic_face_and_places_points():
-    finder = load_face_finder()
+    finder = load_face_finder(mesh=False)
     assert finder.detector_name == "haar" and finder.landmark_source == "estimated"
     image, truth = draw_face()
     found = finder.find(image)
@@ -92,7 +92,7 @@ def test_shared_clips_get_a_face_on_95_percent_of_frames(shared_data):
         pytest.skip("no LivePortrait / GRID clips in the shared data")
     from fpc.core.take.video import open_video
 
-    finder = load_face_finder()
+    finder = load_face_finder(mesh=False)
     for clip in clips:
         found, prior, frames = 0, None, 0
         for _, rgb in open_video(clip).iter_frames(step=10):
@@ -126,7 +126,7 @@ class _FakeLBF:
 
 
 def test_yunet_five_points_and_lbf_landmarks_are_used():
-    finder = load_face_finder()
+    finder = load_face_finder(mesh=False)
     image = np.zeros((800, 600, 3), np.uint8)  # detected at scale 0.5 (400 px long side)
     t = face_detect.TEMPLATE
     # A face box of 100 px at (50, 60) in the detector's input, points from the template.

@@ -7,7 +7,7 @@ import json
 import cv2
 import numpy as np
 import pytest
-from synthetic_media import BLANK, FRAMES, draw_face, write_take_video
+from synthetic_media import BLANK, FRAMES, draw_face, preprocess_haar, write_take_video
 
 from fpc.core.common import regions
 from fpc.core.common.fileio import FormatError
@@ -21,7 +21,6 @@ from fpc.core.take.preprocess import (
     Take,
     TakeError,
     iter_faces,
-    preprocess_take,
     set_overrides,
 )
 from fpc.fpc_addon.cli import main as cli
@@ -83,7 +82,7 @@ def test_hull_margin_and_crop_padding():
 
 def test_free_camera_take(clip, tmp_path):
     video, truths = clip
-    take = preprocess_take(video, tmp_path / "actor.fpctake", margin=12)
+    take = preprocess_haar(video, tmp_path / "actor.fpctake", margin=12)
     assert take.frame_count == FRAMES and take.fps == pytest.approx(25.0)
     assert take.mode == "free" and take.landmark_source == "estimated"
     assert take.status[BLANK] == FILLED and not take.detected[BLANK]
@@ -116,7 +115,7 @@ def test_free_camera_take(clip, tmp_path):
 
 def test_helmet_take_has_one_crop_and_one_mask_set(clip, tmp_path):
     video, truths = clip
-    take = preprocess_take(video, tmp_path / "helmet.fpctake", helmet=True, every=3)
+    take = preprocess_haar(video, tmp_path / "helmet.fpctake", helmet=True, every=3)
     assert take.mode == "helmet"
     assert (take.crop_boxes == take.crop_boxes[0]).all()
     assert take.summary["examined"] == len(range(0, FRAMES, 3))
@@ -132,13 +131,13 @@ def test_helmet_take_has_one_crop_and_one_mask_set(clip, tmp_path):
 def test_overrides_survive_reprocessing(clip, tmp_path):
     video, _ = clip
     out = tmp_path / "o.fpctake"
-    preprocess_take(video, out, helmet=True, every=4)
+    preprocess_haar(video, out, helmet=True, every=4)
     poly = [[100, 150], [160, 150], [160, 200], [100, 200]]
     take = set_overrides(out, crop=[20, 10, 140, 130], masks={"mouth": poly})
     assert np.allclose(take.crop_boxes, [20, 10, 140, 130])
     expected = face_masks.polygon_mask(np.array(poly, np.float32))
     assert np.array_equal(take.masks_at(3)["mouth"], expected)
-    again = preprocess_take(video, out, helmet=True, every=4)
+    again = preprocess_haar(video, out, helmet=True, every=4)
     assert again.overrides["crop"] == [20, 10, 140, 130]
     assert np.allclose(again.crop_boxes, [20, 10, 140, 130])
     assert np.array_equal(again.masks_at(0)["mouth"], expected)
@@ -153,7 +152,7 @@ def test_overrides_survive_reprocessing(clip, tmp_path):
 def test_long_gap_is_missing_and_skipped(tmp_path):
     video = tmp_path / "gap.avi"
     write_take_video(video, frames=20, blank=range(4, 16))
-    take = preprocess_take(video, tmp_path / "gap.fpctake", max_gap_s=0.1)
+    take = preprocess_haar(video, tmp_path / "gap.fpctake", max_gap_s=0.1)
     assert take.summary["missing"] > 0
     missing = np.flatnonzero(take.status == MISSING)
     assert set(missing) <= set(range(4, 16)) and take.summary["missing_frames"] == missing.tolist()
@@ -172,39 +171,39 @@ def test_cancel_then_resume(clip, tmp_path):
         return len(calls) >= 5
 
     with pytest.raises(Cancelled):
-        preprocess_take(video, out, should_cancel=stop_after_five)
+        preprocess_haar(video, out, should_cancel=stop_after_five)
     assert (out / "detect.partial.npz").is_file() and not (out / "take.json").exists()
     seen = []
-    take = preprocess_take(video, out, on_update=lambda d, t, m: seen.append(d))
+    take = preprocess_haar(video, out, on_update=lambda d, t, m: seen.append(d))
     assert seen[0] == 6  # resumed after the five frames already done
     assert not (out / "detect.partial.npz").exists()
-    fresh = preprocess_take(video, tmp_path / "f.fpctake")
+    fresh = preprocess_haar(video, tmp_path / "f.fpctake")
     assert np.allclose(take.raw_landmarks, fresh.raw_landmarks, equal_nan=True)
 
 
 def test_bad_inputs(tmp_path):
     with pytest.raises(TakeError, match="none.mp4: file not found"):
-        preprocess_take(tmp_path / "none.mp4", tmp_path / "a.fpctake")
+        preprocess_haar(tmp_path / "none.mp4", tmp_path / "a.fpctake")
     assert not (tmp_path / "a.fpctake").exists()
     junk = tmp_path / "junk.mov"
     junk.write_bytes(b"\x00" * 500)
     with pytest.raises(TakeError, match="junk.mov"):
-        preprocess_take(junk, tmp_path / "b.fpctake")
+        preprocess_haar(junk, tmp_path / "b.fpctake")
     zero = tmp_path / "zero.avi"
     write_take_video(zero, frames=0)
     with pytest.raises(TakeError, match="zero.avi"):
-        preprocess_take(zero, tmp_path / "c.fpctake")
+        preprocess_haar(zero, tmp_path / "c.fpctake")
     noface = tmp_path / "noface.avi"
     write_take_video(noface, frames=4, blank=range(4))
     with pytest.raises(TakeError, match="no face found in any of the 4 frames"):
-        preprocess_take(noface, tmp_path / "d.fpctake")
+        preprocess_haar(noface, tmp_path / "d.fpctake")
     assert not (tmp_path / "d.fpctake" / "take.json").exists()
     model = tmp_path / "face.onnx"
     model.write_bytes(b"not onnx")
     with pytest.raises(FaceModelError, match="face.onnx: not a YuNet"):
-        preprocess_take(noface, tmp_path / "e.fpctake", face_models=[model])
+        preprocess_haar(noface, tmp_path / "e.fpctake", face_models=[model])
     with pytest.raises(TakeError, match="margin"):
-        preprocess_take(noface, tmp_path / "e.fpctake", margin=-1)
+        preprocess_haar(noface, tmp_path / "e.fpctake", margin=-1)
     with pytest.raises(TakeError, match="no take.json"):
         Take.open(tmp_path)
     other = tmp_path / "other.fpctake"
@@ -221,6 +220,8 @@ def test_cli_preprocess_summary_and_errors(clip, tmp_path, capsys):
     code = cli.main(
         [
             "preprocess",
+            "--detector",
+            "haar",
             "--video",
             str(video),
             "--out",
@@ -259,7 +260,7 @@ def test_contact_sheets_of_shared_clips(shared_data, tmp_path):
     if not clips:
         pytest.skip("shared clips missing")
     for clip_path in clips:
-        take = preprocess_take(
+        take = preprocess_haar(
             clip_path, tmp_path / (clip_path.stem + ".fpctake"), helmet=True, every=12
         )
         assert take.face_found.all()
@@ -278,7 +279,10 @@ def test_worker_job_cancel_keeps_detections_and_resumes(tmp_path):
     video = tmp_path / "long.avi"
     write_take_video(video, frames=300, blank=())
     out = tmp_path / "long.fpctake"
-    job = jobs.Job("Preprocess take", ["preprocess", "--video", str(video), "--out", str(out)])
+    job = jobs.Job(
+        "Preprocess take",
+        ["preprocess", "--detector", "haar", "--video", str(video), "--out", str(out)],
+    )
     job.start(sys.executable)
     while job.poll() is None and job.done < 5:
         time.sleep(0.02)
@@ -287,7 +291,7 @@ def test_worker_job_cancel_keeps_detections_and_resumes(tmp_path):
         time.sleep(0.02)
     assert (out / "detect.partial.npz").is_file() and not (out / "take.json").exists()
     seen = []
-    take = preprocess_take(video, out, on_update=lambda d, t, m: seen.append(d))
+    take = preprocess_haar(video, out, on_update=lambda d, t, m: seen.append(d))
     assert seen[0] > 5 and take.summary["examined"] == 300
 
 
@@ -298,7 +302,7 @@ def test_image_sequence_take_with_crop_past_the_frame(tmp_path):
     for i in range(3):
         image, _ = draw_face(cx=47 + i, cy=85)
         cv2.imwrite(str(folder / f"{i:03d}.png"), cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
-    take = preprocess_take(folder, tmp_path / "seq.fpctake", fps=12)
+    take = preprocess_haar(folder, tmp_path / "seq.fpctake", fps=12)
     assert take.fps == 12 and take.frame_count == 3 and take.face_found.all()
     assert take.detected.sum() >= 2
     assert (take.crop_boxes[:, 0] < 0).all()  # crop starts left of the frame

@@ -1,0 +1,200 @@
+"""``fpc capture``: one step from a video to shape-key animation on a rig.
+
+Preprocess the video (face-mesh landmarks, head pose, irises), the rig's expression
+encoder (trained once per rig from its landmarks projected in augmented poses, no
+render, then cached beside the .blend), the dense automatic solve with gaze from the
+irises, and a new action on the rig (optionally the head rotation on an object or bone).
+A thin adapter over :mod:`core.pipeline` and :mod:`fpc_addon.render.library`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+from ...core.common.progress import Cancelled, cancel_on_signals, cli_progress
+from ...core.pipeline import capture as cap
+from .main import CommandError
+
+
+def add_commands(subparsers: argparse._SubParsersAction) -> None:
+    """Register ``fpc capture``."""
+    p = subparsers.add_parser(
+        "capture",
+        help="video -> shape-key animation on a rig in one step",
+        description=__doc__.splitlines()[0],
+    )
+    p.add_argument("--blend", help="the .blend with the rig (default: the open file)")
+    p.add_argument("--video", required=True, help="video file, image folder or %%d pattern")
+    p.add_argument("--out", help="the .blend to write with the new action")
+    p.add_argument("--json", help="also write per-frame weights as JSON")
+    p.add_argument("--csv", help="also write per-frame weights as CSV")
+    p.add_argument("--take", help="take folder (default: <video name>.fpctake beside --out)")
+    p.add_argument("--target", help="target rig object (default: fpc_identity == 0 or first rig)")
+    p.add_argument("--poses", default="builtin", help="pose library: builtin | ACTION | file.json")
+    p.add_argument("--encoder", help="an expression encoder to use instead of the rig's cache")
+    p.add_argument("--cache", help="folder of the rig's cached encoder (default: beside --blend)")
+    p.add_argument("--helmet", action="store_true", help="head-mounted camera")
+    p.add_argument(
+        "--rest-frame", type=int, default=None, help="a neutral take frame (default: automatic)"
+    )
+    p.add_argument(
+        "--head-target",
+        help="also key the head rotation on this object or armature bone (OBJECT or ARM:BONE)",
+    )
+    p.add_argument("--no-gaze", action="store_true", help="leave eyeLook keys to the solve")
+    p.add_argument(
+        "--neighbours",
+        type=int,
+        default=None,
+        help="examples blended per frame by the dense solve (default: core.solve.dense)",
+    )
+    p.add_argument(
+        "--no-filter", action="store_true", help="no temporal filter on the solved weights"
+    )
+    p.set_defaults(func=run_capture)
+
+
+def _take(args, out_dir: Path):
+    """The preprocessed take of ``args.video``: reused when it is of the same video and
+    made with the face mesh, else made (resumes an interrupted run)."""
+    from ...core.common.progress import sigterm_as_interrupt
+    from ...core.take.preprocess import Take, TakeError, default_take_path, preprocess_take
+
+    video = Path(args.video)
+    folder = Path(args.take) if args.take else default_take_path(video, out_dir)
+    if (folder / "take.json").is_file():
+        try:
+            take = Take.open(folder)
+            same = Path(take.meta["video"]) == video.resolve()
+            if (
+                same
+                and take.mesh_points is not None
+                and take.mode == ("helmet" if args.helmet else "free")
+            ):
+                return take, 0.0
+        except (TakeError, ValueError):
+            pass  # remade below
+    started = time.monotonic()
+    with sigterm_as_interrupt():
+        take = preprocess_take(
+            video, folder, helmet=args.helmet, on_update=cli_progress("capture: preprocess")
+        )
+    return take, time.monotonic() - started
+
+
+def run_capture(args: argparse.Namespace) -> int:
+    """Handler of ``fpc capture``."""
+    import bpy
+
+    from ...core.expression.encoder import EncoderBundle
+    from ...core.pipeline import solving
+    from ...core.rig.poses import augment
+    from ...core.solve import dense
+    from ...core.solve import export as wx
+    from ..bpy_io.poses import resolve_pose_library
+    from ..bpy_io.rig import find_identities, rig_spec_from_object
+    from ..bpy_io.scene_time import apply_solve
+    from ..render.dataset import find_target
+    from ..render.library import project_landmarks, solve_inputs
+    from ..render.scene import frame_camera
+    from .dataset import open_blend
+    from .solve import save_blend
+
+    if not (args.out or args.json or args.csv):
+        raise CommandError("give --out (a .blend) and/or --json / --csv for the weights")
+    if args.out and Path(args.out).suffix.lower() != ".blend":
+        raise CommandError(f"--out {args.out}: the output must be a .blend file")
+    started = time.monotonic()
+    timings: dict[str, float] = {}
+    open_blend(args.blend)
+    scene = bpy.context.scene
+    target = find_target(scene, args.target)
+    rig = rig_spec_from_object(target)
+    identities = find_identities(scene, target)
+    library, unknown = resolve_pose_library(args.poses, rig.key_names)
+    if unknown:
+        print(f"capture: note: the pose library sets keys the rig lacks: {', '.join(unknown)}")
+    blend_path = Path(args.blend or bpy.data.filepath or Path(args.out or args.json).resolve())
+    out_dir = Path(args.out or args.json or args.csv).resolve().parent
+
+    take, timings["preprocess_s"] = _take(args, out_dir)
+    print(f"capture: take {take.folder.name}: {take.describe()}")
+    if take.meta.get("landmark_note"):
+        print(f"capture: note: {take.meta['landmark_note']}")
+
+    t0 = time.monotonic()
+    if args.encoder:
+        bundle = EncoderBundle.load(args.encoder)
+    else:
+        framing = frame_camera(target)
+        neutral = project_landmarks(identities, [[0.0] * rig.size], rig.key_names, 256, framing)
+        key = cap.cache_key(
+            list(rig.key_names), [o.name for o in identities], neutral, library.weights
+        )
+        cache_dir = (
+            Path(args.cache) if args.cache else blend_path.with_name(blend_path.stem + "_fpc")
+        )
+        path = cache_dir / f"encoder-{key}.pt"
+        if path.is_file():
+            bundle = EncoderBundle.load(path)
+            print(f"capture: the rig's expression encoder {path}")
+        else:
+            extra, _ = augment(library.weights, rig, cap.TRAINING_POSES, seed=0)
+            poses = [[0.0] * rig.size, *library.weights, *extra]
+            landmarks = project_landmarks(identities, poses, rig.key_names, 256, framing)
+            try:
+                with cancel_on_signals() as should_cancel:
+                    bundle = cap.train_landmark_encoder(
+                        landmarks,
+                        path,
+                        list(rig.key_names),
+                        [o.name for o in identities],
+                        progress=cli_progress("capture: encoder"),
+                        should_cancel=should_cancel,
+                        notify=lambda m: print(f"capture: {m}"),
+                    )
+            except Cancelled:
+                print("capture: cancelled; re-run the same command to resume the encoder")
+                return 130
+    timings["encoder_s"] = time.monotonic() - t0
+
+    t0 = time.monotonic()
+    inputs = solve_inputs(
+        scene,
+        target,
+        rig,
+        library,
+        take,
+        bundle,
+        args.rest_frame,
+        notify=lambda m: print(f"capture: {m}"),
+    )
+    if args.no_gaze:
+        inputs.direct_names, inputs.direct_weights = [], None
+    result = solving.solve_dense(
+        inputs, k=args.neighbours or dense.DEFAULT_K, temporal_filter=not args.no_filter
+    )
+    timings["solve_s"] = time.monotonic() - t0
+    action = apply_solve(scene, target, inputs, result.weights)
+    if args.head_target and inputs.head_euler is not None:
+        from ..bpy_io.head import write_head_rotation
+
+        write_head_rotation(
+            args.head_target, inputs.head_euler, inputs.frame_start, f"{take.folder.stem} head"
+        )
+    for path, writer in ((args.csv, wx.write_weights_csv), (args.json, wx.write_weights_json)):
+        if path:
+            writer(path, inputs.key_names, result.weights, inputs.frame_start, inputs.fps)
+    if args.out:
+        save_blend(args.out)
+    gaze = f", gaze on {len(inputs.direct_names)} keys" if inputs.direct_names else ""
+    print(
+        f"capture: {inputs.frame_count} frames{gaze}; action {action.name!r} on {target.name}"
+        + (f" -> {Path(args.out).resolve()}" if args.out else "")
+        + f" ({time.monotonic() - started:.1f} s: "
+        + ", ".join(f"{k[:-2]} {v:.1f} s" for k, v in timings.items())
+        + ")"
+    )
+    return 0
