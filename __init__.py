@@ -4,18 +4,83 @@ Inside Blender this package is the extension (``bl_ext.<repo>.fpc``); outside it
 (tests, CLI, background workers) it is importable as ``fpc``. Importing the package
 costs nothing: bpy-side modules load only in :func:`register`, so ``fpc.core`` works
 in a process without bpy.
+
+This file is the one place that registers the extension: every UI/operator module in
+``MODULE_NAMES`` exports ``CLASSES`` (registered in order) and may define
+``register_properties()`` / ``unregister_properties()`` for the PointerProperties it hangs
+on Blender's ID types. It sits at the top because it imports every layer below.
 """
+
+from __future__ import annotations
+
+import importlib
+from types import ModuleType
+
+# Relative module names, in registration order (PropertyGroups before their users).
+# Sub-panels (bl_parent_id = "FPC_PT_main") must come after panels.main.
+MODULE_NAMES: tuple[str, ...] = (
+    ".fpc_addon.prefs",
+    ".fpc_addon.jobs.modal",
+    ".panels.main",
+    ".fpc_addon.props.rig",
+    ".operators.rig",
+    ".panels.rig",
+    ".fpc_addon.props.capture",
+    ".operators.capture",
+    ".panels.capture",
+    ".fpc_addon.props.dataset",
+    ".operators.dataset",
+    ".panels.dataset",
+    ".fpc_addon.props.take",
+    ".operators.take",
+    ".panels.take",
+    ".fpc_addon.props.motion",
+    ".operators.train",
+    ".panels.motion",
+    ".fpc_addon.props.solve",
+    ".operators.keyframes",
+    ".operators.solve",
+    ".operators.encoder",
+    ".panels.solve",
+)
+
+_registered: list[type] = []
+_property_modules: list[ModuleType] = []
+
+
+def _modules() -> list[ModuleType]:
+    return [importlib.import_module(name, __name__) for name in MODULE_NAMES]
 
 
 def register() -> None:
-    """Register every class, property and handler of the extension."""
-    from .fpc_addon import registry
+    """Register every class, property and handler of the extension; a second call first
+    unregisters what the first did."""
+    import bpy
 
-    registry.register()
+    if _registered or _property_modules:
+        unregister()
+    for module in _modules():
+        for cls in getattr(module, "CLASSES", ()):
+            bpy.utils.register_class(cls)
+            _registered.append(cls)
+        if hasattr(module, "register_properties"):
+            module.register_properties()
+            _property_modules.append(module)
 
 
 def unregister() -> None:
-    """Undo :func:`register`; safe to call after a failed or repeated register."""
-    from .fpc_addon import registry
+    """Undo :func:`register` in reverse order; safe after a failed or repeated register."""
+    import bpy
 
-    registry.unregister()
+    while _property_modules:
+        module = _property_modules.pop()
+        try:
+            module.unregister_properties()
+        except (AttributeError, RuntimeError):
+            pass
+    while _registered:
+        cls = _registered.pop()
+        try:
+            bpy.utils.unregister_class(cls)
+        except RuntimeError:
+            pass

@@ -24,6 +24,9 @@ class FPC_OT_solve_take(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
+        s = getattr(context.scene, "fpc_solve", None)
+        if s is not None and s.method == "DENSE":
+            return props_solve.current_inputs(s) is not None
         return ready_to_solve(context)
 
     def execute(self, context):
@@ -31,16 +34,22 @@ class FPC_OT_solve_take(bpy.types.Operator):
         inputs = props_solve.current_inputs(s)
         keyframes = props_solve.keyframes_from_settings(s, inputs)
         try:
-            result = solving.solve(inputs, keyframes, s.sigma_upper, s.sigma_lower, s.smoothing)
+            if s.method == "DENSE":
+                result = solving.solve_dense(inputs, keyframes)
+            else:
+                result = solving.solve(inputs, keyframes, s.sigma_upper, s.sigma_lower, s.smoothing)
         except PipelineError as exc:
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}
         props_solve.STATE.weights = result.weights
         props_solve.apply_preview(context.scene)
+        sigma = (
+            f" (sigma upper {result.sigma['upper']:.3g}, lower {result.sigma['lower']:.3g})"
+            if result.sigma
+            else ""
+        )
         self.report(
-            {"INFO"},
-            f"solved {inputs.frame_count} frames from {len(keyframes)} keyframes (sigma upper "
-            f"{result.sigma.get('upper', 0):.3g}, lower {result.sigma.get('lower', 0):.3g})",
+            {"INFO"}, f"solved {inputs.frame_count} frames, {len(keyframes)} keyframes{sigma}"
         )
         return {"FINISHED"}
 

@@ -97,10 +97,12 @@ class FPC_PT_solve(FPCSubPanel, bpy.types.Panel):
                 )
                 op.half, op.pose = s.proposal_half, j
 
-        col = layout.column(align=True)
-        col.prop(s, "sigma_upper")
-        col.prop(s, "sigma_lower")
-        col.prop(s, "smoothing")
+        layout.row().prop(s, "method", expand=True)
+        if s.method == "GP":
+            col = layout.column(align=True)
+            col.prop(s, "sigma_upper")
+            col.prop(s, "sigma_lower")
+            col.prop(s, "smoothing")
         row = layout.row(align=True)
         row.operator("fpc.solve_take", icon="SHAPEKEY_DATA")
         row.prop(s, "live_preview", text="", icon="HIDE_OFF")

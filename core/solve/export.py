@@ -65,20 +65,32 @@ def write_weights_json(
     weights: np.ndarray,
     frame_start: int = 1,
     fps: float = 24.0,
+    head_euler: np.ndarray | None = None,
 ) -> Path:
-    """Write ``weights (T, m)`` as versioned JSON (6 decimals)."""
+    """Write ``weights (T, m)`` as versioned JSON (6 decimals); optionally the actor's head
+    rotation ``head_euler (T, 3)`` degrees (yaw, pitch, roll) as ``"head_euler_deg"``."""
     weights = _check(key_names, weights)
-    return atomic_write_json(
-        path,
-        {
-            "format": WEIGHTS_FORMAT,
-            "version": WEIGHTS_VERSION,
-            "key_names": list(key_names),
-            "frame_start": int(frame_start),
-            "fps": float(fps),
-            "weights": np.round(weights, 6).tolist(),
-        },
-    )
+    data = {
+        "format": WEIGHTS_FORMAT,
+        "version": WEIGHTS_VERSION,
+        "key_names": list(key_names),
+        "frame_start": int(frame_start),
+        "fps": float(fps),
+        "weights": np.round(weights, 6).tolist(),
+    }
+    if head_euler is not None:
+        head = np.asarray(head_euler, np.float64)
+        if head.shape != (len(weights), 3):
+            raise ValueError(f"head_euler {head.shape} does not match {len(weights)} frames")
+        data["head_euler_deg"] = np.round(np.nan_to_num(head), 3).tolist()
+    return atomic_write_json(path, data)
+
+
+def read_head_euler(path: str | Path) -> np.ndarray | None:
+    """The ``(T, 3)`` head rotation (degrees) stored by :func:`write_weights_json`, or None."""
+    data = read_json(path, WEIGHTS_FORMAT, WEIGHTS_VERSION)
+    head = data.get("head_euler_deg")
+    return None if head is None else np.asarray(head, np.float32).reshape(-1, 3)
 
 
 def read_weights_json(path: str | Path) -> tuple[list[str], int, float, np.ndarray]:

@@ -184,9 +184,19 @@ def run_capture(args: argparse.Namespace) -> int:
         write_head_rotation(
             args.head_target, inputs.head_euler, inputs.frame_start, f"{take.folder.stem} head"
         )
-    for path, writer in ((args.csv, wx.write_weights_csv), (args.json, wx.write_weights_json)):
-        if path:
-            writer(path, inputs.key_names, result.weights, inputs.frame_start, inputs.fps)
+    if args.csv:
+        wx.write_weights_csv(
+            args.csv, inputs.key_names, result.weights, inputs.frame_start, inputs.fps
+        )
+    if args.json:
+        wx.write_weights_json(
+            args.json,
+            inputs.key_names,
+            result.weights,
+            inputs.frame_start,
+            inputs.fps,
+            head_euler=inputs.head_euler,
+        )
     if args.out:
         save_blend(args.out)
     gaze = f", gaze on {len(inputs.direct_names)} keys" if inputs.direct_names else ""

@@ -224,6 +224,23 @@ class FPC_PG_solve(bpy.types.PropertyGroup):
         default="UNIFORM",
     )
     per_second: bpy.props.FloatProperty(name="Per Second", default=1.0, min=0.05, max=24.0)
+    method: bpy.props.EnumProperty(
+        name="Method",
+        items=(
+            (
+                "DENSE",
+                "Every Frame",
+                "Each frame from its nearest examples and a landmark fit; "
+                "keyframes you add override it nearby",
+            ),
+            (
+                "GP",
+                "Keyframes",
+                "The paper's workflow: picked keyframes, a Gaussian process between",
+            ),
+        ),
+        default="DENSE",
+    )
     sigma_upper: bpy.props.FloatProperty(
         name="Sigma Upper", default=0.0, min=0.0, description="GP kernel width (0: automatic)"
     )

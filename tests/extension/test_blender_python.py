@@ -165,10 +165,8 @@ def test_register_sample_rig_render_apply_and_panels(tmp_path):
                 plain = isinstance(inspect.getattr_static(self._cls, name), types.FunctionType)
                 return attr.__get__(self) if plain else attr  # a method: bind to this panel
 
-        from fpc.fpc_addon import registry
-
         drawn, log = [], []
-        for module in registry._modules():
+        for module in fpc._modules():
             for cls in getattr(module, "CLASSES", ()):
                 poll = getattr(cls, "poll", None)
                 if issubclass(cls, bpy.types.Panel) and (poll is None or poll(bpy.context)):

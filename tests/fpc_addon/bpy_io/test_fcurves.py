@@ -130,6 +130,7 @@ def test_keyframe_and_solve_operators(registered, tmp_path):
     assert [k.frame for k in s.keyframes] == [10, 30, 45]
     assert bpy.ops.fpc.jump_to_keyframe(index=1) == {"FINISHED"} and scene.frame_current == 31
 
+    s.method = "GP"  # the paper's path: the picks hold exactly at their keyframes
     assert bpy.ops.fpc.solve_take() == {"FINISHED"}
     weights = props_solve.STATE.weights
     assert weights.shape == (48, 3)

@@ -277,3 +277,51 @@ def test_estimated_take_landmarks_are_flagged(workspace, capsys):
     take.landmark_source = "lbf"
     take_codes(take, bundle, notify=said.append)
     assert not any("estimated" in m for m in said)
+
+
+def test_ui_and_cli_solve_the_same_take_to_the_same_weights(workspace, tmp_path):
+    """The Solve panel (solve-prepare job, load, Auto keyframes, Solve) and `fpc solve` are
+    one pipeline: the same take gives the same weights, for both methods."""
+    bpy = pytest.importorskip("bpy")
+    import fpc
+    from fpc.core.solve import export as wx
+    from fpc.fpc_addon.bpy_io.poses import resolve_pose_library
+    from fpc.fpc_addon.bpy_io.rig import shape_key_names
+    from fpc.fpc_addon.cli import main as cli
+    from fpc.fpc_addon.props import solve as props_solve
+    from fpc.fpc_addon.render.library import project_landmarks
+
+    root, blend, _data, encoder = workspace
+    bpy.ops.wm.open_mainfile(filepath=str(blend))
+    keys = shape_key_names(bpy.data.objects["FPC_Head_00"])
+    library, _ = resolve_pose_library("builtin", keys)
+    perf = library.weights[[0, 7, 21, 7, 0, 40] * 4]
+    take = tmp_path / "perf.npy"
+    np.save(take, project_landmarks([bpy.data.objects["FPC_Head_02"]], perf, keys, 256)[0])
+    base = ["--blend", str(blend), "--take", str(take), "--fps", "6", "--encoder", str(encoder)]
+    base += ["--thumbnails", "0"]
+    cache = tmp_path / "inputs"
+    assert cli.main(["solve-prepare", *base, "--out", str(cache)]) == 0  # the UI's job
+    cli_weights = {}
+    for method in ("gp", "dense"):
+        out = tmp_path / f"{method}.json"
+        args = ["solve", *base, "--method", method, "--out", str(tmp_path / f"{method}.blend")]
+        assert cli.main([*args, "--json", str(out)]) == 0
+        cli_weights[method] = wx.read_weights_json(out)[3]
+    fpc.register()
+    try:
+        bpy.ops.wm.open_mainfile(filepath=str(blend))
+        s = bpy.context.scene.fpc_solve
+        s.inputs_dir = str(cache)
+        assert bpy.ops.fpc.load_solve_inputs() == {"FINISHED"}
+        for method, expected in cli_weights.items():
+            s.method = method.upper()
+            if method == "gp":
+                s.suggest_method, s.per_second = "UNIFORM", 1.0
+                assert bpy.ops.fpc.suggest_keyframes() == {"FINISHED"}
+            else:
+                s.keyframes.clear()
+            assert bpy.ops.fpc.solve_take() == {"FINISHED"}
+            np.testing.assert_allclose(props_solve.STATE.weights, expected, atol=2e-6)
+    finally:
+        fpc.unregister()

@@ -1,0 +1,35 @@
+"""The "Capture" sub-panel: a video in, animation on the Rig panel's target out."""
+
+from __future__ import annotations
+
+import bpy
+
+from ..fpc_addon.jobs import runner as jobs
+from .main import FPCSubPanel
+
+
+class FPC_PT_capture(FPCSubPanel, bpy.types.Panel):
+    bl_idname = "FPC_PT_capture"
+    bl_label = "Capture"
+    settings_name = "fpc_capture"
+
+    def draw(self, context):
+        layout = self.layout
+        s = context.scene.fpc_capture
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        layout.prop(s, "video")
+        layout.prop(s, "head_target")
+        if s.head_target is not None and s.head_target.type == "ARMATURE":
+            layout.prop_search(s, "head_bone", s.head_target.pose, "bones")
+        layout.prop(s, "gaze")
+        job = jobs.ACTIVE.get("capture")
+        if job is not None:
+            box = layout.box()
+            box.label(text=job.status_text(), icon="TIME")
+            box.operator("fpc.cancel_job", text="Cancel", icon="CANCEL").kind = "capture"
+        else:
+            layout.operator("fpc.capture_video", icon="REC")
+
+
+CLASSES = (FPC_PT_capture,)
