@@ -53,6 +53,13 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--no-filter", action="store_true", help="no temporal filter on the solved weights"
     )
+    p.add_argument(
+        "--schedule-scale",
+        type=float,
+        default=cap.SCHEDULE_SCALE,
+        help="fraction of the paper's encoder schedule when the rig's encoder is trained "
+        f"(default {cap.SCHEDULE_SCALE}: about 20 s on 2 cores for 8 identities)",
+    )
     p.set_defaults(func=run_capture)
 
 
@@ -130,8 +137,14 @@ def run_capture(args: argparse.Namespace) -> int:
     else:
         framing = frame_camera(target)
         neutral = project_landmarks(identities, [[0.0] * rig.size], rig.key_names, 256, framing)
+        if not 0 < args.schedule_scale <= 1:
+            raise CommandError(f"--schedule-scale {args.schedule_scale}: use a value in (0, 1]")
         key = cap.cache_key(
-            list(rig.key_names), [o.name for o in identities], neutral, library.weights
+            list(rig.key_names),
+            [o.name for o in identities],
+            neutral,
+            library.weights,
+            schedule_scale=args.schedule_scale,
         )
         cache_dir = (
             Path(args.cache) if args.cache else blend_path.with_name(blend_path.stem + "_fpc")
@@ -151,6 +164,7 @@ def run_capture(args: argparse.Namespace) -> int:
                         path,
                         list(rig.key_names),
                         [o.name for o in identities],
+                        schedule_scale=args.schedule_scale,
                         progress=cli_progress("capture: encoder"),
                         should_cancel=should_cancel,
                         notify=lambda m: print(f"capture: {m}"),

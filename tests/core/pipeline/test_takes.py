@@ -1,0 +1,209 @@
+"""A take as the solve sees it: rest frames, motion from the face mesh, keypoint offsets."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from fpc.core.expression import features as ft
+from fpc.core.pipeline import takes
+from fpc.core.pipeline.errors import PipelineError
+from fpc.core.take import head_pose as hp
+from fpc.core.take.face_detect import TEMPLATE
+
+_UPPER_LIDS = (37, 38, 43, 44)
+_LOWER_LIDS = (41, 40, 47, 46)
+_LOWER_LIP = (55, 56, 57, 58, 59, 65, 66, 67)
+
+
+def _face() -> np.ndarray:
+    """The template face in pixels (about 120 px wide)."""
+    return TEMPLATE * [120.0, 130.0] + [40.0, 30.0]
+
+
+def _expressive_take() -> tuple[np.ndarray, dict[str, int]]:
+    """Ten frames whose rest frames are known: mouth closed on 2 and 7 (7 narrower, a
+    pucker), open elsewhere; eyes closed on 1, 3, 4; brows raised or lowered on every
+    open-eye frame but 6. Returns the landmarks and the expected rest frames."""
+    frames = []
+    brow = {0: -6, 2: -4, 5: 5, 7: 4, 8: -8, 9: -5, 1: 0, 3: 0, 4: 0, 6: 0}  # px, -: raised
+    for t in range(10):
+        f = _face()
+        if t not in (2, 7):
+            f[list(_LOWER_LIP), 1] += 10.0 + t  # jaw open
+        if t == 7:
+            f[48, 0] += 6.0
+            f[54, 0] -= 6.0
+        if t in (1, 3, 4):
+            f[list(_UPPER_LIDS), 1] = f[list(_LOWER_LIDS), 1]  # blink
+        f[17:27, 1] += brow[t]
+        frames.append(f)
+    return np.stack(frames).astype(np.float32), {"upper": 6, "lower": 2}
+
+
+def _stand_in(landmarks, mesh=None):
+    lm = np.asarray(landmarks, np.float32)
+    return SimpleNamespace(
+        landmarks=lm, mesh_points=mesh, folder=Path("take.fpctake"), fps=25.0, frame_count=len(lm)
+    )
+
+
+# ----------------------------------------------------------------- rest frames
+
+
+def test_rest_frames_given_for_both_halves():
+    lm, _ = _expressive_take()
+    assert takes.rest_frames(lm, 4) == {"upper": 4, "lower": 4}
+    assert takes.rest_frames(lm, 0) == {"upper": 0, "lower": 0}
+
+
+@pytest.mark.parametrize("frame", [10, -1, 99])
+def test_rest_frame_outside_the_take(frame):
+    lm, _ = _expressive_take()
+    with pytest.raises(PipelineError, match=rf"--rest-frame {frame} is outside .* 0\.\.9"):
+        takes.rest_frames(lm, frame)
+
+
+def test_rest_frames_automatic_on_a_known_take():
+    lm, expected = _expressive_take()
+    assert takes.rest_frames(lm) == expected
+    # head roll, scale and position do not matter
+    a = np.radians(12.0)
+    rot = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+    moved = (lm - 100.0) @ rot.T * 1.7 + [300.0, 250.0]
+    assert takes.rest_frames(moved) == expected
+
+
+def test_rest_frames_without_any_face_names_the_option():
+    with pytest.raises(PipelineError, match="cannot choose a rest frame: .*give --rest-frame"):
+        takes.rest_frames(np.full((5, 68, 2), np.nan))
+
+
+# ----------------------------------------------------------------- take motion
+
+
+def test_take_motion_without_mesh_is_the_take_landmarks():
+    lm, _ = _expressive_take()
+    for mesh in (None, np.full((10, 478, 3), np.nan)):
+        motion = takes.take_motion(_stand_in(lm, mesh))
+        assert motion.landmarks.dtype == np.float32
+        np.testing.assert_array_equal(motion.landmarks, lm)
+        assert motion.head_euler is None and motion.gaze is None
+    plain = SimpleNamespace(landmarks=lm, folder=Path("x.npy"))  # no mesh_points attribute
+    np.testing.assert_array_equal(takes.take_motion(plain).landmarks, lm)
+
+
+def _cloud(seed: int = 0) -> np.ndarray:
+    """A face-like ``(478, 3)`` px cloud facing the camera (as in test_head_pose)."""
+    rng = np.random.default_rng(seed)
+    theta = rng.uniform(-1.2, 1.2, 478)
+    phi = rng.uniform(-1.0, 1.0, 478)
+    pts = np.stack(
+        [80 * np.sin(theta) * np.cos(phi), 100 * np.sin(phi), -60 * np.cos(theta) * np.cos(phi)],
+        axis=1,
+    )
+    return pts + [160.0, 150.0, 0.0]
+
+
+@pytest.fixture(scope="module")
+def real_mesh() -> np.ndarray:
+    """MediaPipe's 478 points on frame 0 of a shared GRID clip (skips when absent)."""
+    from conftest import shared_data_dir
+
+    from fpc.core.take import face_mesh
+
+    data = shared_data_dir()
+    path = None if data is None else data / "videos" / "grid_bbaf2n.mpg"
+    if path is None or not path.is_file():
+        pytest.skip("shared video grid_bbaf2n.mpg not present")
+    if not face_mesh.available():
+        pytest.skip("MediaPipe face mesh not available")
+    import cv2
+
+    cap = cv2.VideoCapture(str(path))
+    ok, frame = cap.read()
+    cap.release()
+    if not ok:
+        pytest.skip(f"could not decode {path}")
+    with face_mesh.FaceMeshDetector(video_mode=False, max_faces=1) as det:
+        face = det.detect(frame)
+    if face is None:
+        pytest.skip("no face found on the GRID frame")
+    return face.points.astype(np.float64)
+
+
+# yaw, roll per frame (degrees): symmetric about 0, so the take's median head is frontal
+_YAW = np.array([0.0, 12.0, -12.0, 6.0, -6.0, 18.0, -18.0, 0.0, 3.0, -3.0])
+_ROLL = np.array([0.0, -5.0, 5.0, 10.0, -10.0, 2.0, -2.0, 8.0, -8.0, 0.0])
+
+
+def _rotated_take(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    euler = np.stack([_YAW, np.zeros_like(_YAW), _ROLL], 1)
+    c = points.mean(0)
+    rot = hp.euler_to_rotation(euler)
+    shift = np.stack([np.linspace(0, 20, 10), np.linspace(5, -5, 10), np.zeros(10)], 1)
+    return np.einsum("tij,nj->tni", rot, points - c) + c + shift[:, None], euler
+
+
+@pytest.mark.parametrize("source", ["cloud", "real"])
+def test_take_motion_follows_head_rotation_and_frontalises(source, request):
+    points = _cloud() if source == "cloud" else request.getfixturevalue("real_mesh")
+    mesh, euler = _rotated_take(points)
+    lm = np.zeros((10, 68, 2), np.float32)  # the take's own landmarks are not used
+    motion = takes.take_motion(_stand_in(lm, mesh))
+    assert motion.landmarks.shape == (10, 68, 2) and motion.head_euler.shape == (10, 3)
+    assert np.isfinite(motion.landmarks).all()
+    np.testing.assert_allclose(motion.head_euler[:, 0], _YAW, atol=3.0)
+    np.testing.assert_allclose(motion.head_euler[:, 1], 0.0, atol=3.0)
+    np.testing.assert_allclose(motion.head_euler[:, 2], _ROLL, atol=3.0)
+    # relative to frame 0 the rotations are the applied ones, to numerical precision
+    est = hp.euler_to_rotation(motion.head_euler.astype(np.float64))
+    rel = est @ np.swapaxes(est[:1], 1, 2)
+    assert hp.rotation_angle(rel, hp.euler_to_rotation(euler)).max() < 0.1
+    # frontalised: the same face on every frame, whatever the head did
+    spread = np.abs(motion.landmarks - motion.landmarks[:1]).max()
+    assert spread < 0.05  # px, on a face 100+ px wide
+    face_size = np.ptp(motion.landmarks[0], axis=0).max()
+    assert face_size > 50
+    if source == "real":
+        assert motion.gaze is not None and len(motion.gaze) == 8
+        for values in motion.gaze.values():
+            assert values.shape == (10,)
+            np.testing.assert_allclose(values, 0.0, atol=1e-3)  # eyes fixed in the head
+
+
+def test_take_motion_frame_without_face(real_mesh):
+    mesh, _ = _rotated_take(real_mesh)
+    mesh[5] = np.nan
+    motion = takes.take_motion(_stand_in(np.zeros((10, 68, 2)), mesh))
+    assert np.isnan(motion.landmarks[5]).all() and np.isnan(motion.head_euler[5]).all()
+    assert np.isfinite(np.delete(motion.landmarks, 5, 0)).all()
+
+
+# ----------------------------------------------------------------- keypoint offsets
+
+
+def test_keypoint_offsets_shapes_and_values_per_half():
+    lm, expected = _expressive_take()
+    feats = ft.relative_to_rest(ft.features_from_landmarks(lm, 256), 0)
+    off = takes.keypoint_offsets(feats)
+    assert set(off) == {"upper", "lower"}
+    assert off["upper"].shape == (10, 2 * 22)  # both eyes with their brows: 11 + 11 points
+    assert off["lower"].shape == (10, 2 * 20)  # the mouth: outer and inner lips
+    np.testing.assert_array_equal(off["lower"], feats["mouth"][0].reshape(10, -1))
+    upper = np.concatenate([feats["left_eye"][0], feats["right_eye"][0]], 1).reshape(10, -1)
+    np.testing.assert_array_equal(off["upper"], upper)
+    np.testing.assert_array_equal(off["lower"][0], 0.0)
+    # per-half features from take_features: each half relative to its own rest frame
+    per_half, filled = takes.take_features(_stand_in(lm))
+    assert filled == 0
+    off = takes.keypoint_offsets(per_half)
+    assert off["upper"].shape == (10, 44) and off["lower"].shape == (10, 40)
+    np.testing.assert_allclose(off["lower"][expected["lower"]], 0.0, atol=1e-6)
+    np.testing.assert_allclose(off["upper"][expected["upper"]], 0.0, atol=1e-6)
+    # an open jaw moves the lower-lip keypoints down (+y) relative to the closed rest
+    lip = [j for j in range(20) if 48 + j in _LOWER_LIP]
+    assert (off["lower"][0].reshape(20, 2)[lip, 1] > 0).all()
