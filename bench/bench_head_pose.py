@@ -6,8 +6,8 @@ present, the ICT-FaceKit head (``bench/ict_rig.py``) with Workbench, runs
 
 1. Head pose (``core.take.head_pose``): each head is turned (the mesh object rotates
    about the head's centre, the camera stays) by known (yaw, pitch, roll): one-axis
-   sweeps to yaw +-30, pitch +-20, roll +-15 degrees, two corner poses and random
-   combinations, each in a few expressions. Printed: the detection rate and the error
+   sweeps to yaw +-30, pitch +-20, roll +-15 degrees, the 8 corners of that box and
+   random combinations, each in a few expressions. Printed: the detection rate and the error
    of ``estimate_head_pose`` per axis (mean / max abs, degrees) and geodesic, for the
    frontal neutral render as the reference (depth 1.0 and ``ANGLE_DEPTH_SCALE``) and for
    the take's own levelled median reference (``absolute=True``, what a user gets).
@@ -23,8 +23,9 @@ present, the ICT-FaceKit head (``bench/ict_rig.py``) with Workbench, runs
    ``gaze_weights`` with the true eye rotation (the effective angle of the linear-blend
    keys), per eye and for the mean of the eyes, plus the weights' MAE against the keys.
 
-Default: 256 px, 5 expressions x 21 head poses per head plus 75 gaze renders (about
-285 renders, 2-3 minutes on 2 cores); ``--quick``: 3 x 9 poses and 18 gaze renders.
+Default: 256 px, 5 expressions x 27 head poses per head plus 100 gaze renders (370
+renders, under a minute on 2 cores); ``--quick``: 3 x 9 poses per head and 18 gaze
+renders (72 renders, about 10 s).
 
 Usage: ``OMP_NUM_THREADS=1 python bench/bench_head_pose.py [--out DIR] [--data DIR]
 [--size 256] [--quick] [--skip-ict]`` (``--out`` gets ``head_pose.json``).
@@ -98,7 +99,7 @@ FEATURES: dict[str, tuple[tuple[int, ...], tuple[int, ...]]] = {
 }
 IOD_POINTS = (36, 45)
 
-GAZE_HEADS_FULL = ((0.0, 0.0, 0.0), (12.0, 0.0, 0.0), (-10.0, -6.0, 5.0))
+GAZE_HEADS_FULL = ((0.0, 0.0, 0.0), (12.0, 0.0, 0.0), (-12.0, 0.0, 0.0), (-10.0, -6.0, 5.0))
 GAZE_HEADS_QUICK = ((0.0, 0.0, 0.0), (12.0, 0.0, 0.0))
 GAZE_LEVELS_FULL = (-1.0, -0.5, 0.0, 0.5, 1.0)
 GAZE_LEVELS_QUICK = (-1.0, 0.0, 1.0)
@@ -141,7 +142,8 @@ def pose_specs(quick: bool, seed: int = 0) -> list[Spec]:
         poses += [(y, 0, 0) for y in (-30, -15, 15, 30)]
         poses += [(0, p, 0) for p in (-20, -10, 10, 20)]
         poses += [(0, 0, r) for r in (-15, -7.5, 7.5, 15)]
-        corners, n_random = [(30, -20, 15), (-30, 20, -15)], 6
+        corners = [(y, p, r) for y in (-30, 30) for p in (-20, 20) for r in (-15, 15)]
+        n_random = 6
         names = tuple(EXPRESSIONS)
     specs = []
     for name in names:
@@ -445,6 +447,17 @@ def measure_gaze(points: np.ndarray, specs: Sequence[Spec]) -> dict:
             rec - rec[rest_frame], ang_h, ang_v, found & ~frontal
         )
     result["correlation_with_true_rotation"] = rows
+    per_head = {}
+    for head in np.unique(heads, axis=0):
+        m = np.all(heads == head, axis=1) & found
+        per_head[str(tuple(round(float(x), 1) for x in head))] = {
+            "r_h_mean": _r(_corr(conj[m, :, 0].mean(axis=1), ang_h[m])),
+            "r_v": _r(_corr(conj[m, 0, 1], ang_v[m])),
+            "mae_h": _r(np.mean(np.abs(conj[m, :, 0] - h[m, None]))),
+            "mae_v": _r(np.mean(np.abs(conj[m, 0, 1] - v[m]))),
+            "bias_v": _r(np.mean(conj[m, 0, 1] - v[m])),
+        }
+    result["gaze_weights_per_head_pose"] = per_head
     truth = np.stack([h, v], axis=-1)[:, None, :]
     err = np.abs(np.where(found[:, None, None], conj, np.nan) - truth)
     result["weight_mae"] = {
@@ -469,7 +482,7 @@ def print_pose_table(results: dict[str, dict]) -> None:
     head = f"{'rig':<7} {'variant':<33}"
     for axis in (*AXES, "geodesic"):
         head += f" {axis:>13}"
-    print(head + f" {'slope yaw':>9}")
+    print(head + f" {'slope yaw':>9} {'pitch bias':>10}")
     for rig, res in results.items():
         for name, e in res.get("pose", {}).items():
             line = f"{rig:<7} {name:<33}"
@@ -477,7 +490,8 @@ def print_pose_table(results: dict[str, dict]) -> None:
                 line += f" {_fmt(e[axis]['mean_abs'], '5.2f')} / {_fmt(e[axis]['max_abs'], '5.1f')}"
             g = e["geodesic"]
             line += f" {_fmt(g['mean'], '5.2f')} / {_fmt(g['max'], '5.1f')}"
-            print(line + f" {_fmt(e['yaw']['slope_est_vs_true'], '9.3f')}")
+            line += f" {_fmt(e['yaw']['slope_est_vs_true'], '9.3f')}"
+            print(line + f" {_fmt(e['pitch']['bias'], '10.2f')}")
 
 
 def print_geometry_table(results: dict[str, dict]) -> None:
@@ -526,6 +540,17 @@ def print_gaze_table(res: dict) -> None:
             f"weight: h R {mae['h_R']:.3f}, h L {mae['h_L']:.3f}, v {mae['v']:.3f}"
         )
     print("gaze_weights v_R / v_L: conjugate_vertical=False; v_mean: the default (conjugate)")
+    per_head = res.get("gaze_weights_per_head_pose", {})
+    if per_head:
+        print(
+            f"{'gaze_weights per head pose':<28} {'r h':>6} {'r v':>6} {'MAE h':>6} "
+            f"{'MAE v':>6} {'bias v':>7}"
+        )
+        for head, row in per_head.items():
+            print(
+                f"{head:<28} {_fmt(row['r_h_mean'])} {_fmt(row['r_v'])} {_fmt(row['mae_h'])} "
+                f"{_fmt(row['mae_v'])} {_fmt(row['bias_v'], '7.3f')}"
+            )
 
 
 # ---------------------------------------------------------------------------------------

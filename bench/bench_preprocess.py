@@ -48,7 +48,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     import cv2
 
-    from fpc.core.take.preprocess import contact_sheet, iter_faces, preprocess_take
+    from fpc.core.take.preprocess import preprocess_take
+    from fpc.core.take.store import contact_sheet, iter_faces
 
     cv2.setNumThreads(args.threads)
     print(f"machine: {machine_line()}; OpenCV threads {args.threads}")

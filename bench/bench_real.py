@@ -74,7 +74,7 @@ def _rig(out: Path, kind: str) -> Path:
 def _mesh_ceiling(take_dir: Path, judge_lm: np.ndarray) -> dict:
     """r between the judge's signals and the same signals on FPC's own landmarks."""
     from fpc.core.pipeline.takes import take_motion
-    from fpc.core.take.preprocess import Take
+    from fpc.core.take.store import Take
 
     own = signals(take_motion(Take.open(take_dir)).landmarks)
     ref = signals(judge_lm)

@@ -211,7 +211,7 @@ class FPC_OT_clear_take_overrides(bpy.types.Operator):
         return take is not None and bool(take.overrides.get("crop") or take.overrides.get("masks"))
 
     def execute(self, context):
-        from ..core.take.preprocess import MASK_REGIONS
+        from ..core.take.store import MASK_REGIONS
 
         try:
             _set_overrides(context, clear_crop=True, clear_masks=MASK_REGIONS)

@@ -179,7 +179,7 @@ def groups_from_dataset(path: str | Path, size: int, max_frames: int) -> list[Fr
 def group_from_take(path: str | Path, size: int, max_frames: int, batch: int = 32) -> FrameGroup:
     """One recording group from a preprocessed take (``core.take``): ``max_frames`` evenly
     spaced face crops with black background and region masks, resized to ``size``."""
-    from ..take import preprocess as take_module
+    from ..take import store as take_module
 
     take = take_module.Take.open(path)
     found = np.flatnonzero(take.face_found)

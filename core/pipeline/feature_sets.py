@@ -74,7 +74,7 @@ def actor_take_features(
     recorded take's actor by the motion model, as one more encoder identity."""
     from ..expression.actor_examples import actor_features, neutral_sample
     from ..take.face_masks import prepare_sequence
-    from ..take.preprocess import iter_faces
+    from ..take.store import iter_faces
     from .takes import LandmarkTake, open_take
 
     take = open_take(take_path, fps=0.0)

@@ -1,5 +1,5 @@
 """A take as the solve sees it, and its latent codes: a preprocessed ``.fpctake`` folder
-(:class:`core.take.preprocess.Take`) or a ``.npy`` of fixed-camera landmark pixels."""
+(:class:`core.take.store.Take`) or a ``.npy`` of fixed-camera landmark pixels."""
 
 from __future__ import annotations
 
@@ -82,9 +82,9 @@ class LandmarkTake:
 
 
 def open_take(path: str | Path, fps: float):
-    """A :class:`core.take.preprocess.Take` folder, or a :class:`LandmarkTake` for a ``.npy``
+    """A :class:`core.take.store.Take` folder, or a :class:`LandmarkTake` for a ``.npy``
     (``fps`` is used for the latter only)."""
-    from ..take.preprocess import Take
+    from ..take.store import Take
 
     if str(path).endswith(".npy"):
         return LandmarkTake(path, fps)
@@ -171,7 +171,7 @@ def take_codes(
             )
         feats, filled = take_features(take, rest_frame, motion)
         return {h: bundle.encode(feats[h], h) for h in HALVES}, filled
-    from ..take.preprocess import iter_faces
+    from ..take.store import iter_faces
 
     model = load_motion_model(bundle.config.motion_model)
     frames, parts = [], []

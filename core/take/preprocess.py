@@ -31,236 +31,37 @@ import json
 import os
 import time
 import zipfile
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
 
-from ..common import fileio, regions
-from ..common.optional import cv2
+from ..common import fileio
 from ..common.progress import Cancelled, Progress
 from ..common.regions import LANDMARK_COUNT
 from ..common.smoothing import gaussian_smooth
 from . import face_masks, face_mesh
 from .face_detect import FaceFinder, load_face_finder
+from .store import (
+    DETECTED,
+    FILLED,
+    FREE,
+    HELMET,
+    MASK_REGIONS,
+    MISSING,
+    SIZE,
+    TAKE_FORMAT,
+    TAKE_VERSION,
+    Take,
+    TakeError,
+    take_dir,
+)
 from .video import VideoError, open_video
 
-TAKE_FORMAT = "fpc-take"
-TAKE_VERSION = 1
-TAKE_SUFFIX = ".fpctake"
-SIZE = face_masks.CROP_SIZE
-HELMET, FREE = "helmet", "free"
-DETECTED, FILLED, MISSING = 0, 1, 2
-STATUS_NAMES = ("detected", "filled", "missing")
-MASK_REGIONS = (regions.MOUTH, regions.LEFT_EYE, regions.RIGHT_EYE, regions.FACE)
 DETECTORS = ("auto", "mesh", "haar")
 HELMET_SAMPLES = 48  # frames examined in helmet mode when --every is not given
 _PARTIAL = "detect.partial.npz"
 _SAVE_EVERY_S = 2.0
-
-
-class TakeError(ValueError):
-    """A take that cannot be made or read; the message names the file and the fix."""
-
-
-def take_dir(path: str | Path) -> Path:
-    """The take folder for ``path`` (a folder, its take.json, or a name without suffix)."""
-    path = Path(path)
-    if path.name == "take.json":
-        return path.parent
-    return path
-
-
-def default_take_path(video: str | Path, blend_dir: str | Path | None = None) -> Path:
-    """``<blend dir or video dir>/<video stem>.fpctake``."""
-    video = Path(video)
-    return Path(blend_dir or video.parent) / (video.stem + TAKE_SUFFIX)
-
-
-# ----------------------------------------------------------------------------- file
-
-
-class Take:
-    """A preprocessed take, opened from its folder. Arrays (T = frame count):
-
-    ``status`` (T,) int8 DETECTED/FILLED/MISSING; ``face_found`` (T,) bool (not
-    MISSING); ``detected`` (T,) bool; ``raw_landmarks`` (T, 68, 2) float32 source px
-    (NaN where not detected); ``crop_boxes`` (T, 4) float32 x0, y0, x1, y1 source px
-    (square, may extend past the frame); ``landmarks`` (T, 68, 2) float32 in 256-crop
-    px (NaN where MISSING); ``mesh_points`` (T, 478, 3) float32 source px of the face mesh
-    (NaN where MISSING), or None for takes made without it. Masks: :meth:`masks_at`.
-    """
-
-    def __init__(self, folder: Path, meta: dict, arrays: dict[str, np.ndarray]) -> None:
-        self.folder = folder
-        self.meta = meta
-        self.status = arrays["status"].astype(np.int8)
-        self.detected = arrays["detected"].astype(bool)
-        self.examined = arrays["examined"].astype(bool)
-        self.raw_landmarks = arrays["raw_landmarks"].astype(np.float32)
-        self.crop_boxes = arrays["crop_boxes"].astype(np.float32)
-        self.landmarks = arrays["landmarks"].astype(np.float32)
-        mesh = arrays.get("mesh_points")
-        self.mesh_points = None if mesh is None else mesh.astype(np.float32)
-        self._packed = {r: arrays[f"mask_{r}"] for r in MASK_REGIONS}
-
-    @classmethod
-    def open(cls, path: str | Path) -> Take:
-        """Open ``<name>.fpctake`` (or its take.json). Raises TakeError / FormatError."""
-        folder = take_dir(path)
-        meta_path = folder / "take.json"
-        if not meta_path.is_file():
-            raise TakeError(
-                f"{folder}: not a preprocessed take (no take.json); run `fpc preprocess`"
-            )
-        meta = fileio.read_json(meta_path, TAKE_FORMAT, TAKE_VERSION)
-        npz = folder / "take.npz"
-        if not npz.is_file():
-            raise TakeError(f"{npz}: file missing; re-run `fpc preprocess` for this take")
-        try:
-            with np.load(npz, allow_pickle=False) as data:
-                arrays = {k: data[k] for k in data.files}
-        except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
-            raise TakeError(
-                f"{npz}: damaged ({type(exc).__name__}); re-run `fpc preprocess` for this take"
-            ) from exc
-        missing = {"status", "detected", "examined", "raw_landmarks", "crop_boxes", "landmarks"}
-        missing |= {f"mask_{r}" for r in MASK_REGIONS}
-        missing -= set(arrays)
-        if missing:
-            raise TakeError(f"{npz}: arrays {sorted(missing)} missing; re-run `fpc preprocess`")
-        if len(arrays["status"]) != meta["frame_count"]:
-            raise TakeError(f"{npz}: frame count does not match take.json; re-run `fpc preprocess`")
-        return cls(folder, meta, arrays)
-
-    @property
-    def fps(self) -> float:
-        return float(self.meta["fps"])
-
-    @property
-    def frame_count(self) -> int:
-        return int(self.meta["frame_count"])
-
-    @property
-    def face_found(self) -> np.ndarray:
-        return self.status != MISSING
-
-    @property
-    def mode(self) -> str:
-        return str(self.meta["mode"])
-
-    @property
-    def landmark_source(self) -> str:
-        return str(self.meta["landmark_source"])
-
-    @property
-    def overrides(self) -> dict:
-        return dict(self.meta.get("overrides") or {})
-
-    @property
-    def summary(self) -> dict:
-        return dict(self.meta["summary"])
-
-    @property
-    def video_path(self) -> Path:
-        """The video, found by its stored absolute path or relative to the take folder."""
-        stored = Path(self.meta["video"])
-        if stored.exists():
-            return stored
-        relative = (self.folder / self.meta.get("video_relative", "")).resolve()
-        if self.meta.get("video_relative") and relative.exists():
-            return relative
-        raise TakeError(
-            f"{self.folder / 'take.json'}: its video {stored} is missing; put it back or "
-            "re-run `fpc preprocess --video NEW_PATH` (overrides are kept)"
-        )
-
-    def masks_at(self, frame: int) -> dict[str, np.ndarray]:
-        """Region name -> (256, 256) bool masks of one frame (all False if MISSING).
-
-        Fixed masks (helmet mode, user polygons) are stored; per-frame masks (free
-        mode) are rebuilt from the cached landmarks, which is exact and keeps a long
-        take's cache small."""
-        if self.status[frame] == MISSING:
-            return {r: np.zeros((SIZE, SIZE), bool) for r in MASK_REGIONS}
-        out = {}
-        computed = None
-        for region, packed in self._packed.items():
-            if len(packed):
-                out[region] = np.unpackbits(packed[0], count=SIZE * SIZE).reshape(SIZE, SIZE) > 0
-                continue
-            if computed is None:
-                computed = face_masks.region_masks(self.landmarks[frame], SIZE, self.margin)
-            out[region] = computed[region]
-        return out
-
-    @property
-    def margin(self) -> float:
-        """Region mask margin in crop pixels."""
-        return float(self.meta["margin"])
-
-    def describe(self) -> str:
-        """One line: frames, fps, faces detected/examined, filled, missing, landmarks."""
-        s = self.summary
-        text = (
-            f"{self.frame_count} frames @ {self.fps:.3g} fps, {self.mode} mode, "
-            f"faces {s['detected']}/{s['examined']}, filled {s['filled']}, missing {s['missing']}, "
-            f"landmarks {self.landmark_source}"
-        )
-        if self.landmark_source == "estimated":
-            text += " (no 68-point model: placed from face box, eyes and mouth)"
-        return text
-
-
-def iter_faces(
-    take: Take, batch: int = 32, frames: Sequence[int] | None = None
-) -> Iterator[tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]]:
-    """Stream the take's model inputs, re-reading the video.
-
-    Yields ``(frame_indices (B,) int64, images (B, 256, 256, 3) uint8 RGB with black
-    background, masks dict region -> (B, 256, 256) bool)`` for the frames with a face
-    (``take.face_found``), optionally restricted to ``frames``; B <= ``batch``.
-    """
-    wanted = np.flatnonzero(take.face_found)
-    if frames is not None:
-        wanted = np.intersect1d(wanted, np.asarray(frames, np.int64))
-    if not len(wanted):
-        return
-    source = open_video(take.video_path, fps=take.fps)
-    idx: list[int] = []
-    images: list[np.ndarray] = []
-    masks: dict[str, list[np.ndarray]] = {r: [] for r in MASK_REGIONS}
-
-    def flush():
-        out = (
-            np.asarray(idx, np.int64),
-            np.stack(images),
-            {r: np.stack(v) for r, v in masks.items()},
-        )
-        idx.clear()
-        images.clear()
-        for v in masks.values():
-            v.clear()
-        return out
-
-    for index, frame in source.iter_frames(wanted.tolist()):
-        m = take.masks_at(index)
-        image = face_masks.crop_image(frame, take.crop_boxes[index], SIZE)
-        image[~m[regions.FACE]] = 0
-        idx.append(index)
-        images.append(image)
-        for r in MASK_REGIONS:
-            masks[r].append(m[r])
-        if len(idx) >= batch:
-            yield flush()
-    if idx:
-        yield flush()
-
-
-def face_at(take: Take, frame: int) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-    """The unmasked 256 crop (RGB uint8) and masks of one frame, for previews."""
-    image = open_video(take.video_path, fps=take.fps).read(frame)
-    return face_masks.crop_image(image, take.crop_boxes[frame], SIZE), take.masks_at(frame)
 
 
 # ----------------------------------------------------------------------------- making
@@ -641,19 +442,3 @@ def set_overrides(
     meta["summary"] = {**take.summary, **_summary(arrays["status"], take.detected, take.examined)}
     _write(take.folder, meta, arrays)
     return Take.open(take.folder)
-
-
-def contact_sheet(take: Take, count: int = 8, columns: int = 4, tile: int = 192) -> np.ndarray:
-    """RGB uint8 grid of ``count`` evenly spread crops with mask outlines (for checks)."""
-    found = np.flatnonzero(take.face_found)
-    picks = found[np.linspace(0, len(found) - 1, min(count, len(found))).round().astype(int)]
-    source = open_video(take.video_path, fps=take.fps)
-    tiles = []
-    for index, frame in source.iter_frames(picks.tolist()):
-        crop = face_masks.crop_image(frame, take.crop_boxes[index], SIZE)
-        drawn = face_masks.draw_outlines(crop, take.masks_at(index))
-        tiles.append(cv2.resize(drawn, (tile, tile), interpolation=cv2.INTER_AREA))
-    while len(tiles) % columns:
-        tiles.append(np.zeros((tile, tile, 3), np.uint8))
-    rows = [np.hstack(tiles[i : i + columns]) for i in range(0, len(tiles), columns)]
-    return np.vstack(rows)

@@ -67,7 +67,8 @@ def _take(args, out_dir: Path):
     """The preprocessed take of ``args.video``: reused when it is of the same video and
     made with the face mesh, else made (resumes an interrupted run)."""
     from ...core.common.progress import sigterm_as_interrupt
-    from ...core.take.preprocess import Take, TakeError, default_take_path, preprocess_take
+    from ...core.take.preprocess import preprocess_take
+    from ...core.take.store import Take, TakeError, default_take_path
 
     video = Path(args.video)
     folder = Path(args.take) if args.take else default_take_path(video, out_dir)

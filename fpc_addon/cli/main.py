@@ -47,7 +47,7 @@ def user_errors() -> tuple[type[Exception], ...]:
     from ...core.rig.spec import RigError
     from ...core.solve.keyframes import KeyframeError
     from ...core.take.face_detect import FaceModelError
-    from ...core.take.preprocess import TakeError
+    from ...core.take.store import TakeError
     from ...core.take.video import VideoError
 
     return (

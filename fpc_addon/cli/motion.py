@@ -261,7 +261,7 @@ def run_keypoints(args: argparse.Namespace) -> int:
             progress.step(len(part))
         extra["names"] = np.array([p.name for p in files])
     else:
-        from ...core.take import preprocess as take_module
+        from ...core.take import store as take_module
 
         try:
             take = take_module.Take.open(args.take)

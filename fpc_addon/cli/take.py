@@ -89,7 +89,8 @@ def _parse_points(region: str, text: str) -> list[list[float]]:
 def run_preprocess(args: argparse.Namespace) -> int:
     """Handler of ``fpc preprocess``; prints a one-line summary with ``faces N/M``."""
     from ...core.take import face_masks
-    from ...core.take.preprocess import contact_sheet, preprocess_take
+    from ...core.take.preprocess import preprocess_take
+    from ...core.take.store import contact_sheet
 
     margin = face_masks.DEFAULT_MARGIN if args.margin is None else args.margin
     try:
@@ -124,7 +125,8 @@ def run_preprocess(args: argparse.Namespace) -> int:
 def run_take_override(args: argparse.Namespace) -> int:
     """Handler of ``fpc take-override``."""
     from ...core.common.fileio import FormatError
-    from ...core.take.preprocess import TakeError, set_overrides
+    from ...core.take.preprocess import set_overrides
+    from ...core.take.store import TakeError
 
     masks = {region: _parse_points(region, text) for region, text in args.mask}
     try:

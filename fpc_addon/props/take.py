@@ -97,7 +97,7 @@ def open_take(scene: bpy.types.Scene, quiet: bool = False):
             return open_take(scene)
         except (ValueError, OSError):
             return None
-    from ...core.take.preprocess import Take
+    from ...core.take.store import Take
 
     props = scene.fpc_take
     folder = props.resolved_take()
@@ -151,7 +151,7 @@ def preview_rgb(scene: bpy.types.Scene) -> tuple[np.ndarray, str] | None:
     """(RGB (256, 256, 3) uint8 crop with mask outlines, status text) of the current
     frame, or None when there is no take."""
     from ...core.take import face_masks
-    from ...core.take.preprocess import STATUS_NAMES
+    from ...core.take.store import STATUS_NAMES
 
     take = open_take(scene)
     if take is None:

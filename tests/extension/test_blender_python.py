@@ -62,7 +62,8 @@ def assert_not_loaded():
 def _run(script: str, tmp_path: Path) -> str:
     path = tmp_path / "script.py"
     path.write_text(BLOCK_HEAVY + textwrap.dedent(script))
-    env = dict(os.environ, OMP_NUM_THREADS="1", PYTHONPATH=str(REPO.parent))
+    pythonpath = os.pathsep.join([str(REPO.parent), str(REPO / "tests")])  # strict_layout
+    env = dict(os.environ, OMP_NUM_THREADS="1", PYTHONPATH=pythonpath)
     result = subprocess.run(
         [sys.executable, str(path), str(tmp_path)],
         capture_output=True,
@@ -95,7 +96,6 @@ def _check_dataset(folder: Path, identities: int, samples: int, size: int) -> No
 def test_register_sample_rig_render_apply_and_panels(tmp_path):
     out = _run(
         """
-        import inspect
         import types
         from pathlib import Path
 
@@ -145,34 +145,23 @@ def test_register_sample_rig_render_apply_and_panels(tmp_path):
 
         assert props_take.update_preview(scene) == props_take.PREVIEW_NEEDS_OPENCV
 
-        # Every panel's draw() runs (into a recording stand-in for the layout).
-        class Layout:
-            def __init__(self, log):
-                self._log = log
+        # Every panel's draw() runs, into a stand-in layout that checks each call against
+        # UILayout's RNA; the UI lists draw their items likewise.
+        from strict_layout import draw_list_items, draw_panel
 
-            def __getattr__(self, name):
-                def call(*args, **kwargs):
-                    self._log.append((name, kwargs.get("text")))
-                    return Layout(self._log)
-                return call
-
-        class FakePanel:
-            def __init__(self, cls, log):
-                self._cls, self.layout = cls, Layout(log)
-
-            def __getattr__(self, name):
-                attr = getattr(self._cls, name)
-                plain = isinstance(inspect.getattr_static(self._cls, name), types.FunctionType)
-                return attr.__get__(self) if plain else attr  # a method: bind to this panel
-
-        drawn, log = [], []
+        drawn = []
         for module in fpc._modules():
             for cls in getattr(module, "CLASSES", ()):
                 poll = getattr(cls, "poll", None)
                 if issubclass(cls, bpy.types.Panel) and (poll is None or poll(bpy.context)):
-                    cls.draw(FakePanel(cls, log), bpy.context)
+                    draw_panel(cls, bpy.context)
                     drawn.append(cls.__name__)
         assert {"FPC_PT_main", "FPC_PT_rig", "FPC_PT_dataset", "FPC_PT_take"} <= set(drawn), drawn
+        from fpc.panels.rig import FPC_UL_identities
+
+        rig = scene.fpc_rig
+        items = draw_list_items(FPC_UL_identities, bpy.context, rig, "identities", "active_identity")
+        assert len(items.find("label")) == 2
 
         fpc.unregister()
         assert not hasattr(bpy.types.Scene, "fpc_dataset")
@@ -244,22 +233,11 @@ def test_take_step_without_opencv(tmp_path):
         scene.frame_set(3)  # the frame handler leaves the preview alone
         assert bpy.data.images.get(props_take.PREVIEW_NAME) is None
 
-        log = []
+        from strict_layout import draw_panel
 
-        class Layout:
-            def __getattr__(self, name):
-                def call(*args, **kwargs):
-                    log.append((name, args[0] if args else kwargs.get("text")))
-                    return Layout()
-                return call
-
-        class Panel:
-            layout = Layout()
-            _draw_status = FPC_PT_take._draw_status
-
-        FPC_PT_take.draw(Panel(), bpy.context)
-        assert ("label", props_take.PREVIEW_NEEDS_OPENCV) in log, log
-        assert ("operator", "fpc.set_take_crop") in log
+        drawn = draw_panel(FPC_PT_take, bpy.context)
+        assert props_take.PREVIEW_NEEDS_OPENCV in drawn.labels(), drawn.calls
+        assert "fpc.set_take_crop" in drawn.operators()
 
         assert not bpy.ops.fpc.refresh_take_preview.poll()
         assert bpy.ops.fpc.set_take_crop(box=(10, 10, 150, 150)) == {{"FINISHED"}}

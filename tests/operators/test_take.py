@@ -8,6 +8,8 @@ from synthetic_media import FRAMES, write_take_video
 
 bpy = pytest.importorskip("bpy")
 
+from strict_layout import StrictLayout, draw_panel  # noqa: E402
+
 
 @pytest.fixture(scope="module")
 def video(tmp_path_factory):
@@ -49,50 +51,30 @@ def test_add_take_from_an_image_sequence(registered, tmp_path):
     assert registered.frame_end == 4
 
 
-class _Layout:
-    """Stands in for bpy's UILayout: records what a panel draws."""
-
-    def __init__(self, calls):
-        self.calls = calls
-
-    def __getattr__(self, name):
-        def call(*args, **kwargs):
-            self.calls.append((name, args, kwargs))
-            return _Layout(self.calls)
-
-        return call
-
-
-def _draw_panel(scene):
+def _draw_panel(scene) -> StrictLayout:
     from types import SimpleNamespace
 
     from fpc.panels.take import FPC_PT_take
 
-    calls = []
-    panel = SimpleNamespace(layout=_Layout(calls), _draw_status=FPC_PT_take._draw_status)
-    panel._draw_status = lambda *a: FPC_PT_take._draw_status(panel, *a)
-    FPC_PT_take.draw(panel, SimpleNamespace(scene=scene))
-    return calls
+    return draw_panel(FPC_PT_take, SimpleNamespace(scene=scene))
 
 
 def test_panel_draws_take_status(registered, video, tmp_path):
     from synthetic_media import preprocess_haar
 
     scene = registered
-    texts = [c[2].get("text") for c in _draw_panel(scene) if c[0] == "label"]
-    assert "Add the actor's video to start" in texts
+    assert "Add the actor's video to start" in _draw_panel(scene).labels()
     scene.fpc_take.video = str(video)
     scene.fpc_take.take_path = str(tmp_path / "panel.fpctake")
-    texts = [c[2].get("text") for c in _draw_panel(scene) if c[0] == "label"]
-    assert "Not preprocessed yet" in texts
+    assert "Not preprocessed yet" in _draw_panel(scene).labels()
     preprocess_haar(video, scene.fpc_take.take_path)
     scene.frame_set(2)
-    calls = _draw_panel(scene)
-    texts = [c[2].get("text") for c in calls if c[0] == "label"]
+    drawn = _draw_panel(scene)
+    texts = drawn.labels()
     assert f"Faces {FRAMES - 1}/{FRAMES}, filled 1, missing 0" in texts
     assert any(t and t.startswith("Landmarks: estimated") for t in texts)
     assert "frame 1: detected" in texts
-    operators = [c[1][0] for c in calls if c[0] == "operator"]
+    operators = drawn.operators()
     assert "fpc.preprocess_take" in operators and "fpc.set_take_crop" in operators
 
 

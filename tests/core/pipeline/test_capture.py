@@ -125,26 +125,37 @@ def test_cache_key_is_short_and_deterministic():
     assert capture.cache_key(**_key_args()) == key
 
 
+def _nudge(name: str, index: tuple, by: float):
+    """A change of one value of array argument ``name``."""
+
+    def change(args: dict) -> None:
+        args[name] = args[name].copy()
+        args[name][index] += by
+
+    return change
+
+
 @pytest.mark.parametrize(
     "change",
     [
-        lambda a: a.update(key_names=["jawOpen", "eyeBlink_R"]),
-        lambda a: a.update(key_names=["eyeBlink_L", "jawOpen"]),
-        lambda a: a.update(identity_names=["A", "C"]),
-        lambda a: a["neutral_landmarks"].__setitem__(
-            (1, 30, 0), a["neutral_landmarks"][1, 30, 0] + 0.02
-        ),
-        lambda a: a["library_weights"].__setitem__((1, 1), 0.51),
-        lambda a: a.update(poses=capture.TRAINING_POSES + 1),
-        lambda a: a.update(schedule_scale=0.1),
-        lambda a: a.update(seed=1),
+        {"key_names": ["jawOpen", "eyeBlink_R"]},
+        {"key_names": ["eyeBlink_L", "jawOpen"]},
+        {"identity_names": ["A", "C"]},
+        _nudge("neutral_landmarks", (1, 30, 0), 0.02),  # beyond the 0.01 px resolution
+        _nudge("library_weights", (1, 1), 0.01),
+        {"poses": capture.TRAINING_POSES + 1},
+        {"schedule_scale": 0.1},
+        {"seed": 1},
     ],
     ids=["key", "key-order", "identity", "neutral", "library", "poses", "schedule", "seed"],
 )
 def test_cache_key_changes_with_what_the_encoder_depends_on(change):
     base = capture.cache_key(**_key_args())
     args = _key_args()
-    change(args)
+    if callable(change):
+        change(args)
+    else:
+        args.update(change)
     assert capture.cache_key(**args) != base
 
 

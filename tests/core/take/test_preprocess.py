@@ -14,15 +14,8 @@ from fpc.core.common.fileio import FormatError
 from fpc.core.common.progress import Cancelled
 from fpc.core.take import face_masks
 from fpc.core.take.face_detect import FaceModelError
-from fpc.core.take.preprocess import (
-    DETECTED,
-    FILLED,
-    MISSING,
-    Take,
-    TakeError,
-    iter_faces,
-    set_overrides,
-)
+from fpc.core.take.preprocess import set_overrides
+from fpc.core.take.store import DETECTED, FILLED, MISSING, Take, TakeError, iter_faces
 from fpc.fpc_addon.cli import main as cli
 
 
@@ -249,7 +242,7 @@ def test_cli_preprocess_summary_and_errors(clip, tmp_path, capsys):
 
 def test_contact_sheets_of_shared_clips(shared_data, tmp_path):
     """Preprocess a few real clips (subsampled) and write sheets with mask outlines."""
-    from fpc.core.take.preprocess import contact_sheet
+    from fpc.core.take.store import contact_sheet
 
     videos = shared_data / "videos"
     clips = [

@@ -9,6 +9,8 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
+from strict_layout import draw_panel  # noqa: E402
+
 from fpc.core.rig.poses import POSES_FORMAT, PoseLibraryError  # noqa: E402
 from fpc.core.rig.spec import RigError  # noqa: E402
 from fpc.fpc_addon.bpy_io import landmarks  # noqa: E402
@@ -374,45 +376,25 @@ def test_single_vertex_landmark_helpers(clean_scene):
     assert landmarks.clear_landmarks(mesh) and landmarks.landmark_vertices(mesh) is None
 
 
-class _Layout:
-    """Stands in for a UILayout: records labels, accepts every other call."""
-
-    def __init__(self, log: list[str]):
-        self.log = log
-
-    def label(self, text="", **_):
-        self.log.append(text)
-
-    def operator(self, idname, **_):
-        self.log.append(f"op:{idname}")
-        return type("Props", (), {})()
-
-    def __getattr__(self, name):
-        return lambda *args, **kwargs: self
-
-
-def _draw_panel(context) -> list[str]:
+def test_rig_panel_draws_counts_and_warnings(registered):
     from fpc.panels.rig import FPC_PT_rig
 
-    methods = {k: v for k, v in vars(FPC_PT_rig).items() if k == "draw" or k.startswith("_draw")}
-    log: list[str] = []
-    panel = type("Panel", (), methods)()
-    panel.layout = _Layout(log)
-    panel.draw(context)
-    return log
-
-
-def test_rig_panel_draws_counts_and_warnings(registered):
     obj = make_rig("Head", KEYS)
-    log = _draw_panel(bpy.context)
-    assert "Select a mesh with shape keys and set it as target" in log
-    assert "op:fpc.add_sample_rig" in log
+    drawn = draw_panel(FPC_PT_rig, bpy.context)
+    assert "Select a mesh with shape keys and set it as target" in drawn.labels()
+    assert "fpc.add_sample_rig" in drawn.operators()
     bpy.context.scene.fpc_rig.target = obj
     obj.active_shape_key_index = 1 + KEYS.index("jawOpen")
-    log = _draw_panel(bpy.context)
-    assert "6 keys: 2 upper, 4 lower" in log
-    assert "2 mirror pairs" in log
-    assert "1 keys without a half rule (lower): phoneme_x" in log
-    assert "Half: lower" in log and "Mirror: centre" in log
-    assert "Landmarks: 0 of 68 set" in log
-    assert "op:fpc.refresh_identities" in log and "op:fpc.set_key_half" in log
+    drawn = draw_panel(FPC_PT_rig, bpy.context)
+    labels = drawn.labels()
+    assert "6 keys: 2 upper, 4 lower" in labels
+    assert "2 mirror pairs" in labels
+    assert "1 keys without a half rule (lower): phoneme_x" in labels
+    assert "Half: lower" in labels and "Mirror: centre" in labels
+    assert "Landmarks: 0 of 68 set" in labels
+    operators = drawn.operators()
+    assert "fpc.refresh_identities" in operators and "fpc.set_key_half" in operators
+    halves = [
+        c.result.half for c in drawn.find("operator") if c.get("operator") == "fpc.set_key_half"
+    ]
+    assert halves == ["upper", "lower", "RULE"]

@@ -42,7 +42,7 @@ def performance(tmp_path_factory):
 
 def test_capture_follows_the_performance_and_caches_the_encoder(performance, capsys):
     from fpc.core.solve import export as wx
-    from fpc.core.take.preprocess import Take
+    from fpc.core.take.store import Take
     from fpc.fpc_addon.cli import main as cli
 
     root, blend, frames, keys, truth = performance

@@ -9,6 +9,8 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
+from strict_layout import draw_panel  # noqa: E402
+
 from fpc.core.common.images import read_png  # noqa: E402
 from fpc.core.common.progress import Cancelled  # noqa: E402
 from fpc.core.rig.dataset import Dataset, DatasetError  # noqa: E402
@@ -356,37 +358,6 @@ def test_modal_operator_renders_one_image_per_tick_and_esc_cancels(
         fpc.unregister()
 
 
-class _Layout:
-    """Records what a panel draws (props by name, operators, labels)."""
-
-    def __init__(self, log):
-        self.log = log
-        self.use_property_split = self.use_property_decorate = False
-
-    def _child(self, *args, **kwargs):
-        return _Layout(self.log)
-
-    column = row = box = _child
-
-    def prop(self, data, name, **kwargs):
-        assert hasattr(data, name), name
-        self.log.append(("prop", name))
-
-    def operator(self, idname, **kwargs):
-        self.log.append(("operator", idname, kwargs.get("text", "")))
-        return SimpleOperatorProps()
-
-    def label(self, text="", **kwargs):
-        self.log.append(("label", text))
-
-    def progress(self, factor=0.0, text=""):
-        self.log.append(("progress", round(factor, 3), text))
-
-
-class SimpleOperatorProps:
-    pass
-
-
 def test_panel_draws_settings_button_and_disk_status(two_heads, tmp_path):
     from types import SimpleNamespace
 
@@ -400,26 +371,20 @@ def test_panel_draws_settings_button_and_disk_status(two_heads, tmp_path):
         scene = bpy.context.scene
         scene.fpc_dataset.output_dir = str(tmp_path / "nothing")
         scene.fpc_dataset.samples = 5
-        log = []
-
-        class FakePanel:
-            draw = FPC_PT_dataset.draw
-            _draw_identities = FPC_PT_dataset._draw_identities
-            _identity_names = staticmethod(FPC_PT_dataset._identity_names)
-            layout = _Layout(log)
-
-        panel = FakePanel()
-        panel.draw(SimpleNamespace(scene=scene))
-        props = [e[1] for e in log if e[0] == "prop"]
+        context = SimpleNamespace(scene=scene)
+        drawn = draw_panel(FPC_PT_dataset, context)
+        assert drawn.use_property_split and not drawn.use_property_decorate
+        props = drawn.props()
         assert props[:3] == ["output_dir", "samples", "size"] and "mirror_probability" in props
-        assert ("operator", "fpc.render_dataset", "Render 10 Images") in log
-        assert ("label", "HeadA") in log and ("label", "HeadB") in log
-        assert ("label", "no dataset yet") in log
+        assert drawn.drew("operator", operator="fpc.render_dataset", text="Render 10 Images")
+        labels = drawn.labels()
+        assert "HeadA" in labels and "HeadB" in labels and "no dataset yet" in labels
         ACTIVE["dataset"] = SimpleNamespace(done=3, total=12)
-        log.clear()
-        panel.draw(SimpleNamespace(scene=scene))
-        assert ("progress", 0.25, "Rendering 3/12") in log
-        assert ("operator", "fpc.cancel_render_dataset", "Cancel") in log
+        drawn = draw_panel(FPC_PT_dataset, context)
+        (progress,) = drawn.find("progress")
+        assert progress.get("factor") == pytest.approx(0.25)
+        assert progress.get("text") == "Rendering 3/12"
+        assert drawn.drew("operator", operator="fpc.cancel_render_dataset", text="Cancel")
     finally:
         ACTIVE.pop("dataset", None)
         fpc.unregister()

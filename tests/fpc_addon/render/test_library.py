@@ -1,0 +1,149 @@
+"""Landmark projection of library poses without a render (numpy shape keys vs Blender's
+evaluated mesh) and the per-key keypoint basis of the landmark fit."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+bpy = pytest.importorskip("bpy")
+
+from fpc.core.common.regions import LOWER, UPPER  # noqa: E402
+from fpc.fpc_addon.bpy_io.rig import rig_spec_from_object, shape_key_names  # noqa: E402
+from fpc.fpc_addon.bpy_io.sample_rig import build_sample_rig  # noqa: E402
+from fpc.fpc_addon.render import library  # noqa: E402
+from fpc.fpc_addon.render.scene import frame_camera  # noqa: E402
+
+
+@pytest.fixture
+def rig(clean_scene):
+    """The two-identity sample rig and its shape-key names."""
+    objects = build_sample_rig(2)
+    return objects, shape_key_names(objects[0])
+
+
+def _poses(keys: list[str], count: int = 5, seed: int = 0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    w = (rng.random((count, len(keys))) < 0.1) * rng.random((count, len(keys)))
+    w[0] = 0.0
+    return w.astype(np.float32)
+
+
+def _spy(monkeypatch) -> list[list[str]]:
+    """Record the objects each call of the evaluated (slow) path gets."""
+    calls: list[list[str]] = []
+    real = library._project_evaluated
+
+    def spy(objects, *args):
+        calls.append([o.name for o in objects])
+        return real(objects, *args)
+
+    monkeypatch.setattr(library, "_project_evaluated", spy)
+    return calls
+
+
+def test_numpy_projection_matches_blender_evaluated_mesh(rig, monkeypatch):
+    objects, keys = rig
+    w = _poses(keys)
+    calls = _spy(monkeypatch)
+    fast = library.project_landmarks(objects, w, keys)
+    assert calls == []  # no modifiers: shape keys in numpy only
+    assert fast.shape == (2, 5, 68, 2) and fast.dtype == np.float32
+    assert np.isfinite(fast).all() and (fast > 0).all() and (fast < 256).all()
+    framing = frame_camera(objects[0])
+    slow = library._project_evaluated(objects, w, keys, 256, framing)
+    np.testing.assert_allclose(fast, slow, atol=1e-3)
+    # the poses move the landmarks, and the two identities differ
+    assert np.abs(fast[:, 1:] - fast[:, :1]).max() > 1.0
+    assert np.abs(fast[0] - fast[1]).max() > 1.0
+    # every shape key is back at 0 after the evaluated path
+    for obj in objects:
+        assert all(kb.value == 0.0 for kb in obj.data.shape_keys.key_blocks)
+    # a framing given explicitly is the one used; a smaller image scales the pixels
+    np.testing.assert_allclose(
+        library.project_landmarks(objects, w, keys, 128, framing), fast / 2, atol=1e-3
+    )
+
+
+def test_object_with_a_render_modifier_goes_through_blender(rig, monkeypatch):
+    objects, keys = rig
+    w = _poses(keys, seed=1)
+    plain = library.project_landmarks(objects, w, keys)
+    mod = objects[1].modifiers.new("noop", "DISPLACE")
+    mod.strength = 0.0
+    calls = _spy(monkeypatch)
+    out = library.project_landmarks(objects, w, keys)
+    assert calls == [[objects[1].name]]  # only the object with the modifier
+    np.testing.assert_allclose(out, plain, atol=1e-3)
+    # ... and the modifier's geometry is what is projected: a lift along local +Z
+    mod.direction = "Z"
+    mod.strength = 0.02
+    lifted = library.project_landmarks(objects, w, keys)
+    np.testing.assert_array_equal(lifted[0], out[0])
+    dy = lifted[1, ..., 1] - out[1, ..., 1]
+    assert (dy < -0.1).all()  # every landmark higher in the image (y down)
+    assert np.abs(lifted[1, ..., 0] - out[1, ..., 0]).max() < 0.5 * np.abs(dy).min()
+
+
+def test_object_without_landmarks_projects_to_nan(rig):
+    objects, keys = rig
+    objects[1].data.attributes.remove(objects[1].data.attributes["fpc_landmark"])
+    out = library.project_landmarks(objects, _poses(keys), keys)
+    assert np.isfinite(out[0]).all() and np.isnan(out[1]).all()
+
+
+def test_key_basis_halves_and_jaw_direction(rig):
+    objects, keys = rig
+    spec = rig_spec_from_object(objects[0])
+    basis = library.key_basis(objects[0], spec, keys)
+    assert basis[UPPER].shape == (len(keys), 44) and basis[LOWER].shape == (len(keys), 40)
+    halves = np.asarray(spec.halves)
+    for half in (UPPER, LOWER):
+        np.testing.assert_array_equal(basis[half][halves != half], 0.0)
+        assert (np.abs(basis[half][halves == half]).sum(1) > 0).mean() > 0.7
+    jaw = basis[LOWER][keys.index("jawOpen")].reshape(20, 2)  # mouth points 48..67
+    lower_lip = [i - 48 for i in (55, 56, 57, 58, 59, 65, 66, 67)]
+    mouth_corners = [0, 6]
+    assert (jaw[lower_lip, 1] > 0.05).all()  # down, in crop units ([-1, 1] over 256 px)
+    assert (np.abs(jaw[mouth_corners]) < 0.5 * jaw[lower_lip, 1].min()).all()
+    blink = basis[UPPER][keys.index("eyeBlink_L")].reshape(22, 2)  # left eye region first
+    assert (blink[[6, 7], 1] > 0).all()  # the left upper lid (43, 44) comes down
+    np.testing.assert_array_equal(blink[11:], 0.0)  # the right eye does not move
+
+
+def _jaw_and_blink(keys: list[str]) -> np.ndarray:
+    w = np.zeros((2, len(keys)), np.float32)
+    w[1, [keys.index("jawOpen"), keys.index("eyeBlink_L")]] = 1.0
+    return w
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="project_landmarks' numpy path ignores a shape key's vertex_group (a key split "
+    "left/right by a group): the landmarks disagree with Blender's mesh by tens of px",
+)
+def test_numpy_projection_honours_shape_key_vertex_groups(rig):
+    objects, keys = rig
+    obj = objects[0]
+    group = obj.vertex_groups.new(name="right_side")
+    x = np.array([v.co.x for v in obj.data.vertices])
+    group.add([int(i) for i in np.flatnonzero(x > 0)], 1.0, "REPLACE")
+    obj.data.shape_keys.key_blocks["jawOpen"].vertex_group = group.name
+    w = _jaw_and_blink(keys)
+    fast = library.project_landmarks([obj], w, keys)
+    slow = library._project_evaluated([obj], w, keys, 256, frame_camera(obj))
+    np.testing.assert_allclose(fast, slow, atol=1e-3)
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="project_landmarks' numpy path applies muted shape keys, which Blender skips",
+)
+def test_numpy_projection_skips_muted_shape_keys(rig):
+    objects, keys = rig
+    obj = objects[0]
+    obj.data.shape_keys.key_blocks["eyeBlink_L"].mute = True
+    w = _jaw_and_blink(keys)
+    fast = library.project_landmarks([obj], w, keys)
+    slow = library._project_evaluated([obj], w, keys, 256, frame_camera(obj))
+    np.testing.assert_allclose(fast, slow, atol=1e-3)
