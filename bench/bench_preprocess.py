@@ -1,8 +1,9 @@
-"""Take preprocessing throughput: frames per second, helmet vs free-camera mode.
+"""Take preprocessing throughput: frames per second, face mesh vs Haar, helmet vs free.
 
-Runs ``core.take.preprocess_take`` on the shared recordings (``videos/`` of
-``$FPC_BENCH_DATA`` or ``--data``; skipped cleanly when absent) in both modes and
-prints one row per (clip, mode): frames, faces detected / examined, preprocessing
+Runs ``core.take.preprocess.preprocess_take`` on the shared recordings (``videos/`` of
+``$FPC_BENCH_DATA`` or ``--data``; skipped cleanly when absent) with the default face
+mesh and with the Haar fallback, in both modes, and prints one row per (clip, detector,
+mode): frames, faces detected / examined, preprocessing
 frames per second (detection + crops + masks, whole take), and the rate of
 ``iter_faces`` (re-reading the video into 256 px masked model inputs). Contact sheets
 with mask outlines go to ``--out``.
@@ -48,6 +49,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     import cv2
 
+    from fpc.core.common.images import write_png
     from fpc.core.take.preprocess import preprocess_take
     from fpc.core.take.store import contact_sheet, iter_faces
 
@@ -61,41 +63,45 @@ def main(argv: list[str] | None = None) -> int:
         videos = videos[: args.clips]
     out = args.out or Path(tempfile.mkdtemp(prefix="fpc-bench-preprocess-"))
     out.mkdir(parents=True, exist_ok=True)
-    header = f"{'clip':32} {'mode':6} {'frames':>6} {'faces':>9} {'prep fps':>9} {'iter fps':>9}"
+    header = (
+        f"{'clip':32} {'detect':6} {'mode':6} {'frames':>6} {'faces':>9} {'prep fps':>9} "
+        f"{'iter fps':>9}"
+    )
     print(header)
     print("-" * len(header))
-    totals: dict[str, list[float]] = {"helmet": [0, 0.0], "free": [0, 0.0]}
+    runs = [(d, m) for d in ("mesh", "haar") for m in ("helmet", "free")]
+    totals: dict[tuple[str, str], list[float]] = {run: [0, 0.0] for run in runs}
     for video in videos:
-        for mode in ("helmet", "free"):
-            folder = out / f"{video.stem}.{mode}.fpctake"
+        for detector, mode in runs:
+            folder = out / f"{video.stem}.{detector}.{mode}.fpctake"
             for stale in ("take.json", "take.npz", "detect.partial.npz"):
                 (folder / stale).unlink(missing_ok=True)
             started = time.perf_counter()
-            take = preprocess_take(video, folder, helmet=mode == "helmet")
+            take = preprocess_take(video, folder, helmet=mode == "helmet", detector=detector)
             prep = time.perf_counter() - started
             started = time.perf_counter()
             streamed = sum(len(idx) for idx, _, _ in iter_faces(take, batch=32))
             stream = time.perf_counter() - started
             s = take.summary
             print(
-                f"{video.name:32} {mode:6} {take.frame_count:6d} "
+                f"{video.name:32} {detector:6} {mode:6} {take.frame_count:6d} "
                 f"{s['detected']:>4}/{s['examined']:<4} {take.frame_count / prep:9.1f} "
                 f"{streamed / max(stream, 1e-9):9.1f}",
                 flush=True,
             )
-            totals[mode][0] += take.frame_count
-            totals[mode][1] += prep
-            sheet = contact_sheet(take, count=8)
-            cv2.imwrite(
-                str(out / f"{video.stem}.{mode}.png"), cv2.cvtColor(sheet, cv2.COLOR_RGB2BGR)
-            )
-    for mode, (frames, seconds) in totals.items():
+            totals[detector, mode][0] += take.frame_count
+            totals[detector, mode][1] += prep
+            write_png(out / f"{video.stem}.{detector}.{mode}.png", contact_sheet(take, count=8))
+    fps = {run: frames / seconds for run, (frames, seconds) in totals.items()}
+    for (detector, mode), (frames, seconds) in totals.items():
         print(
-            f"overall {mode}: {frames:.0f} frames in {seconds:.1f} s = {frames / seconds:.1f} fps"
+            f"overall {detector} {mode}: {frames:.0f} frames in {seconds:.1f} s = "
+            f"{fps[detector, mode]:.1f} fps"
         )
-    helmet = totals["helmet"][0] / totals["helmet"][1]
-    free = totals["free"][0] / totals["free"][1]
-    print(f"helmet / free speed ratio: {helmet / free:.2f}x; takes and sheets in {out}")
+    print(
+        f"face mesh / Haar speed, free camera: {fps['mesh', 'free'] / fps['haar', 'free']:.2f}x; "
+        f"takes and sheets in {out}"
+    )
     return 0
 
 

@@ -4,8 +4,9 @@ Angles come from :mod:`core.take.head_pose` (degrees, relative to the take's med
 yaw positive when the actor turns to their own left, pitch positive when they nod down,
 roll positive towards their right shoulder. A character faces -Y in Blender's front view,
 so in world axes yaw turns about +Z, pitch about +X and roll about -Y. The world rotation
-is carried into the target's own frame (the parent's for an object, the bone's rest frame
-for a pose bone), so any rig orientation gets the same head motion.
+is carried into the target's own frame (parent and parent inverse for an object; the
+bone's rest and its parents' current pose for a pose bone), so any rig orientation gets
+the same head motion in world space.
 """
 
 from __future__ import annotations
@@ -58,14 +59,15 @@ def write_head_rotation(
     rotations = world_rotations(euler_deg)
     quaternion_modes = ("QUATERNION", "AXIS_ANGLE")
     if bone is None:
-        parent = obj.parent.matrix_world.to_3x3().normalized() if obj.parent else Matrix.Identity(3)
-        frame, posed = parent, obj
+        posed, world = obj, obj.matrix_world
         path = "rotation_euler"
     else:
-        frame = obj.matrix_world.to_3x3().normalized() @ bone.bone.matrix_local.to_3x3()
-        posed = bone
+        posed, world = bone, obj.matrix_world @ bone.matrix  # includes the parents' pose
         path = f'pose.bones["{bpy.utils.escape_identifier(bone.name)}"].rotation_euler'
     rest = posed.matrix_basis.to_3x3().normalized()  # the pose the head turns from
+    # The frame the local rotation lives in, in world axes: parent, parent inverse, bone
+    # rest and parent bones' pose included (world = frame @ basis).
+    frame = world.to_3x3().normalized() @ rest.inverted()
     local = [frame.inverted() @ r @ frame @ rest for r in rotations]
     if posed.rotation_mode in quaternion_modes:
         posed.rotation_mode = "XYZ"

@@ -122,9 +122,26 @@ def _key_deltas(obj: bpy.types.Object, key_names: Sequence[str], rows: np.ndarra
         if block is None:
             continue
         base = block.relative_key if keys.use_relative else keys.reference_key
-        if base is None or base == block:
-            continue
+        if base is None or base == block or block.mute:
+            continue  # Blender skips a muted key
         out[k] = coords(block) - coords(base)
+        if block.vertex_group:  # a key limited by a vertex group (e.g. split left/right)
+            out[k] *= _group_weights(obj, block.vertex_group, rows, n)[:, None]
+    return out
+
+
+def _group_weights(obj, group_name: str, rows: np.ndarray | None, n: int) -> np.ndarray:
+    """``(P,)`` weights of vertex group ``group_name`` at ``rows`` (0 where unassigned)."""
+    group = obj.vertex_groups.get(group_name)
+    indices = range(n) if rows is None else [int(v) for v in rows]
+    if group is None:
+        return np.zeros(len(indices), np.float32)
+    out = np.zeros(len(indices), np.float32)
+    for i, v in enumerate(indices):
+        try:
+            out[i] = group.weight(v)
+        except RuntimeError:  # the vertex is not in the group
+            pass
     return out
 
 

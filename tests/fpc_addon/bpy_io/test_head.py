@@ -113,11 +113,6 @@ def test_write_head_rotation_on_a_parented_object(clean_scene):
     np.testing.assert_allclose(got, _expected(rest), atol=1e-5)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="write_head_rotation ignores matrix_parent_inverse: the head turns about the "
-    "parent's axes conjugated by it, not about the world axes",
-)
 def test_write_head_rotation_on_an_object_parented_with_an_inverse(clean_scene):
     child = _parented(clean_scene, parent_inverse=True)
     rest = _m(child.matrix_world.to_3x3())
@@ -162,11 +157,6 @@ def test_write_head_rotation_on_a_pose_bone(clean_scene, bone):
     np.testing.assert_allclose(got, _expected(rest), atol=1e-5)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="write_head_rotation carries the rotation into the bone's rest frame only: under a "
-    "posed parent bone (a turned neck) the head's world motion is conjugated by that pose",
-)
 def test_write_head_rotation_on_a_bone_under_a_posed_parent(clean_scene):
     arm = _armature(clean_scene, {"Neck": ((0, 0, -1), (0, 0, 0), 0.0)})
     bpy.context.view_layer.objects.active = arm

@@ -117,11 +117,6 @@ def _jaw_and_blink(keys: list[str]) -> np.ndarray:
     return w
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="project_landmarks' numpy path ignores a shape key's vertex_group (a key split "
-    "left/right by a group): the landmarks disagree with Blender's mesh by tens of px",
-)
 def test_numpy_projection_honours_shape_key_vertex_groups(rig):
     objects, keys = rig
     obj = objects[0]
@@ -135,10 +130,6 @@ def test_numpy_projection_honours_shape_key_vertex_groups(rig):
     np.testing.assert_allclose(fast, slow, atol=1e-3)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="project_landmarks' numpy path applies muted shape keys, which Blender skips",
-)
 def test_numpy_projection_skips_muted_shape_keys(rig):
     objects, keys = rig
     obj = objects[0]
