@@ -20,7 +20,7 @@ class FPC_PT_capture(FPCSubPanel, bpy.types.Panel):
         layout.use_property_decorate = False
         layout.prop(s, "video")
         layout.prop(s, "head_target")
-        if s.head_target is not None and s.head_target.type == "ARMATURE":
+        if s.head_target is not None and s.head_target.pose is not None:
             layout.prop_search(s, "head_bone", s.head_target.pose, "bones")
         layout.prop(s, "gaze")
         job = jobs.ACTIVE.get("capture")

@@ -34,11 +34,11 @@ import bpy
 UILAYOUT = bpy.types.UILayout
 _RNA = UILAYOUT.bl_rna
 # Python-level methods of the UILayout class that are not RNA functions (e.g. introspect).
-_PY_METHODS = {
-    name: None
+_PY_METHODS = frozenset(
+    name
     for name, value in vars(UILAYOUT).items()
     if not name.startswith("_") and callable(value) and name not in _RNA.functions
-}
+)
 _PY_RESULTS: dict[str, Any] = {"introspect": []}
 
 

@@ -230,7 +230,8 @@ def test_every_fpc_panel_and_list_draws_with_a_rig_jobs_and_solve_proposals(
     s = scene.fpc_solve
     for frame in (0, 5):
         s.keyframes.add().frame = frame
-    s.proposal_half = "upper"
+    s.proposal_half, s.method = "upper", "GP"
+    scene.fpc_dataset.engine = "cycles"
     folder = str(props_solve.inputs_folder(s))
     inputs = SimpleNamespace(take_name="take", frame_count=10, library_names=["A", "B"])
     monkeypatch.setattr(props_solve.STATE, "inputs", inputs)
@@ -247,6 +248,7 @@ def test_every_fpc_panel_and_list_draws_with_a_rig_jobs_and_solve_proposals(
     assert [c.result.kind for c in drawn["FPC_PT_main"].find("operator")] == list(jobs.ACTIVE)
     assert "fpc.assign_landmark" in drawn["FPC_PT_rig"].operators()
     assert "fpc.cancel_render_dataset" in drawn["FPC_PT_dataset"].operators()
+    assert "cycles_samples" in drawn["FPC_PT_dataset"].props()
     assert drawn["FPC_PT_capture"].find("prop_search")
     solve = drawn["FPC_PT_solve"]
     picks = [c for c in solve.find("operator") if c.get("operator") == "fpc.pick_proposal"]
@@ -256,6 +258,7 @@ def test_every_fpc_panel_and_list_draws_with_a_rig_jobs_and_solve_proposals(
     ]
     assert [c.result.pose for c in picks] == [0, 1]
     assert solve.find("template_icon")[0].get("icon_value") == 7
+    assert {"per_second", "sigma_upper", "smoothing"} <= set(solve.props())
 
     items = draw_list_items(FPC_UL_identities, context, rig, "identities", "active_identity")
     assert [c.get("icon") for c in items.find("label")] == ["SHAPEKEY_DATA", "OUTLINER_OB_MESH"]

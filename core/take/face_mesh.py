@@ -27,6 +27,7 @@ from types import ModuleType
 import numpy as np
 
 from ..common.optional import cv2
+from ..common.quiet import quiet_descriptor
 
 NUM_MESH = 468  # surface vertices
 NUM_POINTS = 478  # with the two irises (refine_landmarks=True)
@@ -260,13 +261,15 @@ class FaceMeshDetector:
         face_mesh = _load_face_mesh()
         self.video_mode = bool(video_mode)
         self.max_faces = int(max_faces)
-        self._mesh = face_mesh.FaceMesh(
-            static_image_mode=not self.video_mode,
-            max_num_faces=self.max_faces,
-            refine_landmarks=True,
-            min_detection_confidence=float(min_detection_confidence),
-            min_tracking_confidence=float(min_tracking_confidence),
-        )
+        self._quiet_frames = 3  # MediaPipe logs its graph set-up over the first frames
+        with quiet_descriptor(2):
+            self._mesh = face_mesh.FaceMesh(
+                static_image_mode=not self.video_mode,
+                max_num_faces=self.max_faces,
+                refine_landmarks=True,
+                min_detection_confidence=float(min_detection_confidence),
+                min_tracking_confidence=float(min_tracking_confidence),
+            )
         self._last_box: np.ndarray | None = None
 
     def detect_all(self, frame_bgr: np.ndarray) -> list[FaceMeshResult]:
@@ -279,7 +282,12 @@ class FaceMeshDetector:
             raise RuntimeError("FaceMeshDetector is closed")
         rgb = np.ascontiguousarray(rgb, dtype=np.uint8)
         h, w = rgb.shape[:2]
-        out = self._mesh.process(rgb)
+        if self._quiet_frames:
+            self._quiet_frames -= 1
+            with quiet_descriptor(2):
+                out = self._mesh.process(rgb)
+        else:
+            out = self._mesh.process(rgb)
         faces = []
         for face in out.multi_face_landmarks or ():
             lm = face.landmark

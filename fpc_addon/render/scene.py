@@ -13,10 +13,7 @@ are x right, y down, origin at the image's top-left corner (``core.dataset``).
 from __future__ import annotations
 
 import math
-import os
-import sys
 from collections.abc import Sequence
-from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -27,6 +24,7 @@ from mathutils import Euler, Matrix, Vector
 
 from ...core.common.fileio import atomic_output
 from ...core.common.progress import Progress
+from ...core.common.quiet import quiet_descriptor
 from ...core.common.regions import LANDMARK_COUNT
 from ...core.rig.spec import RigError
 from ..bpy_io.landmarks import landmark_vertices
@@ -420,7 +418,7 @@ class SceneRenderer:
         landmarks = self.project_landmarks(index)
         with atomic_output(path) as tmp:
             self.scene.render.filepath = str(tmp)
-            with _quiet_stdout():
+            with quiet_descriptor(1):  # Blender's per-image "Saved: ..."
                 bpy.ops.render.render(write_still=True)
             if not tmp.is_file():
                 raise RuntimeError(f"{path}: Blender did not write the rendered image")
@@ -444,24 +442,6 @@ class SceneRenderer:
         finally:
             evaluated.to_mesh_clear()
         return out
-
-
-@contextmanager
-def _quiet_stdout():
-    """Silence Blender's per-image "Saved: ..." line (printed on file descriptor 1)."""
-    sys.stdout.flush()
-    try:
-        saved = os.dup(1)
-    except OSError:  # no usable stdout (e.g. a GUI Blender on Windows)
-        yield
-        return
-    try:
-        with open(os.devnull, "wb") as null:
-            os.dup2(null.fileno(), 1)
-            yield
-    finally:
-        os.dup2(saved, 1)
-        os.close(saved)
 
 
 def render_poses(
