@@ -35,12 +35,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import tempfile
 import time
-from collections.abc import Iterator, Sequence
-from contextlib import contextmanager
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -51,7 +49,6 @@ sys.path.insert(0, str(HERE))
 
 from run_all import machine_line  # noqa: E402
 
-MARGIN = 1.8  # camera framing margin over the landmark box: the face stays in view at 30 deg
 AXES = ("yaw", "pitch", "roll")
 
 EXPRESSIONS: dict[str, dict[str, float]] = {
@@ -184,87 +181,14 @@ def gaze_specs(quick: bool) -> list[Spec]:
 # rendering and detection
 
 
-@contextmanager
-def _quiet_stdout() -> Iterator[None]:
-    """Silence Blender's per-image "Saved: ..." line (written to file descriptor 1)."""
-    sys.stdout.flush()
-    saved = os.dup(1)
-    try:
-        with open(os.devnull, "wb") as null:
-            os.dup2(null.fileno(), 1)
-            yield
-    finally:
-        os.dup2(saved, 1)
-        os.close(saved)
-
-
-def camera_rotation(euler_deg: Sequence[float]) -> np.ndarray:
-    """Head rotation (3, 3) in Blender world axes for (yaw, pitch, roll) in the camera frame.
-
-    The camera looks along +Y with +Z up, so camera (x right, y down, z away) = (X, -Z, Y).
-    """
-    from fpc.core.take import head_pose as hp
-
-    m = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
-    return m.T @ hp.euler_to_rotation(euler_deg) @ m
-
-
-def head_pivot(obj) -> np.ndarray:
-    """Object-local centre of the head: the landmarks' middle in x and z, the middle of the
-    head's depth (vertices at landmark height) in y."""
-    from fpc.fpc_addon.render.scene import basis_coords, rig_landmarks
-
-    co = basis_coords(obj).astype(np.float64)
-    idx = rig_landmarks(obj)
-    lm = co[idx] if idx is not None else co
-    lo, hi = lm[:, 2].min(), lm[:, 2].max()
-    head = co[(co[:, 2] >= lo) & (co[:, 2] <= hi)]
-    return np.array([lm[:, 0].mean(), (head[:, 1].min() + head[:, 1].max()) / 2, lm[:, 2].mean()])
-
-
 def render_and_detect(obj, specs: Sequence[Spec], size: int, tmp: Path, detector) -> Rendered:
     """Render ``specs`` of ``obj`` (Workbench, ``size`` px) and detect the face mesh in each."""
-    import bpy
-    import cv2
-    from mathutils import Matrix
+    from fpc.fpc_addon.render.turned_head import render_turned
 
-    from fpc.core.take.face_mesh import NUM_POINTS
-    from fpc.fpc_addon.bpy_io.rig import set_pose, shape_key_names
-    from fpc.fpc_addon.render.scene import SceneRenderer, frame_camera
-
-    names = shape_key_names(obj)
-    framing = frame_camera(obj, margin=MARGIN)
-    pivot = head_pivot(obj)
-    base = obj.matrix_world.copy()
-    to_pivot = Matrix.Translation(pivot.tolist())
-    from_pivot = Matrix.Translation((-pivot).tolist())
-    out = Rendered(np.full((len(specs), NUM_POINTS, 3), np.nan, dtype=np.float32))
-    tmp.mkdir(parents=True, exist_ok=True)
-    scene = bpy.context.scene
-    with SceneRenderer([obj], framing, size=size) as renderer:
-        renderer.show(0)  # the camera is placed once, in front of the unturned head
-        for i, spec in enumerate(specs):
-            t0 = time.perf_counter()
-            w = np.zeros(len(names), dtype=np.float32)
-            for key, value in spec.weights.items():
-                w[names.index(key)] = value
-            set_pose(obj, w, names)
-            rot = Matrix(camera_rotation(spec.euler).tolist()).to_4x4()
-            obj.matrix_world = base @ to_pivot @ rot @ from_pivot
-            bpy.context.view_layer.update()
-            path = tmp / f"{i:04d}.png"
-            scene.render.filepath = str(path)
-            with _quiet_stdout():
-                bpy.ops.render.render(write_still=True)
-            image = cv2.imread(str(path))
-            t1 = time.perf_counter()
-            face = detector.detect(image) if image is not None else None
-            if face is not None:
-                out.points[i] = face.points
-            out.render_s += t1 - t0
-            out.detect_s += time.perf_counter() - t1
-    obj.matrix_world = base
-    return out
+    done = render_turned(
+        obj, [s.euler for s in specs], [s.weights for s in specs], size, tmp, detector
+    )
+    return Rendered(done.points, done.render_s, done.detect_s)
 
 
 # ---------------------------------------------------------------------------------------

@@ -231,6 +231,36 @@ def _dense_figures(
     }
 
 
+HEAD_TURNS = ((0, 0, 0), (20, 0, 0), (-20, 0, 0), (0, 15, 0), (0, -15, 0), (0, 0, 10),
+              (0, 0, -10), (15, 10, 5), (-15, -10, -5))  # fmt: skip
+
+
+def _head_pose_figures(actor, folder: Path, size: int = 192) -> dict:
+    """Mean absolute error (degrees) of the head pose read from renders of ``actor`` turned
+    by :data:`HEAD_TURNS` (yaw, pitch, roll), relative to its frontal render."""
+    from ..core.take import face_mesh, head_pose
+    from .render.turned_head import render_turned
+
+    if not face_mesh.available():
+        return {"skipped": "MediaPipe is not installed"}
+    with face_mesh.FaceMeshDetector(video_mode=False, max_faces=1) as detector:
+        found = render_turned(actor, HEAD_TURNS, [{}] * len(HEAD_TURNS), size, folder, detector)
+    truth = np.asarray(HEAD_TURNS, np.float64)
+    ok = np.isfinite(found.points[:, 0, 0])
+    if not ok[0]:
+        return {"skipped": "no face found on the frontal render"}
+    pose = head_pose.estimate_head_pose(found.points, reference=found.points[0])
+    err = np.abs(pose.euler[ok] - truth[ok])
+    return {
+        "renders": len(HEAD_TURNS),
+        "faces_found": int(ok.sum()),
+        "mean_abs_error_deg": dict(
+            zip(("yaw", "pitch", "roll"), err.mean(0).round(2).tolist(), strict=False)
+        ),
+        "max_abs_error_deg": float(err.max().round(2)),
+    }
+
+
 def run_solve_demo(
     out_dir: str | Path,
     objects: list,
@@ -375,6 +405,7 @@ def run_solve_demo(
         weights_true,
         seed,
     )
+    head = _head_pose_figures(actor, out / "head_pose")
     key_frames, keyframes, result = runs["uniform_1_per_s", "default"]
     solved = result.weights
     write_weights_csv(out / "solved_weights.csv", keys, solved, 1, FPS)
@@ -426,6 +457,7 @@ def run_solve_demo(
         "performed": [{"pose": library.names[p], "hold_frames": [a, b]} for p, a, b in events],
         "eq11_library_poses_actor_vs_target": eq11,
         "weight_error": err,
+        "head_pose": head,
         "schedule_iterations": schedule.iterations,
         "final_loss": bundle.extra["final_loss"],
         "timings_s": {k: round(v, 1) for k, v in timings.items()},
@@ -454,5 +486,14 @@ def run_solve_demo(
         f"{d['library_only_mae']:.4f}, + {d['examples']} augmented poses "
         f"{d['augmented_mae']:.4f}, filtered {d['augmented_filtered_mae']:.4f}"
     )
+    if "mean_abs_error_deg" in head:
+        e = head["mean_abs_error_deg"]
+        report(
+            f"demo solve: head pose from {head['faces_found']}/{head['renders']} turned renders "
+            f"of the actor: mean error yaw {e['yaw']:.1f}, pitch {e['pitch']:.1f}, roll "
+            f"{e['roll']:.1f} degrees (max {head['max_abs_error_deg']:.1f})"
+        )
+    else:
+        report(f"demo solve: head pose skipped ({head['skipped']})")
     report(f"demo solve: {summary['seconds']:.0f} s -> {out}")
     return summary

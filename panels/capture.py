@@ -4,8 +4,7 @@ from __future__ import annotations
 
 import bpy
 
-from ..fpc_addon.jobs import runner as jobs
-from .main import FPCSubPanel
+from .main import FPCSubPanel, draw_job_or_start
 
 
 class FPC_PT_capture(FPCSubPanel, bpy.types.Panel):
@@ -23,13 +22,7 @@ class FPC_PT_capture(FPCSubPanel, bpy.types.Panel):
         if s.head_target is not None and s.head_target.pose is not None:
             layout.prop_search(s, "head_bone", s.head_target.pose, "bones")
         layout.prop(s, "gaze")
-        job = jobs.ACTIVE.get("capture")
-        if job is not None:
-            box = layout.box()
-            box.label(text=job.status_text(), icon="TIME")
-            box.operator("fpc.cancel_job", text="Cancel", icon="CANCEL").kind = "capture"
-        else:
-            layout.operator("fpc.capture_video", icon="REC")
+        draw_job_or_start(layout, "capture", "fpc.capture_video", "REC")
 
 
 CLASSES = (FPC_PT_capture,)

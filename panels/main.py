@@ -27,6 +27,18 @@ class FPCSubPanel(FPCSidebar):
         return hasattr(context.scene, cls.settings_name)
 
 
+def draw_job_or_start(layout, kind: str, operator: str, icon: str) -> None:
+    """The running background job ``kind`` with its Cancel button, or the ``operator``
+    button that starts it."""
+    job = jobs.ACTIVE.get(kind)
+    if job is None:
+        layout.operator(operator, icon=icon)
+        return
+    box = layout.box()
+    box.label(text=job.status_text(), icon="TIME")
+    box.operator("fpc.cancel_job", text="Cancel", icon="CANCEL").kind = kind
+
+
 class FPC_PT_main(FPCSidebar, bpy.types.Panel):
     bl_idname = "FPC_PT_main"
     bl_label = "Facial Capture"

@@ -4,9 +4,8 @@ from __future__ import annotations
 
 import bpy
 
-from ..fpc_addon.jobs import runner as jobs
 from ..fpc_addon.props.motion import dataset_path, model_status, take_paths
-from .main import FPCSubPanel
+from .main import FPCSubPanel, draw_job_or_start
 
 _SHOWN_LOSSES = ("reconstruction", "equivariance_value", "bg", "dist", "reg")
 
@@ -37,14 +36,7 @@ class FPC_PT_motion(FPCSubPanel, bpy.types.Panel):
         col.prop(settings, "iterations")
         col.prop(settings, "device")
         layout.prop(settings, "vgg_weights")
-        running = jobs.ACTIVE.get("train_motion")
-        if running is not None:
-            layout.label(text=running.status_text(), icon="TIME")
-            layout.operator(
-                "fpc.cancel_job", text="Cancel Training", icon="CANCEL"
-            ).kind = "train_motion"
-        else:
-            layout.operator("fpc.train_motion", icon="PLAY")
+        draw_job_or_start(layout, "train_motion", "fpc.train_motion", "PLAY")
         status = model_status(settings.model_path)
         box = layout.box()
         if status is None:

@@ -4,9 +4,8 @@ from __future__ import annotations
 
 import bpy
 
-from ..fpc_addon.jobs import runner as jobs
 from ..fpc_addon.props import take as props_take
-from .main import FPCSubPanel
+from .main import FPCSubPanel, draw_job_or_start
 
 
 class FPC_PT_take(FPCSubPanel, bpy.types.Panel):
@@ -31,13 +30,7 @@ class FPC_PT_take(FPCSubPanel, bpy.types.Panel):
         col.prop(props, "face_model")
         col.prop(props, "margin")
         col.prop(props, "every")
-        job = jobs.ACTIVE.get("take")
-        if job is not None:
-            box = layout.box()
-            box.label(text=job.status_text(), icon="TIME")
-            box.operator("fpc.cancel_job", text="Cancel", icon="CANCEL").kind = "take"
-        else:
-            layout.operator("fpc.preprocess_take", icon="FACE_MAPS")
+        draw_job_or_start(layout, "take", "fpc.preprocess_take", "FACE_MAPS")
         self._draw_status(layout, scene, props)
 
     def _draw_status(self, layout, scene, props) -> None:
