@@ -3,6 +3,7 @@ PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.fpc-installed
+BENCH_STAMP := $(VENV)/.fpc-bench-installed
 DEMO_OUT ?= demo_out
 BENCH_OUT ?= bench_out
 # The face-mesh landmark model; --no-deps: it asks for the non-headless OpenCV.
@@ -26,7 +27,12 @@ test: $(STAMP)
 demo: $(STAMP)
 	$(VENV)/bin/fpc demo --out $(DEMO_OUT)
 
-bench: $(STAMP)
+# The benches' own tools (the real-recording judge) go into the same .venv, only here.
+$(BENCH_STAMP): $(STAMP) requirements-bench.txt
+	$(PY) -m pip install -r requirements-bench.txt
+	touch $(BENCH_STAMP)
+
+bench: $(BENCH_STAMP)
 	$(PY) bench/run_all.py --out $(BENCH_OUT)
 
 lint: $(STAMP)
