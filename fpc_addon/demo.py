@@ -12,6 +12,9 @@ error), for the paper's plain eq. 7-8 too. It writes ``performance_vs_solve.mp4`
 performed expressions' main keys), ``solved_weights.csv``, ``true_weights.csv``,
 ``solve_inputs/`` (codes and library, to re-solve with other keyframes) and
 ``summary.json``.
+
+One module on purpose: the demo harness (performance, scoring, plots, video) is not part
+of the method and is kept out of the packages that are.
 """
 
 from __future__ import annotations

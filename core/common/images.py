@@ -4,6 +4,9 @@ OpenCV is used when it can be imported (the worker Python). Blender's own Python
 numpy but no OpenCV, so this module also carries a dependency-free PNG codec
 (:func:`encode_png_pure` / :func:`decode_png_pure`, numpy + zlib), an area resize and
 a tiny bitmap font for contact-sheet labels; both paths give identical pixels.
+
+Long because of the pure numpy + zlib PNG codec that Blender's own Python needs when
+OpenCV is missing.
 """
 
 from __future__ import annotations

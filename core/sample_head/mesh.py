@@ -7,6 +7,9 @@ grid rows, the mouth row is cut open between the corners (outer and inner lip ro
 and cells inside the eye spheres are removed. Eyeballs, lid shells, brow strips, teeth,
 the mouth cavity, the tongue and the neck are separate parametric parts. All identities
 share this topology and the landmark vertex ids chosen here.
+
+Its length is one table-driven construction (profile curves, rings, landmark placement)
+that reads top to bottom; split, the pieces would only make sense together.
 """
 
 from __future__ import annotations

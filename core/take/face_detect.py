@@ -13,6 +13,10 @@ the 68 points are *estimated*: a mean face shape is placed in the face box and a
 the eyes and mouth. That is accurate to a few pixels on a frontal face -- enough for region
 masks grown by a margin, not for tracking lips -- and the take says so.
 :attr:`FaceFinder.landmark_source` says which ("mesh", "lbf", "dlib" or "estimated").
+
+Long because the OpenCV fallback (Haar box, eye and smile cascades, the landmark
+template) lives beside the detector choice it is part of; the face mesh itself is
+:mod:`.face_mesh`.
 """
 
 from __future__ import annotations

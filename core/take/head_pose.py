@@ -28,6 +28,9 @@ the camera frame (for the absolute pose) or in the reference frame (relative pos
 
 Yaw and pitch are the longitude and latitude of the nose direction ``R @ (0, 0, -1)``;
 roll is the twist about it.
+
+Long because the Euler conventions, the robust fit and the references are documented and
+checked in one place; each function is short.
 """
 
 from __future__ import annotations

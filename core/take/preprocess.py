@@ -22,6 +22,9 @@ Per-frame status: ``DETECTED`` (the detector found the face in this frame),
 ``FILLED`` (not examined, or no face here: landmarks interpolated from the nearest
 detections, at most ``max_gap`` seconds away; in helmet mode always), ``MISSING`` (no
 detection near enough: the frame is skipped by :func:`iter_faces`).
+
+Its length is the detection loop with resume, gap filling and the crop/mask layout,
+which share the take's settings; reading a take is :mod:`.store`.
 """
 
 from __future__ import annotations

@@ -8,6 +8,10 @@ duration of a ``with`` block and restores the user's scene afterwards;
 
 Conventions: the face looks toward the object's local -Y with +Z up. Landmark pixels
 are x right, y down, origin at the image's top-left corner (``core.dataset``).
+
+One module because framing, the scene set-up and tear-down, and rendering share the
+camera and the hidden-object state; the landmark projection that needs no render is
+:mod:`.library`.
 """
 
 from __future__ import annotations

@@ -1,0 +1,116 @@
+"""Takes made with the face mesh on rendered frames of the sample head: real landmarks and
+mesh points, and bad input: a stretch without a face, two faces, a dark video, no face."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+FRAMES = 30
+FPS = 25.0
+
+
+@pytest.fixture(scope="module")
+def renders(tmp_path_factory):
+    """``(FRAMES, 256, 256, 3)`` uint8 renders of one sample head opening its jaw."""
+    bpy = pytest.importorskip("bpy")
+    pytest.importorskip("mediapipe")
+    from fpc.core.common.images import read_png
+    from fpc.fpc_addon.bpy_io.rig import shape_key_names
+    from fpc.fpc_addon.bpy_io.sample_rig import build_sample_rig
+    from fpc.fpc_addon.render.scene import frame_camera, render_poses
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    (head,) = build_sample_rig(1)
+    keys = shape_key_names(head)
+    weights = np.zeros((FRAMES, len(keys)), np.float32)
+    weights[:, keys.index("jawOpen")] = np.linspace(0, 0.8, FRAMES)
+    folder = tmp_path_factory.mktemp("mesh_renders")
+    render_poses(
+        [head], weights, keys, folder, size=256, camera=frame_camera(head),
+        name_pattern="{:05d}.png",
+    )  # fmt: skip
+    images = np.stack([read_png(folder / f"{i:05d}.png") for i in range(FRAMES)])
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    return images
+
+
+def _sequence(folder, images):
+    from fpc.core.common.images import write_png
+
+    folder.mkdir(parents=True, exist_ok=True)
+    for i, image in enumerate(images):
+        write_png(folder / f"f{i:04d}.png", image)
+    return folder
+
+
+def test_mesh_take_has_real_landmarks_and_mesh_points(renders, tmp_path):
+    from fpc.core.take.preprocess import preprocess_take
+
+    take = preprocess_take(_sequence(tmp_path / "v", renders), tmp_path / "t.fpctake", fps=FPS)
+    assert take.landmark_source == "mesh" and take.meta["detector"] == "mediapipe"
+    assert take.meta["landmark_note"] == ""
+    assert take.detected.all() and take.mesh_points.shape == (FRAMES, 478, 3)
+    lip_gap = take.raw_landmarks[:, 66, 1] - take.raw_landmarks[:, 62, 1]
+    assert np.corrcoef(lip_gap, np.arange(FRAMES))[0, 1] > 0.9  # follows the opening jaw
+    # the crop comes from eyes and nose: it does not grow with the jaw
+    sides = take.crop_boxes[:, 2] - take.crop_boxes[:, 0]
+    assert sides.max() - sides.min() <= 0.03 * sides.mean()
+
+
+def test_a_stretch_without_a_face_is_filled_when_short_and_reported_when_long(renders, tmp_path):
+    from fpc.core.take.preprocess import preprocess_take
+    from fpc.core.take.store import DETECTED, FILLED, MISSING
+
+    images = renders.copy()
+    images[5:8] = 0  # 3 black frames: 0.12 s, filled
+    images[12:27] = 0  # 15 black frames (0.6 s) between detections at frames 11 and 27
+    take = preprocess_take(_sequence(tmp_path / "v", images), tmp_path / "t.fpctake", fps=FPS)
+    assert (take.status[5:8] == FILLED).all() and (take.status[:5] == DETECTED).all()
+    # a frame is filled only with a detection within 0.5 s (12 frames) on both sides:
+    # never invented farther from what was seen
+    gap = np.arange(12, 27)
+    far = (gap - 11 > 12) | (27 - gap > 12)
+    assert (take.status[gap[far]] == MISSING).all() and (take.status[gap[~far]] == FILLED).all()
+    assert take.summary["missing"] == far.sum() == 6
+    assert np.isnan(take.mesh_points[gap[far]]).all() and np.isfinite(take.mesh_points[5:8]).all()
+    assert "missing 6" in take.describe()
+
+
+def test_two_faces_keep_the_larger_one_on_every_frame(renders, tmp_path):
+    import cv2
+
+    from fpc.core.take.preprocess import preprocess_take
+
+    small = np.stack([cv2.resize(f, (128, 128), interpolation=cv2.INTER_AREA) for f in renders])
+    pad = np.zeros((FRAMES, 256, 128, 3), np.uint8)
+    pad[:, 64:192] = small
+    both = np.concatenate([pad, renders], axis=2)  # small face left, the actor right
+    take = preprocess_take(_sequence(tmp_path / "v", both), tmp_path / "t.fpctake", fps=FPS)
+    assert take.detected.all()
+    assert (take.raw_landmarks[:, :, 0].min(1) > 128).all()  # always the larger face
+
+
+def test_a_dark_video_still_gives_landmarks_and_no_face_is_refused(renders, tmp_path):
+    from fpc.core.take.preprocess import preprocess_take
+    from fpc.core.take.store import TakeError
+
+    dark = (renders.astype(np.float32) * 0.25).astype(np.uint8)
+    take = preprocess_take(_sequence(tmp_path / "d", dark), tmp_path / "d.fpctake", fps=FPS)
+    assert take.detected.mean() > 0.9
+    empty = _sequence(tmp_path / "e", np.zeros_like(renders[:6]))
+    with pytest.raises(TakeError, match="no face found in any of the 6 frames"):
+        preprocess_take(empty, tmp_path / "e.fpctake", fps=FPS)
+
+
+def test_detector_choice_is_checked_and_recorded(renders, tmp_path, monkeypatch):
+    from fpc.core.take import face_mesh
+    from fpc.core.take.preprocess import preprocess_take
+    from fpc.core.take.store import TakeError
+
+    video = _sequence(tmp_path / "v", renders[:4])
+    with pytest.raises(TakeError, match="detector 'dlib'"):
+        preprocess_take(video, tmp_path / "a.fpctake", fps=FPS, detector="dlib")
+    monkeypatch.setattr(face_mesh, "available", lambda: False)  # a Python without MediaPipe
+    take = preprocess_take(video, tmp_path / "b.fpctake", fps=FPS)
+    assert take.landmark_source == "estimated" and "MediaPipe" in take.meta["landmark_note"]
