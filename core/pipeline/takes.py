@@ -10,6 +10,7 @@ import numpy as np
 
 from ..common.regions import HALF_REGIONS, HALVES, LANDMARK_COUNT, LOWER, UPPER
 from ..expression import features as ft
+from ..solve.dense import DenseSolveError, filter_weights
 from ..take.landmark_geometry import LandmarkGeometryError, align_to_reference, auto_rest_frames
 from .errors import PipelineError
 from .feature_sets import LANDMARK_CROP, Notify, _silent, load_motion_model
@@ -51,10 +52,27 @@ def take_motion(take, rest_frame: int | None = None) -> TakeMotion:
     weights = None
     try:
         offsets = gaze.iris_offsets(front, pose.reference)
-        weights = gaze.gaze_weights(offsets, rest, openness=gaze.eye_openness(front))
-    except gaze.GazeError:
+        openness = gaze.eye_openness(front)
+        weights = gaze.gaze_weights(
+            offsets, rest, openness=openness, straight_ahead=straight_ahead(offsets, openness)
+        )
+        names = list(weights)
+        smooth = filter_weights(np.stack([weights[k] for k in names], 1), take.fps)
+        weights = {k: np.clip(smooth[:, j], 0.0, 1.0) for j, k in enumerate(names)}
+    except (gaze.GazeError, DenseSolveError):
         weights = None  # no iris at the rest frame: leave the eyes to the solve
     return TakeMotion(landmarks.astype(np.float32), pose.euler.astype(np.float32), weights)
+
+
+def straight_ahead(offsets: np.ndarray, openness: np.ndarray) -> np.ndarray:
+    """``(2, 2)``: the take's median iris offsets over frames with both eyes open (at least
+    60 % of their median opening): the actor's straight-ahead gaze. One rest frame's
+    reading is noisy, and on real takes it biased a whole clip's gaze by up to a full
+    eyeLookDown."""
+    with np.errstate(invalid="ignore"):
+        open_eyes = (openness >= 0.6 * np.nanmedian(openness, axis=0)).all(axis=1)
+    ok = open_eyes & np.isfinite(offsets).all(axis=(1, 2))
+    return np.nanmedian(offsets[ok] if ok.any() else offsets, axis=0)
 
 
 class LandmarkTake:

@@ -157,6 +157,7 @@ def gaze_weights(
     openness: np.ndarray | None = None,
     closed_ratio: float = CLOSED_RATIO,
     conjugate_vertical: bool = True,
+    straight_ahead: np.ndarray | None = None,
 ) -> dict[str, np.ndarray]:
     """ARKit eyeLook weights ``{name: (T,)}`` in [0, 1] from :func:`iris_offsets`.
 
@@ -173,6 +174,8 @@ def gaze_weights(
         conjugate_vertical: give both eyes the mean of their vertical offsets (eyes
             move vertically together; one eye's vertical reading is noisy); an eye
             that is held or missing does not count towards the mean.
+        straight_ahead: ``(2, 2)`` offsets taken as gaze zero instead of the rest frame's
+            (e.g. the take's median over open-eye frames: one frame's reading is noisy).
     """
     off = np.asarray(offsets, dtype=np.float64)
     if off.ndim != 3 or off.shape[1:] != (2, 2):
@@ -186,7 +189,10 @@ def gaze_weights(
             raise GazeError(f"{name} must be positive, got {gain}")
     if not np.isfinite(off[rest_frame]).all():
         raise GazeError(f"rest frame {rest_frame} has no iris offsets (no face or no iris)")
-    rel = off - off[rest_frame]
+    zero = off[rest_frame] if straight_ahead is None else np.asarray(straight_ahead, np.float64)
+    if zero.shape != (2, 2) or not np.isfinite(zero).all():
+        raise GazeError(f"straight_ahead must be finite (2, 2) offsets, got {zero.shape}")
+    rel = off - zero
     bad = ~np.isfinite(rel).all(axis=-1)  # (T, 2)
     if openness is not None:
         op = np.asarray(openness, dtype=np.float64)
