@@ -19,6 +19,33 @@ def _weights_path(scene, video: str) -> Path:
     return props_capture.work_folder(scene) / f"{Path(video).stem}_weights.json"
 
 
+def capture_argv(scene, blend_path: str) -> list[str]:
+    """The ``fpc capture`` command for the scene's Capture settings and the saved file."""
+    s = scene.fpc_capture
+    video = bpy.path.abspath(s.video)
+    if not Path(video).exists():
+        raise ValueError(f"{video}: video not found")
+    folder = props_capture.work_folder(scene)
+    argv = [
+        "capture",
+        "--blend",
+        blend_path,
+        "--video",
+        video,
+        "--target",
+        scene.fpc_rig.target.name,
+        "--poses",
+        scene.fpc_rig.pose_library_spec(),
+        "--take",
+        str(folder / f"{Path(video).stem}.fpctake"),
+        "--cache",
+        str(folder),
+        "--json",
+        str(_weights_path(scene, video)),
+    ]
+    return argv + (["--no-gaze"] if not s.gaze else [])
+
+
 class FPC_OT_capture_video(JobOperatorMixin, bpy.types.Operator):
     """Animate the target rig from a video in one step: real landmarks, the rig's expression
     encoder (trained once, cached), an automatic solve and a new action (yours are kept)"""
@@ -41,30 +68,7 @@ class FPC_OT_capture_video(JobOperatorMixin, bpy.types.Operator):
     def job_argv(self, context) -> list[str]:
         if not bpy.data.is_saved or bpy.data.is_dirty:
             raise ValueError("save the .blend first: the background job reads the saved file")
-        scene = context.scene
-        s = scene.fpc_capture
-        video = bpy.path.abspath(s.video)
-        if not Path(video).exists():
-            raise ValueError(f"{video}: video not found")
-        folder = props_capture.work_folder(scene)
-        argv = [
-            "capture",
-            "--blend",
-            bpy.data.filepath,
-            "--video",
-            video,
-            "--target",
-            scene.fpc_rig.target.name,
-            "--poses",
-            scene.fpc_rig.pose_library_spec(),
-            "--take",
-            str(folder / f"{Path(video).stem}.fpctake"),
-            "--cache",
-            str(folder),
-            "--json",
-            str(_weights_path(scene, video)),
-        ]
-        return argv + (["--no-gaze"] if not s.gaze else [])
+        return capture_argv(context.scene, bpy.data.filepath)
 
     def job_finished(self, context, job) -> None:
         scene = context.scene
