@@ -56,6 +56,8 @@ class FPC_PT_take(FPCSubPanel, bpy.types.Panel):
             + (" (from face box, eyes, mouth)" if source == "estimated" else ""),
             icon="ERROR" if s["missing"] else "CHECKMARK",
         )
+        if take.meta.get("landmark_note"):
+            box.label(text="Fallback: MediaPipe is missing in the worker Python", icon="ERROR")
         row = box.row(align=True)
         row.operator("fpc.set_take_crop", icon="SELECT_SET")
         row.operator("fpc.clear_take_overrides", icon="X")

@@ -53,7 +53,7 @@ class FPC_PG_take(bpy.types.PropertyGroup):
     )
     face_model: bpy.props.StringProperty(
         name="Face Model",
-        description="Optional: YuNet .onnx, FacemarkLBF .yaml or dlib .dat (default: OpenCV Haar cascades)",
+        description="Optional: YuNet .onnx, FacemarkLBF .yaml or dlib .dat instead of the default face mesh",
         default="",
         subtype="FILE_PATH",
     )
