@@ -114,3 +114,32 @@ def test_detector_choice_is_checked_and_recorded(renders, tmp_path, monkeypatch)
     monkeypatch.setattr(face_mesh, "available", lambda: False)  # a Python without MediaPipe
     take = preprocess_take(video, tmp_path / "b.fpctake", fps=FPS)
     assert take.landmark_source == "estimated" and "MediaPipe" in take.meta["landmark_note"]
+
+
+def test_a_profile_view_is_reported_missing_and_a_profile_take_refused(tmp_path):
+    """The face mesh follows a head turned up to about 75 degrees; a profile (90) is no
+    face: a long profile stretch is reported missing, a profile-only take refused."""
+    bpy = pytest.importorskip("bpy")
+    pytest.importorskip("mediapipe")
+    from fpc.core.common.images import read_png
+    from fpc.core.take import face_mesh
+    from fpc.core.take.preprocess import preprocess_take
+    from fpc.core.take.store import MISSING, TakeError
+    from fpc.fpc_addon.bpy_io.sample_rig import build_sample_rig
+    from fpc.fpc_addon.render.turned_head import render_turned
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    (head,) = build_sample_rig(1)
+    with face_mesh.FaceMeshDetector(video_mode=False, max_faces=1) as detector:
+        turned = render_turned(
+            head, [(0, 0, 0), (90, 0, 0)], [{}, {}], 256, tmp_path / "r", detector
+        )
+    assert np.isfinite(turned.points[0]).all() and np.isnan(turned.points[1]).all()
+    frontal, profile = (read_png(tmp_path / "r" / f"{i:04d}.png") for i in (0, 1))
+    clip = _sequence(tmp_path / "v", [frontal] * 6 + [profile] * 20)
+    take = preprocess_take(clip, tmp_path / "t.fpctake", fps=FPS)
+    assert take.detected[:6].all() and not take.detected[6:].any()
+    # held from the last frontal frame for 0.5 s (12 frames), then missing: never invented
+    assert (take.status[18:] == MISSING).all() and take.summary["missing"] == 8
+    with pytest.raises(TakeError, match="no face found in any of the 4 frames"):
+        preprocess_take(_sequence(tmp_path / "p", [profile] * 4), tmp_path / "p.fpctake", fps=FPS)
