@@ -44,6 +44,11 @@ GAIN_DOWN = 0.045
 # on real video MediaPipe reads blinks at 0.15-0.3 of the open gap; on the sample head a
 # full blink reads 0.26-0.53 and looking fully down 0.76-0.88.
 CLOSED_RATIO = 0.6
+# Offsets within this many eye widths of straight ahead read as straight ahead. Measured:
+# on a rendered talking take with still eyes the weight MAE fell from 0.054 to 0.047;
+# gaze r on rendered eye turns went 0.983 / 0.956 -> 0.983 / 0.934 (h / v); 0.02 pushed
+# v to 0.891.
+DEAD_ZONE = 0.01
 
 GAZE_KEYS: tuple[str, ...] = (
     "eyeLookInLeft",
@@ -158,6 +163,7 @@ def gaze_weights(
     closed_ratio: float = CLOSED_RATIO,
     conjugate_vertical: bool = True,
     straight_ahead: np.ndarray | None = None,
+    dead_zone: float = DEAD_ZONE,
 ) -> dict[str, np.ndarray]:
     """ARKit eyeLook weights ``{name: (T,)}`` in [0, 1] from :func:`iris_offsets`.
 
@@ -176,6 +182,8 @@ def gaze_weights(
             that is held or missing does not count towards the mean.
         straight_ahead: ``(2, 2)`` offsets taken as gaze zero instead of the rest frame's
             (e.g. the take's median over open-eye frames: one frame's reading is noisy).
+        dead_zone: offset (eye widths) below which a key stays 0, so the detector's
+            noise does not become eye darts.
     """
     off = np.asarray(offsets, dtype=np.float64)
     if off.ndim != 3 or off.shape[1:] != (2, 2):
@@ -214,7 +222,7 @@ def gaze_weights(
         v[:] = _hold(fresh, none_open)[:, None]
 
     def ramp(x: np.ndarray, gain: float) -> np.ndarray:
-        return np.clip(x / gain, 0.0, 1.0)
+        return np.clip((x - dead_zone) / gain, 0.0, 1.0)
 
     return {
         "eyeLookInRight": ramp(h[:, RIGHT], gain_horizontal),

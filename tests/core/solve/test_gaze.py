@@ -65,7 +65,7 @@ def test_reference_corners() -> None:
 
 def test_in_out_up_down_keys() -> None:
     h = np.array([0.0, 0.1, -0.1, 0.0, 0.0])
-    v = np.array([0.0, 0.0, 0.0, 0.05, -0.03])
+    v = np.array([0.0, 0.0, 0.0, 0.06, -0.04])
     w = gaze.gaze_weights(gaze.iris_offsets(synthetic(h, v)), rest_frame=0)
     assert set(w) == set(gaze.GAZE_KEYS)
     # Looking to the subject's left: the right eye looks in (to the nose), the left out.
@@ -75,7 +75,7 @@ def test_in_out_up_down_keys() -> None:
     assert w["eyeLookUpLeft"][3] > 0.5 and w["eyeLookUpRight"][3] > 0.5
     assert w["eyeLookDownLeft"][4] > 0.5 and w["eyeLookDownRight"][4] > 0.5
     assert w["eyeLookUpLeft"][4] == 0 and w["eyeLookDownLeft"][3] == 0
-    expected = 0.1 / gaze.GAIN_HORIZONTAL
+    expected = (0.1 - gaze.DEAD_ZONE) / gaze.GAIN_HORIZONTAL
     assert w["eyeLookInRight"][1] == pytest.approx(min(expected, 1.0))
 
 
@@ -94,10 +94,21 @@ def test_weights_zero_at_rest_and_clamped() -> None:
 
 def test_gain_sets_weight_one() -> None:
     off = gaze.iris_offsets(synthetic(np.array([0.0, 0.3]), np.zeros(2)))
-    w = gaze.gaze_weights(off, rest_frame=0, gain_horizontal=0.3)
+    w = gaze.gaze_weights(off, rest_frame=0, gain_horizontal=0.3, dead_zone=0.0)
     assert w["eyeLookOutLeft"][1] == pytest.approx(1.0)
-    w = gaze.gaze_weights(off, rest_frame=0, gain_horizontal=0.6)
+    w = gaze.gaze_weights(off, rest_frame=0, gain_horizontal=0.6, dead_zone=0.0)
     assert w["eyeLookOutLeft"][1] == pytest.approx(0.5)
+    # past the dead zone the key ramps from 0: (0.3 - 0.1) / 0.4 = 0.5
+    w = gaze.gaze_weights(off, rest_frame=0, gain_horizontal=0.4, dead_zone=0.1)
+    assert w["eyeLookOutLeft"][1] == pytest.approx(0.5)
+
+
+def test_offsets_inside_the_dead_zone_read_as_straight_ahead() -> None:
+    noise = np.random.default_rng(3).uniform(-0.009, 0.009, (40, 2, 2))
+    w = gaze.gaze_weights(noise, rest_frame=0, straight_ahead=np.zeros((2, 2)))
+    assert all(np.all(v == 0.0) for v in w.values())  # detector noise: no eye darts
+    w = gaze.gaze_weights(noise, rest_frame=0, straight_ahead=np.zeros((2, 2)), dead_zone=0)
+    assert any(np.any(v > 0.05) for v in w.values())
 
 
 def test_blink_holds_last_open_gaze() -> None:
@@ -137,9 +148,9 @@ def test_conjugate_vertical_averages_eyes() -> None:
     off = np.zeros((2, 2, 2))
     off[1, gaze.RIGHT, 1] = 0.02
     off[1, gaze.LEFT, 1] = 0.06
-    w = gaze.gaze_weights(off, rest_frame=0, gain_up=0.08)
+    w = gaze.gaze_weights(off, rest_frame=0, gain_up=0.08, dead_zone=0.0)
     assert w["eyeLookUpRight"][1] == pytest.approx(0.5) == w["eyeLookUpLeft"][1]
-    w = gaze.gaze_weights(off, rest_frame=0, gain_up=0.08, conjugate_vertical=False)
+    w = gaze.gaze_weights(off, rest_frame=0, gain_up=0.08, conjugate_vertical=False, dead_zone=0.0)
     assert w["eyeLookUpRight"][1] == pytest.approx(0.25)
     assert w["eyeLookUpLeft"][1] == pytest.approx(0.75)
 
