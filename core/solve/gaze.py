@@ -44,11 +44,11 @@ GAIN_DOWN = 0.045
 # on real video MediaPipe reads blinks at 0.15-0.3 of the open gap; on the sample head a
 # full blink reads 0.26-0.53 and looking fully down 0.76-0.88.
 CLOSED_RATIO = 0.6
-# Offsets within this many eye widths of straight ahead read as straight ahead. Measured:
-# on a rendered talking take with still eyes the weight MAE fell from 0.054 to 0.047;
-# gaze r on rendered eye turns went 0.983 / 0.956 -> 0.983 / 0.934 (h / v); 0.02 pushed
-# v to 0.891.
-DEAD_ZONE = 0.01
+# Offsets within this many eye widths of straight ahead read as straight ahead. Measured
+# (bench_talking, bench_head_pose): a rendered talking take with still eyes, weight MAE
+# 0.054 -> 0.050; gaze r on rendered eye turns (h / v, all head poses) 0.975 / 0.921 ->
+# 0.977 / 0.912. A zone of 0.01 gave MAE 0.047 but v 0.895.
+DEAD_ZONE = 0.005
 
 GAZE_KEYS: tuple[str, ...] = (
     "eyeLookInLeft",

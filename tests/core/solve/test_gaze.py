@@ -104,11 +104,11 @@ def test_gain_sets_weight_one() -> None:
 
 
 def test_offsets_inside_the_dead_zone_read_as_straight_ahead() -> None:
-    noise = np.random.default_rng(3).uniform(-0.009, 0.009, (40, 2, 2))
+    noise = np.random.default_rng(3).uniform(-0.0045, 0.0045, (40, 2, 2))
     w = gaze.gaze_weights(noise, rest_frame=0, straight_ahead=np.zeros((2, 2)))
     assert all(np.all(v == 0.0) for v in w.values())  # detector noise: no eye darts
     w = gaze.gaze_weights(noise, rest_frame=0, straight_ahead=np.zeros((2, 2)), dead_zone=0)
-    assert any(np.any(v > 0.05) for v in w.values())
+    assert any(np.any(v > 0.02) for v in w.values())
 
 
 def test_blink_holds_last_open_gaze() -> None:
