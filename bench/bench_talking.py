@@ -19,6 +19,7 @@ Usage: ``python bench/bench_talking.py [--out DIR] [--seconds 4]``
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import time
 from pathlib import Path
@@ -154,7 +155,7 @@ def main(argv: list[str] | None = None) -> int:
             f"{name:22s} {sc['mae']:7.4f} {sc['jaw_r']:7.2f} {sc['blink_r']:8.2f} "
             f"{sc['smile_r']:8.2f} {sc['brow_r']:7.2f}"
         )
-    (out / "talking.json").write_text(__import__("json").dumps(results, indent=1))
+    (out / "talking.json").write_text(json.dumps(results, indent=1))
     return 0
 
 
