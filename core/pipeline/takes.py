@@ -132,11 +132,22 @@ def rest_frames(landmarks: np.ndarray, rest_frame: int | None = None) -> dict[st
 
 
 def take_features(
-    take, rest_frame: int | None = None, motion: TakeMotion | None = None
+    take,
+    rest_frame: int | None = None,
+    motion: TakeMotion | None = None,
+    notify: Notify = _silent,
 ) -> tuple[dict[str, ft.Features], int]:
     """Half -> landmark features of every frame relative to that half's rest frame, and the
     number of frames filled in. The landmarks (:func:`take_motion`) are aligned frame by
-    frame to the rest face on the eye corners and nose, then cropped with one box."""
+    frame to the rest face on the eye corners and nose, then cropped with one box. A take
+    whose landmarks were only estimated gets a warning through ``notify``."""
+    if getattr(take, "landmark_source", "") == "estimated":
+        notify(
+            f"warning: {take.folder}: the take's landmarks were estimated from the face "
+            "box (no face mesh or 68-point model), so they follow little of the expression; "
+            "re-run `fpc preprocess` where MediaPipe is installed (`make venv`), give "
+            "--face-model, or use a landmark-model encoder"
+        )
     motion = motion or take_motion(take, rest_frame)
     landmarks, filled = ft.fill_missing(motion.landmarks)
     rest = rest_frames(landmarks, rest_frame)
@@ -181,13 +192,7 @@ def take_codes(
             "(this one uses motion-model keypoints); give a preprocessed .fpctake"
         )
     if kind == ft.EXACT:
-        if getattr(take, "landmark_source", "") == "estimated":
-            notify(
-                f"warning: {take.folder}: the take's landmarks were estimated from the face "
-                "box (no 68-point model), so they follow little of the expression; preprocess "
-                "with --face-model (LBF or dlib 68 points) or use a landmark-model encoder"
-            )
-        feats, filled = take_features(take, rest_frame, motion)
+        feats, filled = take_features(take, rest_frame, motion, notify)
         return {h: bundle.encode(feats[h], h) for h in HALVES}, filled
     from ..take.store import iter_faces
 

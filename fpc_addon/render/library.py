@@ -186,7 +186,7 @@ def solve_inputs(
     offsets = None
     try:
         if exact:  # one set of features for the encoder and the landmark fit
-            feats, filled = take_features(take, rest_frame, motion)
+            feats, filled = take_features(take, rest_frame, motion, notify)
             codes = {h: bundle.encode(feats[h], h) for h in HALVES}
             offsets = keypoint_offsets(feats)
         else:

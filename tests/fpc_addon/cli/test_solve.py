@@ -257,7 +257,7 @@ def test_estimated_take_landmarks_are_flagged(workspace, capsys):
     from types import SimpleNamespace
 
     from fpc.core.expression.encoder import EncoderBundle
-    from fpc.core.pipeline.takes import take_codes
+    from fpc.core.pipeline.takes import take_codes, take_features
     from fpc.core.rig.dataset import Dataset
 
     root, blend, data, encoder = workspace
@@ -273,6 +273,9 @@ def test_estimated_take_landmarks_are_flagged(workspace, capsys):
     codes, filled = take_codes(take, bundle, notify=said.append)
     assert codes["upper"].shape[0] == len(landmarks) and filled == 0
     assert any("landmarks were estimated from the face box" in m for m in said)
+    said.clear()
+    take_features(take, notify=said.append)  # the solve's own path (solve_inputs) warns too
+    assert any("re-run `fpc preprocess` where MediaPipe is installed" in m for m in said)
     said.clear()
     take.landmark_source = "lbf"
     take_codes(take, bundle, notify=said.append)
