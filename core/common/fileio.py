@@ -1,7 +1,12 @@
-"""Atomic writes and versioned file headers shared by every on-disk format.
+"""Atomic writes, versioned file headers and checksums shared by every on-disk format.
 
 Every writer goes through a temporary file in the destination folder followed by
-``os.replace``, so a crash or cancel never leaves a half-written file behind.
+``os.replace``, so a crash or cancel never leaves a half-written file behind; the file
+gets the permissions of a plain ``open()`` (``0o666`` less the umask), also when it
+replaces an older one. Every versioned file carries a checksum of its content
+(:mod:`.integrity`); a reader that finds a file damaged (unreadable, truncated, or
+content that no longer matches its checksum) raises :class:`DamagedFileError` naming the
+file and how to re-create it, never a different result.
 """
 
 from __future__ import annotations
@@ -10,6 +15,7 @@ import io
 import json
 import os
 import tempfile
+import threading
 import uuid
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -18,9 +24,44 @@ from typing import Any
 
 import numpy as np
 
+from . import integrity
+
 
 class FormatError(ValueError):
     """A file of the wrong kind or of a version this FPC cannot read."""
+
+
+class DamagedFileError(FormatError):
+    """A file of FPC's that is unreadable, truncated or no longer matches its checksum."""
+
+
+def damaged(path: str | Path, reason: str, fix: str) -> DamagedFileError:
+    """The one error for a damaged file: ``<path>: damaged (<reason>); <fix>``."""
+    return DamagedFileError(f"{path}: damaged ({reason}); {fix}")
+
+
+_UMASK_LOCK = threading.Lock()
+
+
+def current_umask() -> int:
+    """The process umask, read without changing it where the OS shows it (Linux), else
+    by the set-and-restore round trip under a lock."""
+    try:
+        with open("/proc/self/status", encoding="ascii") as handle:
+            for line in handle:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    with _UMASK_LOCK:
+        mask = os.umask(0o077)
+        os.umask(mask)
+    return mask
+
+
+def _give_default_mode(path: str | Path) -> None:
+    """What ``open(path, "w")`` would give a new file: ``0o666 & ~umask``."""
+    os.chmod(path, 0o666 & ~current_umask())
 
 
 def atomic_write(path: str | Path, write: Callable[[io.BufferedWriter], None]) -> Path:
@@ -33,6 +74,7 @@ def atomic_write(path: str | Path, write: Callable[[io.BufferedWriter], None]) -
             write(handle)
             handle.flush()
             os.fsync(handle.fileno())
+        _give_default_mode(tmp)  # mkstemp makes 0600
         os.replace(tmp, path)
     except BaseException:
         try:
@@ -54,6 +96,7 @@ def atomic_output(path: str | Path) -> Iterator[Path]:
     tmp = path.with_name(f".{path.stem}.{uuid.uuid4().hex[:8]}.tmp{path.suffix}")
     try:
         yield tmp
+        _give_default_mode(tmp)
         os.replace(tmp, path)
     finally:
         if tmp.exists():
@@ -85,7 +128,12 @@ def atomic_save_npz(path: str | Path, **arrays: np.ndarray) -> Path:
     return atomic_write(path, lambda f: np.savez_compressed(f, **arrays))
 
 
-def check_header(data: dict, expected_format: str, supported_version: int, source: str) -> None:
+DEFAULT_FIX = "delete it and re-create it with this FPC"
+
+
+def check_header(
+    data: dict, expected_format: str, supported_version: int, source: str, fix: str = DEFAULT_FIX
+) -> None:
     """Refuse ``data`` unless it carries ``format == expected_format`` and a known version."""
     if not isinstance(data, dict) or data.get("format") != expected_format:
         found = data.get("format") if isinstance(data, dict) else type(data).__name__
@@ -94,18 +142,193 @@ def check_header(data: dict, expected_format: str, supported_version: int, sourc
     if version != supported_version:
         raise FormatError(
             f"{source}: {expected_format} version {version!r} is not supported; this FPC "
-            f"reads version {supported_version}. Re-create the file with this FPC."
+            f"reads version {supported_version}; {fix}"
         )
 
 
-def read_json(path: str | Path, expected_format: str, supported_version: int) -> dict:
-    """Load a versioned JSON file, with clear errors for missing, broken or foreign files."""
+def check_content(
+    data: dict, expected_format: str, supported_version: int, source: str, fix: str = DEFAULT_FIX
+) -> None:
+    """Header and checksum of a loaded dict: a checksum mismatch is :class:`DamagedFileError`
+    (tested first: a damaged header is damage, not a foreign file), then the header."""
+    if isinstance(data, dict) and integrity.CHECKSUM_KEY in data:
+        if not integrity.checksum_matches(data):
+            raise damaged(source, "its content does not match its checksum", fix)
+        check_header(data, expected_format, supported_version, source, fix)
+        return
+    check_header(data, expected_format, supported_version, source, fix)
+    raise damaged(source, "no checksum", fix)
+
+
+def write_json(path: str | Path, data: dict) -> Path:
+    """Write a versioned ``data`` dict (with ``format``/``version``) as indented JSON with
+    its ``checksum``, atomically. Read it back with :func:`read_json`."""
+    plain = json.loads(json.dumps(data))  # exactly what reading back gives
+    return atomic_write_json(path, integrity.with_checksum(plain))
+
+
+def read_json(
+    path: str | Path, expected_format: str, supported_version: int, fix: str = DEFAULT_FIX
+) -> dict:
+    """Load a versioned JSON file written by :func:`write_json`, with clear errors for
+    missing, damaged (:class:`DamagedFileError`) and foreign or old files (``fix``: what
+    the user does to re-create it)."""
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"{path}: file not found")
     try:
         data = json.loads(path.read_text(encoding="utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise FormatError(f"{path}: not valid JSON ({exc})") from exc
-    check_header(data, expected_format, supported_version, str(path))
+    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
+        raise damaged(path, f"not valid JSON: {exc}", fix) from exc
+    check_content(data, expected_format, supported_version, str(path), fix)
     return data
+
+
+# --------------------------------------------------------------------- arrays
+
+HEADER_ARRAY = "__fpc__"  # the npz member holding {"format", "version", "checksum"} as JSON
+
+
+def save_npz(
+    path: str | Path, arrays: dict[str, np.ndarray], fmt: str, version: int, compress: bool = True
+) -> str:
+    """Write ``arrays`` as an npz (atomically) with a header member: format, version and
+    the :func:`integrity.digest` of the arrays. Returns that digest (a JSON file that
+    refers to the npz stores it too)."""
+    arrays = {k: np.asarray(v) for k, v in arrays.items()}
+    if HEADER_ARRAY in arrays:
+        raise ValueError(f"{HEADER_ARRAY!r} is reserved")
+    checksum = integrity.digest(arrays)
+    header = json.dumps({"format": fmt, "version": version, "checksum": checksum})
+    members = {HEADER_ARRAY: np.frombuffer(header.encode(), np.uint8), **arrays}
+    save = np.savez_compressed if compress else np.savez
+    atomic_write(path, lambda f: save(f, **members))
+    return checksum
+
+
+def load_npz(
+    path: str | Path,
+    fmt: str,
+    version: int,
+    fix: str = DEFAULT_FIX,
+    checksum: str | None = None,
+) -> dict[str, np.ndarray]:
+    """The arrays of an npz written by :func:`save_npz`, checked against its own header and,
+    when given, the ``checksum`` another file recorded for it. Anything unreadable or not
+    matching is :class:`DamagedFileError` (``<path>: damaged (...); <fix>``)."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: file not found; {fix}")
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            arrays = {k: data[k] for k in data.files}
+        header = json.loads(arrays.pop(HEADER_ARRAY).tobytes().decode("utf-8"))
+    except KeyError as exc:
+        raise damaged(path, "no FPC header", fix) from exc
+    except Exception as exc:  # zip, zlib, npy-header and JSON errors of damaged bytes
+        raise damaged(path, f"unreadable: {type(exc).__name__}", fix) from exc
+    if not isinstance(header, dict):
+        raise damaged(path, "no FPC header", fix)
+    check_header(header, fmt, version, str(path), fix)
+    try:
+        actual = integrity.digest(arrays)
+    except TypeError as exc:
+        raise damaged(path, str(exc), fix) from exc
+    if actual != header.get("checksum"):
+        raise damaged(path, "its arrays do not match their checksum", fix)
+    if checksum is not None and actual != checksum:
+        raise damaged(path, "its arrays are not the ones its JSON file records", fix)
+    return arrays
+
+
+ArraySpec = dict[str, tuple[str, tuple[int | str | None, ...]]]
+
+
+def check_arrays(
+    path: str | Path, arrays: dict[str, np.ndarray], spec: ArraySpec, fix: str = DEFAULT_FIX
+) -> dict[str, int]:
+    """Check that ``arrays`` has every name of ``spec`` (name -> (numpy dtype kinds, e.g.
+    ``"f"`` or ``"iu"``; shape with ints, None for any size and names for sizes that must
+    agree across arrays)). Returns the named sizes; :class:`DamagedFileError` otherwise."""
+    dims: dict[str, int] = {}
+    for name, (kinds, shape) in spec.items():
+        if name not in arrays:
+            raise damaged(path, f"array {name!r} missing", fix)
+        array = arrays[name]
+        if array.dtype.kind not in kinds or array.ndim != len(shape):
+            raise damaged(path, f"array {name!r} is {array.dtype}{array.shape}", fix)
+        for size, want in zip(array.shape, shape, strict=True):
+            if isinstance(want, str):
+                want = dims.setdefault(want, size)
+            if want is not None and size != want:
+                raise damaged(path, f"array {name!r} has shape {array.shape}", fix)
+    return dims
+
+
+def save_npy(path: str | Path, array: np.ndarray) -> str:
+    """``np.save`` atomically; returns the array's :func:`integrity.digest` (for the JSON
+    file that refers to it: an .npy has no room for one)."""
+    array = np.asarray(array)
+    atomic_save_npy(path, array)
+    return integrity.digest(array)
+
+
+def load_npy(path: str | Path, checksum: str, fix: str = DEFAULT_FIX) -> np.ndarray:
+    """An .npy written by :func:`save_npy`, checked against the recorded ``checksum``."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: file not found; {fix}")
+    try:
+        array = np.load(path, allow_pickle=False)
+    except Exception as exc:  # npy-header and size errors of damaged bytes
+        raise damaged(path, f"unreadable: {type(exc).__name__}", fix) from exc
+    if not isinstance(array, np.ndarray) or integrity.digest(array) != checksum:
+        raise damaged(path, "its array does not match the checksum recorded for it", fix)
+    return array
+
+
+# ---------------------------------------------------------------------- torch
+
+
+def save_torch(path: str | Path, data: dict) -> Path:
+    """``torch.save`` a versioned dict with its ``checksum``, atomically (written to memory
+    first, so a failing save leaves the old file)."""
+    import torch
+
+    buffer = io.BytesIO()
+    torch.save(integrity.with_checksum(data), buffer)
+    return atomic_write_bytes(path, buffer.getvalue())
+
+
+def load_torch(
+    path: str | Path,
+    fmt: str,
+    version: int,
+    fix: str = DEFAULT_FIX,
+    map_location: Any = "cpu",
+) -> dict:
+    """A dict written by :func:`save_torch` (``weights_only=True``). A file that is not a
+    torch file at all, or one of another format, is :class:`FormatError`; one that shows
+    ``fmt`` but cannot be read or fails its checksum is :class:`DamagedFileError`."""
+    import torch
+
+    path = Path(path)
+    try:
+        data = torch.load(path, map_location=map_location, weights_only=True)
+    except Exception as exc:  # torch raises many kinds for damaged or foreign bytes
+        if shows_format(path, fmt):
+            raise damaged(path, f"unreadable: {type(exc).__name__}", fix) from exc
+        raise FormatError(f"{path}: not an FPC {fmt} file ({type(exc).__name__}); {fix}") from exc
+    check_content(data, fmt, version, str(path), fix)
+    return data
+
+
+def shows_format(path: str | Path, fmt: str, head: int = 1 << 16) -> bool:
+    """True when the first ``head`` bytes of ``path`` contain the format name: a torch
+    file keeps its (uncompressed) pickle first, so one of ours shows it even when damaged
+    further on."""
+    try:
+        with open(path, "rb") as handle:
+            return fmt.encode() in handle.read(head)
+    except OSError:
+        return False

@@ -33,13 +33,12 @@ import hashlib
 import json
 import os
 import time
-import zipfile
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
 
-from ..common import fileio
+from ..common import fileio, integrity
 from ..common.progress import Cancelled, Progress
 from ..common.regions import LANDMARK_COUNT
 from ..common.smoothing import gaussian_smooth
@@ -53,6 +52,8 @@ from .store import (
     MASK_REGIONS,
     MISSING,
     SIZE,
+    TAKE_ARRAYS_FORMAT,
+    TAKE_FIX,
     TAKE_FORMAT,
     TAKE_VERSION,
     Take,
@@ -64,6 +65,8 @@ from .video import VideoError, open_video
 DETECTORS = ("auto", "mesh", "haar")
 HELMET_SAMPLES = 48  # frames examined in helmet mode when --every is not given
 _PARTIAL = "detect.partial.npz"
+_PARTIAL_FORMAT = "fpc-take-detections"
+_PARTIAL_VERSION = 1
 _SAVE_EVERY_S = 2.0
 
 
@@ -111,28 +114,27 @@ def _detect(
     meshes: list[np.ndarray] = []
     with_mesh = finder.landmark_source == "mesh"
     if partial.is_file():
-        try:
-            with np.load(partial, allow_pickle=False) as data:
-                if str(data["signature"]) == signature:
-                    examined = data["examined"].tolist()
-                    detected = data["detected"].tolist()
-                    points = list(data["landmarks"])
-                    boxes = list(data["boxes"])
-                    meshes = list(data["mesh"]) if with_mesh else []
-        except (OSError, ValueError, KeyError, zipfile.BadZipFile, EOFError):
-            examined, detected, points, boxes, meshes = [], [], [], [], []  # unreadable: redo
+        saved = _read_partial(partial)
+        if saved is not None and str(saved["signature"]) == signature:
+            examined = saved["examined"].tolist()
+            detected = saved["detected"].tolist()
+            points = list(saved["landmarks"])
+            boxes = list(saved["boxes"])
+            meshes = list(saved["mesh"]) if with_mesh else []
+            if with_mesh and len(meshes) != len(examined):
+                examined, detected, points, boxes, meshes = [], [], [], [], []
     resumed = len(examined)
 
     def save() -> None:
-        fileio.atomic_save_npz(
-            partial,
-            signature=np.array(signature),
-            examined=np.array(examined, bool),
-            detected=np.array(detected, bool),
-            landmarks=np.array(points, np.float32).reshape(-1, LANDMARK_COUNT, 2),
-            boxes=np.array(boxes, np.float32).reshape(-1, 4),
-            mesh=np.array(meshes, np.float32).reshape(-1, face_mesh.NUM_POINTS, 3),
-        )
+        arrays = {
+            "signature": np.array(signature),
+            "examined": np.array(examined, bool),
+            "detected": np.array(detected, bool),
+            "landmarks": np.array(points, np.float32).reshape(-1, LANDMARK_COUNT, 2),
+            "boxes": np.array(boxes, np.float32).reshape(-1, 4),
+            "mesh": np.array(meshes, np.float32).reshape(-1, face_mesh.NUM_POINTS, 3),
+        }
+        fileio.save_npz(partial, arrays, _PARTIAL_FORMAT, _PARTIAL_VERSION)
 
     progress = Progress(max(source.info.frame_count, 1), on_update, should_cancel)
     progress.done = resumed
@@ -175,6 +177,33 @@ def _detect(
         np.array(points, np.float32).reshape(-1, LANDMARK_COUNT, 2),
         np.array(meshes, np.float32).reshape(-1, face_mesh.NUM_POINTS, 3) if with_mesh else None,
     )
+
+
+def _read_partial(partial: Path) -> dict[str, np.ndarray] | None:
+    """The detections a cancelled run saved, or None when the file is damaged or of
+    another version: then it is set aside (``detect.partial.npz.damaged``, with a
+    :class:`~core.common.integrity.DamagedFileWarning`) and detection starts over."""
+    spec = {
+        "signature": ("U", ()),
+        "examined": ("b", ("n",)),
+        "detected": ("b", ("n",)),
+        "landmarks": ("f", ("n", LANDMARK_COUNT, 2)),
+        "boxes": ("f", ("n", 4)),
+        "mesh": ("f", (None, face_mesh.NUM_POINTS, 3)),
+    }
+    try:
+        saved = fileio.load_npz(partial, _PARTIAL_FORMAT, _PARTIAL_VERSION)
+        fileio.check_arrays(partial, saved, spec)
+    except fileio.FormatError as exc:
+        integrity.set_aside(partial, f"{_reason(exc)}; the saved detections are not used")
+        return None
+    return saved
+
+
+def _reason(exc: Exception) -> str:
+    """The middle of ``<path>: <reason>; <fix>``: what is wrong, without path and fix."""
+    text = str(exc).split(": ", 1)[-1]
+    return text.split("; ", 1)[0]
 
 
 def _fill(
@@ -294,16 +323,29 @@ def _summary(status: np.ndarray, detected: np.ndarray, examined: np.ndarray) -> 
 
 
 def _write(folder: Path, meta: dict, arrays: dict[str, np.ndarray]) -> None:
-    # Arrays first: a take.json always points at a complete take.npz.
-    fileio.atomic_save_npz(folder / "take.npz", **arrays)
-    fileio.atomic_write_json(folder / "take.json", meta)
+    # Arrays first: a take.json always points at a complete take.npz (whose checksum it
+    # records, so that a take.json and a take.npz of different runs never pair up).
+    checksum = fileio.save_npz(folder / "take.npz", arrays, TAKE_ARRAYS_FORMAT, TAKE_VERSION)
+    fileio.write_json(folder / "take.json", {**meta, "arrays": checksum})
 
 
 def _read_overrides(folder: Path) -> dict:
+    """The user's overrides kept in the take.json of an earlier run: a damaged take.json is
+    set aside (its overrides are lost, with a warning); an older version's are kept."""
     meta_path = folder / "take.json"
     if not meta_path.is_file():
         return {}
-    return dict(fileio.read_json(meta_path, TAKE_FORMAT, TAKE_VERSION).get("overrides") or {})
+    try:
+        meta = fileio.read_json(meta_path, TAKE_FORMAT, TAKE_VERSION, TAKE_FIX)
+    except fileio.DamagedFileError as exc:
+        integrity.set_aside(meta_path, f"{_reason(exc)}; its overrides are lost")
+        return {}
+    except fileio.FormatError:
+        meta = json.loads(meta_path.read_text(encoding="utf-8"))
+        old = isinstance(meta, dict) and meta.get("format") == TAKE_FORMAT
+        if not (old and isinstance(meta.get("version"), int) and meta["version"] < TAKE_VERSION):
+            raise  # another kind of file, or a newer FPC's take
+    return dict(meta.get("overrides") or {})
 
 
 def preprocess_take(

@@ -13,7 +13,6 @@ detections), ``MISSING`` (no detection near enough: the frame is skipped by
 
 from __future__ import annotations
 
-import zipfile
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 
@@ -21,11 +20,14 @@ import numpy as np
 
 from ..common import fileio, regions
 from ..common.optional import cv2
+from ..common.regions import LANDMARK_COUNT
 from . import face_masks
 from .video import open_video
 
 TAKE_FORMAT = "fpc-take"
-TAKE_VERSION = 1
+TAKE_ARRAYS_FORMAT = "fpc-take-arrays"
+TAKE_VERSION = 2  # 2: take.json and take.npz carry checksums
+TAKE_FIX = "re-run `fpc preprocess` for this take"
 TAKE_SUFFIX = ".fpctake"
 SIZE = face_masks.CROP_SIZE
 HELMET, FREE = "helmet", "free"
@@ -88,24 +90,27 @@ class Take:
             raise TakeError(
                 f"{folder}: not a preprocessed take (no take.json); run `fpc preprocess`"
             )
-        meta = fileio.read_json(meta_path, TAKE_FORMAT, TAKE_VERSION)
+        meta = fileio.read_json(meta_path, TAKE_FORMAT, TAKE_VERSION, TAKE_FIX)
         npz = folder / "take.npz"
         if not npz.is_file():
-            raise TakeError(f"{npz}: file missing; re-run `fpc preprocess` for this take")
-        try:
-            with np.load(npz, allow_pickle=False) as data:
-                arrays = {k: data[k] for k in data.files}
-        except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
-            raise TakeError(
-                f"{npz}: damaged ({type(exc).__name__}); re-run `fpc preprocess` for this take"
-            ) from exc
-        missing = {"status", "detected", "examined", "raw_landmarks", "crop_boxes", "landmarks"}
-        missing |= {f"mask_{r}" for r in MASK_REGIONS}
-        missing -= set(arrays)
-        if missing:
-            raise TakeError(f"{npz}: arrays {sorted(missing)} missing; re-run `fpc preprocess`")
-        if len(arrays["status"]) != meta["frame_count"]:
-            raise TakeError(f"{npz}: frame count does not match take.json; re-run `fpc preprocess`")
+            raise TakeError(f"{npz}: file missing; {TAKE_FIX}")
+        arrays = fileio.load_npz(
+            npz, TAKE_ARRAYS_FORMAT, TAKE_VERSION, TAKE_FIX, checksum=meta.get("arrays", "")
+        )
+        spec = {
+            "status": ("i", ("T",)),
+            "detected": ("b", ("T",)),
+            "examined": ("b", ("T",)),
+            "raw_landmarks": ("f", ("T", LANDMARK_COUNT, 2)),
+            "crop_boxes": ("f", ("T", 4)),
+            "landmarks": ("f", ("T", LANDMARK_COUNT, 2)),
+            **{f"mask_{r}": ("u", (None, None)) for r in MASK_REGIONS},
+        }
+        if "mesh_points" in arrays:
+            spec["mesh_points"] = ("f", ("T", None, 3))
+        dims = fileio.check_arrays(npz, arrays, spec, TAKE_FIX)
+        if dims["T"] != meta.get("frame_count"):
+            raise fileio.damaged(npz, "its frame count does not match take.json", TAKE_FIX)
         return cls(folder, meta, arrays)
 
     @property

@@ -87,7 +87,7 @@ def test_free_camera_take(clip, tmp_path):
     centres = (take.crop_boxes[:, 0] + take.crop_boxes[:, 2]) / 2
     assert np.all(np.diff(centres) >= -1.0)
     meta = json.loads((take.folder / "take.json").read_text())
-    assert meta["format"] == "fpc-take" and meta["version"] == 1 and meta["margin"] == 12
+    assert meta["format"] == "fpc-take" and meta["version"] == 2 and meta["margin"] == 12
     again = Take.open(take.folder / "take.json")
     assert np.array_equal(again.crop_boxes, take.crop_boxes)
     assert np.allclose(again.landmarks, take.landmarks, equal_nan=True)
