@@ -34,10 +34,21 @@ class FormatError(ValueError):
 class DamagedFileError(FormatError):
     """A file of FPC's that is unreadable, truncated or no longer matches its checksum."""
 
+    def __init__(self, path: str | Path, reason: str, fix: str) -> None:
+        super().__init__(f"{path}: damaged ({reason}); {fix}")
+        self.path, self.reason, self.fix = Path(path), reason, fix
+
 
 def damaged(path: str | Path, reason: str, fix: str) -> DamagedFileError:
     """The one error for a damaged file: ``<path>: damaged (<reason>); <fix>``."""
-    return DamagedFileError(f"{path}: damaged ({reason}); {fix}")
+    return DamagedFileError(path, reason, fix)
+
+
+def problem(exc: FormatError) -> str:
+    """What is wrong with the file, without its path and the fix (for one-line notes)."""
+    if isinstance(exc, DamagedFileError):
+        return f"damaged ({exc.reason})"
+    return str(exc).split(": ", 1)[-1].split("; ", 1)[0]
 
 
 _UMASK_LOCK = threading.Lock()

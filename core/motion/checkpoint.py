@@ -1,23 +1,24 @@
 """Motion-model checkpoints: versioned, atomic, carrying their config (torch files).
 
 A checkpoint ``MODEL`` is a ``torch.save`` dict with ``format``/``version``, the config,
-network and optimizer state, the iteration, RNG states and the loss history. Beside it,
+network and optimizer state, the iteration, RNG states, the loss history and the
+``checksum`` of all of it (:func:`core.common.fileio.save_torch`). Beside it,
 ``MODEL.json`` (:mod:`.status`) holds a small summary that Blender's panel reads
 without torch.
 """
 
 from __future__ import annotations
 
-import io
 from pathlib import Path
 
 import torch
 
-from ..common.fileio import FormatError, atomic_write, check_header
+from ..common.fileio import FormatError, load_torch, save_torch
 from . import status as status_module
 
 CHECKPOINT_FORMAT = "fpc-motion-model"
-CHECKPOINT_VERSION = 1
+CHECKPOINT_VERSION = 2  # 2: a checksum of the whole dict
+CHECKPOINT_FIX = "train it again with `fpc train-motion` (delete it first)"
 
 
 class MotionModelError(ValueError):
@@ -27,28 +28,22 @@ class MotionModelError(ValueError):
 def save_checkpoint(path: str | Path, payload: dict, summary: dict | None = None) -> Path:
     """Write ``payload`` (plus format header) atomically; also the JSON ``summary``."""
     path = Path(path)
-    data = {"format": CHECKPOINT_FORMAT, "version": CHECKPOINT_VERSION, **payload}
-    buffer = io.BytesIO()
-    torch.save(data, buffer)
-    atomic_write(path, lambda f: f.write(buffer.getvalue()))
+    save_torch(path, {"format": CHECKPOINT_FORMAT, "version": CHECKPOINT_VERSION, **payload})
     if summary is not None:
         status_module.write_status(path, summary)
     return path
 
 
 def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") -> dict:
-    """Read a checkpoint (``weights_only=True``); refuses foreign files and other versions."""
+    """Read a checkpoint (``weights_only=True``); refuses foreign files and other versions
+    (:class:`FormatError`) and damaged ones (its subclass ``DamagedFileError``)."""
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(
             f"{path}: motion model not found; train one with `fpc train-motion`"
         )
-    try:
-        data = torch.load(path, map_location=map_location, weights_only=True)
-    except Exception as exc:  # torch raises many kinds for a file that is not a checkpoint
-        raise FormatError(f"{path}: not an FPC motion model ({type(exc).__name__}: {exc})") from exc
-    check_header(data, CHECKPOINT_FORMAT, CHECKPOINT_VERSION, str(path))
+    data = load_torch(path, CHECKPOINT_FORMAT, CHECKPOINT_VERSION, CHECKPOINT_FIX, map_location)
     for key in ("config", "model", "iteration"):
         if key not in data:
-            raise FormatError(f"{path}: motion model is missing {key!r}; re-train it with this FPC")
+            raise FormatError(f"{path}: motion model is missing {key!r}; {CHECKPOINT_FIX}")
     return data

@@ -11,6 +11,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from ..common.fileio import FormatError
 from .blocks import coordinate_grid, inverse_2x2, resize
 
 # ---------------------------------------------------------------- reconstruction losses
@@ -65,8 +66,16 @@ class VGG19Features(nn.Module):
             raise FileNotFoundError(
                 f"{path}: VGG19 weights file not found; give a torchvision vgg19 state dict"
             )
-        state = torch.load(path, map_location="cpu", weights_only=True)
-        if isinstance(state, dict) and "state_dict" in state:
+        try:
+            state = torch.load(path, map_location="cpu", weights_only=True)
+        except Exception as exc:  # torch raises many kinds for damaged or foreign bytes
+            raise FormatError(
+                f"{path}: not a readable torch state dict ({type(exc).__name__}); save "
+                "torchvision's vgg19().state_dict() again"
+            ) from exc
+        if not isinstance(state, dict):
+            raise FormatError(f"{path}: not a VGG19 state dict; save vgg19().state_dict()")
+        if "state_dict" in state:
             state = state["state_dict"]
         feats = {k[len("features.") :]: v for k, v in state.items() if k.startswith("features.")}
         wanted = self.features.state_dict()

@@ -14,6 +14,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from ..common import integrity
+from ..common.fileio import DamagedFileError, problem
 from ..common.progress import Cancelled, Progress
 from .checkpoint import MotionModelError, load_checkpoint, save_checkpoint
 from .config import MotionConfig
@@ -164,12 +166,24 @@ class Trainer:
         self.history = {k: list(v) for k, v in data.get("history", {}).items()} or self.history
 
 
+def _resume_from(out: Path, device) -> dict | None:
+    """The checkpoint to resume from, or None: none there, or a damaged one, which is set
+    aside (``MODEL.damaged``, with a warning) so that training starts over."""
+    if not out.exists():
+        return None
+    try:
+        return load_checkpoint(out, device)
+    except DamagedFileError as exc:
+        integrity.set_aside(out, f"{problem(exc)}; training starts from iteration 0")
+        return None
+
+
 def check_resumable(cfg: MotionConfig, out: str | Path) -> int:
     """Iteration of the checkpoint at ``out`` (0 when none); refuses another config."""
     out = Path(out)
-    if not out.exists():
+    data = _resume_from(out, "cpu")
+    if data is None:
         return 0
-    data = load_checkpoint(out)
     diffs = MotionConfig.from_dict(data["config"]).differences(cfg)
     if diffs:
         raise MotionModelError(
@@ -200,8 +214,9 @@ def train_motion(
         )
     out = Path(out)
     trainer = Trainer(cfg, device)
-    if out.exists():
-        trainer.load_state(load_checkpoint(out, trainer.device), str(out))
+    state = _resume_from(out, trainer.device)
+    if state is not None:
+        trainer.load_state(state, str(out))
     start = trainer.iteration
     progress = Progress(
         total=max(iterations - start, 0), on_update=on_update, should_cancel=should_cancel

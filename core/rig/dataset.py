@@ -2,12 +2,16 @@
 
 Layout of a dataset folder::
 
-    manifest.json                 format "fpc-dataset", version 1 (see make_manifest)
+    manifest.json                 format "fpc-dataset", version 2 (see make_manifest)
     poses.npy                     (S, m) float32 shape-key weights, one row per sample
     library.npy                   (n, m) float32 weights of the pose library used
     images/<ii>/<sssss>.png       identity ii, sample sssss, (size, size) RGB
-    images/<ii>/<sssss>.lm.npy    (68, 2) float32 landmark sidecar of that image
-    landmarks.npy                 (I, S, 68, 2) float32, assembled once every image is done
+    images/<ii>/<sssss>.lm.npz    (68, 2) float32 landmark sidecar of that image
+    landmarks.npz                 (I, S, 68, 2) float32, assembled once every image is done
+
+The manifest carries its checksum and those of poses.npy and library.npy; the sidecars
+and landmarks.npz carry their own (:func:`core.common.fileio.save_npz`). A damaged
+sidecar or landmarks.npz is set aside (``.damaged``) and re-made by the next render.
 
 Landmarks are in pixels, x right and y down, with (0, 0) the top-left *corner* of the
 image (the centre of the top-left pixel is (0.5, 0.5)); NaN where a rig has no
@@ -25,22 +29,27 @@ from pathlib import Path
 
 import numpy as np
 
-from ..common.fileio import FormatError, atomic_save_npy, atomic_write_json, read_json
+from ..common import fileio, integrity
+from ..common.fileio import FormatError, read_json
 from ..common.images import read_png
 from ..common.regions import LANDMARK_COUNT
 from .spec import RigSpec
 
 DATASET_FORMAT = "fpc-dataset"
-DATASET_VERSION = 1
+DATASET_VERSION = 2  # 2: checksums; landmarks in checked .npz files
+LANDMARKS_FORMAT = "fpc-dataset-landmarks"
 MANIFEST_NAME = "manifest.json"
 POSES_NAME = "poses.npy"
 LIBRARY_NAME = "library.npy"
-LANDMARKS_NAME = "landmarks.npy"
+LANDMARKS_NAME = "landmarks.npz"
+SIDECAR_SUFFIX = ".lm.npz"
 IMAGES_DIR = "images"
+RENDER_FIX = "re-run `fpc render-dataset` into this folder with the same options"
+DATASET_FIX = "render the dataset again (`fpc render-dataset --overwrite`)"
 
 
 # Manifest entries that do not define the dataset's content (ignored by the resume check).
-_VOLATILE_KEYS = ("created_by",)
+_VOLATILE_KEYS = ("created_by", integrity.CHECKSUM_KEY, "arrays")
 
 
 class DatasetError(ValueError):
@@ -53,8 +62,8 @@ def image_relpath(identity: int, sample: int) -> str:
 
 
 def sidecar_relpath(identity: int, sample: int) -> str:
-    """``images/<ii>/<sssss>.lm.npy``: the (68, 2) landmarks of one image."""
-    return f"{IMAGES_DIR}/{identity:02d}/{sample:05d}.lm.npy"
+    """``images/<ii>/<sssss>.lm.npz``: the (68, 2) landmarks of one image."""
+    return f"{IMAGES_DIR}/{identity:02d}/{sample:05d}{SIDECAR_SUFFIX}"
 
 
 def make_manifest(
@@ -70,7 +79,7 @@ def make_manifest(
     recipes: list[dict],
     render: dict | None = None,
 ) -> dict:
-    """Build a version-1 manifest.
+    """Build a version-2 manifest (:meth:`Dataset.create` adds the checksums).
 
     Args:
         rig: key names, halves and mirror pairs (stored with ``RigSpec.to_dict``).
@@ -154,10 +163,12 @@ class Dataset:
                 "`fpc render-dataset --out` this folder"
             )
         try:
-            manifest = read_json(path, DATASET_FORMAT, DATASET_VERSION)
+            manifest = read_json(path, DATASET_FORMAT, DATASET_VERSION, DATASET_FIX)
+        except fileio.DamagedFileError:
+            raise
         except FormatError as exc:
             raise DatasetError(str(exc)) from exc
-        for key in ("rig", "identities", "image_size", "samples"):
+        for key in ("rig", "identities", "image_size", "samples", "arrays"):
             if key not in manifest:
                 raise DatasetError(f"{path}: manifest has no {key!r} entry; re-render the dataset")
         return cls(root, manifest)
@@ -190,7 +201,7 @@ class Dataset:
         if existing.is_file():
             try:
                 old = cls.open(root)
-            except DatasetError as exc:
+            except (DatasetError, FormatError) as exc:
                 if not overwrite:
                     raise DatasetError(
                         f"{exc}. Use --overwrite to replace it or choose another folder"
@@ -198,7 +209,8 @@ class Dataset:
                 old = None
             if old is not None:
                 diff = manifest_differences(old.manifest, manifest)
-                if not diff and np.array_equal(old.poses, poses):
+                if not diff and old.manifest["arrays"].get(POSES_NAME) == integrity.digest(poses):
+                    old._repair_arrays(poses, library_weights)
                     return old
                 if not overwrite:
                     what = ", ".join(diff) if diff else "poses"
@@ -214,10 +226,28 @@ class Dataset:
                 "or new output folder (or use --overwrite to write into it anyway)"
             )
         root.mkdir(parents=True, exist_ok=True)
-        atomic_save_npy(root / POSES_NAME, poses)
-        atomic_save_npy(root / LIBRARY_NAME, np.asarray(library_weights, dtype=np.float32))
-        atomic_write_json(root / MANIFEST_NAME, manifest)  # last: marks the folder as ours
+        manifest["arrays"] = {
+            POSES_NAME: fileio.save_npy(root / POSES_NAME, poses),
+            LIBRARY_NAME: fileio.save_npy(
+                root / LIBRARY_NAME, np.asarray(library_weights, dtype=np.float32)
+            ),
+        }
+        fileio.write_json(root / MANIFEST_NAME, manifest)  # last: marks the folder as ours
         return cls(root, manifest)
+
+    def _repair_arrays(self, poses: np.ndarray, library_weights: np.ndarray) -> None:
+        """Rewrite a damaged poses.npy / library.npy whose content is known to be ``poses`` /
+        ``library_weights`` (their checksums match the manifest's); the old file is set aside."""
+        library = np.asarray(library_weights, dtype=np.float32)
+        for name, array in ((POSES_NAME, poses), (LIBRARY_NAME, library)):
+            try:
+                self._load_npy(name)
+            except (FormatError, DatasetError) as exc:
+                if self.manifest["arrays"].get(name) != integrity.digest(array):
+                    raise
+                if (self.root / name).exists():
+                    integrity.set_aside(self.root / name, f"{fileio.problem(exc)}; rewriting it")
+                fileio.save_npy(self.root / name, array)
 
     @property
     def rig(self) -> RigSpec:
@@ -246,7 +276,7 @@ class Dataset:
             path = self.root / POSES_NAME
             if not path.is_file():
                 raise DatasetError(f"{path}: missing; re-render the dataset")
-            poses = np.load(path, allow_pickle=False)
+            poses = self._load_npy(POSES_NAME)
             expected = (self.num_samples, len(self.manifest["rig"]["key_names"]))
             if poses.shape != expected:
                 raise DatasetError(f"{path}: shape {poses.shape}, expected {expected}")
@@ -255,7 +285,14 @@ class Dataset:
 
     def library_weights(self) -> np.ndarray:
         """``(n, m)`` float32 weights of the pose library the samples were drawn from."""
-        return np.load(self.root / LIBRARY_NAME, allow_pickle=False)
+        return self._load_npy(LIBRARY_NAME)
+
+    def _load_npy(self, name: str) -> np.ndarray:
+        checksum = self.manifest["arrays"].get(name, "")
+        try:
+            return fileio.load_npy(self.root / name, checksum, DATASET_FIX)
+        except FileNotFoundError as exc:
+            raise DatasetError(f"{self.root / name}: missing; {DATASET_FIX}") from exc
 
     def image_path(self, identity: int, sample: int) -> Path:
         """Path of the PNG of ``identity`` (index) in ``sample``."""
@@ -276,7 +313,9 @@ class Dataset:
         landmarks = np.asarray(landmarks, dtype=np.float32)
         if landmarks.shape != (LANDMARK_COUNT, 2):
             raise ValueError(f"landmarks must be ({LANDMARK_COUNT}, 2), got {landmarks.shape}")
-        return atomic_save_npy(self.sidecar_path(identity, sample), landmarks)
+        path = self.sidecar_path(identity, sample)
+        fileio.save_npz(path, {"landmarks": landmarks}, LANDMARKS_FORMAT, DATASET_VERSION, False)
+        return path
 
     def missing(self) -> list[tuple[int, int]]:
         """``(identity, sample)`` of every image not finished yet, identity-major order."""
@@ -285,7 +324,7 @@ class Dataset:
             folder = self.root / IMAGES_DIR / f"{i:02d}"
             names = set(os.listdir(folder)) if folder.is_dir() else set()
             for s in range(self.num_samples):
-                if f"{s:05d}.png" not in names or f"{s:05d}.lm.npy" not in names:
+                if f"{s:05d}.png" not in names or f"{s:05d}{SIDECAR_SUFFIX}" not in names:
                     out.append((i, s))
         return out
 
@@ -299,21 +338,44 @@ class Dataset:
 
     def landmarks(self) -> np.ndarray:
         """``(I, S, 68, 2)`` float32 pixel landmarks; NaN for unfinished images or no rig
-        landmarks. Reads ``landmarks.npy`` when present, else the sidecars."""
+        landmarks. Reads ``landmarks.npz`` when present, else the sidecars. A damaged
+        landmarks.npz is set aside and the sidecars read instead; a damaged sidecar is set
+        aside (its image then counts as not rendered) and raises :class:`DatasetError`."""
         shape = (len(self.identities), self.num_samples, LANDMARK_COUNT, 2)
         path = self.root / LANDMARKS_NAME
         if path.is_file():
-            data = np.load(path, allow_pickle=False)
-            if data.shape != shape:
-                raise DatasetError(f"{path}: shape {data.shape}, expected {shape}")
-            return data.astype(np.float32, copy=False)
+            try:
+                return self._read_landmarks(path, shape)
+            except FormatError as exc:
+                integrity.set_aside(
+                    path, f"{fileio.problem(exc)}; reading the images' sidecars instead"
+                )
         out = np.full(shape, np.nan, dtype=np.float32)
+        damaged = []
         for i in range(shape[0]):
             for s in range(shape[1]):
                 side = self.root / sidecar_relpath(i, s)
-                if side.is_file():
-                    out[i, s] = np.load(side, allow_pickle=False)
+                if not side.is_file():
+                    continue
+                try:
+                    out[i, s] = self._read_landmarks(side, shape[2:])
+                except FormatError as exc:
+                    integrity.set_aside(
+                        side, f"{fileio.problem(exc)}; its image will be rendered again"
+                    )
+                    damaged.append(side)
+        if damaged:
+            raise DatasetError(
+                f"{damaged[0]}: damaged, with {len(damaged) - 1} more landmark files; set "
+                f"aside (.damaged); {RENDER_FIX} to render those images again"
+            )
         return out
+
+    @staticmethod
+    def _read_landmarks(path: Path, shape: tuple[int, ...]) -> np.ndarray:
+        arrays = fileio.load_npz(path, LANDMARKS_FORMAT, DATASET_VERSION, RENDER_FIX)
+        fileio.check_arrays(path, arrays, {"landmarks": ("f", shape)}, RENDER_FIX)
+        return arrays["landmarks"].astype(np.float32, copy=False)
 
     def assemble_landmarks(self) -> Path:
         """Write ``landmarks.npy`` from the sidecars (call once the dataset is complete)."""
@@ -325,7 +387,8 @@ class Dataset:
         path = self.root / LANDMARKS_NAME
         if path.exists():
             path.unlink()  # stale copy from before; rebuilt from the sidecars below
-        return atomic_save_npy(path, self.landmarks())
+        fileio.save_npz(path, {"landmarks": self.landmarks()}, LANDMARKS_FORMAT, DATASET_VERSION)
+        return path
 
     def _check_index(self, identity: int, sample: int) -> None:
         if not 0 <= identity < len(self.identities):
@@ -336,7 +399,7 @@ class Dataset:
 
 def _remove_owned_files(root: Path) -> None:
     """Delete the files a dataset writes (never anything else the user keeps there)."""
-    for name in (MANIFEST_NAME, POSES_NAME, LIBRARY_NAME, LANDMARKS_NAME):
+    for name in (MANIFEST_NAME, POSES_NAME, LIBRARY_NAME, LANDMARKS_NAME, "landmarks.npy"):
         path = root / name
         if path.is_file():
             path.unlink()
@@ -348,5 +411,9 @@ def _remove_owned_files(root: Path) -> None:
             continue
         for path in folder.iterdir():
             stem = path.name.split(".", 1)[0]
-            if len(stem) == 5 and stem.isdigit() and path.name[5:] in (".png", ".lm.npy"):
+            if (
+                len(stem) == 5
+                and stem.isdigit()
+                and path.name[5:] in (".png", SIDECAR_SUFFIX, ".lm.npy")
+            ):
                 path.unlink()

@@ -195,15 +195,9 @@ def _read_partial(partial: Path) -> dict[str, np.ndarray] | None:
         saved = fileio.load_npz(partial, _PARTIAL_FORMAT, _PARTIAL_VERSION)
         fileio.check_arrays(partial, saved, spec)
     except fileio.FormatError as exc:
-        integrity.set_aside(partial, f"{_reason(exc)}; the saved detections are not used")
+        integrity.set_aside(partial, f"{fileio.problem(exc)}; the saved detections are not used")
         return None
     return saved
-
-
-def _reason(exc: Exception) -> str:
-    """The middle of ``<path>: <reason>; <fix>``: what is wrong, without path and fix."""
-    text = str(exc).split(": ", 1)[-1]
-    return text.split("; ", 1)[0]
 
 
 def _fill(
@@ -338,7 +332,7 @@ def _read_overrides(folder: Path) -> dict:
     try:
         meta = fileio.read_json(meta_path, TAKE_FORMAT, TAKE_VERSION, TAKE_FIX)
     except fileio.DamagedFileError as exc:
-        integrity.set_aside(meta_path, f"{_reason(exc)}; its overrides are lost")
+        integrity.set_aside(meta_path, f"{fileio.problem(exc)}; its overrides are lost")
         return {}
     except fileio.FormatError:
         meta = json.loads(meta_path.read_text(encoding="utf-8"))

@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 import torch
 
+from fpc.core.common import integrity
 from fpc.core.common import regions as R
-from fpc.core.common.fileio import FormatError
+from fpc.core.common.fileio import DamagedFileError, FormatError
 from fpc.core.common.progress import Cancelled
 from fpc.core.motion.checkpoint import CHECKPOINT_FORMAT, MotionModelError, load_checkpoint
 from fpc.core.motion.config import TINY_OVERRIDES, make_config
@@ -16,7 +17,7 @@ from fpc.core.motion.inference import MotionModel, style_transfer_expressions
 from fpc.core.motion.losses import background_loss
 from fpc.core.motion.status import read_status
 from fpc.core.motion.synthetic import synthetic_groups, write_synthetic_dataset
-from fpc.core.motion.train import Trainer, images_to_tensor, train_motion
+from fpc.core.motion.train import Trainer, check_resumable, images_to_tensor, train_motion
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
@@ -123,15 +124,29 @@ def test_checkpoint_of_other_version_or_config_is_refused(tmp_path, data):
         train_motion(other, data, tmp_path / "m.pt", 2, device="cpu")
     payload = torch.load(tmp_path / "m.pt", weights_only=True)
     payload["version"] = 99
-    torch.save(payload, tmp_path / "v99.pt")
+    torch.save(integrity.with_checksum(payload), tmp_path / "v99.pt")
     with pytest.raises(FormatError, match="v99.pt: fpc-motion-model version 99 is not supported"):
         MotionModel.load(tmp_path / "v99.pt", "cpu")
     (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
-    with pytest.raises(FormatError, match="junk.pt: not an FPC motion model"):
+    with pytest.raises(FormatError, match="junk.pt: not an FPC fpc-motion-model file"):
         load_checkpoint(tmp_path / "junk.pt")
     with pytest.raises(FileNotFoundError, match="none.pt: motion model not found"):
         load_checkpoint(tmp_path / "none.pt")
     assert payload["format"] == CHECKPOINT_FORMAT
+
+
+def test_damaged_checkpoint_is_refused_and_set_aside_when_resuming(tmp_path, data):
+    cfg = make_config("cpu", regions="full", **TINY)
+    train_motion(cfg, data, tmp_path / "m.pt", 1, device="cpu")
+    raw = bytearray((tmp_path / "m.pt").read_bytes())
+    raw[len(raw) // 2] ^= 0x01  # one bit of some tensor
+    (tmp_path / "m.pt").write_bytes(bytes(raw))
+    with pytest.raises(DamagedFileError, match=r"m\.pt: damaged \(.*\); train it again"):
+        MotionModel.load(tmp_path / "m.pt", "cpu")
+    with pytest.warns(integrity.DamagedFileWarning, match="starts from iteration 0"):
+        assert check_resumable(cfg, tmp_path / "m.pt") == 0
+    assert (tmp_path / "m.pt.damaged").read_bytes() == bytes(raw)
+    assert train_motion(cfg, data, tmp_path / "m.pt", 1, device="cpu").iteration == 1
 
 
 def test_motion_model_inference_api(tmp_path, data):

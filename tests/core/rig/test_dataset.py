@@ -7,6 +7,8 @@ import json
 import numpy as np
 import pytest
 
+from fpc.core.common import integrity
+from fpc.core.common.fileio import DamagedFileError
 from fpc.core.common.images import write_png
 from fpc.core.rig.dataset import (
     DATASET_FORMAT,
@@ -59,7 +61,7 @@ def test_create_open_round_trip(tmp_path):
     manifest, poses, library = _manifest()
     Dataset.create(tmp_path / "ds", manifest, poses, library)
     ds = Dataset.open(tmp_path / "ds")
-    assert ds.manifest["format"] == DATASET_FORMAT and ds.manifest["version"] == 1
+    assert ds.manifest["format"] == DATASET_FORMAT and ds.manifest["version"] == 2
     assert ds.rig.key_names == KEYS
     assert ds.rig.mirror_pairs() == [("browDown_L", "browDown_R"), ("mouthSmile_L", "mouthSmile_R")]
     assert ds.rig.halves == ["upper", "upper", "lower", "lower", "lower"]
@@ -89,7 +91,8 @@ def test_missing_landmarks_and_completion(tmp_path):
         _finish(ds, i, s, 10 * i + s)
     assert ds.is_complete() and ds.count_finished() == 4
     ds.assemble_landmarks()
-    assert np.load(tmp_path / "landmarks.npy").shape == (2, 2, 68, 2)
+    with np.load(tmp_path / "landmarks.npz") as stored:
+        assert stored["landmarks"].shape == (2, 2, 68, 2)
     assert Dataset.open(tmp_path).landmarks()[1, 1, 0, 0] == 11.0
     assert ds.load_image(0, 1).shape == (32, 32, 3)
 
@@ -102,13 +105,20 @@ def test_open_refuses_non_dataset_and_other_versions(tmp_path):
     manifest, poses, library = _manifest()
     Dataset.create(tmp_path, manifest, poses, library)
     data = json.loads((tmp_path / "manifest.json").read_text())
-    data["version"] = 2
+    data["version"] = 1  # an earlier FPC's manifest: no checksums
+    del data["checksum"]
     (tmp_path / "manifest.json").write_text(json.dumps(data))
-    with pytest.raises(DatasetError, match="version 2 is not supported"):
+    with pytest.raises(DatasetError, match="version 1 is not supported.*--overwrite"):
         Dataset.open(tmp_path)
     data["format"] = "something-else"
     (tmp_path / "manifest.json").write_text(json.dumps(data))
     with pytest.raises(DatasetError, match="not an FPC fpc-dataset file"):
+        Dataset.open(tmp_path)
+    data["format"], data["version"] = "fpc-dataset", 2
+    data = integrity.with_checksum(data)
+    data["seed"] += 1  # edited by hand: no longer its checksum
+    (tmp_path / "manifest.json").write_text(json.dumps(data))
+    with pytest.raises(DamagedFileError, match=r"manifest.json: damaged \(its content does not"):
         Dataset.open(tmp_path)
 
 
@@ -139,7 +149,7 @@ def test_different_parameters_refuse_then_overwrite_keeps_user_files(tmp_path):
     new = Dataset.create(tmp_path, other, other_poses, library, overwrite=True)
     assert new.image_size == 48 and len(new.missing()) == 6
     assert not (tmp_path / "images" / "00" / "00000.png").exists()
-    assert not (tmp_path / "images" / "01" / "00002.lm.npy").exists()
+    assert not (tmp_path / "images" / "01" / "00002.lm.npz").exists()
     assert (tmp_path / "notes.txt").read_text() == "mine"
     assert (tmp_path / "images" / "00" / "keep.png").read_bytes() == b"user file"
 
@@ -204,3 +214,28 @@ def test_cli_progress_json_reports_the_start(monkeypatch, capsys):
     assert line.startswith(progress.PROGRESS_PREFIX)
     data = json.loads(line[len(progress.PROGRESS_PREFIX) :])
     assert data == {"label": "render", "done": 8, "total": 10, "message": "x", "start": 7}
+
+
+def test_damaged_landmark_files_are_set_aside_and_rendered_again(tmp_path):
+    manifest, poses, library = _manifest(samples=2)
+    ds = Dataset.create(tmp_path, manifest, poses, library)
+    for i, s in ds.missing():
+        _finish(ds, i, s, 10 * i + s)
+    ds.assemble_landmarks()
+    whole = tmp_path / "landmarks.npz"
+    whole.write_bytes(whole.read_bytes()[:-30])  # truncated: the sidecars are read instead
+    with pytest.warns(integrity.DamagedFileWarning, match="landmarks.npz: damaged"):
+        lm = Dataset.open(tmp_path).landmarks()
+    assert lm[1, 1, 0, 0] == 11.0 and (tmp_path / "landmarks.npz.damaged").is_file()
+    side = ds.sidecar_path(1, 0)
+    data = bytearray(side.read_bytes())
+    data[-200] ^= 0xFF
+    side.write_bytes(bytes(data))
+    with pytest.warns(integrity.DamagedFileWarning, match=r"00000.lm.npz: damaged"):
+        with pytest.raises(DatasetError, match="render-dataset"):
+            ds.landmarks()
+    assert ds.missing() == [(1, 0)]  # the next render makes it again
+    np.testing.assert_array_equal(ds.poses, poses)
+    (tmp_path / "poses.npy").write_bytes((tmp_path / "poses.npy").read_bytes()[:-4])
+    with pytest.raises(DamagedFileError, match=r"poses.npy: damaged"):
+        _ = Dataset.open(tmp_path).poses
