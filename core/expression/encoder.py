@@ -10,9 +10,10 @@ Three models are trained together: ``full`` (face region), ``upper`` (both eye-a
 regions) and ``lower`` (mouth region), see ``core.regions.HALF_REGIONS``.
 
 Checkpoint (one file for the three models): ``torch.save`` of a plain dict
-``{"format": "fpc-expression-encoder", "version": 1, "config": {...}, "models": {name:
-state_dict}, "stats": {name: {"mean", "scale"}}, "extra": {...}}``; read back with
-``torch.load(weights_only=True)``.
+``{"format": "fpc-expression-encoder", "version": 2, "config": {...}, "models": {name:
+state_dict}, "stats": {name: {"mean", "scale"}}, "extra": {...}, "checksum": "sha256:..."}``;
+read back with ``torch.load(weights_only=True)`` and refused unless the checksum, the
+config and every tensor's shape match and the values are finite.
 """
 
 from __future__ import annotations
@@ -24,12 +25,13 @@ import numpy as np
 import torch
 from torch import nn
 
-from ..common.fileio import FormatError, atomic_write
+from ..common.fileio import FormatError, damaged, load_torch, save_torch
 from ..common.regions import HALF_REGIONS
 from .features import FeatureError, Features, flatten_features
 
 ENCODER_FORMAT = "fpc-expression-encoder"
-ENCODER_VERSION = 1
+ENCODER_VERSION = 2  # 2: checksum
+ENCODER_FIX = "train it again with `fpc train-expression`"
 CODE_DIM = 32
 ENCODER_HIDDEN = (64, 48, 32)
 DECODER_HIDDEN = (32, 48, 64)
@@ -143,7 +145,7 @@ class EncoderBundle:
             },
             "extra": self.extra,
         }
-        return atomic_write(path, lambda f: torch.save(payload, f))
+        return save_torch(path, payload)
 
     @classmethod
     def load(cls, path: str | Path) -> EncoderBundle:
@@ -153,38 +155,48 @@ class EncoderBundle:
             raise FileNotFoundError(
                 f"{path}: encoder file not found; train one with `fpc train-expression`"
             )
-        try:
-            data = torch.load(path, map_location="cpu", weights_only=True)
-        except Exception as exc:  # torch raises several types for foreign files
-            raise FormatError(f"{path}: not an FPC expression encoder ({exc})") from exc
-        if not isinstance(data, dict) or data.get("format") != ENCODER_FORMAT:
-            raise FormatError(
-                f"{path}: not an FPC expression encoder (expected format {ENCODER_FORMAT!r}); "
-                "train one with `fpc train-expression`"
-            )
-        if data.get("version") != ENCODER_VERSION:
-            raise FormatError(
-                f"{path}: expression encoder version {data.get('version')!r} is not supported; "
-                f"this FPC reads version {ENCODER_VERSION}. Retrain with `fpc train-expression`."
-            )
+        data = load_torch(path, ENCODER_FORMAT, ENCODER_VERSION, ENCODER_FIX)
+        if not isinstance(data.get("config"), dict):
+            raise FormatError(f"{path}: expression encoder has no config; {ENCODER_FIX}")
         if data["config"].get("features") == "motion" and "jacobians" not in data["config"]:
             raise FormatError(
                 f"{path}: this landmark-model encoder was trained on absolute Jacobians by an "
                 "earlier FPC, which now feeds relative ones; retrain it with "
                 "`fpc train-expression --features motion MODEL`"
             )
-        config = EncoderConfig(**data["config"])
-        models = {}
-        for name, state in data["models"].items():
-            model = ExpressionEncoder(config.input_dims[name], config.identities, config.code_dim)
-            model.load_state_dict(state)
-            model.eval()
-            models[name] = model
-        stats = {
-            k: (v["mean"].numpy().astype(np.float32), v["scale"].numpy().astype(np.float32))
-            for k, v in data["stats"].items()
-        }
+        try:
+            config, models, stats = _rebuild(data)
+        except (KeyError, TypeError, ValueError, RuntimeError, AttributeError) as exc:
+            raise FormatError(
+                f"{path}: not a usable expression encoder ({type(exc).__name__}: {exc}); "
+                f"{ENCODER_FIX}"
+            ) from exc
+        if not all(np.isfinite(m).all() and np.isfinite(s).all() for m, s in stats.values()):
+            raise damaged(path, "non-finite feature statistics", ENCODER_FIX)
+        for model in models.values():
+            if not all(torch.isfinite(p).all() for p in model.parameters()):
+                raise damaged(path, "non-finite weights", ENCODER_FIX)
         return cls(config, models, stats, dict(data.get("extra", {})))
+
+
+def _rebuild(data: dict) -> tuple[EncoderConfig, dict, dict]:
+    """Config, models and stats of a checkpoint dict; raises on a wrong structure."""
+    config = EncoderConfig(**data["config"])
+    if not set(data["models"]) <= set(MODEL_NAMES) or set(data["stats"]) != set(data["models"]):
+        raise ValueError(f"models {sorted(data['models'])} do not match {MODEL_NAMES}")
+    models = {}
+    for name, state in data["models"].items():
+        model = ExpressionEncoder(config.input_dims[name], config.identities, config.code_dim)
+        model.load_state_dict(state)
+        model.eval()
+        models[name] = model
+    stats = {}
+    for name, value in data["stats"].items():
+        mean, scale = (value[k].numpy().astype(np.float32) for k in ("mean", "scale"))
+        if mean.shape != (config.input_dims[name],) or scale.shape != mean.shape:
+            raise ValueError(f"stats of {name} have shape {mean.shape}")
+        stats[name] = (mean, scale)
+    return config, models, stats
 
 
 def feature_stats(x: np.ndarray, keypoints: int) -> tuple[np.ndarray, np.ndarray]:

@@ -26,7 +26,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..common.fileio import atomic_write
+from ..common import integrity
+from ..common.fileio import FormatError, load_torch, problem, save_torch
 from ..common.progress import Cancelled
 from ..common.regions import HALF_REGIONS
 from .encoder import MODEL_NAMES, EncoderBundle, EncoderConfig, ExpressionEncoder, feature_stats
@@ -35,7 +36,7 @@ from .features import FeatureError, Features, flatten_features, keypoint_count, 
 PAPER_STAGES: tuple[tuple[int, float], ...] = ((30000, 2e-3), (15000, 5e-4), (15000, 5e-5))
 CHUNK = 500
 PARTIAL_FORMAT = "fpc-encoder-training"
-PARTIAL_VERSION = 1
+PARTIAL_VERSION = 2  # 2: checksum
 
 
 @dataclass
@@ -239,16 +240,11 @@ def _train(
         "schedule": asdict(schedule),
     }
     start = 0
-    if partial_path is not None and Path(partial_path).is_file():
-        state = torch.load(partial_path, map_location="cpu", weights_only=True)
-        if (
-            state.get("format") == PARTIAL_FORMAT
-            and state.get("version") == PARTIAL_VERSION
-            and state.get("signature") == _jsonish(signature)
-        ):
-            grouped.load_state_dict(state["model"])
-            optimiser.load_state_dict(state["optimiser"])
-            start = int(state["iteration"])
+    state = _read_partial(partial_path)
+    if state is not None and state.get("signature") == _jsonish(signature):
+        grouped.load_state_dict(state["model"])  # same signature: same shapes (checksummed)
+        optimiser.load_state_dict(state["optimiser"])
+        start = int(state["iteration"])
 
     def save_partial(iteration: int) -> None:
         if partial_path is None:
@@ -261,7 +257,7 @@ def _train(
             "optimiser": optimiser.state_dict(),
             "iteration": iteration,
         }
-        atomic_write(partial_path, lambda f: torch.save(payload, f))
+        save_torch(partial_path, payload)
 
     total = schedule.iterations
     losses = np.zeros(len(names))
@@ -350,6 +346,18 @@ def _draw_chunk(rng, data, names, kcount, stats, schedule, steps, width, identit
     np.put_along_axis(onehot, b_id[..., None], 1.0, axis=2)
     onehot = np.repeat(onehot[:, None], len(names), axis=1)
     return torch.from_numpy(inputs), torch.from_numpy(targets), torch.from_numpy(onehot)
+
+
+def _read_partial(partial_path: str | Path | None) -> dict | None:
+    """The saved training state, or None: no file, or a damaged one or one of another
+    version, which is set aside (``<name>.damaged``, with a warning) so training starts over."""
+    if partial_path is None or not Path(partial_path).is_file():
+        return None
+    try:
+        return load_torch(partial_path, PARTIAL_FORMAT, PARTIAL_VERSION)
+    except FormatError as exc:
+        integrity.set_aside(partial_path, f"{problem(exc)}; training starts from iteration 0")
+        return None
 
 
 def _jsonish(value):

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 import torch
 
-from fpc.core.common.fileio import FormatError
+from fpc.core.common import integrity
+from fpc.core.common.fileio import DamagedFileError, FormatError
 from fpc.core.common.progress import Cancelled
 from fpc.core.common.regions import HALF_REGIONS, REGION_LANDMARKS
 from fpc.core.expression import encoder as enc
@@ -151,15 +152,30 @@ def test_checkpoint_round_trip_and_refusals(trained, tmp_path):
     np.testing.assert_allclose(loaded.encode(feats[7], "lower"), bundle.encode(feats[7], "lower"))
     data = torch.load(path, weights_only=True)
     data["version"] = 99
-    torch.save(data, tmp_path / "v99.pt")
-    with pytest.raises(FormatError, match="v99.pt: expression encoder version 99 is not supported"):
+    torch.save(integrity.with_checksum(data), tmp_path / "v99.pt")
+    with pytest.raises(
+        FormatError, match="v99.pt: fpc-expression-encoder version 99 is not supported"
+    ):
         enc.EncoderBundle.load(tmp_path / "v99.pt")
     torch.save({"format": "something-else"}, tmp_path / "other.pt")
-    with pytest.raises(FormatError, match="other.pt: not an FPC expression encoder"):
+    with pytest.raises(FormatError, match="other.pt: not an FPC fpc-expression-encoder file"):
         enc.EncoderBundle.load(tmp_path / "other.pt")
     (tmp_path / "text.pt").write_text("hello")
-    with pytest.raises(FormatError, match="text.pt: not an FPC expression encoder"):
+    with pytest.raises(FormatError, match="text.pt: not an FPC fpc-expression-encoder file"):
         enc.EncoderBundle.load(tmp_path / "text.pt")
+    data = torch.load(path, weights_only=True)
+    del data["config"]
+    torch.save(data, tmp_path / "edited.pt")  # its checksum no longer matches
+    with pytest.raises(DamagedFileError, match=r"edited.pt: damaged \(its content does not"):
+        enc.EncoderBundle.load(tmp_path / "edited.pt")
+    torch.save(integrity.with_checksum(data), tmp_path / "noconfig.pt")
+    with pytest.raises(FormatError, match="noconfig.pt: expression encoder has no config"):
+        enc.EncoderBundle.load(tmp_path / "noconfig.pt")
+    data = torch.load(path, weights_only=True)
+    data["models"]["lower"]["encoder.0.weight"][0, 0] += 0.5  # one weight of one model
+    torch.save(data, tmp_path / "weight.pt")
+    with pytest.raises(DamagedFileError, match="weight.pt: damaged.*fpc train-expression"):
+        enc.EncoderBundle.load(tmp_path / "weight.pt")
     with pytest.raises(FileNotFoundError, match="train one with `fpc train-expression`"):
         enc.EncoderBundle.load(tmp_path / "missing.pt")
 
@@ -177,6 +193,16 @@ def test_training_cancels_and_resumes_to_the_same_result(tmp_path):
             feats, schedule, names=names, partial_path=partial, should_cancel=lambda: True
         )
     assert partial.is_file()
+    kept = partial.read_bytes()
+    partial.write_bytes(kept[: len(kept) // 2])  # a damaged partial: set aside, started over
+    with pytest.warns(integrity.DamagedFileWarning, match=r"enc.partial: damaged"):
+        again = train_expression_encoders(feats, schedule, names=names, partial_path=partial)
+    assert (tmp_path / "enc.partial.damaged").is_file() and not partial.exists()
+    for a, b in zip(
+        full.models["lower"].parameters(), again.models["lower"].parameters(), strict=True
+    ):
+        torch.testing.assert_close(a, b)
+    partial.write_bytes(kept)
     seen = []
     resumed = train_expression_encoders(
         feats, schedule, names=names, partial_path=partial, progress=lambda d, t, m: seen.append(d)
