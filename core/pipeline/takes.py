@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..common.fileio import FormatError
 from ..common.regions import HALF_REGIONS, HALVES, LANDMARK_COUNT, LOWER, UPPER
 from ..expression import features as ft
 from ..solve.dense import DenseSolveError, filter_weights
@@ -85,9 +86,17 @@ class LandmarkTake:
         if not path.is_file():
             raise PipelineError(f"{path}: landmarks file not found")
         try:
-            self.landmarks = np.load(path, allow_pickle=False).astype(np.float32)
-        except ValueError as exc:
-            raise PipelineError(f"{path}: not a numpy landmarks file ({exc})") from exc
+            loaded = np.load(path, allow_pickle=False)
+        except Exception as exc:  # npy-header, size and zip errors of damaged bytes
+            raise FormatError(
+                f"{path}: not a readable numpy landmarks file ({type(exc).__name__}); write "
+                "it again with numpy.save, (T, 68, 2) pixels"
+            ) from exc
+        if not isinstance(loaded, np.ndarray) or loaded.dtype.kind not in "fiu":
+            raise FormatError(f"{path}: not one numeric array of (T, 68, 2) landmark pixels")
+        self.landmarks = loaded.astype(np.float32)
+        if np.isinf(self.landmarks).any():
+            raise FormatError(f"{path}: landmarks hold infinite values; NaN marks a missing point")
         if self.landmarks.ndim != 3 or self.landmarks.shape[1:] != (LANDMARK_COUNT, 2):
             raise PipelineError(
                 f"{path}: landmarks have shape {self.landmarks.shape}; expected (T, 68, 2) pixels"

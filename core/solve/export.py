@@ -1,23 +1,26 @@
 """Per-frame shape-key weights as CSV and JSON, in the rig's key order and names.
 
 CSV: a header ``frame,time_s,<key names...>`` then one row per frame (weights with 6
-decimals). JSON: ``{"format": "fpc-weights", "version": 1, "key_names": [...],
-"frame_start": F, "fps": fps, "weights": [[...], ...]}``. Key names are written as they
-are on the rig (ARKit names stay ARKit names).
+decimals). JSON: ``{"format": "fpc-weights", "version": 2, "key_names": [...],
+"frame_start": F, "fps": fps, "weights": [[...], ...], "checksum": "sha256:..."}``. Key
+names are written as they are on the rig (ARKit names stay ARKit names). A JSON whose
+content no longer matches its checksum, or with weights that are not finite, is refused.
 """
 
 from __future__ import annotations
 
 import csv
 import io
+import math
 from pathlib import Path
 
 import numpy as np
 
-from ..common.fileio import FormatError, atomic_write_json, atomic_write_text, read_json
+from ..common.fileio import FormatError, atomic_write_text, damaged, read_json, write_json
 
 WEIGHTS_FORMAT = "fpc-weights"
-WEIGHTS_VERSION = 1
+WEIGHTS_VERSION = 2  # 2: checksum
+WEIGHTS_FIX = "export the weights again (`fpc solve --json`)"
 
 
 def _check(key_names: list[str], weights: np.ndarray) -> np.ndarray:
@@ -53,9 +56,14 @@ def read_weights_csv(path: str | Path) -> tuple[list[str], np.ndarray, np.ndarra
     if not rows or rows[0][:2] != ["frame", "time_s"]:
         raise FormatError(f"{path}: not an FPC weights CSV (header must start with frame,time_s)")
     names = rows[0][2:]
-    data = np.array([[float(v) for v in r] for r in rows[1:]], np.float64).reshape(
-        -1, len(names) + 2
-    )
+    try:
+        data = np.array([[float(v) for v in r] for r in rows[1:]], np.float64).reshape(
+            -1, len(names) + 2
+        )
+    except ValueError as exc:
+        raise FormatError(f"{path}: not an FPC weights CSV ({exc})") from exc
+    if not np.isfinite(data).all():
+        raise FormatError(f"{path}: weights CSV holds values that are not finite numbers")
     return names, data[:, 0].astype(int), data[:, 2:].astype(np.float32)
 
 
@@ -83,19 +91,37 @@ def write_weights_json(
         if head.shape != (len(weights), 3):
             raise ValueError(f"head_euler {head.shape} does not match {len(weights)} frames")
         data["head_euler_deg"] = np.round(np.nan_to_num(head), 3).tolist()
-    return atomic_write_json(path, data)
+    return write_json(path, data)
 
 
 def read_head_euler(path: str | Path) -> np.ndarray | None:
     """The ``(T, 3)`` head rotation (degrees) stored by :func:`write_weights_json`, or None."""
-    data = read_json(path, WEIGHTS_FORMAT, WEIGHTS_VERSION)
+    data = read_json(path, WEIGHTS_FORMAT, WEIGHTS_VERSION, WEIGHTS_FIX)
     head = data.get("head_euler_deg")
-    return None if head is None else np.asarray(head, np.float32).reshape(-1, 3)
+    return None if head is None else _table(path, head, 3)
 
 
 def read_weights_json(path: str | Path) -> tuple[list[str], int, float, np.ndarray]:
     """``(key_names, frame_start, fps, weights (T, m) float32)`` from :func:`write_weights_json`."""
-    data = read_json(path, WEIGHTS_FORMAT, WEIGHTS_VERSION)
-    names = list(data["key_names"])
-    weights = np.asarray(data["weights"], np.float32).reshape(-1, len(names))
-    return names, int(data["frame_start"]), float(data["fps"]), weights
+    data = read_json(path, WEIGHTS_FORMAT, WEIGHTS_VERSION, WEIGHTS_FIX)
+    try:
+        names = [str(k) for k in data["key_names"]]
+        frame_start, fps = int(data["frame_start"]), float(data["fps"])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise damaged(path, f"no valid {exc}", WEIGHTS_FIX) from exc
+    if not (math.isfinite(fps) and fps > 0):
+        raise damaged(path, f"fps {fps}", WEIGHTS_FIX)
+    return names, frame_start, fps, _table(path, data.get("weights"), len(names))
+
+
+def _table(path: Path, rows, columns: int) -> np.ndarray:
+    """``rows`` as a finite ``(T, columns)`` float32 array, else :class:`DamagedFileError`."""
+    try:
+        table = np.asarray(rows, np.float32)
+    except (TypeError, ValueError) as exc:
+        raise damaged(path, "rows of unequal length or not numbers", WEIGHTS_FIX) from exc
+    if table.ndim != 2 or table.shape[1] != columns or not np.isfinite(table).all():
+        raise damaged(
+            path, f"a table of shape {table.shape}, not finite (T, {columns})", WEIGHTS_FIX
+        )
+    return table

@@ -8,12 +8,14 @@ from pathlib import Path
 
 import numpy as np
 
-from ..common.fileio import atomic_save_npz, atomic_write_json, read_json
+from ..common.fileio import check_arrays, load_npz, read_json, save_npz, write_json
 from ..common.regions import HALVES
 from .proposals import neutral_index
 
 SOLVE_INPUTS_FORMAT = "fpc-solve-inputs"
-SOLVE_INPUTS_VERSION = 1
+SOLVE_INPUTS_ARRAYS_FORMAT = "fpc-solve-inputs-arrays"
+SOLVE_INPUTS_VERSION = 2  # 2: checksums of the JSON and of arrays.npz
+SOLVE_INPUTS_FIX = "make them again with `fpc solve-prepare` (or the Solve panel's Prepare)"
 
 
 @dataclass
@@ -30,7 +32,8 @@ class SolveInputs:
     ``direct_names`` / ``direct_weights`` ``(T, len(names))``: rig keys measured directly
     on the take (gaze from the irises), which replace the solve's values for those keys;
     ``head_euler`` ``(T, 3)`` degrees (yaw, pitch, roll) of the actor's head, or None.
-    Files: ``solve_inputs.json`` (format "fpc-solve-inputs", version 1) + ``arrays.npz``.
+    Files: ``solve_inputs.json`` (format "fpc-solve-inputs", version 2) + ``arrays.npz``,
+    each with a checksum; the JSON also records the checksum of the arrays.
     """
 
     key_names: list[str]
@@ -80,7 +83,9 @@ class SolveInputs:
             arrays["direct_weights"] = self.direct_weights
         if self.head_euler is not None:
             arrays["head_euler"] = self.head_euler
-        atomic_save_npz(folder / "arrays.npz", **arrays)
+        checksum = save_npz(
+            folder / "arrays.npz", arrays, SOLVE_INPUTS_ARRAYS_FORMAT, SOLVE_INPUTS_VERSION
+        )
         meta = {
             "format": SOLVE_INPUTS_FORMAT,
             "version": SOLVE_INPUTS_VERSION,
@@ -93,18 +98,31 @@ class SolveInputs:
             "take_name": self.take_name,
             "thumbnails": self.thumbnails,
             "direct_names": self.direct_names,
+            "arrays": checksum,
         }
-        return atomic_write_json(folder / "solve_inputs.json", meta)
+        return write_json(folder / "solve_inputs.json", meta)
 
     @classmethod
     def load(cls, folder: str | Path) -> SolveInputs:
         folder = Path(folder)
-        meta = read_json(folder / "solve_inputs.json", SOLVE_INPUTS_FORMAT, SOLVE_INPUTS_VERSION)
-        with np.load(folder / "arrays.npz", allow_pickle=False) as data:
-            arrays = {k: data[k] for k in data.files}
+        meta = read_json(
+            folder / "solve_inputs.json",
+            SOLVE_INPUTS_FORMAT,
+            SOLVE_INPUTS_VERSION,
+            SOLVE_INPUTS_FIX,
+        )
+        path = folder / "arrays.npz"
+        arrays = load_npz(
+            path,
+            SOLVE_INPUTS_ARRAYS_FORMAT,
+            SOLVE_INPUTS_VERSION,
+            SOLVE_INPUTS_FIX,
+            checksum=meta.get("arrays", ""),
+        )
         halves = HALVES
         examples = "example_weights" in arrays
         fit = all(f"fit_basis_{h}" in arrays for h in halves)
+        check_arrays(path, arrays, _array_spec(meta, examples, fit, arrays), SOLVE_INPUTS_FIX)
         return cls(
             key_names=list(meta["key_names"]),
             halves=list(meta["halves"]),
@@ -140,3 +158,25 @@ class SolveInputs:
         if self.example_codes is not None and self.example_weights is not None:
             return self.example_codes, self.example_weights
         return self.library_codes, self.library_weights
+
+
+def _array_spec(meta: dict, examples: bool, fit: bool, arrays: dict) -> dict:
+    """What :meth:`SolveInputs.load` needs of ``arrays.npz``: names, kinds and shapes
+    (T frames, M library poses, N examples, m keys, D offsets, c code size per half)."""
+    keys = len(meta["key_names"])
+    spec = {"library_weights": ("f", ("M", keys))}
+    for h in HALVES:
+        spec[f"take_{h}"] = ("f", ("T", f"c_{h}"))
+        spec[f"library_{h}"] = ("f", ("M", f"c_{h}"))
+        if examples:
+            spec[f"example_{h}"] = ("f", ("N", f"c_{h}"))
+        if fit:
+            spec[f"fit_offsets_{h}"] = ("f", ("T", f"D_{h}"))
+            spec[f"fit_basis_{h}"] = ("f", (keys, f"D_{h}"))
+    if examples:
+        spec["example_weights"] = ("f", ("N", keys))
+    if "direct_weights" in arrays:
+        spec["direct_weights"] = ("f", ("T", len(meta.get("direct_names", []))))
+    if "head_euler" in arrays:
+        spec["head_euler"] = ("f", ("T", 3))
+    return spec

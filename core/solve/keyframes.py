@@ -28,14 +28,15 @@ from pathlib import Path
 
 import numpy as np
 
-from ..common.fileio import atomic_write_json, read_json
+from ..common.fileio import damaged, read_json, write_json
 from ..expression.matching import pairwise_distances
 from ..rig.spec import HALVES
 from .inputs import SolveInputs
 from .proposals import MIN_FRAME_GAP, MIN_WEIGHT_DISTANCE, propose
 
 KEYFRAMES_FORMAT = "fpc-keyframes"
-KEYFRAMES_VERSION = 1
+KEYFRAMES_VERSION = 2  # 2: checksum
+KEYFRAMES_FIX = "pick the keyframes again and save them from the Solve panel"
 SNAP_RADIUS_S = 0.5  # how far (s) a suggested keyframe may move to a more informative frame
 
 
@@ -325,7 +326,7 @@ def save_keyframes(path: str | Path, key_names: list[str], keyframes: list[Keyfr
                 },
             }
         entries.append(entry)
-    return atomic_write_json(
+    return write_json(
         path,
         {
             "format": KEYFRAMES_FORMAT,
@@ -338,24 +339,32 @@ def save_keyframes(path: str | Path, key_names: list[str], keyframes: list[Keyfr
 
 def load_keyframes(path: str | Path, key_names: list[str]) -> list[Keyframe]:
     """Read keyframes for a rig with ``key_names``; unknown keys are an error naming them."""
-    data = read_json(path, KEYFRAMES_FORMAT, KEYFRAMES_VERSION)
+    data = read_json(path, KEYFRAMES_FORMAT, KEYFRAMES_VERSION, KEYFRAMES_FIX)
     col = {k: i for i, k in enumerate(key_names)}
     out = []
-    for entry in data.get("keyframes", []):
-        picks = {}
-        for half in HALVES:
-            if half not in entry:
-                continue
-            weights = np.zeros(len(key_names), np.float32)
-            for key, value in entry[half].get("weights", {}).items():
-                if key not in col:
-                    raise KeyframeError(
-                        f"{path}: keyframe at frame {entry['frame']} sets {key!r}, which the "
-                        "target rig does not have; use keyframes made for this rig"
-                    )
-                weights[col[key]] = float(value)
-            picks[half] = Pick(
-                str(entry[half].get("pose", "")), weights, int(entry[half].get("index", -1))
-            )
-        out.append(Keyframe(int(entry["frame"]), picks))
+    try:
+        for entry in data.get("keyframes", []):
+            picks = {}
+            for half in HALVES:
+                if half not in entry:
+                    continue
+                weights = np.zeros(len(key_names), np.float32)
+                for key, value in entry[half].get("weights", {}).items():
+                    if key not in col:
+                        raise KeyframeError(
+                            f"{path}: keyframe at frame {entry['frame']} sets {key!r}, which "
+                            "the target rig does not have; use keyframes made for this rig"
+                        )
+                    weights[col[key]] = float(value)
+                if not np.isfinite(weights).all():
+                    raise ValueError("weights that are not finite")
+                picks[half] = Pick(
+                    str(entry[half].get("pose", "")), weights, int(entry[half].get("index", -1))
+                )
+            out.append(Keyframe(int(entry["frame"]), picks))
+    except (KeyError, TypeError, ValueError, AttributeError) as exc:
+        if isinstance(exc, KeyframeError):
+            raise
+        reason = f"a keyframe entry with {type(exc).__name__}: {exc}"
+        raise damaged(path, reason, KEYFRAMES_FIX) from exc
     return out

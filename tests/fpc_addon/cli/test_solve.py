@@ -6,6 +6,8 @@ import numpy as np
 import pytest
 import torch
 
+from fpc.core.common import integrity
+
 
 @pytest.fixture(scope="module")
 def workspace(tmp_path_factory):
@@ -147,7 +149,7 @@ def test_cli_errors_are_clear(workspace, tmp_path, capsys):
     bad = tmp_path / "bad.pt"
     payload = torch.load(encoder, weights_only=True)
     payload["version"] = 3
-    torch.save(payload, bad)
+    torch.save(integrity.with_checksum(payload), bad)
     np.save(tmp_path / "t.npy", np.zeros((4, 68, 2), np.float32))
     base = [
         "solve",
@@ -159,7 +161,7 @@ def test_cli_errors_are_clear(workspace, tmp_path, capsys):
         str(tmp_path / "o.blend"),
     ]
     assert cli.main([*base, "--encoder", str(bad)]) == 2
-    assert "expression encoder version 3 is not supported" in capsys.readouterr().err
+    assert "fpc-expression-encoder version 3 is not supported" in capsys.readouterr().err
     assert cli.main([*base, "--encoder", str(encoder), "--rest-frame", "4"]) == 2
     assert "--rest-frame 4 is outside the take's frames 0..3" in capsys.readouterr().err
     np.save(tmp_path / "t.npy", np.zeros((4, 5, 2), np.float32))
@@ -217,7 +219,7 @@ def test_train_expression_on_motion_model_features(workspace, tmp_path, monkeypa
     payload = torch.load(out, weights_only=True)
     del payload["config"]["jacobians"]
     old = tmp_path / "old_motion_enc.pt"
-    torch.save(payload, old)
+    torch.save(integrity.with_checksum(payload), old)
     with pytest.raises(FormatError, match="absolute Jacobians.*retrain it"):
         EncoderBundle.load(old)
 
