@@ -17,6 +17,7 @@ import os
 import tempfile
 import threading
 import uuid
+import warnings
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -231,7 +232,7 @@ def load_npz(
     if not path.is_file():
         raise FileNotFoundError(f"{path}: file not found; {fix}")
     try:
-        with np.load(path, allow_pickle=False) as data:
+        with open(path, "rb") as handle, np.load(handle, allow_pickle=False) as data:
             arrays = {k: data[k] for k in data.files}
         header = json.loads(arrays.pop(HEADER_ARRAY).tobytes().decode("utf-8"))
     except KeyError as exc:
@@ -290,7 +291,8 @@ def load_npy(path: str | Path, checksum: str, fix: str = DEFAULT_FIX) -> np.ndar
     if not path.is_file():
         raise FileNotFoundError(f"{path}: file not found; {fix}")
     try:
-        array = np.load(path, allow_pickle=False)
+        with open(path, "rb") as handle:
+            array = np.load(handle, allow_pickle=False)
     except Exception as exc:  # npy-header and size errors of damaged bytes
         raise damaged(path, f"unreadable: {type(exc).__name__}", fix) from exc
     if not isinstance(array, np.ndarray) or integrity.digest(array) != checksum:
@@ -325,7 +327,9 @@ def load_torch(
 
     path = Path(path)
     try:
-        data = torch.load(path, map_location=map_location, weights_only=True)
+        with warnings.catch_warnings():  # torch warns about the odd bytes it then refuses
+            warnings.simplefilter("ignore")
+            data = torch.load(path, map_location=map_location, weights_only=True)
     except Exception as exc:  # torch raises many kinds for damaged or foreign bytes
         if shows_format(path, fmt):
             raise damaged(path, f"unreadable: {type(exc).__name__}", fix) from exc
