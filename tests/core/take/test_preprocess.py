@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from synthetic_media import BLANK, FRAMES, draw_face, preprocess_haar, write_take_video
 
-from fpc.core.common import regions
-from fpc.core.common.fileio import FormatError
+from fpc.core.common import integrity, regions
+from fpc.core.common.fileio import DamagedFileError, FormatError
 from fpc.core.common.progress import Cancelled
 from fpc.core.take import face_masks
 from fpc.core.take.face_detect import FaceModelError
@@ -172,6 +172,35 @@ def test_cancel_then_resume(clip, tmp_path):
     assert not (out / "detect.partial.npz").exists()
     fresh = preprocess_haar(video, tmp_path / "f.fpctake")
     assert np.allclose(take.raw_landmarks, fresh.raw_landmarks, equal_nan=True)
+
+
+def test_a_damaged_resume_file_or_take_is_set_aside_and_the_rerun_starts_over(clip, tmp_path):
+    video, _ = clip
+    out = tmp_path / "r.fpctake"
+    calls = []
+    with pytest.raises(Cancelled):
+        preprocess_haar(video, out, should_cancel=lambda: calls.append(1) or len(calls) >= 5)
+    partial = out / "detect.partial.npz"
+    partial.write_bytes(partial.read_bytes()[:-100])  # e.g. a full disk
+    seen = []
+    with pytest.warns(integrity.DamagedFileWarning, match=r"detect.partial.npz: damaged"):
+        take = preprocess_haar(video, out, on_update=lambda d, t, m: seen.append(d))
+    assert seen[0] == 1 and (out / "detect.partial.npz.damaged").is_file()  # started over
+    fresh = preprocess_haar(video, tmp_path / "f.fpctake")
+    assert np.allclose(take.raw_landmarks, fresh.raw_landmarks, equal_nan=True)
+    npz = out / "take.npz"
+    raw = bytearray(npz.read_bytes())
+    raw[len(raw) // 2] ^= 0x10
+    npz.write_bytes(bytes(raw))
+    with pytest.raises(DamagedFileError, match=r"take.npz: damaged .*re-run `fpc preprocess`"):
+        Take.open(out)
+    meta = out / "take.json"
+    meta.write_text(meta.read_text().replace('"mode": "free"', '"mode": "helmet"'))
+    with pytest.raises(DamagedFileError, match=r"take.json: damaged \(its content does not"):
+        Take.open(out)
+    with pytest.warns(integrity.DamagedFileWarning, match="its overrides are lost"):
+        again = preprocess_haar(video, out)  # the fix the message gives works
+    assert np.allclose(again.raw_landmarks, fresh.raw_landmarks, equal_nan=True)
 
 
 def test_bad_inputs(tmp_path):
