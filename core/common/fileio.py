@@ -159,17 +159,24 @@ def check_header(
 
 
 def check_content(
-    data: dict, expected_format: str, supported_version: int, source: str, fix: str = DEFAULT_FIX
+    data: dict,
+    expected_format: str,
+    supported_version: int,
+    source: str,
+    fix: str = DEFAULT_FIX,
+    hand_written: bool = False,
 ) -> None:
     """Header and checksum of a loaded dict: a checksum mismatch is :class:`DamagedFileError`
-    (tested first: a damaged header is damage, not a foreign file), then the header."""
+    (tested first: a damaged header is damage, not a foreign file), then the header.
+    ``hand_written``: a file without a checksum is accepted (one the user wrote)."""
     if isinstance(data, dict) and integrity.CHECKSUM_KEY in data:
         if not integrity.checksum_matches(data):
             raise damaged(source, "its content does not match its checksum", fix)
         check_header(data, expected_format, supported_version, source, fix)
         return
     check_header(data, expected_format, supported_version, source, fix)
-    raise damaged(source, "no checksum", fix)
+    if not hand_written:
+        raise damaged(source, "no checksum", fix)
 
 
 def write_json(path: str | Path, data: dict) -> Path:
@@ -180,11 +187,16 @@ def write_json(path: str | Path, data: dict) -> Path:
 
 
 def read_json(
-    path: str | Path, expected_format: str, supported_version: int, fix: str = DEFAULT_FIX
+    path: str | Path,
+    expected_format: str,
+    supported_version: int,
+    fix: str = DEFAULT_FIX,
+    hand_written: bool = False,
 ) -> dict:
     """Load a versioned JSON file written by :func:`write_json`, with clear errors for
     missing, damaged (:class:`DamagedFileError`) and foreign or old files (``fix``: what
-    the user does to re-create it)."""
+    the user does to re-create it). ``hand_written``: a file without a checksum is read
+    (a format users may write or edit, dropping the checksum)."""
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"{path}: file not found")
@@ -192,7 +204,7 @@ def read_json(
         data = json.loads(path.read_text(encoding="utf-8"))
     except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
         raise damaged(path, f"not valid JSON: {exc}", fix) from exc
-    check_content(data, expected_format, supported_version, str(path), fix)
+    check_content(data, expected_format, supported_version, str(path), fix, hand_written)
     return data
 
 

@@ -36,7 +36,10 @@ from .proposals import MIN_FRAME_GAP, MIN_WEIGHT_DISTANCE, propose
 
 KEYFRAMES_FORMAT = "fpc-keyframes"
 KEYFRAMES_VERSION = 2  # 2: checksum
-KEYFRAMES_FIX = "pick the keyframes again and save them from the Solve panel"
+KEYFRAMES_FIX = (
+    "pick the keyframes again and save them from the Solve panel; if you edited the file "
+    'by hand, delete its "checksum" entry'
+)
 SNAP_RADIUS_S = 0.5  # how far (s) a suggested keyframe may move to a more informative frame
 
 
@@ -339,7 +342,7 @@ def save_keyframes(path: str | Path, key_names: list[str], keyframes: list[Keyfr
 
 def load_keyframes(path: str | Path, key_names: list[str]) -> list[Keyframe]:
     """Read keyframes for a rig with ``key_names``; unknown keys are an error naming them."""
-    data = read_json(path, KEYFRAMES_FORMAT, KEYFRAMES_VERSION, KEYFRAMES_FIX)
+    data = read_json(path, KEYFRAMES_FORMAT, KEYFRAMES_VERSION, KEYFRAMES_FIX, hand_written=True)
     col = {k: i for i, k in enumerate(key_names)}
     out = []
     try:

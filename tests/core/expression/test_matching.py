@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -200,6 +202,18 @@ def test_auto_keyframes_take_the_top_proposal_and_round_trip(tmp_path):
     assert back[0].picks["upper"].index == 0
     with pytest.raises(KeyframeError, match="sets 'x', which the target rig does not have"):
         load_keyframes(path, ["y", "z", "w"])
+    data = json.loads(path.read_text())
+    data["keyframes"][1]["lower"]["weights"] = {"z": 0.5}  # edited by hand
+    path.write_text(json.dumps(data))
+    with pytest.raises(
+        FormatError, match='damaged.*edited the file by hand, delete its "checksum"'
+    ):
+        load_keyframes(path, ["x", "y", "z"])
+    del data["checksum"]
+    path.write_text(json.dumps(data))
+    np.testing.assert_array_equal(
+        load_keyframes(path, ["x", "y", "z"])[1].picks["lower"].weights, [0, 0, 0.5]
+    )
     (tmp_path / "bad.json").write_text('{"format": "fpc-keyframes", "version": 7}')
     with pytest.raises(FormatError, match="version 7 is not supported"):
         load_keyframes(tmp_path / "bad.json", ["x"])
