@@ -86,7 +86,8 @@ class LandmarkTake:
         if not path.is_file():
             raise PipelineError(f"{path}: landmarks file not found")
         try:
-            loaded = np.load(path, allow_pickle=False)
+            with open(path, "rb") as handle:
+                loaded = np.load(handle, allow_pickle=False)
         except Exception as exc:  # npy-header, size and zip errors of damaged bytes
             raise FormatError(
                 f"{path}: not a readable numpy landmarks file ({type(exc).__name__}); write "

@@ -8,9 +8,11 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
+from fpc.core.common.fileio import FormatError
 from fpc.core.expression import features as ft
 from fpc.core.pipeline import takes
 from fpc.core.pipeline.errors import PipelineError
+from fpc.core.pipeline.takes import LandmarkTake
 from fpc.core.take import head_pose as hp
 from fpc.core.take.face_detect import TEMPLATE
 
@@ -207,3 +209,18 @@ def test_keypoint_offsets_shapes_and_values_per_half():
     # an open jaw moves the lower-lip keypoints down (+y) relative to the closed rest
     lip = [j for j in range(20) if 48 + j in _LOWER_LIP]
     assert (off["lower"][0].reshape(20, 2)[lip, 1] > 0).all()
+
+
+def test_a_damaged_landmarks_npy_is_a_clean_refusal(tmp_path):
+    path = tmp_path / "lm.npy"
+    np.save(path, np.zeros((3, 68, 2), np.float32))
+    assert LandmarkTake(path, 25.0).frame_count == 3
+    path.write_bytes(path.read_bytes()[:40])
+    with pytest.raises(FormatError, match=r"lm.npy: not a readable numpy landmarks file"):
+        LandmarkTake(path, 25.0)
+    np.save(path, np.full((3, 68, 2), np.inf, np.float32))
+    with pytest.raises(FormatError, match="lm.npy: landmarks hold infinite values"):
+        LandmarkTake(path, 25.0)
+    np.save(path, np.array(["a", "b"]))
+    with pytest.raises(FormatError, match="not one numeric array"):
+        LandmarkTake(path, 25.0)
