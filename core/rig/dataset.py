@@ -232,6 +232,7 @@ class Dataset:
                 root / LIBRARY_NAME, np.asarray(library_weights, dtype=np.float32)
             ),
         }
+        manifest = integrity.with_checksum(manifest)  # as Dataset.open reads it back
         fileio.write_json(root / MANIFEST_NAME, manifest)  # last: marks the folder as ours
         return cls(root, manifest)
 

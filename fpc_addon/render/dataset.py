@@ -226,7 +226,7 @@ class DatasetRender:
         return i, s
 
     def finish(self) -> Path:
-        """Assemble ``landmarks.npy`` once every image is on disk."""
+        """Assemble ``landmarks.npz`` once every image is on disk."""
         return self.dataset.assemble_landmarks()
 
     def run(

@@ -155,7 +155,7 @@ def test_dataset_render_two_identities_four_samples(two_heads, tmp_path, library
     assert m["image_size"] == SIZE and m["engine"] == "workbench" and m["seed"] == 3
     assert m["camera"]["fx"] == pytest.approx(85 / 36 * SIZE)
     lm = ds.landmarks()
-    assert lm.shape == (2, 4, 68, 2) and (tmp_path / "ds" / "landmarks.npy").is_file()
+    assert lm.shape == (2, 4, 68, 2) and (tmp_path / "ds" / "landmarks.npz").is_file()
     for i in range(2):
         images = [ds.load_image(i, s) for s in range(4)]
         for s in range(4):
@@ -174,7 +174,7 @@ def test_cancelled_render_resumes_with_the_rest(two_heads, tmp_path, library_fil
         first.run(should_cancel=lambda: first.rendered >= 3)
     assert first.rendered == 3 and len(bpy.data.objects) == 2  # camera removed on cancel
     ds = Dataset.open(out)
-    assert len(ds.missing()) == 5 and not (out / "landmarks.npy").exists()
+    assert len(ds.missing()) == 5 and not (out / "landmarks.npz").exists()
     stamps = {p: p.stat().st_mtime_ns for p in (out / "images").rglob("*.png")}
     assert len(stamps) == 3
     second = DatasetRender(bpy.context.scene, _settings(out, library_file))
@@ -353,7 +353,7 @@ def test_modal_operator_renders_one_image_per_tick_and_esc_cancels(
         results = [op.modal(ctx, timer) for _ in range(6)]
         assert results[-1] == {"FINISHED"} and results[:-1] == [{"RUNNING_MODAL"}] * 5
         assert "rendered 6 images" in op.reports[-1][1]
-        assert (tmp_path / "ds" / "landmarks.npy").is_file()
+        assert (tmp_path / "ds" / "landmarks.npz").is_file()
     finally:
         fpc.unregister()
 
