@@ -21,7 +21,7 @@ from ..expression import features as ft
 from .errors import PipelineError
 from .feature_sets import LANDMARK_CROP, Notify, _silent, landmark_features
 
-CAPTURE_ENCODER_VERSION = 1  # bump when the training recipe below changes
+CAPTURE_ENCODER_VERSION = 2  # bump when the recipe below or the encoder file changes
 TRAINING_POSES = 1000  # augmented poses per identity
 SCHEDULE_SCALE = 0.2  # fraction of the paper's 30k/15k/15k iterations (measured in docs)
 SYNTHETIC_IDENTITIES = 4  # added when the rig has a single identity
