@@ -126,3 +126,23 @@ def set_aside(path: str | Path, reason: str) -> Path:
         stacklevel=2,
     )
     return target
+
+
+def show_damaged_file_warnings_as_lines(stream=None) -> None:
+    """Print each :class:`DamagedFileWarning` as one line ``fpc: warning: <message>`` on
+    ``stream`` (default stderr) instead of Python's two-line form with a source line; other
+    warnings are shown as before. For the CLI's entry point."""
+    previous = warnings.showwarning
+    if getattr(previous, "_fpc_lines", False):
+        return
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        if issubclass(category, DamagedFileWarning):
+            out = stream or file or sys.stderr
+            out.write(f"fpc: warning: {message}\n")
+            out.flush()
+            return
+        previous(message, category, filename, lineno, file, line)
+
+    show._fpc_lines = True  # type: ignore[attr-defined]
+    warnings.showwarning = show

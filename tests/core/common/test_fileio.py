@@ -178,3 +178,20 @@ def test_written_files_get_the_umask_mode_also_when_replacing(tmp_path, umask, m
         write(path)  # overwriting gives the umask's mode again
         assert path.stat().st_mode & 0o777 == mode, name
     assert not [p.name for p in tmp_path.iterdir() if "tmp" in p.name]
+
+
+def test_damaged_file_warnings_print_as_one_line(tmp_path, capsys, monkeypatch):
+    import warnings
+
+    monkeypatch.setattr(warnings, "showwarning", warnings.showwarning)  # restored after
+    integrity.show_damaged_file_warnings_as_lines()
+    integrity.show_damaged_file_warnings_as_lines()  # once only
+    (tmp_path / "a.partial").write_text("x")
+    with warnings.catch_warnings():
+        warnings.simplefilter("default")
+        integrity.set_aside(tmp_path / "a.partial", "damaged (truncated)")
+    err = capsys.readouterr().err
+    assert err == (
+        f"fpc: warning: {tmp_path / 'a.partial'}: damaged (truncated); moved it to "
+        "a.partial.damaged and starting this step over\n"
+    )
