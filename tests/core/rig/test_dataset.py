@@ -239,3 +239,14 @@ def test_damaged_landmark_files_are_set_aside_and_rendered_again(tmp_path):
     (tmp_path / "poses.npy").write_bytes((tmp_path / "poses.npy").read_bytes()[:-4])
     with pytest.raises(DamagedFileError, match=r"poses.npy: damaged"):
         _ = Dataset.open(tmp_path).poses
+
+
+def test_resuming_rewrites_a_damaged_poses_file_whose_content_is_known(tmp_path):
+    manifest, poses, library = _manifest()
+    ds = Dataset.create(tmp_path, manifest, poses, library)
+    _finish(ds, 0, 0)
+    (tmp_path / "poses.npy").write_bytes(b"\x93NUMPY broken")
+    with pytest.warns(integrity.DamagedFileWarning, match=r"poses.npy: damaged.*rewriting it"):
+        again = Dataset.create(tmp_path, *_manifest()[:2], library)
+    np.testing.assert_array_equal(Dataset.open(tmp_path).poses, poses)
+    assert (0, 0) not in again.missing()  # the finished image is kept

@@ -334,3 +334,19 @@ def test_image_sequence_take_with_crop_past_the_frame(tmp_path):
         np.ceil(-take.crop_boxes[0, 0] * 256 / (take.crop_boxes[0, 2] - take.crop_boxes[0, 0]))
     )
     assert (images[0, :, : max(pad - 1, 0)] == 0).all()
+
+
+def test_rerunning_over_a_take_of_an_earlier_version_keeps_its_overrides(clip, tmp_path):
+    video, _ = clip
+    out = tmp_path / "old.fpctake"
+    preprocess_haar(video, out)
+    meta = json.loads((out / "take.json").read_text())
+    for key in ("checksum", "arrays"):
+        del meta[key]
+    meta["version"] = 1  # as an FPC before checksums wrote it
+    meta["overrides"] = {"crop": [10.0, 10.0, 90.0, 90.0]}
+    (out / "take.json").write_text(json.dumps(meta))
+    with pytest.raises(FormatError, match="fpc-take version 1 is not supported.*fpc preprocess"):
+        Take.open(out)
+    take = preprocess_haar(video, out)
+    assert take.meta["version"] == 2 and take.overrides["crop"] == [10.0, 10.0, 90.0, 90.0]
