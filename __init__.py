@@ -9,6 +9,9 @@ This file is the one place that registers the extension: every UI/operator modul
 ``MODULE_NAMES`` exports ``CLASSES`` (registered in order) and may define
 ``register_properties()`` / ``unregister_properties()`` for the PointerProperties it hangs
 on Blender's ID types. It sits at the top because it imports every layer below.
+:func:`register` also adds the file-state handlers (``fpc_addon.file_state``);
+:func:`unregister` first stops every running job (workers terminated, the jobs' timer
+removed), then removes the handlers, properties and classes.
 """
 
 from __future__ import annotations
@@ -20,7 +23,8 @@ from types import ModuleType
 # Sub-panels (bl_parent_id = "FPC_PT_main") must come after panels.main.
 MODULE_NAMES: tuple[str, ...] = (
     ".fpc_addon.prefs",
-    ".fpc_addon.jobs.modal",
+    ".fpc_addon.props.runtime",
+    ".fpc_addon.jobs.job_operator",
     ".panels.main",
     ".fpc_addon.props.rig",
     ".operators.rig",
@@ -66,12 +70,18 @@ def register() -> None:
         if hasattr(module, "register_properties"):
             module.register_properties()
             _property_modules.append(module)
+    importlib.import_module(".fpc_addon.file_state", __name__).register_handlers()
 
 
 def unregister() -> None:
-    """Undo :func:`register` in reverse order; safe after a failed or repeated register."""
+    """Stop every job, then undo :func:`register` in reverse order; safe after a failed or
+    repeated register."""
     import bpy
 
+    importlib.import_module(".fpc_addon.jobs.registry", __name__).stop_all()
+    file_state = importlib.import_module(".fpc_addon.file_state", __name__)
+    file_state.unregister_handlers()
+    file_state.reset_file_state()
     while _property_modules:
         module = _property_modules.pop()
         try:

@@ -11,7 +11,7 @@ import bpy
 from ..core.rig.spec import RigError
 from ..core.solve import export as wx
 from ..fpc_addon.bpy_io.scene_time import apply_solve
-from ..fpc_addon.jobs.modal import JobOperatorMixin
+from ..fpc_addon.jobs.job_operator import JobOperatorMixin
 from ..fpc_addon.props import capture as props_capture
 
 
@@ -63,15 +63,15 @@ class FPC_OT_capture_video(JobOperatorMixin, bpy.types.Operator):
         if s is None or not s.video or rig is None or rig.target is None:
             cls.poll_message_set("Set the Rig panel's target and a video")
             return False
-        return not cls.job_running()
+        return cls.job_poll()
 
     def job_argv(self, context) -> list[str]:
         if not bpy.data.is_saved or bpy.data.is_dirty:
             raise ValueError("save the .blend first: the background job reads the saved file")
         return capture_argv(context.scene, bpy.data.filepath)
 
-    def job_finished(self, context, job) -> None:
-        scene = context.scene
+    @classmethod
+    def job_finished(cls, scene, job) -> str:
         s = scene.fpc_capture
         path = _weights_path(scene, bpy.path.abspath(s.video))
         names, frame_start, fps, weights = wx.read_weights_json(path)
@@ -94,7 +94,7 @@ class FPC_OT_capture_video(JobOperatorMixin, bpy.types.Operator):
                     write_head_rotation(head, euler, frame_start, f"{take.take_name} head")
         except RigError as exc:
             raise ValueError(str(exc)) from exc
-        self.report({"INFO"}, f"action {action.name!r} on {target.name}: {len(weights)} frames")
+        return f"action {action.name!r} on {target.name}: {len(weights)} frames"
 
 
 CLASSES = (FPC_OT_capture_video,)

@@ -1,27 +1,29 @@
 """Training-data step: render the augmented dataset inside Blender.
 
-``fpc.render_dataset`` invoked from the UI is modal: a timer renders one image per
-tick, drives Blender's progress bar and the status line, and Esc (or
-``fpc.cancel_render_dataset``) stops after the current image; the next run resumes.
-Called from a script (``execute``) it renders everything before returning.
+``fpc.render_dataset`` invoked from the UI runs as a job of the FPC job registry: its
+timer renders one image per tick and the panel shows the progress and a Cancel button,
+which stops after the current image; the next run resumes. A file load stops it (its
+camera and lights are removed first). Called from a script (``execute``) it renders
+everything before returning.
 """
 
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 
 import bpy
 
 from ..core.common.fileio import FormatError
-from ..core.common.progress import Cancelled, eta_seconds, format_seconds
+from ..core.common.progress import eta_seconds, format_seconds
 from ..core.rig.dataset import DatasetError
 from ..core.rig.poses import PoseLibraryError
 from ..core.rig.spec import RigError
 from ..fpc_addon.bpy_io import rig as rig_io
-from ..fpc_addon.jobs.modal import end_modal_ui
-from ..fpc_addon.render.dataset import ACTIVE, DatasetRender, DatasetSettings
+from ..fpc_addon.jobs import registry
+from ..fpc_addon.render.dataset import DatasetRender, DatasetSettings
 
-_KIND = "dataset"
+KIND = "dataset"
 _USER_ERRORS = (RigError, PoseLibraryError, DatasetError, FormatError, ValueError, OSError)
 
 
@@ -39,148 +41,151 @@ def settings_from_scene(scene: bpy.types.Scene) -> DatasetSettings:
     return scene.fpc_dataset.to_settings(target, identities, poses)
 
 
+class RenderTask:
+    """A :class:`DatasetRender` as a registry task: one image per :meth:`poll`."""
+
+    label = "Render training data"
+    interval = 0.01  # seconds between images: Blender redraws and handles input in between
+    in_process = True  # holds this file's objects
+
+    def __init__(self, render: DatasetRender) -> None:
+        self.render = render
+        self.started = time.monotonic()
+        self._cancel = False
+        self._error = ""
+        self._open = False
+
+    @property
+    def done(self) -> int:
+        return self.render.done
+
+    @property
+    def total(self) -> int:
+        return self.render.total
+
+    def begin(self) -> None:
+        """Set up the camera, lights and engine (undone when the task ends)."""
+        self.render.__enter__()
+        self._open = True
+
+    def _close(self) -> None:
+        if self._open:
+            self._open = False
+            self.render.__exit__(None, None, None)
+
+    def poll(self) -> int | None:
+        if self._cancel:
+            self._close()
+            return -1
+        try:
+            self.render.step()
+            if self.render.pending:
+                return None
+            self._close()
+            self.render.finish()
+        except (*_USER_ERRORS, RuntimeError, ReferenceError) as exc:
+            self._close()
+            self._error = str(exc)
+            return 1
+        return 0
+
+    def cancel(self) -> None:
+        self._cancel = True
+
+    def stop(self, timeout: float = 10.0) -> None:
+        self._close()
+
+    def status_text(self) -> str:
+        # Only this run's images count towards the rate (earlier ones were on disk).
+        r = self.render
+        eta = eta_seconds(time.monotonic() - self.started, r.done, r.total, r.done - r.rendered)
+        return f"{self.label}: {r.done}/{r.total}, ETA {format_seconds(eta)}"
+
+    def last_error(self) -> str:
+        return self._error or "render stopped"
+
+
 class FPC_OT_render_dataset(bpy.types.Operator):
-    """Render augmented poses of every identity into the training-data folder (resumes; Esc cancels)"""
+    """Render augmented poses of every identity into the training-data folder (resumes; Cancel in the panel)"""
 
     bl_idname = "fpc.render_dataset"
     bl_label = "Render Training Data"
     bl_options = {"REGISTER"}
 
-    _timer = None
-    _job: DatasetRender | None = None
-    _eta_start = 0.0
-
     @classmethod
     def poll(cls, context):
         scene = context.scene
-        return (
-            _KIND not in ACTIVE
-            and hasattr(scene, "fpc_dataset")
-            and any(rig_io.has_shape_keys(o) for o in scene.objects)
-        )
-
-    def _prepare(self, context) -> DatasetRender | None:
-        try:
-            job = DatasetRender(context.scene, settings_from_scene(context.scene))
-        except _USER_ERRORS as exc:
-            self.report({"ERROR"}, str(exc))
-            return None
-        if job.unknown_keys:
-            self.report(
-                {"WARNING"},
-                f"pose library keys the rig lacks (ignored): {', '.join(job.unknown_keys[:8])}",
-            )
-        return job
+        if registry.is_running(KIND):
+            cls.poll_message_set("The training data is being rendered (Cancel in the panel)")
+            return False
+        if not hasattr(scene, "fpc_dataset") or not any(
+            rig_io.has_shape_keys(o) for o in scene.objects
+        ):
+            cls.poll_message_set("Add a mesh with shape keys (Rig panel) first")
+            return False
+        return True
 
     def execute(self, context):
-        job = self._prepare(context)
+        job = prepare_render(context, self.report)
         if job is None:
             return {"CANCELLED"}
         wm = context.window_manager
         wm.progress_begin(0, max(job.total, 1))
-        ACTIVE[_KIND] = job
         try:
-            rendered = job.run(
-                lambda done, total, msg: wm.progress_update(done),
-                lambda: job.cancel_requested,
-            )
-        except Cancelled:
-            self.report({"WARNING"}, "render cancelled; run it again to resume")
-            return {"CANCELLED"}
+            rendered = job.run(lambda done, total, msg: wm.progress_update(done))
         except (*_USER_ERRORS, RuntimeError) as exc:
             self.report({"ERROR"}, f"render failed: {exc}")
             return {"CANCELLED"}
         finally:
-            ACTIVE.pop(_KIND, None)
             wm.progress_end()
         self.report({"INFO"}, f"rendered {rendered} images; dataset complete in {job.out_dir}")
         return {"FINISHED"}
 
     def invoke(self, context, event):
-        job = self._prepare(context)
-        if job is None:
-            return {"CANCELLED"}
-        if not job.pending:
-            job.finish()
-            self.report({"INFO"}, f"dataset already complete in {job.out_dir}")
-            return {"FINISHED"}
-        try:
-            job.__enter__()
-        except (*_USER_ERRORS, RuntimeError) as exc:
-            self.report({"ERROR"}, f"cannot set up the render: {exc}")
-            return {"CANCELLED"}
-        self._job = job
-        self._eta_start = time.monotonic()
-        ACTIVE[_KIND] = job
-        wm = context.window_manager
-        wm.progress_begin(0, job.total)
-        self._timer = wm.event_timer_add(0.01, window=context.window)
-        wm.modal_handler_add(self)
-        self.report({"INFO"}, f"rendering {len(job.pending)} images (Esc to cancel)")
-        return {"RUNNING_MODAL"}
+        return start_render_job(context, self.report)
 
-    def modal(self, context, event):
-        job = self._job
-        if event.type == "ESC" or job.cancel_requested:
-            self.report(
-                {"WARNING"}, f"render cancelled at {job.done}/{job.total}; run again to resume"
-            )
-            return self._end(context, cancelled=True)
-        if event.type != "TIMER":
-            return {"PASS_THROUGH"}
-        try:
-            job.step()
-        except (*_USER_ERRORS, RuntimeError, ReferenceError) as exc:
-            self.report({"ERROR"}, f"render failed: {exc}")
-            return self._end(context, cancelled=True)
-        context.window_manager.progress_update(job.done)
-        context.workspace.status_text_set(self._status(job))
-        for area in context.screen.areas if context.screen else ():
-            if area.type == "VIEW_3D":
-                area.tag_redraw()
-        if job.pending:
-            return {"RUNNING_MODAL"}
-        end = self._end(context, cancelled=False)
-        try:
-            job.finish()
-        except DatasetError as exc:
-            self.report({"ERROR"}, str(exc))
-            return {"CANCELLED"}
-        self.report({"INFO"}, f"rendered {job.rendered} images; dataset complete in {job.out_dir}")
-        return end
 
-    def _status(self, job: DatasetRender) -> str:
-        # Only this run's images count towards the rate (earlier ones were on disk).
-        eta = eta_seconds(
-            time.monotonic() - self._eta_start, job.done, job.total, job.done - job.rendered
+Report = Callable[[set[str], str], None]
+
+
+def prepare_render(context, report: Report) -> DatasetRender | None:
+    """The scene's render job, or None after reporting why it cannot be made."""
+    try:
+        job = DatasetRender(context.scene, settings_from_scene(context.scene))
+    except _USER_ERRORS as exc:
+        report({"ERROR"}, str(exc))
+        return None
+    if job.unknown_keys:
+        report(
+            {"WARNING"},
+            f"pose library keys the rig lacks (ignored): {', '.join(job.unknown_keys[:8])}",
         )
-        return (
-            f"FPC training data: {job.done}/{job.total}, ETA {format_seconds(eta)} (Esc to cancel)"
-        )
-
-    def _end(self, context, cancelled: bool):
-        end_modal_ui(self, context)
-        if self._job is not None:
-            self._job.__exit__(None, None, None)
-        ACTIVE.pop(_KIND, None)
-        return {"CANCELLED"} if cancelled else {"FINISHED"}
+    return job
 
 
-class FPC_OT_cancel_render_dataset(bpy.types.Operator):
-    """Stop the running training-data render after the current image (finished images stay)"""
-
-    bl_idname = "fpc.cancel_render_dataset"
-    bl_label = "Cancel Render"
-    bl_options = {"INTERNAL"}
-
-    @classmethod
-    def poll(cls, context):
-        return _KIND in ACTIVE
-
-    def execute(self, context):
-        ACTIVE[_KIND].cancel_requested = True
-        self.report({"INFO"}, "training-data render: cancelling")
+def start_render_job(context, report: Report) -> set[str]:
+    """Start the scene's render as the registry's ``dataset`` job (what invoking the
+    operator does; the bpy module never invokes, so tests call this)."""
+    job = prepare_render(context, report)
+    if job is None:
+        return {"CANCELLED"}
+    if not job.pending:
+        job.finish()
+        report({"INFO"}, f"dataset already complete in {job.out_dir}")
         return {"FINISHED"}
+    task = RenderTask(job)
+    try:
+        task.begin()
+    except (*_USER_ERRORS, RuntimeError) as exc:
+        report({"ERROR"}, f"cannot set up the render: {exc}")
+        return {"CANCELLED"}
+
+    def finished(scene) -> str:
+        return f"rendered {job.rendered} images; dataset complete in {job.out_dir}"
+
+    registry.start(KIND, task, context.scene, on_finished=finished)
+    report({"INFO"}, f"rendering {len(job.pending)} images (Cancel in the panel)")
+    return {"FINISHED"}
 
 
-CLASSES = (FPC_OT_render_dataset, FPC_OT_cancel_render_dataset)
+CLASSES = (FPC_OT_render_dataset,)

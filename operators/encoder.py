@@ -7,7 +7,7 @@ import os
 import bpy
 
 from ..fpc_addon.jobs import runner as jobs
-from ..fpc_addon.jobs.modal import JobOperatorMixin
+from ..fpc_addon.jobs.job_operator import JobOperatorMixin
 from ..fpc_addon.props.motion import abspath, dataset_path
 
 
@@ -48,7 +48,7 @@ def train_expression_argv(scene) -> list[str]:
 
 
 class FPC_OT_train_expression(JobOperatorMixin, bpy.types.Operator):
-    """Train the full, upper and lower expression encoders on the rendered dataset in the background (Esc cancels)"""
+    """Train the full, upper and lower expression encoders on the rendered dataset in the background"""
 
     bl_idname = "fpc.train_expression"
     bl_label = "Train Expression Encoder"
@@ -60,20 +60,19 @@ class FPC_OT_train_expression(JobOperatorMixin, bpy.types.Operator):
     @classmethod
     def poll(cls, context):
         scene = context.scene
-        return (
-            getattr(scene, "fpc_solve", None) is not None
-            and getattr(scene, "fpc_motion", None) is not None
-            and not cls.job_running()
-        )
+        if getattr(scene, "fpc_solve", None) is None or getattr(scene, "fpc_motion", None) is None:
+            return False
+        return cls.job_poll()
 
     def job_argv(self, context) -> list[str]:
         return train_expression_argv(context.scene)
 
-    def job_finished(self, context, job: jobs.Job) -> None:
-        path = abspath(context.scene.fpc_solve.encoder_path)
+    @classmethod
+    def job_finished(cls, scene, job: jobs.Job) -> str:
+        path = abspath(scene.fpc_solve.encoder_path)
         if not os.path.isfile(path):
             raise RuntimeError(f"{path}: the encoder was not written")
-        self.report({"INFO"}, f"expression encoder written to {path}")
+        return f"expression encoder written to {path}"
 
 
 CLASSES = (FPC_OT_train_expression,)

@@ -9,7 +9,7 @@ from pathlib import Path
 import bpy
 
 from ..core.solve import keyframes as kf
-from ..fpc_addon.jobs.modal import JobOperatorMixin
+from ..fpc_addon.jobs.job_operator import JobOperatorMixin
 from ..fpc_addon.props import solve as props_solve
 
 
@@ -21,15 +21,26 @@ def _inputs(context):
     return props_solve.current_inputs(_settings(context))
 
 
-def _has_keyframes(context) -> bool:
+def has_keyframes(cls, context) -> bool:
+    """Poll: the scene has keyframes (else the poll message says so)."""
     s = getattr(context.scene, "fpc_solve", None)
-    return bool(s and s.keyframes)
+    if not (s and s.keyframes):
+        cls.poll_message_set("Add or suggest keyframes first")
+        return False
+    return True
 
 
-def ready_to_solve(context) -> bool:
-    """The scene has keyframes and the take's solve inputs are loaded (the poll of the
-    keyframe-pick, save and solve operators)."""
-    return _has_keyframes(context) and _inputs(context) is not None
+def inputs_loaded(cls, context) -> bool:
+    """Poll: the take's solve inputs are loaded (no disk access)."""
+    if getattr(context.scene, "fpc_solve", None) is None or _inputs(context) is None:
+        cls.poll_message_set("Encode the take first (or Reload Cache if it was encoded)")
+        return False
+    return True
+
+
+def ready_to_solve(cls, context) -> bool:
+    """Poll of the keyframe-pick, save and solve operators: keyframes and loaded inputs."""
+    return inputs_loaded(cls, context) and has_keyframes(cls, context)
 
 
 class FPC_OT_prepare_solve(JobOperatorMixin, bpy.types.Operator):
@@ -44,7 +55,10 @@ class FPC_OT_prepare_solve(JobOperatorMixin, bpy.types.Operator):
     def poll(cls, context):
         s = getattr(context.scene, "fpc_solve", None)
         rig = getattr(context.scene, "fpc_rig", None)
-        return bool(s and s.encoder_path and s.take_path and rig and rig.target)
+        if not (s and s.encoder_path and s.take_path and rig and rig.target):
+            cls.poll_message_set("Set the target rig, the encoder and the take first")
+            return False
+        return cls.job_poll()
 
     def job_argv(self, context) -> list[str]:
         if not bpy.data.is_saved or bpy.data.is_dirty:
@@ -68,12 +82,10 @@ class FPC_OT_prepare_solve(JobOperatorMixin, bpy.types.Operator):
             str(props_solve.inputs_folder(s)),
         ] + (["--rest-frame", str(s.rest_frame)] if s.rest_frame >= 0 else [])
 
-    def job_finished(self, context, job) -> None:
-        inputs = props_solve.load_inputs(_settings(context))
-        self.report(
-            {"INFO"},
-            f"take encoded: {inputs.frame_count} frames, {len(inputs.library_names)} poses",
-        )
+    @classmethod
+    def job_finished(cls, scene, job) -> str:
+        inputs = props_solve.load_inputs(scene.fpc_solve)
+        return f"take encoded: {inputs.frame_count} frames, {len(inputs.library_names)} poses"
 
 
 class FPC_OT_load_solve_inputs(bpy.types.Operator):
@@ -116,7 +128,7 @@ class FPC_OT_add_keyframe(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return _inputs(context) is not None
+        return inputs_loaded(cls, context)
 
     def execute(self, context):
         s, inputs = _settings(context), _inputs(context)
@@ -147,7 +159,7 @@ class FPC_OT_remove_keyframe(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return _has_keyframes(context)
+        return has_keyframes(cls, context)
 
     def execute(self, context):
         s = _settings(context)
@@ -169,7 +181,7 @@ class FPC_OT_jump_to_keyframe(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return _has_keyframes(context)
+        return has_keyframes(cls, context)
 
     def execute(self, context):
         s = _settings(context)
@@ -194,7 +206,7 @@ class FPC_OT_suggest_keyframes(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return _inputs(context) is not None
+        return inputs_loaded(cls, context)
 
     def execute(self, context):
         s, inputs = _settings(context), _inputs(context)
@@ -217,7 +229,7 @@ class FPC_OT_pick_proposal(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return ready_to_solve(context)
+        return ready_to_solve(cls, context)
 
     def execute(self, context):
         s, inputs = _settings(context), _inputs(context)
@@ -244,7 +256,7 @@ class FPC_OT_save_keyframes(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return ready_to_solve(context)
+        return ready_to_solve(cls, context)
 
     def invoke(self, context, event):
         self.filepath = "keyframes.json"

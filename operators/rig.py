@@ -11,6 +11,7 @@ from ..core.rig.spec import LOWER, UPPER, RigError, RigSpec
 from ..fpc_addon.bpy_io import landmarks
 from ..fpc_addon.bpy_io import rig as rig_io
 from ..fpc_addon.bpy_io.poses import resolve_pose_library
+from ..fpc_addon.props import rig as props_rig
 
 
 def _target(context) -> bpy.types.Object | None:
@@ -69,7 +70,10 @@ class FPC_OT_set_target_rig(bpy.types.Operator):
     @classmethod
     def poll(cls, context):
         obj = context.active_object
-        return obj is not None and obj.type == "MESH" and hasattr(context.scene, "fpc_rig")
+        if obj is None or obj.type != "MESH" or not hasattr(context.scene, "fpc_rig"):
+            cls.poll_message_set("Select a mesh with shape keys")
+            return False
+        return True
 
     def execute(self, context):
         obj = context.active_object
@@ -97,7 +101,10 @@ class FPC_OT_refresh_identities(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return _target(context) is not None
+        if _target(context) is None:
+            cls.poll_message_set("Set the target rig first")
+            return False
+        return True
 
     def execute(self, context):
         try:
@@ -128,7 +135,10 @@ class FPC_OT_set_key_half(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return _active_key_name(_target(context)) is not None
+        if _active_key_name(_target(context)) is None:
+            cls.poll_message_set("Select a shape key of the target rig (not the Basis)")
+            return False
+        return True
 
     def execute(self, context):
         obj = _target(context)
@@ -166,7 +176,10 @@ class FPC_OT_set_key_mirror(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return _active_key_name(_target(context)) is not None
+        if _active_key_name(_target(context)) is None:
+            cls.poll_message_set("Select a shape key of the target rig (not the Basis)")
+            return False
+        return True
 
     def invoke(self, context, event):
         return context.window_manager.invoke_props_dialog(self)
@@ -214,7 +227,10 @@ class FPC_OT_clear_rig_overrides(bpy.types.Operator):
     @classmethod
     def poll(cls, context):
         obj = _target(context)
-        return obj is not None and rig_io.OVERRIDES_PROP in obj
+        if obj is None or rig_io.OVERRIDES_PROP not in obj:
+            cls.poll_message_set("The target rig has no half or mirror overrides")
+            return False
+        return True
 
     def execute(self, context):
         obj = _target(context)
@@ -232,7 +248,10 @@ class FPC_OT_check_pose_library(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return rig_io.has_shape_keys(_target(context))
+        if not rig_io.has_shape_keys(_target(context)):
+            cls.poll_message_set("Set a target rig with shape keys first")
+            return False
+        return True
 
     def execute(self, context):
         props = context.scene.fpc_rig
@@ -270,7 +289,10 @@ class FPC_OT_assign_landmark(bpy.types.Operator):
     @classmethod
     def poll(cls, context):
         obj = context.edit_object
-        return obj is not None and obj.type == "MESH"
+        if obj is None or obj.type != "MESH":
+            cls.poll_message_set("Edit the rig's mesh and select one vertex")
+            return False
+        return True
 
     def execute(self, context):
         obj = context.edit_object
@@ -284,6 +306,7 @@ class FPC_OT_assign_landmark(bpy.types.Operator):
             return {"CANCELLED"}
         vertex = selected[0]
         previous = landmarks.assign_vertex(obj.data, vertex, self.index)
+        props_rig.forget_landmarks()
         props = getattr(context.scene, "fpc_rig", None)
         if props is not None and props.landmark_index == self.index:
             props.landmark_index = min(self.index + 1, landmarks.COUNT - 1)
@@ -307,11 +330,16 @@ class FPC_OT_clear_landmarks(bpy.types.Operator):
     @classmethod
     def poll(cls, context):
         obj = context.edit_object or _target(context)
-        return obj is not None and obj.type == "MESH"
+        if obj is None or obj.type != "MESH":
+            cls.poll_message_set("Set the target rig or edit a mesh")
+            return False
+        return True
 
     def execute(self, context):
         obj = context.edit_object or _target(context)
-        if landmarks.clear_landmarks(obj.data):
+        cleared = landmarks.clear_landmarks(obj.data)
+        props_rig.forget_landmarks()
+        if cleared:
             self.report({"INFO"}, f"{obj.name}: landmarks cleared")
         else:
             self.report({"INFO"}, f"{obj.name}: had no landmarks")
@@ -338,7 +366,10 @@ class FPC_OT_add_sample_rig(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return context.mode == "OBJECT" and hasattr(context.scene, "fpc_rig")
+        if context.mode != "OBJECT" or not hasattr(context.scene, "fpc_rig"):
+            cls.poll_message_set("Go to Object Mode to add the sample head")
+            return False
+        return True
 
     def execute(self, context):
         from ..fpc_addon.bpy_io import sample_rig  # builds the head geometry: load only when used

@@ -13,7 +13,21 @@ from ..core.rig.spec import RigError
 from ..core.solve import export as wx
 from ..fpc_addon.bpy_io.scene_time import apply_solve
 from ..fpc_addon.props import solve as props_solve
-from .keyframes import ready_to_solve
+from .keyframes import inputs_loaded, ready_to_solve
+
+
+def has_current_solve(cls, context) -> bool:
+    """The poll of Apply and Export: solved weights of the scene as it is now (an undo of
+    a keyframe edit makes them stale), with the reason as the poll message if not."""
+    scene = context.scene
+    rig = getattr(scene, "fpc_rig", None)
+    if rig is None or rig.target is None:
+        cls.poll_message_set("Set the target rig in the Rig panel")
+        return False
+    if props_solve.solved_weights(scene) is None:
+        cls.poll_message_set(props_solve.stale_reason(scene))
+        return False
+    return True
 
 
 class FPC_OT_solve_take(bpy.types.Operator):
@@ -26,8 +40,8 @@ class FPC_OT_solve_take(bpy.types.Operator):
     def poll(cls, context):
         s = getattr(context.scene, "fpc_solve", None)
         if s is not None and s.method == "DENSE":
-            return props_solve.current_inputs(s) is not None
-        return ready_to_solve(context)
+            return inputs_loaded(cls, context)
+        return ready_to_solve(cls, context)
 
     def execute(self, context):
         s = context.scene.fpc_solve
@@ -41,7 +55,7 @@ class FPC_OT_solve_take(bpy.types.Operator):
         except PipelineError as exc:
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}
-        props_solve.STATE.weights = result.weights
+        props_solve.set_solution(context.scene, inputs, result.weights)
         props_solve.apply_preview(context.scene)
         sigma = (
             f" (sigma upper {result.sigma['upper']:.3g}, lower {result.sigma['lower']:.3g})"
@@ -64,21 +78,20 @@ class FPC_OT_apply_solve(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        rig = getattr(context.scene, "fpc_rig", None)
-        return props_solve.STATE.weights is not None and bool(rig and rig.target)
+        return has_current_solve(cls, context)
 
     def execute(self, context):
-        inputs = props_solve.STATE.inputs
+        inputs, weights = props_solve.STATE.inputs, props_solve.solved_weights(context.scene)
         target = context.scene.fpc_rig.target
         try:
-            action = apply_solve(context.scene, target, inputs, props_solve.STATE.weights)
+            action = apply_solve(context.scene, target, inputs, weights)
         except (RigError, ValueError) as exc:
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}
         context.scene.fpc_solve.live_preview = False  # the action drives the keys now
         self.report(
             {"INFO"},
-            f"action {action.name!r} on {target.name} ({len(props_solve.STATE.weights)} frames)",
+            f"action {action.name!r} on {target.name} ({len(weights)} frames)",
         )
         return {"FINISHED"}
 
@@ -94,7 +107,7 @@ class FPC_OT_export_weights(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return props_solve.STATE.weights is not None
+        return has_current_solve(cls, context)
 
     def invoke(self, context, event):
         self.filepath = f"{props_solve.STATE.inputs.take_name}_weights.csv"
@@ -102,7 +115,7 @@ class FPC_OT_export_weights(bpy.types.Operator):
         return {"RUNNING_MODAL"}
 
     def execute(self, context):
-        inputs, weights = props_solve.STATE.inputs, props_solve.STATE.weights
+        inputs, weights = props_solve.STATE.inputs, props_solve.solved_weights(context.scene)
         path = Path(bpy.path.abspath(self.filepath))
         writer = wx.write_weights_json if path.suffix.lower() == ".json" else wx.write_weights_csv
         if path.suffix.lower() not in (".json", ".csv"):

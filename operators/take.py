@@ -2,8 +2,8 @@
 
 ``fpc.add_take`` loads a video as a Movie Clip, matches the scene's fps and frame
 range to it and shows it behind the scene camera (and in any open Movie Clip Editor).
-``fpc.preprocess_take`` runs ``fpc preprocess`` in a worker process (progress bar,
-Esc cancels, re-running resumes). ``fpc.set_take_crop`` / ``fpc.clear_take_overrides``
+``fpc.preprocess_take`` runs ``fpc preprocess`` in a worker process (progress and
+Cancel in the panel, re-running resumes). ``fpc.set_take_crop`` / ``fpc.clear_take_overrides``
 edit the take's overrides, which re-running preprocessing keeps.
 """
 
@@ -17,7 +17,7 @@ from ..core.common.fileio import FormatError
 from ..core.take.video import IMAGE_SUFFIXES
 from ..fpc_addon.bpy_io.scene_time import match_scene_to_take
 from ..fpc_addon.jobs import runner as jobs
-from ..fpc_addon.jobs.modal import JobOperatorMixin
+from ..fpc_addon.jobs.job_operator import JobOperatorMixin
 from ..fpc_addon.prefs import get_prefs
 from ..fpc_addon.props import take as props_take
 
@@ -118,7 +118,7 @@ class FPC_OT_add_take(bpy.types.Operator):
 
 
 class FPC_OT_preprocess_take(JobOperatorMixin, bpy.types.Operator):
-    """Find the face, fix the 256 px crops and region masks of the take (background job; Esc cancels)"""
+    """Find the face, fix the 256 px crops and region masks of the take (background job)"""
 
     bl_idname = "fpc.preprocess_take"
     bl_label = "Preprocess Take"
@@ -130,7 +130,10 @@ class FPC_OT_preprocess_take(JobOperatorMixin, bpy.types.Operator):
     @classmethod
     def poll(cls, context):
         props = getattr(context.scene, "fpc_take", None)
-        return props is not None and bool(props.video) and not cls.job_running()
+        if props is None or not props.video:
+            cls.poll_message_set("Add the actor's video first (Add Take)")
+            return False
+        return cls.job_poll()
 
     def job_argv(self, context) -> list[str]:
         props = context.scene.fpc_take
@@ -155,13 +158,14 @@ class FPC_OT_preprocess_take(JobOperatorMixin, bpy.types.Operator):
             argv += ["--every", str(props.every)]
         return argv
 
-    def job_finished(self, context, job) -> None:
+    @classmethod
+    def job_finished(cls, scene, job) -> str:
         props_take.forget_takes()
-        take = props_take.open_take(context.scene)
+        take = props_take.open_take(scene)
         if take is None:
             raise RuntimeError("the worker ended but wrote no take")
-        props_take.update_preview(context.scene)
-        self.report({"INFO"}, take.describe())
+        props_take.update_preview(scene)
+        return take.describe()
 
 
 class FPC_OT_set_take_crop(bpy.types.Operator):
@@ -177,7 +181,10 @@ class FPC_OT_set_take_crop(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return props_take.open_take(context.scene, quiet=True) is not None
+        if props_take.open_take(context.scene, quiet=True) is None:
+            cls.poll_message_set("Preprocess the take first")
+            return False
+        return True
 
     def invoke(self, context, event):
         take = props_take.open_take(context.scene)
@@ -208,7 +215,10 @@ class FPC_OT_clear_take_overrides(bpy.types.Operator):
     @classmethod
     def poll(cls, context):
         take = props_take.open_take(context.scene, quiet=True)
-        return take is not None and bool(take.overrides.get("crop") or take.overrides.get("masks"))
+        if take is None or not (take.overrides.get("crop") or take.overrides.get("masks")):
+            cls.poll_message_set("The take has no crop or mask overrides")
+            return False
+        return True
 
     def execute(self, context):
         from ..core.take.store import MASK_REGIONS
@@ -236,9 +246,13 @@ class FPC_OT_refresh_take_preview(bpy.types.Operator):
         if not props_take.preview_available():
             cls.poll_message_set(props_take.PREVIEW_NEEDS_OPENCV)
             return False
-        return props_take.open_take(context.scene, quiet=True) is not None
+        if props_take.open_take(context.scene, quiet=True) is None:
+            cls.poll_message_set("Preprocess the take first")
+            return False
+        return True
 
     def execute(self, context):
+        props_take.forget_takes()  # read the take folder again: it may have changed on disk
         try:
             text = props_take.update_preview(context.scene)
         except _USER_ERRORS as exc:

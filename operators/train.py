@@ -7,7 +7,7 @@ import os
 import bpy
 
 from ..fpc_addon.jobs import runner as jobs
-from ..fpc_addon.jobs.modal import JobOperatorMixin
+from ..fpc_addon.jobs.job_operator import JobOperatorMixin
 from ..fpc_addon.props.motion import abspath, dataset_path, model_status, take_paths
 
 
@@ -48,7 +48,7 @@ def train_motion_argv(scene) -> list[str]:
 
 
 class FPC_OT_train_motion(JobOperatorMixin, bpy.types.Operator):
-    """Train (or resume) the landmark model on renders and takes in the background (Esc cancels)"""
+    """Train (or resume) the landmark model on renders and takes in the background"""
 
     bl_idname = "fpc.train_motion"
     bl_label = "Train Landmark Model"
@@ -59,22 +59,21 @@ class FPC_OT_train_motion(JobOperatorMixin, bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return getattr(context.scene, "fpc_motion", None) is not None and not cls.job_running()
+        return getattr(context.scene, "fpc_motion", None) is not None and cls.job_poll()
 
     def job_argv(self, context) -> list[str]:
         return train_motion_argv(context.scene)
 
-    def job_finished(self, context, job: jobs.Job) -> None:
-        status = model_status(context.scene.fpc_motion.model_path)
+    @classmethod
+    def job_finished(cls, scene, job: jobs.Job) -> str:
+        status = model_status(scene.fpc_motion.model_path)
         if status is None:
-            raise RuntimeError(
-                f"{context.scene.fpc_motion.model_path}: no model summary was written"
-            )
+            raise RuntimeError(f"{scene.fpc_motion.model_path}: no model summary was written")
         rec = status.get("losses", {}).get("reconstruction")
         text = f"landmark model: {status['iteration']} iterations"
         if rec is not None:
             text += f", reconstruction loss {rec:.4f}"
-        self.report({"INFO"}, text)
+        return text
 
 
 CLASSES = (FPC_OT_train_motion,)

@@ -4,8 +4,17 @@ from __future__ import annotations
 
 import bpy
 
+from ..fpc_addon.props import ui_cache
 from ..fpc_addon.render import dataset as render_dataset
-from .main import FPCSubPanel
+from .main import FPCSubPanel, draw_job
+
+
+def disk_status(out_dir: str) -> str:
+    """How much of the dataset is on disk, read once per folder (a finished job, an undo
+    or a file load reads it again)."""
+    return ui_cache.cached(
+        "dataset_disk", out_dir, lambda: render_dataset.disk_status(out_dir, max_age=0)
+    )
 
 
 class FPC_PT_dataset(FPCSubPanel, bpy.types.Panel):
@@ -31,17 +40,10 @@ class FPC_PT_dataset(FPCSubPanel, bpy.types.Panel):
         col.prop(props, "mirror_probability")
         layout.prop(props, "overwrite")
         self._draw_identities(layout, context)
-        job = render_dataset.ACTIVE.get("dataset")
-        if job is not None:
-            box = layout.box()
-            box.progress(
-                factor=job.done / max(job.total, 1), text=f"Rendering {job.done}/{job.total}"
-            )
-            box.operator("fpc.cancel_render_dataset", text="Cancel", icon="CANCEL")
-        else:
+        if not draw_job(layout, "dataset"):
             n = props.samples * max(len(self._identity_names(context)), 1)
             layout.operator("fpc.render_dataset", text=f"Render {n} Images", icon="RENDER_STILL")
-        layout.label(text=render_dataset.disk_status(props.output_dir), icon="FILE_FOLDER")
+            layout.label(text=disk_status(props.output_dir), icon="FILE_FOLDER")
 
     @staticmethod
     def _identity_names(context) -> list[str]:

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import bpy
 
-from ..fpc_addon.jobs import runner as jobs
+from ..fpc_addon.jobs import registry
+from ..fpc_addon.props.runtime import LEVEL_ICONS, runtime
 
 
 class FPCSidebar:
@@ -27,16 +28,26 @@ class FPCSubPanel(FPCSidebar):
         return hasattr(context.scene, cls.settings_name)
 
 
+def draw_job(layout, kind: str) -> bool:
+    """The running job ``kind``: its status, progress bar and Cancel button; False (and
+    nothing drawn) when no such job runs."""
+    entry = registry.JOBS.get(kind)
+    if entry is None:
+        return False
+    task = entry.task
+    box = layout.box()
+    box.label(text=task.status_text(), icon="TIME")
+    if task.total:
+        box.progress(factor=task.done / task.total, text=f"{task.done}/{task.total}")
+    box.operator("fpc.cancel_job", text="Cancel", icon="CANCEL").kind = kind
+    return True
+
+
 def draw_job_or_start(layout, kind: str, operator: str, icon: str) -> None:
     """The running background job ``kind`` with its Cancel button, or the ``operator``
     button that starts it."""
-    job = jobs.ACTIVE.get(kind)
-    if job is None:
+    if not draw_job(layout, kind):
         layout.operator(operator, icon=icon)
-        return
-    box = layout.box()
-    box.label(text=job.status_text(), icon="TIME")
-    box.operator("fpc.cancel_job", text="Cancel", icon="CANCEL").kind = kind
 
 
 class FPC_PT_main(FPCSidebar, bpy.types.Panel):
@@ -45,15 +56,13 @@ class FPC_PT_main(FPCSidebar, bpy.types.Panel):
 
     def draw(self, context):
         layout = self.layout
-        if not jobs.ACTIVE:
+        for kind in registry.JOBS:
+            draw_job(layout, kind)
+        status = runtime(context)
+        if status is not None and status.job_message:
+            layout.label(text=status.job_message, icon=LEVEL_ICONS[status.job_level])
+        if not registry.JOBS:
             layout.label(text="Rig → Dataset → Take → Model → Solve", icon="INFO")
-            return
-        for kind, job in jobs.ACTIVE.items():
-            box = layout.box()
-            box.label(text=job.status_text(), icon="TIME")
-            if job.total:
-                box.progress(factor=job.done / job.total, text=f"{job.done}/{job.total}")
-            box.operator("fpc.cancel_job", text="Cancel", icon="CANCEL").kind = kind
 
 
 CLASSES = (FPC_PT_main,)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import bpy
 
-from ..fpc_addon.props.motion import dataset_path, model_status, take_paths
+from ..fpc_addon.props.motion import dataset_path, model_status, take_count
 from .main import FPCSubPanel, draw_job_or_start
 
 _SHOWN_LOSSES = ("reconstruction", "equivariance_value", "bg", "dist", "reg")
@@ -26,7 +26,7 @@ class FPC_PT_motion(FPCSubPanel, bpy.types.Panel):
                 text=f"Using: {dataset_path(context.scene) or 'no dataset'}", icon="FILE_FOLDER"
             )
         col.prop(settings, "takes_dir")
-        col.label(text=f"{len(take_paths(context.scene))} takes found", icon="FILE_MOVIE")
+        col.label(text=f"{take_count(context.scene)} takes found", icon="FILE_MOVIE")
         col.prop(settings, "sample_faces")
         layout.prop(settings, "model_path")
         col = layout.column(align=True)

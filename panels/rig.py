@@ -7,6 +7,7 @@ import bpy
 from ..core.rig.spec import RigError
 from ..fpc_addon.bpy_io import landmarks
 from ..fpc_addon.bpy_io import rig as rig_io
+from ..fpc_addon.props.rig import landmark_count
 from .main import FPCSubPanel
 
 
@@ -100,7 +101,7 @@ class FPC_PT_rig(FPCSubPanel, bpy.types.Panel):
 
     def _draw_landmarks(self, layout, context, obj) -> None:
         box = layout.box()
-        count = landmarks.marked_count(obj.data)
+        count = landmark_count(obj.data)
         box.label(
             text=f"Landmarks: {count} of {landmarks.COUNT} set",
             icon="CHECKMARK" if count == landmarks.COUNT else "VERTEXSEL",

@@ -5,9 +5,8 @@ from __future__ import annotations
 
 import bpy
 
-from ..fpc_addon.jobs import runner as jobs
 from ..fpc_addon.props import solve as props_solve
-from .main import FPCSubPanel
+from .main import FPCSubPanel, draw_job
 
 
 class FPC_UL_keyframes(bpy.types.UIList):
@@ -39,9 +38,7 @@ class FPC_PT_solve(FPCSubPanel, bpy.types.Panel):
         col = layout.column(align=True)
         row = col.row(align=True)
         row.prop(s, "encoder_path")
-        if "train_expression" in jobs.ACTIVE:
-            col.label(text=jobs.ACTIVE["train_expression"].status_text(), icon="TIME")
-        else:
+        if not draw_job(col, "train_expression"):
             row.operator("fpc.train_expression", text="", icon="PLAY")
         col.prop(s, "use_motion_model")
         sub = col.row()
@@ -51,14 +48,12 @@ class FPC_PT_solve(FPCSubPanel, bpy.types.Panel):
         col.prop(s, "rest_frame")
         col.prop(s, "inputs_dir")
         row = layout.row(align=True)
-        if "solve_prepare" in jobs.ACTIVE:
-            row.label(text=jobs.ACTIVE["solve_prepare"].status_text(), icon="TIME")
-        else:
+        if not draw_job(layout, "solve_prepare"):
             row.operator("fpc.prepare_solve", icon="PLAY")
         row.operator("fpc.load_solve_inputs", text="", icon="FILE_REFRESH")
         inputs = props_solve.current_inputs(s)
         if inputs is None:
-            layout.label(text="Encode the take to get proposals", icon="INFO")
+            layout.label(text="Encode the take (or Reload Cache) to get proposals", icon="INFO")
             return
         layout.label(
             text=f"{inputs.take_name}: {inputs.frame_count} frames, {len(inputs.library_names)} poses"
@@ -106,6 +101,11 @@ class FPC_PT_solve(FPCSubPanel, bpy.types.Panel):
         row = layout.row(align=True)
         row.operator("fpc.solve_take", icon="SHAPEKEY_DATA")
         row.prop(s, "live_preview", text="", icon="HIDE_OFF")
+        if (
+            props_solve.STATE.weights is not None
+            and props_solve.solved_weights(context.scene) is None
+        ):
+            layout.label(text="Keyframes or settings changed: Solve again", icon="ERROR")
         row = layout.row(align=True)
         row.operator("fpc.apply_solve", icon="ACTION")
         row.operator("fpc.export_weights", text="", icon="EXPORT")

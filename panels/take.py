@@ -5,6 +5,7 @@ from __future__ import annotations
 import bpy
 
 from ..fpc_addon.props import take as props_take
+from ..fpc_addon.props.runtime import runtime
 from .main import FPCSubPanel, draw_job_or_start
 
 
@@ -71,7 +72,9 @@ class FPC_PT_take(FPCSubPanel, bpy.types.Panel):
             return
         image = bpy.data.images.get(props_take.PREVIEW_NAME)
         row = layout.row()
-        row.label(text=scene.fpc_take_status or "preview updates on frame change")
+        status = runtime()
+        text = status.take_preview_status if status is not None else ""
+        row.label(text=text or "preview updates on frame change")
         row.operator("fpc.refresh_take_preview", text="", icon="FILE_REFRESH")
         if image is not None and image.preview is not None and image.preview.icon_id:
             layout.template_icon(icon_value=image.preview.icon_id, scale=10.0)

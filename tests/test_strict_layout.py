@@ -204,9 +204,8 @@ def test_every_fpc_panel_draws_in_an_empty_scene(registered):
 def test_every_fpc_panel_and_list_draws_with_a_rig_jobs_and_solve_proposals(
     registered, monkeypatch, tmp_path
 ):
-    from fpc.fpc_addon.jobs import runner as jobs
+    from fpc.fpc_addon.jobs import registry
     from fpc.fpc_addon.props import solve as props_solve
-    from fpc.fpc_addon.render import dataset as render_dataset
     from fpc.panels.rig import FPC_UL_identities
     from fpc.panels.solve import FPC_UL_keyframes
 
@@ -221,11 +220,13 @@ def test_every_fpc_panel_and_list_draws_with_a_rig_jobs_and_solve_proposals(
     scene.collection.objects.link(arm)
     bpy.context.view_layer.update()  # evaluation gives the armature its pose
     scene.fpc_capture.head_target = arm
-    # A running job of each kind and an active dataset render.
+    # A running job of each kind (the training-data render among them) and a message.
     job = SimpleNamespace(status_text=lambda: "Working", done=1, total=4)
-    for kind in ("take", "train_motion", "capture", "train_expression", "solve_prepare"):
-        monkeypatch.setitem(jobs.ACTIVE, kind, job)
-    monkeypatch.setitem(render_dataset.ACTIVE, "dataset", SimpleNamespace(done=1, total=4))
+    kinds = ("take", "train_motion", "capture", "train_expression", "solve_prepare", "dataset")
+    for kind in kinds:
+        monkeypatch.setitem(registry.JOBS, kind, SimpleNamespace(task=job))
+    bpy.context.window_manager.fpc_runtime.job_message = "Train landmark model failed: boom"
+    bpy.context.window_manager.fpc_runtime.job_level = "ERROR"
     # Loaded solve inputs with two cached proposals for the active keyframe.
     s = scene.fpc_solve
     for frame in (0, 5):
@@ -244,10 +245,18 @@ def test_every_fpc_panel_and_list_draws_with_a_rig_jobs_and_solve_proposals(
     context = SimpleNamespace(scene=scene, edit_object=target)  # the rig in Edit Mode
     drawn = _draw_all(context)
     assert {cls.__name__ for cls in _panels()} == set(drawn)
-    assert drawn["FPC_PT_main"].drew("operator", operator="fpc.cancel_job", text="Cancel")
-    assert [c.result.kind for c in drawn["FPC_PT_main"].find("operator")] == list(jobs.ACTIVE)
+    main = drawn["FPC_PT_main"]
+    assert main.drew("operator", operator="fpc.cancel_job", text="Cancel")
+    assert [c.result.kind for c in main.find("operator")] == list(kinds)
+    assert main.drew("label", text="Train landmark model failed: boom", icon="CANCEL")
+    assert [c.get("factor") for c in main.find("progress")] == [0.25] * len(kinds)
     assert "fpc.assign_landmark" in drawn["FPC_PT_rig"].operators()
-    assert "fpc.cancel_render_dataset" in drawn["FPC_PT_dataset"].operators()
+    for name, kind in (("FPC_PT_dataset", "dataset"), ("FPC_PT_take", "take")):
+        (cancel,) = [
+            c for c in drawn[name].find("operator") if c.get("operator") == "fpc.cancel_job"
+        ]
+        assert cancel.result.kind == kind
+    assert "fpc.render_dataset" not in drawn["FPC_PT_dataset"].operators()
     assert "cycles_samples" in drawn["FPC_PT_dataset"].props()
     assert drawn["FPC_PT_capture"].find("prop_search")
     solve = drawn["FPC_PT_solve"]

@@ -1,5 +1,6 @@
 """Scene settings of the landmark-model step, stored as ``bpy.types.Scene.fpc_motion``,
-and the cached status of the trained model (read from ``MODEL.json``, no torch)."""
+and what the panel shows of the disk: the takes found and the trained model's status
+(read from ``MODEL.json``, no torch), both cached (:mod:`.ui_cache`)."""
 
 from __future__ import annotations
 
@@ -8,7 +9,8 @@ from pathlib import Path
 
 import bpy
 
-from ...core.motion.status import read_status, status_path
+from ...core.motion.status import read_status
+from . import ui_cache
 
 TAKE_SUFFIX = ".fpctake"
 
@@ -122,24 +124,20 @@ def take_paths(scene) -> list[str]:
     return sorted(found)
 
 
-_status_cache: dict[str, tuple[float, dict | None]] = {}
+def take_count(scene) -> int:
+    """``len(take_paths(scene))``, cached per folder for the panel."""
+    take = getattr(scene, "fpc_take", None)
+    key = (abspath(scene.fpc_motion.takes_dir), getattr(take, "take_path", ""))
+    return ui_cache.cached("motion_takes", key, lambda: len(take_paths(scene)))
 
 
 def model_status(model_path: str) -> dict | None:
-    """Summary of a trained model (preset, iteration, losses), cached by file time."""
+    """Summary of a trained model (preset, iteration, losses), cached per path until a
+    job ends or the file changes."""
     path = abspath(model_path)
     if not path:
         return None
-    summary = status_path(path)
-    try:
-        mtime = summary.stat().st_mtime
-    except OSError:
-        return None
-    cached = _status_cache.get(path)
-    if cached is None or cached[0] != mtime:
-        cached = (mtime, read_status(path))
-        _status_cache[path] = cached
-    return cached[1]
+    return ui_cache.cached("model_status", path, lambda: read_status(path))
 
 
 CLASSES = (FPC_PG_motion,)

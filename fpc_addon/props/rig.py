@@ -8,7 +8,11 @@ from __future__ import annotations
 
 import bpy
 
+from ..bpy_io import landmarks
 from ..bpy_io.poses import BUILTIN
+from . import ui_cache
+
+_LANDMARKS = "landmarks"
 
 
 def _is_mesh(self, obj: bpy.types.Object) -> bool:
@@ -75,6 +79,17 @@ class FPC_PG_rig(bpy.types.PropertyGroup):
             if item.include and item.object is not None and item.object not in out:
                 out.append(item.object)
         return out
+
+
+def landmark_count(mesh: bpy.types.Mesh) -> int:
+    """How many landmarks ``mesh`` has marked, for the panel: read once (a walk over every
+    vertex) and kept until :func:`forget_landmarks`, an undo or a file load."""
+    return ui_cache.cached(_LANDMARKS, mesh.session_uid, lambda: landmarks.marked_count(mesh))
+
+
+def forget_landmarks() -> None:
+    """The landmarks of some mesh changed (the landmark operators call this)."""
+    ui_cache.invalidate(_LANDMARKS)
 
 
 CLASSES = (FPC_PG_identity, FPC_PG_rig)

@@ -2,8 +2,13 @@
 runtime state, the proposal thumbnails and the live-preview frame handler.
 
 Saved in the .blend: paths (encoder, take, solve-inputs folder), the keyframe list (take
-frame + library pose index per half), sigma/smoothing. Not saved (recomputed on load):
-the solve inputs read from the folder, the solved weights, the preview icons.
+frame + library pose index per half), sigma/smoothing. Not saved (:data:`STATE`, reset
+by every file load): the solve inputs read from the folder, the solved weights, the
+preview icons. Solved weights are bound to what they were solved from (the scene, its
+target rig, the inputs folder, the keyframes and the solve settings,
+:func:`solve_fingerprint`): after an undo or a change of any of these they are stale,
+so the preview does not show them and Apply/Export are off until the next solve; an
+undo back to the solved keyframes makes them current again.
 """
 
 from __future__ import annotations
@@ -27,6 +32,7 @@ class SolveState:
     inputs: SolveInputs | None = None
     inputs_dir: str = ""
     weights: np.ndarray | None = None  # (T, m) solved weights
+    solved_for: tuple | None = None  # solve_fingerprint() of the weights
     previews: object = None  # bpy.utils.previews collection
     icons: dict[int, int] = field(default_factory=dict)  # library index -> icon_id
     proposal_key: tuple = ()
@@ -36,30 +42,46 @@ class SolveState:
 STATE = SolveState()
 
 
+def reset() -> None:
+    """Forget everything of :data:`STATE` (a file load: it belonged to the old file)."""
+    if STATE.previews is not None:
+        previews.remove(STATE.previews)
+    STATE.__init__()
+
+
 def inputs_folder(settings) -> Path:
     """Absolute solve-inputs folder (``//`` paths are relative to the .blend)."""
     return Path(bpy.path.abspath(settings.inputs_dir or "//fpc_solve"))
 
 
 def load_inputs(settings) -> SolveInputs:
-    """(Re)load the solve inputs of ``settings`` and their thumbnails into preview icons."""
+    """(Re)load the solve inputs of ``settings`` and their thumbnails into preview icons
+    (reads the folder: for operators and handlers, never for draw() or poll())."""
     folder = inputs_folder(settings)
     inputs = SolveInputs.load(folder)
-    STATE.inputs, STATE.inputs_dir, STATE.weights = inputs, str(folder), None
+    STATE.inputs, STATE.inputs_dir = inputs, str(folder)
+    STATE.weights = STATE.solved_for = None
+    STATE.proposal_key, STATE.proposals = (), []
     _load_icons(folder, inputs)
     return inputs
 
 
+def load_inputs_quietly(settings) -> SolveInputs | None:
+    """:func:`load_inputs` if the folder holds a solve cache; None if not or if it is
+    unreadable (the Reload button then says why)."""
+    if not (inputs_folder(settings) / "solve_inputs.json").is_file():
+        return None
+    try:
+        return load_inputs(settings)
+    except (OSError, ValueError):
+        return None
+
+
 def current_inputs(settings) -> SolveInputs | None:
-    """The loaded inputs if they belong to ``settings``' folder (loaded on demand)."""
-    folder = str(inputs_folder(settings))
-    if STATE.inputs is not None and STATE.inputs_dir == folder:
+    """The loaded inputs if they belong to ``settings``' folder (no disk access: they
+    are loaded by Encode Take, Reload Cache, a file load or a change of the folder)."""
+    if STATE.inputs is not None and STATE.inputs_dir == str(inputs_folder(settings)):
         return STATE.inputs
-    if (Path(folder) / "solve_inputs.json").is_file():
-        try:
-            return load_inputs(settings)
-        except (OSError, ValueError):
-            return None
     return None
 
 
@@ -72,6 +94,47 @@ def _load_icons(folder: Path, inputs: SolveInputs) -> None:
         path = folder / rel
         if rel and path.is_file():
             STATE.icons[j] = STATE.previews.load(f"fpc_pose_{j}", str(path), "IMAGE").icon_id
+
+
+def solve_fingerprint(scene) -> tuple:
+    """What solved weights depend on: the scene, the target rig, the inputs folder, the
+    keyframes (frame and picks) and the solve settings."""
+    s = scene.fpc_solve
+    rig = getattr(scene, "fpc_rig", None)
+    target = rig.target if rig is not None else None
+    return (
+        scene.session_uid,
+        target.session_uid if target is not None else None,
+        str(inputs_folder(s)),
+        tuple((int(k.frame), int(k.upper_pose), int(k.lower_pose)) for k in s.keyframes),
+        s.method,
+        round(float(s.sigma_upper), 9),
+        round(float(s.sigma_lower), 9),
+        round(float(s.smoothing), 9),
+    )
+
+
+def set_solution(scene, inputs: SolveInputs, weights: np.ndarray) -> None:
+    """Keep ``weights`` (T, m) as the solve of ``scene``'s current keyframes and settings."""
+    STATE.inputs, STATE.weights = inputs, weights
+    STATE.solved_for = solve_fingerprint(scene)
+
+
+def solved_weights(scene) -> np.ndarray | None:
+    """The solved weights (T, m) if they are the solve of ``scene`` as it is now (same
+    rig, inputs, keyframes and settings), else None."""
+    if STATE.weights is None or not hasattr(scene, "fpc_solve"):
+        return None
+    if STATE.solved_for != solve_fingerprint(scene):
+        return None
+    return STATE.weights
+
+
+def stale_reason(scene) -> str:
+    """Why there are no current solved weights for ``scene`` (for poll messages)."""
+    if STATE.weights is None:
+        return "Solve the take first"
+    return "The keyframes or solve settings changed since the last solve: Solve again"
 
 
 def keyframes_from_settings(settings, inputs: SolveInputs) -> list[Keyframe]:
@@ -128,13 +191,16 @@ def active_proposals(settings, half: str, count: int = 6) -> list[int]:
 
 
 def apply_preview(scene) -> None:
-    """Set the target rig's shape keys from the solved weights at the current frame."""
-    settings = scene.fpc_solve
-    target = scene.fpc_rig.target if hasattr(scene, "fpc_rig") else None
-    inputs, weights = STATE.inputs, STATE.weights
-    if not settings.live_preview or target is None or inputs is None or weights is None:
+    """Set the target rig's shape keys from the solved weights at the current frame, if
+    they are the current solve of this scene (:func:`solved_weights`)."""
+    settings = getattr(scene, "fpc_solve", None)
+    if settings is None or not settings.live_preview:
         return
-    keys = target.data.shape_keys
+    weights, inputs = solved_weights(scene), STATE.inputs
+    if weights is None or inputs is None:
+        return
+    target = scene.fpc_rig.target
+    keys = target.data.shape_keys if target is not None else None
     if keys is None:
         return
     t = scene.frame_current - inputs.frame_start
@@ -155,6 +221,11 @@ def _on_frame_change(scene, depsgraph=None) -> None:
 
 def _preview_toggled(self, context) -> None:
     apply_preview(context.scene)
+
+
+def _inputs_dir_changed(self, context) -> None:
+    if STATE.inputs_dir != str(inputs_folder(self)):
+        load_inputs_quietly(self)
 
 
 class FPC_PG_keyframe(bpy.types.PropertyGroup):
@@ -207,6 +278,7 @@ class FPC_PG_solve(bpy.types.PropertyGroup):
         subtype="DIR_PATH",
         default="//fpc_solve",
         description="Folder for the take's codes and the library thumbnails",
+        update=_inputs_dir_changed,
     )
     keyframes: bpy.props.CollectionProperty(type=FPC_PG_keyframe)
     active_keyframe: bpy.props.IntProperty(name="Active Keyframe", default=0, min=0)
@@ -270,7 +342,5 @@ def register_properties() -> None:
 def unregister_properties() -> None:
     if _on_frame_change in bpy.app.handlers.frame_change_post:
         bpy.app.handlers.frame_change_post.remove(_on_frame_change)
-    if STATE.previews is not None:
-        previews.remove(STATE.previews)
-    STATE.__init__()
+    reset()
     del bpy.types.Scene.fpc_solve

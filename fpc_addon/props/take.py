@@ -14,6 +14,8 @@ import bpy
 import numpy as np
 
 from ...core.common.images import has_opencv
+from . import ui_cache
+from .runtime import runtime
 
 # The preview decodes video frames and draws masks with OpenCV inside Blender itself,
 # so unlike preprocessing it cannot move to the worker Python.
@@ -22,8 +24,9 @@ PREVIEW_NEEDS_OPENCV = "Take preview needs OpenCV, which this Blender's Python l
 PREVIEW_NAME = "FPC Take Preview"
 PREVIEW_SIZE = 256
 
-# Open takes and video readers by take folder: (take.json mtime, Take, reader).
-_CACHE: dict[str, tuple[float, object, object]] = {}
+# Video readers of open takes by take folder (the takes themselves are in ui_cache).
+_READERS: dict[str, object] = {}
+_TOPIC = "take"
 
 
 class FPC_PG_take(bpy.types.PropertyGroup):
@@ -89,47 +92,58 @@ class FPC_PG_take(bpy.types.PropertyGroup):
 
 
 def open_take(scene: bpy.types.Scene, quiet: bool = False):
-    """The scene's preprocessed :class:`core.take.Take` (cached), or None if not made yet.
+    """The scene's preprocessed :class:`core.take.Take`, or None if not made yet.
 
-    A broken take raises (TakeError / FormatError), or gives None when ``quiet``."""
-    if quiet:
-        try:
-            return open_take(scene)
-        except (ValueError, OSError):
+    Read once per folder and kept until :func:`forget_takes` (preprocessing, overrides,
+    Add Take, a finished job, a file load), so draw() and poll() can call it. A broken
+    take raises (TakeError / FormatError), or gives None when ``quiet``."""
+    folder = scene.fpc_take.resolved_take()
+    if folder is None:
+        return None
+    found = ui_cache.cached(_TOPIC, str(folder), lambda: _read_take(folder))
+    if isinstance(found, Exception):
+        if quiet:
             return None
+        raise found
+    return found
+
+
+def _read_take(folder: Path):
+    """The take in ``folder``, None if there is none, or the error that reading it raised."""
     from ...core.take.store import Take
 
-    props = scene.fpc_take
-    folder = props.resolved_take()
-    if folder is None or not (folder / "take.json").is_file():
+    if not (folder / "take.json").is_file():
         return None
-    key = str(folder)
-    mtime = (folder / "take.json").stat().st_mtime
-    cached = _CACHE.get(key)
-    if cached is not None and cached[0] == mtime:
-        return cached[1]
-    take = Take.open(folder)
-    _CACHE[key] = (mtime, take, None)
-    return take
+    try:
+        return Take.open(folder)
+    except (ValueError, OSError) as exc:
+        return exc
 
 
 def forget_takes() -> None:
-    """Drop cached takes and close their video readers."""
-    for _, _, reader in _CACHE.values():
-        if reader is not None:
-            reader.close()
-    _CACHE.clear()
+    """Drop cached takes and close their video readers (the folder may have changed)."""
+    for reader in _READERS.values():
+        reader.close()
+    _READERS.clear()
+    ui_cache.invalidate(_TOPIC)
 
 
 def _reader(scene, take):
     from ...core.take.video import RandomAccessReader, open_video
 
     key = str(take.folder)
-    mtime, cached_take, reader = _CACHE[key]
+    reader = _READERS.get(key)
     if reader is None:
         reader = RandomAccessReader(open_video(take.video_path, fps=take.fps))
-        _CACHE[key] = (mtime, cached_take, reader)
+        _READERS[key] = reader
     return reader
+
+
+def set_preview_status(text: str) -> None:
+    """The take preview's status line (on the window manager: not part of the file)."""
+    status = runtime()
+    if status is not None and status.take_preview_status != text:
+        status.take_preview_status = text
 
 
 def take_frame(scene: bpy.types.Scene) -> int:
@@ -179,8 +193,7 @@ def update_preview(scene: bpy.types.Scene) -> str:
     """Write the current frame's preview into the preview image; returns a status text
     (:data:`PREVIEW_NEEDS_OPENCV` and no image where OpenCV is missing)."""
     if not preview_available():
-        if scene.fpc_take_status != PREVIEW_NEEDS_OPENCV:
-            scene.fpc_take_status = PREVIEW_NEEDS_OPENCV
+        set_preview_status(PREVIEW_NEEDS_OPENCV)
         return PREVIEW_NEEDS_OPENCV
     result = preview_rgb(scene)
     if result is None:
@@ -196,7 +209,7 @@ def update_preview(scene: bpy.types.Scene) -> str:
     preview = image.preview_ensure()
     preview.image_size = (PREVIEW_SIZE, PREVIEW_SIZE)
     preview.image_pixels_float.foreach_set(flat)
-    scene.fpc_take_status = text
+    set_preview_status(text)
     return text
 
 
@@ -210,7 +223,7 @@ def _on_frame_change(scene, *_args) -> None:
     try:
         update_preview(scene)
     except (OSError, ValueError, RuntimeError) as exc:
-        scene.fpc_take_status = f"preview failed: {exc}"
+        set_preview_status(f"preview failed: {exc}")
 
 
 CLASSES = (FPC_PG_take,)
@@ -218,9 +231,6 @@ CLASSES = (FPC_PG_take,)
 
 def register_properties() -> None:
     bpy.types.Scene.fpc_take = bpy.props.PointerProperty(type=FPC_PG_take)
-    bpy.types.Scene.fpc_take_status = bpy.props.StringProperty(
-        name="Take Preview Status", default=""
-    )
     if _on_frame_change not in bpy.app.handlers.frame_change_post:
         bpy.app.handlers.frame_change_post.append(_on_frame_change)
 
@@ -229,6 +239,4 @@ def unregister_properties() -> None:
     if _on_frame_change in bpy.app.handlers.frame_change_post:
         bpy.app.handlers.frame_change_post.remove(_on_frame_change)
     forget_takes()
-    for name in ("fpc_take", "fpc_take_status"):
-        if hasattr(bpy.types.Scene, name):
-            delattr(bpy.types.Scene, name)
+    del bpy.types.Scene.fpc_take

@@ -66,10 +66,8 @@ def test_capture_result_becomes_an_action_and_a_head_rotation(rig_scene, tmp_pat
     empty = bpy.data.objects.new("HeadCtl", None)
     scene.collection.objects.link(empty)
     scene.fpc_capture.head_target = empty
-    said = []
-    op = SimpleNamespace(report=lambda kind, msg: said.append(msg))
-    FPC_OT_capture_video.job_finished(op, SimpleNamespace(scene=scene), None)
-    assert "action 'shot1' on FPC_Head_00: 6 frames" in said[0]
+    said = FPC_OT_capture_video.job_finished(scene, None)
+    assert said == "action 'shot1' on FPC_Head_00: 6 frames"
     key = target.data.shape_keys
     back = read_shape_key_action(key, keys, np.arange(1, 7))
     np.testing.assert_allclose(back, weights, atol=1e-6)

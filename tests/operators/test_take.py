@@ -62,12 +62,18 @@ def _draw_panel(scene) -> StrictLayout:
 def test_panel_draws_take_status(registered, video, tmp_path):
     from synthetic_media import preprocess_haar
 
+    from fpc.fpc_addon.props import take as props_take
+
     scene = registered
     assert "Add the actor's video to start" in _draw_panel(scene).labels()
     scene.fpc_take.video = str(video)
     scene.fpc_take.take_path = str(tmp_path / "panel.fpctake")
     assert "Not preprocessed yet" in _draw_panel(scene).labels()
     preprocess_haar(video, scene.fpc_take.take_path)
+    # draw() reads the disk once per take folder: the take written behind its back shows
+    # only after what a finished preprocessing job does, forgetting the cached take.
+    assert "Not preprocessed yet" in _draw_panel(scene).labels()
+    props_take.forget_takes()
     scene.frame_set(2)
     drawn = _draw_panel(scene)
     texts = drawn.labels()
@@ -119,8 +125,11 @@ def test_preview_and_crop_override(registered, video, tmp_path):
     props.video = str(video)
     props.take_path = str(tmp_path / "p.fpctake")
     preprocess_haar(video, props.take_path)
+    props_take.forget_takes()  # as a finished preprocessing job does
     scene.frame_set(3)  # the frame_change_post handler draws the preview
-    assert scene.fpc_take_status == "frame 2: detected"
+    # The status is on the window manager (not saved in, nor dirtying, the file).
+    assert bpy.context.window_manager.fpc_runtime.take_preview_status == "frame 2: detected"
+    assert not hasattr(scene, "fpc_take_status")
     image = bpy.data.images[props_take.PREVIEW_NAME]
     pixels = np.empty(256 * 256 * 4, np.float32)
     image.pixels.foreach_get(pixels)

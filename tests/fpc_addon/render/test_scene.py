@@ -274,41 +274,22 @@ def test_operator_and_panel(two_heads, tmp_path, library_file):
         fpc.unregister()
 
 
-class _FakeWM:
-    def __init__(self):
-        self.progress = []
-
-    def event_timer_add(self, step, window=None):
-        return object()
-
-    def event_timer_remove(self, timer):
-        pass
-
-    def modal_handler_add(self, op):
-        pass
-
-    def progress_begin(self, lo, hi):
-        self.progress.append(("begin", hi))
-
-    def progress_update(self, value):
-        self.progress.append(value)
-
-    def progress_end(self):
-        self.progress.append("end")
-
-
-def test_modal_operator_renders_one_image_per_tick_and_esc_cancels(
+def test_render_job_renders_one_image_per_tick_and_cancel_stops_it(
     two_heads, tmp_path, library_file
 ):
-    """Drive the modal operator's invoke/modal with a stand-in window manager."""
-    from types import SimpleNamespace
-
+    """Invoked from the UI the render is a job of the registry: each timer tick renders one
+    image; Cancel stops after the current one and the next run resumes."""
     import fpc
 
     fpc.register()
     try:
-        from fpc.fpc_addon.render.dataset import ACTIVE
-        from fpc.operators.dataset import FPC_OT_render_dataset as Op
+        from fpc.fpc_addon.jobs import registry
+        from fpc.operators.dataset import start_render_job
+
+        said = []
+
+        def report(kind, text):
+            said.append(text)
 
         scene = bpy.context.scene
         props = scene.fpc_dataset
@@ -316,43 +297,32 @@ def test_modal_operator_renders_one_image_per_tick_and_esc_cancels(
         props.samples, props.size, props.seed, props.noise = 4, SIZE, 3, 0.0
         scene.fpc_rig.pose_source = "FILE"
         scene.fpc_rig.pose_file = str(library_file)
+        runtime = bpy.context.window_manager.fpc_runtime
 
-        class FakeOp:
-            _prepare, _end, _status = Op._prepare, Op._end, Op._status
-            invoke, modal = Op.invoke, Op.modal
-            _timer = _job = None
-
-            def __init__(self):
-                self.reports = []
-
-            def report(self, kind, text):
-                self.reports.append((set(kind), text))
-
-        wm = _FakeWM()
-        ctx = SimpleNamespace(
-            scene=scene,
-            window=None,
-            window_manager=wm,
-            workspace=SimpleNamespace(status_text_set=lambda text: None),
-            screen=None,
-        )
-        timer, esc = SimpleNamespace(type="TIMER"), SimpleNamespace(type="ESC")
-        op = FakeOp()
-        assert op.invoke(ctx, timer) == {"RUNNING_MODAL"}
-        assert "dataset" in ACTIVE and len(bpy.data.objects) == 3  # our camera is in
-        assert op.modal(ctx, SimpleNamespace(type="MOUSEMOVE")) == {"PASS_THROUGH"}
-        assert op.modal(ctx, timer) == {"RUNNING_MODAL"}
-        assert op.modal(ctx, timer) == {"RUNNING_MODAL"}
-        assert wm.progress[-2:] == [1, 2]
-        assert op.modal(ctx, esc) == {"CANCELLED"}
-        assert "dataset" not in ACTIVE and len(bpy.data.objects) == 2  # scene restored
-        assert "cancelled at 2/8" in op.reports[-1][1]
+        # What invoking the operator does (the bpy module never invokes).
+        assert start_render_job(bpy.context, report) == {"FINISHED"}
+        assert said == ["rendering 8 images (Cancel in the panel)"]
+        assert registry.is_running("dataset") and len(bpy.data.objects) == 3  # our camera
+        assert not bpy.ops.fpc.render_dataset.poll()  # one render at a time
+        # The bpy module runs no timers by itself: call the registry's timer directly.
+        assert registry.poll_jobs() == pytest.approx(0.01)
+        registry.poll_jobs()
+        assert registry.JOBS["dataset"].task.done == 2
+        assert bpy.ops.fpc.cancel_job(kind="dataset") == {"FINISHED"}
+        assert registry.poll_jobs() is None  # no job left: the timer ends
+        assert not registry.is_running("dataset") and len(bpy.data.objects) == 2  # restored
+        assert runtime.job_message.startswith("Render training data cancelled at 2/8")
+        assert runtime.job_level == "WARNING"
         assert len(Dataset.open(tmp_path / "ds").missing()) == 6
-        op = FakeOp()
-        assert op.invoke(ctx, timer) == {"RUNNING_MODAL"}
-        results = [op.modal(ctx, timer) for _ in range(6)]
-        assert results[-1] == {"FINISHED"} and results[:-1] == [{"RUNNING_MODAL"}] * 5
-        assert "rendered 6 images" in op.reports[-1][1]
+
+        assert start_render_job(bpy.context, report) == {"FINISHED"}
+        assert said[-1] == "rendering 6 images (Cancel in the panel)"  # it resumes
+        results = [registry.poll_jobs() for _ in range(6)]
+        assert results[-1] is None and None not in results[:-1]
+        assert runtime.job_message == (
+            f"Render training data finished: rendered 6 images; dataset complete in "
+            f"{tmp_path / 'ds'}"
+        )
         assert (tmp_path / "ds" / "landmarks.npy").is_file()
     finally:
         fpc.unregister()
@@ -365,7 +335,7 @@ def test_panel_draws_settings_button_and_disk_status(two_heads, tmp_path):
 
     fpc.register()
     try:
-        from fpc.fpc_addon.render.dataset import ACTIVE
+        from fpc.fpc_addon.jobs import registry
         from fpc.panels.dataset import FPC_PT_dataset
 
         scene = bpy.context.scene
@@ -379,14 +349,15 @@ def test_panel_draws_settings_button_and_disk_status(two_heads, tmp_path):
         assert drawn.drew("operator", operator="fpc.render_dataset", text="Render 10 Images")
         labels = drawn.labels()
         assert "HeadA" in labels and "HeadB" in labels and "no dataset yet" in labels
-        ACTIVE["dataset"] = SimpleNamespace(done=3, total=12)
+        task = SimpleNamespace(done=3, total=12, status_text=lambda: "Render training data: 3/12")
+        registry.JOBS["dataset"] = SimpleNamespace(task=task)
         drawn = draw_panel(FPC_PT_dataset, context)
         (progress,) = drawn.find("progress")
         assert progress.get("factor") == pytest.approx(0.25)
-        assert progress.get("text") == "Rendering 3/12"
-        assert drawn.drew("operator", operator="fpc.cancel_render_dataset", text="Cancel")
+        assert progress.get("text") == "3/12"
+        assert drawn.drew("operator", operator="fpc.cancel_job", text="Cancel")
     finally:
-        ACTIVE.pop("dataset", None)
+        registry.JOBS.pop("dataset", None)
         fpc.unregister()
 
 

@@ -1,0 +1,210 @@
+"""The one registry of running FPC jobs and the timer that drives them.
+
+Every job the UI starts (a worker process, :class:`.runner.Job`, or a task stepped inside
+Blender such as the training-data render) is registered here under its kind, at most one
+per kind. One persistent ``bpy.app.timers`` function (:func:`poll_jobs`) advances them all,
+so a job does not depend on an operator staying alive: a worker keeps running across a
+file load (its results are then not loaded into the new file; the message says where
+they are), a task bound to the old file's data is stopped before the load
+(:func:`stop_file_bound_jobs`) with a message. The outcome of each job is shown in the
+panels (``WindowManager.fpc_runtime``); :func:`stop_all` ends every job at unregister.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Protocol
+
+import bpy
+
+from ..props import ui_cache
+
+FINISHED_ERRORS = (RuntimeError, ValueError, OSError, ReferenceError)
+
+
+class Task(Protocol):
+    """What the registry needs of a job (:class:`.runner.Job` is one)."""
+
+    label: str
+    done: int
+    total: int
+    interval: float  # seconds until the next :meth:`poll`
+    in_process: bool  # True: holds this file's data, so it cannot outlive a file load
+
+    def poll(self) -> int | None:
+        """Advance; None while running, then 0 (success) or the failure code."""
+
+    def cancel(self) -> None:
+        """Ask the task to stop soon (finished work stays)."""
+
+    def stop(self, timeout: float = 10.0) -> None:
+        """Stop now and wait for it."""
+
+    def status_text(self) -> str:
+        """One line for the panel: label, progress, ETA."""
+
+    def last_error(self) -> str:
+        """Why a failed task failed."""
+
+
+@dataclass
+class Entry:
+    """A registered job: its task and what to do when it succeeds."""
+
+    kind: str
+    task: Task
+    scene_name: str
+    file_generation: int
+    on_finished: Callable[[bpy.types.Scene], str] | None = None
+    undo: bool = False  # push an undo step after on_finished changed the file
+    cancelled_by_user: bool = False
+
+
+JOBS: dict[str, Entry] = {}
+_file_generation = [0]  # bumped by every file load: a job from an older file is not loaded
+_after_load: list[tuple[str, str]] = []  # messages of jobs stopped by a load, shown after it
+
+
+def file_generation() -> int:
+    """How many files were loaded in this session (changes on every load)."""
+    return _file_generation[0]
+
+
+def file_loaded() -> None:
+    """Called after a file load (``load_post``): running workers now belong to no file, and
+    the messages of jobs the load stopped are shown (the load reset the window manager)."""
+    _file_generation[0] += 1
+    while _after_load:
+        set_message(*_after_load.pop(0))
+
+
+def is_running(kind: str) -> bool:
+    """Whether a job of ``kind`` is registered (running or cancelling)."""
+    return kind in JOBS
+
+
+def start(
+    kind: str,
+    task: Task,
+    scene: bpy.types.Scene,
+    on_finished: Callable[[bpy.types.Scene], str] | None = None,
+    undo: bool = False,
+) -> Entry:
+    """Register ``task`` (already started) as the job ``kind`` of ``scene`` and make sure
+    the timer runs. ``on_finished(scene)`` runs once after success, only while the same
+    file is open, and returns the message shown; it may raise one of
+    :data:`FINISHED_ERRORS`. ValueError if a job of ``kind`` is already running."""
+    if kind in JOBS:
+        raise ValueError(f"{JOBS[kind].task.label} is already running")
+    entry = Entry(kind, task, scene.name, file_generation(), on_finished, undo)
+    JOBS[kind] = entry
+    set_message("INFO", f"{task.label} started")
+    if not bpy.app.timers.is_registered(poll_jobs):
+        bpy.app.timers.register(poll_jobs, first_interval=task.interval, persistent=True)
+    return entry
+
+
+def cancel(kind: str) -> Entry | None:
+    """Ask the job ``kind`` to stop (the timer reports when it has); None if none runs."""
+    entry = JOBS.get(kind)
+    if entry is not None:
+        entry.cancelled_by_user = True
+        entry.task.cancel()
+    return entry
+
+
+def poll_jobs() -> float | None:
+    """The timer: advance every job, report those that ended; the next interval in
+    seconds, or None (the timer ends) when no job is left.
+
+    The bpy module runs timers only when told to, so tests call this directly."""
+    for kind, entry in list(JOBS.items()):
+        try:
+            code = entry.task.poll()
+        except FINISHED_ERRORS as exc:
+            entry.task.stop()
+            JOBS.pop(kind, None)
+            set_message("ERROR", f"{entry.task.label} failed: {exc}")
+            continue
+        if code is not None:
+            JOBS.pop(kind, None)
+            ui_cache.clear()  # the job may have written what the panels show
+            _report_end(entry, code)
+    _redraw_panels()
+    if not JOBS:
+        return None
+    return min(entry.task.interval for entry in JOBS.values())
+
+
+def _report_end(entry: Entry, code: int) -> None:
+    label = entry.task.label
+    if code != 0:
+        if entry.cancelled_by_user or code < 0:
+            task = entry.task
+            at = f" at {task.done}/{task.total}" if task.total else ""
+            set_message(
+                "WARNING", f"{label} cancelled{at}; run it again to resume where it stopped"
+            )
+        else:
+            set_message("ERROR", f"{label} failed: {entry.task.last_error()}")
+        return
+    if entry.on_finished is None:
+        set_message("INFO", f"{label} finished")
+        return
+    scene = bpy.data.scenes.get(entry.scene_name)
+    if entry.file_generation != file_generation() or scene is None:
+        set_message(
+            "WARNING",
+            f"{label} finished after its file was closed: its results are on disk but not "
+            "loaded into this file (open that file and run it again to load them; it resumes)",
+        )
+        return
+    try:
+        text = entry.on_finished(scene)
+    except FINISHED_ERRORS as exc:
+        set_message("ERROR", f"{label} finished but loading its results failed: {exc}")
+        return
+    if entry.undo and bpy.ops.ed.undo_push.poll():
+        bpy.ops.ed.undo_push(message=label)
+    set_message("INFO", f"{label} finished: {text}" if text else f"{label} finished")
+
+
+def stop_file_bound_jobs() -> None:
+    """Before a file load: stop the jobs that hold the old file's data, with a message."""
+    for kind, entry in list(JOBS.items()):
+        if entry.task.in_process:
+            JOBS.pop(kind, None)
+            entry.task.stop()
+            done = f" at {entry.task.done}/{entry.task.total}" if entry.task.total else ""
+            text = (
+                f"{entry.task.label} stopped{done}: its file was closed; open it and run "
+                "again to resume"
+            )
+            set_message("WARNING", text)
+            _after_load.append(("WARNING", text))
+
+
+def stop_all() -> None:
+    """Stop every job and wait for its worker to end (unregister); removes the timer."""
+    while JOBS:
+        _, entry = JOBS.popitem()
+        entry.task.stop()
+    if bpy.app.timers.is_registered(poll_jobs):
+        bpy.app.timers.unregister(poll_jobs)
+
+
+def set_message(level: str, text: str) -> None:
+    """Show ``text`` as the jobs' last message (``level``: INFO, WARNING or ERROR)."""
+    runtime = getattr(bpy.context.window_manager, "fpc_runtime", None)
+    if runtime is not None:
+        runtime.job_message, runtime.job_level = text, level
+
+
+def _redraw_panels() -> None:
+    wm = bpy.context.window_manager
+    for window in getattr(wm, "windows", ()):
+        screen = window.screen
+        for area in screen.areas if screen is not None else ():
+            if area.type == "VIEW_3D":
+                area.tag_redraw()
