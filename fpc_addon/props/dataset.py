@@ -1,8 +1,8 @@
 """Scene settings of the training-data step, stored as ``bpy.types.Scene.fpc_dataset``.
 
 Target rig, identities and pose library come from the rig step (``Scene.fpc_rig``);
-these are the render and augmentation parameters. A running render lives in
-``render_dataset.ACTIVE`` (not saved with the file).
+these are the render and augmentation parameters. A running render is the ``dataset``
+job of ``fpc_addon.jobs.registry`` (not saved with the file).
 """
 
 from __future__ import annotations

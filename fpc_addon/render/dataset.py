@@ -1,4 +1,4 @@
-"""The training-data render job shared by ``fpc render-dataset`` and the modal operator.
+"""The training-data render job shared by ``fpc render-dataset`` and the UI's render job.
 
 :class:`DatasetRender` resolves target, identities and pose library from the open
 scene, draws the augmented poses (``core.poses.augment``), frames the camera once,
@@ -187,7 +187,6 @@ class DatasetRender:
         self.pending = self.dataset.missing()
         self.total = len(self.objects) * settings.samples
         self.rendered = 0
-        self.cancel_requested = False
         self._renderer: SceneRenderer | None = None
 
     @property
@@ -249,9 +248,6 @@ class DatasetRender:
         self.finish()
         return self.rendered
 
-
-# The render the modal operator is running (at most one), read by the panel.
-ACTIVE: dict[str, DatasetRender] = {}
 
 _STATUS_CACHE: dict[str, tuple[float, str]] = {}
 
