@@ -8,6 +8,7 @@ it can also be opened in an Image Editor.
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import bpy
@@ -76,19 +77,25 @@ class FPC_PG_take(bpy.types.PropertyGroup):
     )
     show_preview: bpy.props.BoolProperty(name="Preview", default=True)
 
-    def resolved_video(self) -> Path | None:
-        """Absolute video path, or None if unset."""
-        return Path(bpy.path.abspath(self.video)).resolve() if self.video else None
+    def resolved_video(self, resolve: bool = True) -> Path | None:
+        """Absolute video path, or None if unset (``resolve``: with links resolved, which
+        asks the disk; False for draw() and poll())."""
+        return _absolute(self.video, resolve) if self.video else None
 
-    def resolved_take(self) -> Path | None:
+    def resolved_take(self, resolve: bool = True) -> Path | None:
         """Absolute take folder (the default next to the .blend, or the video if unsaved)."""
         if self.take_path:
-            return Path(bpy.path.abspath(self.take_path)).resolve()
-        video = self.resolved_video()
+            return _absolute(self.take_path, resolve)
+        video = self.resolved_video(resolve)
         if video is None:
             return None
         base = Path(bpy.path.abspath("//")) if bpy.data.filepath else video.parent
-        return (base / (video.stem + ".fpctake")).resolve()
+        return _absolute(str(base / (video.stem + ".fpctake")), resolve)
+
+
+def _absolute(path: str, resolve: bool) -> Path:
+    absolute = Path(os.path.abspath(bpy.path.abspath(path)))
+    return absolute.resolve() if resolve else absolute
 
 
 def open_take(scene: bpy.types.Scene, quiet: bool = False):
@@ -97,7 +104,7 @@ def open_take(scene: bpy.types.Scene, quiet: bool = False):
     Read once per folder and kept until :func:`forget_takes` (preprocessing, overrides,
     Add Take, a finished job, a file load), so draw() and poll() can call it. A broken
     take raises (TakeError / FormatError), or gives None when ``quiet``."""
-    folder = scene.fpc_take.resolved_take()
+    folder = scene.fpc_take.resolved_take(resolve=False)
     if folder is None:
         return None
     found = ui_cache.cached(_TOPIC, str(folder), lambda: _read_take(folder))

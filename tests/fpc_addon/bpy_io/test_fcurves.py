@@ -4,26 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-KEYS = ["jawOpen", 'eye"Blink_L', "mouthSmile_L"]
-
-
-def _rig(bpy):
-    mesh = bpy.data.meshes.new("Face")
-    mesh.from_pydata([(0, 0, 0), (1, 0, 0), (0, 1, 0)], [], [(0, 1, 2)])
-    obj = bpy.data.objects.new("Face", mesh)
-    bpy.context.scene.collection.objects.link(obj)
-    obj.shape_key_add(name="Basis")
-    for name in KEYS:
-        obj.shape_key_add(name=name).value = 0.0
-    return obj
+from synthetic_solve import KEYS, make_rig, write_solve_cache
 
 
 def test_write_then_read_back_and_evaluate_in_scene(clean_scene, tmp_path):
     bpy = pytest.importorskip("bpy")
     from fpc.fpc_addon.bpy_io.fcurves import read_shape_key_action, write_shape_key_action
 
-    obj = _rig(bpy)
+    obj = make_rig(bpy)
     key = obj.data.shape_keys
     # the user's own animation on the Key
     key.key_blocks["jawOpen"].value = 0.7
@@ -61,40 +49,11 @@ def test_errors_name_the_problem(clean_scene):
     from fpc.core.rig.spec import RigError
     from fpc.fpc_addon.bpy_io.fcurves import write_shape_key_action
 
-    key = _rig(bpy).data.shape_keys
+    key = make_rig(bpy).data.shape_keys
     with pytest.raises(RigError, match="Face: shape keys browDown_L not found"):
         write_shape_key_action(key, ["browDown_L"], np.zeros((2, 1)))
     with pytest.raises(ValueError, match="do not match 3 shape keys"):
         write_shape_key_action(key, KEYS, np.zeros((2, 2)))
-
-
-def _solve_cache(folder, keys, frames=48):
-    """A synthetic solve cache: library of 4 poses, a take sweeping between them."""
-    from fpc.core.common.images import write_png
-    from fpc.core.rig.spec import RigSpec
-    from fpc.core.solve.inputs import SolveInputs
-
-    rig = RigSpec.from_names(keys)
-    lib = np.vstack([np.zeros(len(keys)), np.eye(len(keys))]).astype(np.float32)
-    lib_codes = np.eye(len(lib), 8)
-    t = np.linspace(0, len(lib) - 1, frames)
-    codes = np.stack([np.interp(t, np.arange(len(lib)), lib_codes[:, j]) for j in range(8)], 1)
-    for j in range(len(lib)):
-        write_png(folder / f"thumbnails/{j:05d}.png", np.full((16, 16, 3), 40 * j, np.uint8))
-    inputs = SolveInputs(
-        key_names=keys,
-        halves=rig.halves,
-        take_codes={"upper": codes, "lower": codes},
-        library_codes={"upper": lib_codes, "lower": lib_codes},
-        library_weights=lib,
-        library_names=["neutral", *keys],
-        fps=24.0,
-        frame_start=1,
-        take_name="take_07",
-        thumbnails=[f"thumbnails/{j:05d}.png" for j in range(len(lib))],
-    )
-    inputs.save(folder)
-    return inputs
 
 
 def test_keyframe_and_solve_operators(registered, tmp_path):
@@ -103,12 +62,12 @@ def test_keyframe_and_solve_operators(registered, tmp_path):
     from fpc.fpc_addon.props import solve as props_solve
 
     scene = registered
-    obj = _rig(bpy)
+    obj = make_rig(bpy)
     key = obj.data.shape_keys
     key.key_blocks["jawOpen"].keyframe_insert("value", frame=3)
     old = key.animation_data.action
     scene.fpc_rig.target = obj
-    inputs = _solve_cache(tmp_path / "cache", KEYS)
+    inputs = write_solve_cache(tmp_path / "cache", KEYS)
     s = scene.fpc_solve
     s.inputs_dir = str(tmp_path / "cache")
     assert bpy.ops.fpc.load_solve_inputs() == {"FINISHED"}
