@@ -125,10 +125,11 @@ def test_register_sample_rig_render_apply_and_panels(tmp_path):
 
         target = scene.fpc_rig.target
         keys = [k.name for k in target.data.shape_keys.key_blocks[1:4]]
-        props_solve.STATE.inputs = types.SimpleNamespace(
+        inputs = types.SimpleNamespace(
             key_names=keys, frame_start=5, take_name="take1", fps=30.0, frame_count=4
         )
-        props_solve.STATE.weights = np.linspace(0, 1, 12, dtype=np.float32).reshape(4, 3)
+        weights = np.linspace(0, 1, 12, dtype=np.float32).reshape(4, 3)
+        props_solve.set_solution(scene, inputs, weights)
         assert bpy.ops.fpc.apply_solve() == {"FINISHED"}
         action = target.data.shape_keys.animation_data.action
         assert "take1" in action.name
