@@ -4,7 +4,8 @@
 range to it and shows it behind the scene camera (and in any open Movie Clip Editor).
 ``fpc.preprocess_take`` runs ``fpc preprocess`` in a worker process (progress and
 Cancel in the panel, re-running resumes). ``fpc.set_take_crop`` / ``fpc.clear_take_overrides``
-edit the take's overrides, which re-running preprocessing keeps.
+edit the take's overrides, which re-running preprocessing keeps (in this Python when
+it has OpenCV, else as a job in the worker Python).
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ import bpy
 from ..core.common.fileio import FormatError
 from ..core.take.video import IMAGE_SUFFIXES
 from ..fpc_addon.bpy_io.scene_time import match_scene_to_take
+from ..fpc_addon.jobs import registry
 from ..fpc_addon.jobs import runner as jobs
 from ..fpc_addon.jobs.job_operator import JobOperatorMixin
 from ..fpc_addon.prefs import get_prefs
@@ -24,15 +26,28 @@ from ..fpc_addon.props import take as props_take
 _USER_ERRORS = (ValueError, OSError, RuntimeError, FormatError)
 
 
-def _set_overrides(context, crop=None, clear_crop: bool = False, clear_masks=()) -> None:
+OVERRIDE_KIND = "take_override"
+
+
+def _set_overrides(context, done_text, crop=None, clear_crop: bool = False, clear_masks=()):
     """Edit the take's overrides (recomputing its masks needs OpenCV): here when this
-    Python has it, else with ``fpc take-override`` in the worker Python."""
+    Python has it (returns the message ``done_text(take)``), else as a job running
+    ``fpc take-override`` in the worker Python (returns None; the job reports)."""
     folder = context.scene.fpc_take.resolved_take()
+
+    def finished(scene) -> str:
+        props_take.forget_takes()
+        props_take.update_preview(scene)
+        take = props_take.open_take(scene)
+        if take is None:
+            raise RuntimeError(f"{folder}: the take is gone")
+        return done_text(take)
+
     if props_take.preview_available():
         from ..core.take.preprocess import set_overrides
 
         set_overrides(folder, crop=crop, clear_crop=clear_crop, clear_masks=clear_masks)
-        return
+        return finished(context.scene)
     argv = ["take-override", "--take", str(folder)]
     if crop is not None:
         argv += ["--crop", *(f"{float(v):.6g}" for v in crop)]
@@ -40,7 +55,17 @@ def _set_overrides(context, crop=None, clear_crop: bool = False, clear_masks=())
         argv.append("--clear-crop")
     for region in clear_masks:
         argv += ["--clear-mask", region]
-    jobs.run_command(argv, get_prefs(context).worker_python, timeout=120)
+    job = jobs.Job("Edit take overrides", argv, preferred=get_prefs(context).worker_python)
+    job.start()
+    registry.start(OVERRIDE_KIND, job, context.scene, on_finished=finished)
+    return None
+
+
+def _overrides_poll(cls) -> bool:
+    if registry.is_running(OVERRIDE_KIND):
+        cls.poll_message_set("The take's overrides are being edited in the worker Python")
+        return False
+    return True
 
 
 def show_clip(context, clip: bpy.types.MovieClip) -> str:
@@ -173,7 +198,7 @@ class FPC_OT_set_take_crop(bpy.types.Operator):
 
     bl_idname = "fpc.set_take_crop"
     bl_label = "Set Crop"
-    bl_options = {"REGISTER", "UNDO"}
+    bl_options = {"REGISTER"}  # the take folder changes, not the .blend: no undo step
 
     box: bpy.props.FloatVectorProperty(
         name="Box", description="x0, y0, x1, y1 in video pixels (made square)", size=4
@@ -184,7 +209,7 @@ class FPC_OT_set_take_crop(bpy.types.Operator):
         if props_take.open_take(context.scene, quiet=True) is None:
             cls.poll_message_set("Preprocess the take first")
             return False
-        return True
+        return _overrides_poll(cls)
 
     def invoke(self, context, event):
         take = props_take.open_take(context.scene)
@@ -194,14 +219,13 @@ class FPC_OT_set_take_crop(bpy.types.Operator):
 
     def execute(self, context):
         try:
-            _set_overrides(context, crop=list(self.box))
+            text = _set_overrides(
+                context, lambda take: f"crop fixed to {take.overrides['crop']}", list(self.box)
+            )
         except _USER_ERRORS as exc:
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}
-        props_take.forget_takes()
-        props_take.update_preview(context.scene)
-        take = props_take.open_take(context.scene)
-        self.report({"INFO"}, f"crop fixed to {take.overrides['crop']}")
+        self.report({"INFO"}, text or "setting the crop in the worker Python")
         return {"FINISHED"}
 
 
@@ -210,7 +234,7 @@ class FPC_OT_clear_take_overrides(bpy.types.Operator):
 
     bl_idname = "fpc.clear_take_overrides"
     bl_label = "Clear Overrides"
-    bl_options = {"REGISTER", "UNDO"}
+    bl_options = {"REGISTER"}  # the take folder changes, not the .blend: no undo step
 
     @classmethod
     def poll(cls, context):
@@ -218,19 +242,20 @@ class FPC_OT_clear_take_overrides(bpy.types.Operator):
         if take is None or not (take.overrides.get("crop") or take.overrides.get("masks")):
             cls.poll_message_set("The take has no crop or mask overrides")
             return False
-        return True
+        return _overrides_poll(cls)
 
     def execute(self, context):
         from ..core.take.store import MASK_REGIONS
 
+        def cleared(take) -> str:
+            return "take overrides cleared"
+
         try:
-            _set_overrides(context, clear_crop=True, clear_masks=MASK_REGIONS)
+            text = _set_overrides(context, cleared, clear_crop=True, clear_masks=MASK_REGIONS)
         except _USER_ERRORS as exc:
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}
-        props_take.forget_takes()
-        props_take.update_preview(context.scene)
-        self.report({"INFO"}, "take overrides cleared")
+        self.report({"INFO"}, text or "clearing the overrides in the worker Python")
         return {"FINISHED"}
 
 

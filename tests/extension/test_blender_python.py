@@ -241,9 +241,23 @@ def test_take_step_without_opencv(tmp_path):
         assert "fpc.set_take_crop" in drawn.operators()
 
         assert not bpy.ops.fpc.refresh_take_preview.poll()
+        import time
+
+        from fpc.fpc_addon.jobs import registry
+
+        def wait_for_jobs():  # the bpy module runs no timers: call the jobs' timer here
+            deadline = time.monotonic() + 120
+            while registry.JOBS and time.monotonic() < deadline:
+                registry.poll_jobs()
+                time.sleep(0.05)
+            return bpy.context.window_manager.fpc_runtime.job_message
+
         assert bpy.ops.fpc.set_take_crop(box=(10, 10, 150, 150)) == {{"FINISHED"}}
+        assert registry.is_running("take_override")  # edited in the worker Python
+        assert wait_for_jobs() == "Edit take overrides finished: crop fixed to [10.0, 10.0, 150.0, 150.0]"
         assert props_take.open_take(scene).overrides["crop"] == [10.0, 10.0, 150.0, 150.0]
         assert bpy.ops.fpc.clear_take_overrides() == {{"FINISHED"}}
+        assert wait_for_jobs().endswith("take overrides cleared")
         assert "crop" not in props_take.open_take(scene).overrides
         fpc.unregister()
         assert_not_loaded()
