@@ -91,31 +91,6 @@ def _package_shim() -> Path:
     return shim
 
 
-def run_command(argv: list[str], preferred: str = "", timeout: float = 600.0) -> str:
-    """Run a short ``fpc`` command in the worker Python and wait; returns its output.
-
-    For quick steps that need OpenCV/torch (no progress bar); RuntimeError with the
-    worker's error line when it fails."""
-    python = find_worker_python(preferred)
-    try:
-        result = subprocess.run(
-            [python, "-m", "fpc.fpc_addon.cli", *argv],
-            capture_output=True,
-            text=True,
-            timeout=timeout,
-            env=_worker_env(),
-        )
-    except subprocess.TimeoutExpired as exc:
-        raise RuntimeError(f"fpc {argv[0]} took over {timeout:g} s in the worker; stopped") from exc
-    output = (result.stdout + result.stderr).strip()
-    if result.returncode != 0:
-        lines = output.splitlines()
-        error = next((ln for ln in reversed(lines) if ln.startswith("fpc: error:")), None)
-        detail = error[len("fpc: error:") :].strip() if error else (lines[-1] if lines else "")
-        raise RuntimeError(f"fpc {argv[0]} failed in the worker: {detail or 'no output'}")
-    return output
-
-
 CLI_LAUNCHER = ("-m", "fpc.fpc_addon.cli")  # what a worker runs: ``python -m ...``
 CANCEL_GRACE_S = 30.0  # a cancelled worker saves its state; killed if it takes longer
 
