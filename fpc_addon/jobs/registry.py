@@ -165,6 +165,9 @@ def _report_end(entry: Entry, code: int) -> None:
     except FINISHED_ERRORS as exc:
         set_message("ERROR", f"{label} finished but loading its results failed: {exc}")
         return
+    except Exception as exc:  # a bug in one loader must not stop the timer following the rest
+        set_message("ERROR", f"{label} finished but loading its results failed: {exc!r}")
+        return
     if entry.undo and bpy.ops.ed.undo_push.poll():
         bpy.ops.ed.undo_push(message=label)
     set_message("INFO", f"{label} finished: {text}" if text else f"{label} finished")

@@ -183,6 +183,7 @@ def test_a_worker_outlives_a_file_load_but_is_not_loaded_into_the_new_file(fake_
     _poll_until(lambda: _task().done == 1, "one unit")
     bpy.ops.wm.read_homefile()
     assert registry.is_running(KIND) and _task().process.poll() is None  # still working
+    assert bpy.app.timers.is_registered(registry.poll_jobs)  # a persistent timer
     fake_job.gate.touch()  # let it finish
     _poll_until(lambda: not registry.is_running(KIND), "the job to end")
     assert int(fake_job.state.read_text()) == 3
