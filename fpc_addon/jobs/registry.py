@@ -12,6 +12,7 @@ panels (``WindowManager.fpc_runtime``); :func:`stop_all` ends every job at unreg
 
 from __future__ import annotations
 
+import atexit
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol
@@ -195,6 +196,13 @@ def stop_all() -> None:
         entry.task.stop()
     if bpy.app.timers.is_registered(poll_jobs):
         bpy.app.timers.unregister(poll_jobs)
+
+
+@atexit.register
+def _stop_at_exit() -> None:
+    """Blender quitting does not unregister extensions: end the workers with it."""
+    for entry in list(JOBS.values()):
+        entry.task.cancel()
 
 
 def set_message(level: str, text: str) -> None:

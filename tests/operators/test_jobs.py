@@ -254,3 +254,17 @@ def test_unregister_stops_running_jobs_and_removes_timers_and_handlers(fake_job)
     assert not registry.JOBS and not bpy.app.timers.is_registered(registry.poll_jobs)
     assert _fpc_handlers() == []
     fpc.register()  # the fixtures unregister again
+
+
+def test_workers_end_when_blender_quits(fake_job):
+    """Blender quitting does not unregister extensions; the registry's atexit hook ends
+    the workers (called directly here)."""
+    from fpc.fpc_addon.jobs import registry
+
+    fake_job.args = ["--total", "3", "--stop-at", "1"]
+    assert bpy.ops.fpc.fake_job() == {"FINISHED"}
+    _poll_until(lambda: _task().done == 1, "one unit")
+    process = _task().process
+    registry._stop_at_exit()
+    assert process.wait(timeout=60) == 1  # SIGTERM: the fake worker saved and exited
+    assert int(fake_job.state.read_text()) == 1
