@@ -121,6 +121,7 @@ def test_blender_operator_panel_and_job_arguments(registered, tmp_path, dataset)
     import bpy
 
     from fpc.core.motion.status import write_status
+    from fpc.fpc_addon.props import ui_cache
     from fpc.fpc_addon.props.motion import model_status
     from fpc.operators.train import train_motion_argv
 
@@ -151,6 +152,8 @@ def test_blender_operator_panel_and_job_arguments(registered, tmp_path, dataset)
     write_status(
         tmp_path / "m.pt", {"preset": "cpu", "iteration": 5, "losses": {"reconstruction": 1.0}}
     )
+    assert model_status(settings.model_path) is None  # the panel's cache: no disk per redraw
+    ui_cache.clear()  # what the end of a training job (or a file load) does
     assert model_status(settings.model_path)["iteration"] == 5
 
 
