@@ -112,6 +112,10 @@ def test_undo_of_a_keyframe_edit_leaves_no_solved_weights_behind(registered, tmp
     assert not bpy.ops.fpc.apply_solve.poll() and not bpy.ops.fpc.export_weights.poll()
     with pytest.raises(RuntimeError, match="keyframes or solve settings changed"):
         bpy.ops.fpc.apply_solve()
+    from fpc.panels.solve import FPC_PT_solve
+
+    drawn = draw_panel(FPC_PT_solve, SimpleNamespace(scene=scene))
+    assert drawn.drew("label", text="Keyframes or settings changed: Solve again", icon="ERROR")
     rig = scene.fpc_rig.target
     for block in rig.data.shape_keys.key_blocks:
         block.value = 0.0
