@@ -192,8 +192,9 @@ def preview_rgb(scene: bpy.types.Scene) -> tuple[np.ndarray, str] | None:
 
 def preview_available() -> bool:
     """Whether this Python can draw the take preview (it decodes video with OpenCV;
-    Blender's own Python has none)."""
-    return has_opencv()
+    Blender's own Python has none). Cached: a failed import searches the disk again on
+    every try, and draw() and poll() ask."""
+    return ui_cache.cached("opencv", None, has_opencv)
 
 
 def update_preview(scene: bpy.types.Scene) -> str:
