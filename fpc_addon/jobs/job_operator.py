@@ -63,11 +63,12 @@ class JobOperatorMixin:
             launcher=self.job_launcher(),
         )
         job.start()
+        cls = type(self)  # the operator itself is gone by the time the job ends
         registry.start(
             self.job_kind,
             job,
             context.scene,
-            on_finished=lambda scene: type(self).job_finished(scene, job),
+            on_finished=lambda scene: cls.job_finished(scene, job),
             undo="UNDO" in self.bl_options,
         )
         self.report({"INFO"}, f"{self.job_label} started (Cancel in the FPC panel)")
