@@ -57,6 +57,7 @@ def fake_job(registered, monkeypatch, tmp_path):
     class FPC_OT_fake_job(JobOperatorMixin, bpy.types.Operator):
         bl_idname = "fpc.fake_job"
         bl_label = "Fake Job"
+        bl_options = {"REGISTER", "UNDO"}  # its result changes the file
         job_kind = KIND
         job_label = "Fake job"
 
@@ -111,6 +112,7 @@ def test_job_starts_without_waiting_reports_progress_and_loads_its_result(fake_j
 
     fake_job.args = ["--total", "4"]
     fake_job.finder = _Finder(release=False)  # checking the worker Python takes a while
+    bpy.ops.ed.undo_push(message="before the job")
     assert bpy.ops.fpc.fake_job() == {"FINISHED"}  # returned while the finder still waits
     assert registry.is_running(KIND) and bpy.app.timers.is_registered(registry.poll_jobs)
     assert _task().status_text() == "Fake job: finding the worker Python..."
@@ -122,6 +124,8 @@ def test_job_starts_without_waiting_reports_progress_and_loads_its_result(fake_j
     assert bpy.context.scene["fake_units"] == 4  # job_finished ran in this file
     assert _message() == ("INFO", "Fake job finished: 4 units")
     assert registry.poll_jobs() is None  # nothing left: the timer ends
+    assert bpy.ops.ed.undo() == {"FINISHED"}  # loading the result was one undo step
+    assert "fake_units" not in bpy.context.scene
 
 
 def test_progress_lines_become_status_text(fake_job):
