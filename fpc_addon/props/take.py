@@ -111,7 +111,7 @@ def open_take(scene: bpy.types.Scene, quiet: bool = False):
     if isinstance(found, Exception):
         if quiet:
             return None
-        raise found
+        raise found.with_traceback(None)  # the cached error, without the last raise's frames
     return found
 
 
