@@ -55,7 +55,7 @@ class Entry:
 
     kind: str
     task: Task
-    scene_name: str
+    scene_uid: int  # session_uid of the scene it was started from (kept across renames)
     file_generation: int
     on_finished: Callable[[bpy.types.Scene], str] | None = None
     undo: bool = False  # push an undo step after on_finished changed the file
@@ -98,7 +98,7 @@ def start(
     :data:`FINISHED_ERRORS`. ValueError if a job of ``kind`` is already running."""
     if kind in JOBS:
         raise ValueError(f"{JOBS[kind].task.label} is already running")
-    entry = Entry(kind, task, scene.name, file_generation(), on_finished, undo)
+    entry = Entry(kind, task, scene.session_uid, file_generation(), on_finished, undo)
     JOBS[kind] = entry
     set_message("INFO", f"{task.label} started")
     if not bpy.app.timers.is_registered(poll_jobs):
@@ -153,13 +153,16 @@ def _report_end(entry: Entry, code: int) -> None:
     if entry.on_finished is None:
         set_message("INFO", f"{label} finished")
         return
-    scene = bpy.data.scenes.get(entry.scene_name)
-    if entry.file_generation != file_generation() or scene is None:
+    if entry.file_generation != file_generation():
         set_message(
             "WARNING",
             f"{label} finished after its file was closed: its results are on disk but not "
             "loaded into this file (open that file and run it again to load them; it resumes)",
         )
+        return
+    scene = next((s for s in bpy.data.scenes if s.session_uid == entry.scene_uid), None)
+    if scene is None:
+        set_message("WARNING", f"{label} finished, but the scene it was started from is gone")
         return
     try:
         text = entry.on_finished(scene)

@@ -118,6 +118,7 @@ def test_job_starts_without_waiting_reports_progress_and_loads_its_result(fake_j
     assert _task().status_text() == "Fake job: finding the worker Python..."
     assert not bpy.ops.fpc.fake_job.poll()  # one job of a kind at a time
     assert _message() == ("INFO", "Fake job started")
+    bpy.context.scene.name = "Renamed"  # the job follows its scene, whatever its name
     fake_job.finder.released.set()
     _poll_until(lambda: not registry.is_running(KIND), "the job to end")
     assert fake_job.finder.asked == [""]  # the preference (empty: the defaults)
