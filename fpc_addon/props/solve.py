@@ -98,7 +98,7 @@ def _load_icons(folder: Path, inputs: SolveInputs) -> None:
 
 def solve_fingerprint(scene) -> tuple:
     """What solved weights depend on: the scene, the target rig, the inputs folder, the
-    keyframes (frame and picks) and the solve settings."""
+    keyframes (frame and picks), the method and the GP's settings."""
     s = scene.fpc_solve
     rig = getattr(scene, "fpc_rig", None)
     target = rig.target if rig is not None else None
@@ -108,9 +108,8 @@ def solve_fingerprint(scene) -> tuple:
         str(inputs_folder(s)),
         tuple((int(k.frame), int(k.upper_pose), int(k.lower_pose)) for k in s.keyframes),
         s.method,
-        round(float(s.sigma_upper), 9),
-        round(float(s.sigma_lower), 9),
-        round(float(s.smoothing), 9),
+        # only the GP solve reads these
+        (s.sigma_upper, s.sigma_lower, s.smoothing) if s.method == "GP" else (),
     )
 
 

@@ -197,3 +197,22 @@ def test_panels_and_polls_read_the_disk_once_not_on_every_redraw(registered, tmp
     ui_cache.clear()  # what a finished job, an undo or a file load does
     drawn = draw_panel(FPC_PT_motion, context)
     assert "3 takes found" in drawn.labels()
+
+
+def test_a_solve_is_current_only_for_the_settings_it_read(registered, tmp_path):
+    from fpc.fpc_addon.props import solve as props_solve
+
+    cache = tmp_path / "cache"
+    write_solve_cache(cache)
+    scene = _solved_scene(cache)  # a GP solve
+    s = scene.fpc_solve
+    s.sigma_upper = 0.5
+    assert props_solve.solved_weights(scene) is None  # the GP reads sigma
+    s.sigma_upper = 0.0
+    assert props_solve.solved_weights(scene) is not None
+    s.method = "DENSE"
+    assert bpy.ops.fpc.solve_take() == {"FINISHED"}
+    s.smoothing = 2.0  # the dense solve does not read it
+    assert props_solve.solved_weights(scene) is not None
+    scene.fpc_rig.target = make_rig(bpy, "Other")
+    assert props_solve.solved_weights(scene) is None  # solved for the other rig
