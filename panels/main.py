@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
+import textwrap
+
 import bpy
 
 from ..fpc_addon.jobs import registry
 from ..fpc_addon.props.runtime import LEVEL_ICONS, runtime
+
+MESSAGE_WIDTH = 44  # characters per line of the last job message
 
 
 class FPCSidebar:
@@ -60,7 +64,9 @@ class FPC_PT_main(FPCSidebar, bpy.types.Panel):
             draw_job(layout, kind)
         status = runtime(context)
         if status is not None and status.job_message:
-            layout.label(text=status.job_message, icon=LEVEL_ICONS[status.job_level])
+            col = layout.column(align=True)  # wrapped: the sidebar does not wrap labels
+            for i, line in enumerate(textwrap.wrap(status.job_message, MESSAGE_WIDTH)):
+                col.label(text=line, icon=LEVEL_ICONS[status.job_level] if i == 0 else "BLANK1")
         if not registry.JOBS:
             layout.label(text="Rig → Dataset → Take → Model → Solve", icon="INFO")
 

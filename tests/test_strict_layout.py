@@ -225,7 +225,8 @@ def test_every_fpc_panel_and_list_draws_with_a_rig_jobs_and_solve_proposals(
     kinds = ("take", "train_motion", "capture", "train_expression", "solve_prepare", "dataset")
     for kind in kinds:
         monkeypatch.setitem(registry.JOBS, kind, SimpleNamespace(task=job))
-    bpy.context.window_manager.fpc_runtime.job_message = "Train landmark model failed: boom"
+    message = "Train landmark model failed: data.npz: not a dataset; render one first"
+    bpy.context.window_manager.fpc_runtime.job_message = message
     bpy.context.window_manager.fpc_runtime.job_level = "ERROR"
     # Loaded solve inputs with two cached proposals for the active keyframe.
     s = scene.fpc_solve
@@ -248,7 +249,8 @@ def test_every_fpc_panel_and_list_draws_with_a_rig_jobs_and_solve_proposals(
     main = drawn["FPC_PT_main"]
     assert main.drew("operator", operator="fpc.cancel_job", text="Cancel")
     assert [c.result.kind for c in main.find("operator")] == list(kinds)
-    assert main.drew("label", text="Train landmark model failed: boom", icon="CANCEL")
+    assert main.drew("label", text="Train landmark model failed: data.npz: not a", icon="CANCEL")
+    assert main.drew("label", text="dataset; render one first", icon="BLANK1")
     assert [c.get("factor") for c in main.find("progress")] == [0.25] * len(kinds)
     assert "fpc.assign_landmark" in drawn["FPC_PT_rig"].operators()
     for name, kind in (("FPC_PT_dataset", "dataset"), ("FPC_PT_take", "take")):
