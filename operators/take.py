@@ -2,9 +2,10 @@
 
 ``fpc.add_take`` loads a video as a Movie Clip, matches the scene's fps and frame
 range to it and shows it behind the scene camera (and in any open Movie Clip Editor).
-``fpc.preprocess_take`` runs ``fpc preprocess`` in a worker process (progress bar,
-Esc cancels, re-running resumes). ``fpc.set_take_crop`` / ``fpc.clear_take_overrides``
-edit the take's overrides, which re-running preprocessing keeps.
+``fpc.preprocess_take`` runs ``fpc preprocess`` in a worker process (progress and
+Cancel in the panel, re-running resumes). ``fpc.set_take_crop`` / ``fpc.clear_take_overrides``
+edit the take's overrides, which re-running preprocessing keeps (in this Python when
+it has OpenCV, else as a job in the worker Python).
 """
 
 from __future__ import annotations
@@ -16,23 +17,37 @@ import bpy
 from ..core.common.fileio import FormatError
 from ..core.take.video import IMAGE_SUFFIXES
 from ..fpc_addon.bpy_io.scene_time import match_scene_to_take
+from ..fpc_addon.jobs import registry
 from ..fpc_addon.jobs import runner as jobs
-from ..fpc_addon.jobs.modal import JobOperatorMixin
+from ..fpc_addon.jobs.job_operator import JobOperatorMixin
 from ..fpc_addon.prefs import get_prefs
 from ..fpc_addon.props import take as props_take
 
 _USER_ERRORS = (ValueError, OSError, RuntimeError, FormatError)
 
 
-def _set_overrides(context, crop=None, clear_crop: bool = False, clear_masks=()) -> None:
+OVERRIDE_KIND = "take_override"
+
+
+def _set_overrides(context, done_text, crop=None, clear_crop: bool = False, clear_masks=()):
     """Edit the take's overrides (recomputing its masks needs OpenCV): here when this
-    Python has it, else with ``fpc take-override`` in the worker Python."""
+    Python has it (returns the message ``done_text(take)``), else as a job running
+    ``fpc take-override`` in the worker Python (returns None; the job reports)."""
     folder = context.scene.fpc_take.resolved_take()
+
+    def finished(scene) -> str:
+        props_take.forget_takes()
+        props_take.update_preview(scene)
+        take = props_take.open_take(scene)
+        if take is None:
+            raise RuntimeError(f"{folder}: the take is gone")
+        return done_text(take)
+
     if props_take.preview_available():
         from ..core.take.preprocess import set_overrides
 
         set_overrides(folder, crop=crop, clear_crop=clear_crop, clear_masks=clear_masks)
-        return
+        return finished(context.scene)
     argv = ["take-override", "--take", str(folder)]
     if crop is not None:
         argv += ["--crop", *(f"{float(v):.6g}" for v in crop)]
@@ -40,7 +55,17 @@ def _set_overrides(context, crop=None, clear_crop: bool = False, clear_masks=())
         argv.append("--clear-crop")
     for region in clear_masks:
         argv += ["--clear-mask", region]
-    jobs.run_command(argv, get_prefs(context).worker_python, timeout=120)
+    job = jobs.Job("Edit take overrides", argv, preferred=get_prefs(context).worker_python)
+    job.start()
+    registry.start(OVERRIDE_KIND, job, context.scene, on_finished=finished)
+    return None
+
+
+def _overrides_poll(cls) -> bool:
+    if registry.is_running(OVERRIDE_KIND):
+        cls.poll_message_set("The take's overrides are being edited in the worker Python")
+        return False
+    return True
 
 
 def show_clip(context, clip: bpy.types.MovieClip) -> str:
@@ -118,7 +143,7 @@ class FPC_OT_add_take(bpy.types.Operator):
 
 
 class FPC_OT_preprocess_take(JobOperatorMixin, bpy.types.Operator):
-    """Find the face, fix the 256 px crops and region masks of the take (background job; Esc cancels)"""
+    """Find the face, fix the 256 px crops and region masks of the take (background job)"""
 
     bl_idname = "fpc.preprocess_take"
     bl_label = "Preprocess Take"
@@ -130,7 +155,10 @@ class FPC_OT_preprocess_take(JobOperatorMixin, bpy.types.Operator):
     @classmethod
     def poll(cls, context):
         props = getattr(context.scene, "fpc_take", None)
-        return props is not None and bool(props.video) and not cls.job_running()
+        if props is None or not props.video:
+            cls.poll_message_set("Add the actor's video first (Add Take)")
+            return False
+        return cls.job_poll()
 
     def job_argv(self, context) -> list[str]:
         props = context.scene.fpc_take
@@ -155,13 +183,14 @@ class FPC_OT_preprocess_take(JobOperatorMixin, bpy.types.Operator):
             argv += ["--every", str(props.every)]
         return argv
 
-    def job_finished(self, context, job) -> None:
+    @classmethod
+    def job_finished(cls, scene, job) -> str:
         props_take.forget_takes()
-        take = props_take.open_take(context.scene)
+        take = props_take.open_take(scene)
         if take is None:
             raise RuntimeError("the worker ended but wrote no take")
-        props_take.update_preview(context.scene)
-        self.report({"INFO"}, take.describe())
+        props_take.update_preview(scene)
+        return take.describe()
 
 
 class FPC_OT_set_take_crop(bpy.types.Operator):
@@ -169,7 +198,7 @@ class FPC_OT_set_take_crop(bpy.types.Operator):
 
     bl_idname = "fpc.set_take_crop"
     bl_label = "Set Crop"
-    bl_options = {"REGISTER", "UNDO"}
+    bl_options = {"REGISTER"}  # the take folder changes, not the .blend: no undo step
 
     box: bpy.props.FloatVectorProperty(
         name="Box", description="x0, y0, x1, y1 in video pixels (made square)", size=4
@@ -177,7 +206,10 @@ class FPC_OT_set_take_crop(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return props_take.open_take(context.scene, quiet=True) is not None
+        if props_take.open_take(context.scene, quiet=True) is None:
+            cls.poll_message_set("Preprocess the take first")
+            return False
+        return _overrides_poll(cls)
 
     def invoke(self, context, event):
         take = props_take.open_take(context.scene)
@@ -187,14 +219,13 @@ class FPC_OT_set_take_crop(bpy.types.Operator):
 
     def execute(self, context):
         try:
-            _set_overrides(context, crop=list(self.box))
+            text = _set_overrides(
+                context, lambda take: f"crop fixed to {take.overrides['crop']}", list(self.box)
+            )
         except _USER_ERRORS as exc:
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}
-        props_take.forget_takes()
-        props_take.update_preview(context.scene)
-        take = props_take.open_take(context.scene)
-        self.report({"INFO"}, f"crop fixed to {take.overrides['crop']}")
+        self.report({"INFO"}, text or "setting the crop in the worker Python")
         return {"FINISHED"}
 
 
@@ -203,24 +234,28 @@ class FPC_OT_clear_take_overrides(bpy.types.Operator):
 
     bl_idname = "fpc.clear_take_overrides"
     bl_label = "Clear Overrides"
-    bl_options = {"REGISTER", "UNDO"}
+    bl_options = {"REGISTER"}  # the take folder changes, not the .blend: no undo step
 
     @classmethod
     def poll(cls, context):
         take = props_take.open_take(context.scene, quiet=True)
-        return take is not None and bool(take.overrides.get("crop") or take.overrides.get("masks"))
+        if take is None or not (take.overrides.get("crop") or take.overrides.get("masks")):
+            cls.poll_message_set("The take has no crop or mask overrides")
+            return False
+        return _overrides_poll(cls)
 
     def execute(self, context):
         from ..core.take.store import MASK_REGIONS
 
+        def cleared(take) -> str:
+            return "take overrides cleared"
+
         try:
-            _set_overrides(context, clear_crop=True, clear_masks=MASK_REGIONS)
+            text = _set_overrides(context, cleared, clear_crop=True, clear_masks=MASK_REGIONS)
         except _USER_ERRORS as exc:
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}
-        props_take.forget_takes()
-        props_take.update_preview(context.scene)
-        self.report({"INFO"}, "take overrides cleared")
+        self.report({"INFO"}, text or "clearing the overrides in the worker Python")
         return {"FINISHED"}
 
 
@@ -236,9 +271,13 @@ class FPC_OT_refresh_take_preview(bpy.types.Operator):
         if not props_take.preview_available():
             cls.poll_message_set(props_take.PREVIEW_NEEDS_OPENCV)
             return False
-        return props_take.open_take(context.scene, quiet=True) is not None
+        if props_take.open_take(context.scene, quiet=True) is None:
+            cls.poll_message_set("Preprocess the take first")
+            return False
+        return True
 
     def execute(self, context):
+        props_take.forget_takes()  # read the take folder again: it may have changed on disk
         try:
             text = props_take.update_preview(context.scene)
         except _USER_ERRORS as exc:

@@ -125,10 +125,11 @@ def test_register_sample_rig_render_apply_and_panels(tmp_path):
 
         target = scene.fpc_rig.target
         keys = [k.name for k in target.data.shape_keys.key_blocks[1:4]]
-        props_solve.STATE.inputs = types.SimpleNamespace(
+        inputs = types.SimpleNamespace(
             key_names=keys, frame_start=5, take_name="take1", fps=30.0, frame_count=4
         )
-        props_solve.STATE.weights = np.linspace(0, 1, 12, dtype=np.float32).reshape(4, 3)
+        weights = np.linspace(0, 1, 12, dtype=np.float32).reshape(4, 3)
+        props_solve.set_solution(scene, inputs, weights)
         assert bpy.ops.fpc.apply_solve() == {"FINISHED"}
         action = target.data.shape_keys.animation_data.action
         assert "take1" in action.name
@@ -240,9 +241,23 @@ def test_take_step_without_opencv(tmp_path):
         assert "fpc.set_take_crop" in drawn.operators()
 
         assert not bpy.ops.fpc.refresh_take_preview.poll()
+        import time
+
+        from fpc.fpc_addon.jobs import registry
+
+        def wait_for_jobs():  # the bpy module runs no timers: call the jobs' timer here
+            deadline = time.monotonic() + 120
+            while registry.JOBS and time.monotonic() < deadline:
+                registry.poll_jobs()
+                time.sleep(0.05)
+            return bpy.context.window_manager.fpc_runtime.job_message
+
         assert bpy.ops.fpc.set_take_crop(box=(10, 10, 150, 150)) == {{"FINISHED"}}
+        assert registry.is_running("take_override")  # edited in the worker Python
+        assert wait_for_jobs() == "Edit take overrides finished: crop fixed to [10.0, 10.0, 150.0, 150.0]"
         assert props_take.open_take(scene).overrides["crop"] == [10.0, 10.0, 150.0, 150.0]
         assert bpy.ops.fpc.clear_take_overrides() == {{"FINISHED"}}
+        assert wait_for_jobs().endswith("take overrides cleared")
         assert "crop" not in props_take.open_take(scene).overrides
         fpc.unregister()
         assert_not_loaded()
