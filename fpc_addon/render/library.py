@@ -21,14 +21,9 @@ from ...core.pipeline.takes import keypoint_offsets, take_codes, take_features, 
 from ...core.rig.poses import augment
 from ...core.solve.gaze import weights_for_rig
 from ...core.solve.inputs import SolveInputs
-from .scene import (
-    SceneRenderer,
-    _key_deltas,
-    basis_coords,
-    frame_camera,
-    render_poses,
-    rig_landmarks,
-)
+from .framing import framings_for, project_points
+from .landmark_positions import landmark_world_positions
+from .scene import SceneRenderer, render_poses
 
 THUMBNAIL_SIZE = 96
 DENSE_EXAMPLES = 1000  # augmented poses encoded for the dense solve (projection only)
@@ -40,48 +35,25 @@ def project_landmarks(
     """``(len(objects), T, 68, 2)`` landmark pixels of every pose on every object, projected
     through the renderer's framing without rendering (NaN for rigs without landmarks).
 
+    ``framing``: None frames every object on its own (as the dataset renders them), one
+    :class:`CameraFraming` is shared (placed relative to each object), or one per object.
     Shape keys are evaluated in numpy at the 68 landmark vertices (a few microseconds a
     pose); an object whose geometry also depends on modifiers is posed and evaluated by
     Blender instead (the same numbers, a thousand times slower)."""
-    framing = framing or frame_camera(objects[0])
+    objects = list(objects)
+    framings = framings_for(objects, framing)
     weights = np.atleast_2d(np.asarray(weights, np.float32))
+    world = landmark_world_positions(objects, weights, key_names)
     out = np.full((len(objects), len(weights), LANDMARK_COUNT, 2), np.nan, np.float32)
-    slow = []
     for i, obj in enumerate(objects):
-        rows = rig_landmarks(obj)
-        if rows is None:
-            continue
-        if any(m.show_render for m in obj.modifiers):
-            slow.append(i)
-            continue
-        rows = np.asarray(rows, np.int64)
-        local = basis_coords(obj)[rows][None] + np.einsum(
-            "tk,kpc->tpc", weights, _key_deltas(obj, list(key_names), rows)
-        )
-        out[i] = _pinhole(local, obj, framing, size)
-    if slow:
-        out[slow] = _project_evaluated(
-            [objects[i] for i in slow], weights, key_names, size, framing
-        )
+        if np.isfinite(world[i]).all():
+            out[i] = project_points(world[i], framings[i], obj, size)[0]
     return out
 
 
-def _pinhole(local: np.ndarray, obj, framing, size: int) -> np.ndarray:
-    """Object-local points ``(..., 3)`` -> pixels ``(..., 2)`` through ``framing``'s camera
-    placed in front of ``obj`` (Blender camera: looks down -Z, +Y up, horizontal fit)."""
-    world = np.array(obj.matrix_world, np.float64)
-    camera = np.array(framing.world_matrix(obj), np.float64)
-    to_cam = np.linalg.inv(camera) @ world
-    pts = local @ to_cam[:3, :3].T + to_cam[:3, 3]
-    f = framing.intrinsics(size)["fx"]
-    depth = -pts[..., 2]
-    x = size / 2.0 + f * pts[..., 0] / depth
-    y = size / 2.0 - f * pts[..., 1] / depth
-    return np.stack([x, y], -1).astype(np.float32)
-
-
 def _project_evaluated(objects, weights, key_names, size, framing) -> np.ndarray:
-    """:func:`project_landmarks` through Blender's evaluated mesh (modifiers applied)."""
+    """:func:`project_landmarks` through the renderer: every pose set on the objects and
+    evaluated by Blender (modifiers applied); the reference the numpy path is tested on."""
     from ..bpy_io.rig import set_pose
 
     out = np.full((len(objects), len(weights), LANDMARK_COUNT, 2), np.nan, np.float32)

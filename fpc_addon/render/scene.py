@@ -1,38 +1,66 @@
 """Rendering shape-key poses of identity rigs, with exact 2-D landmarks.
 
-The camera is framed once on the target rig (:func:`frame_camera`) in the rig's *local*
-frame and re-applied relative to every identity, so all images share one framing.
-:class:`SceneRenderer` sets up engine, camera, lights and a black world for the
-duration of a ``with`` block and restores the user's scene afterwards;
-:func:`render_poses` is the one-call API for other tools (demo, library thumbnails).
+Each identity is framed on its own (:func:`.framing.frame_camera`; one framing can also
+be shared). :class:`SceneRenderer` sets up engine, camera, lights and a black world for
+the duration of a ``with`` block, shows one identity at a time and restores the user's
+scene afterwards; :func:`render_poses` is the one-call API for other tools (demo,
+library thumbnails).
 
 Conventions: the face looks toward the object's local -Y with +Z up. Landmark pixels
 are x right, y down, origin at the image's top-left corner (``core.dataset``).
 
-One module because framing, the scene set-up and tear-down, and rendering share the
-camera and the hidden-object state; the landmark projection that needs no render is
-:mod:`.library`.
+One module because the scene set-up and tear-down and rendering share the camera and
+the hidden-object state; the framing is :mod:`.framing`, the landmark positions
+:mod:`.landmark_positions` and the projection that needs no render :mod:`.library`.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
 from pathlib import Path
 
 import bpy
 import numpy as np
-from bpy_extras.object_utils import world_to_camera_view
-from mathutils import Euler, Matrix, Vector
+from mathutils import Euler, Matrix
 
 from ...core.common.fileio import atomic_output
 from ...core.common.progress import Progress
 from ...core.common.quiet import quiet_descriptor
 from ...core.common.regions import LANDMARK_COUNT
 from ...core.rig.spec import RigError
-from ..bpy_io.landmarks import landmark_vertices
 from ..bpy_io.rig import set_pose
+from .framing import (
+    GEOMETRY_TYPES,
+    CameraFraming,
+    FramingError,
+    check_in_frame,
+    frame_camera,
+    framings_for,
+    project_points,
+)
+from .landmark_positions import (
+    basis_coords,
+    evaluated_landmarks,
+    key_deltas,
+    rig_landmarks,
+    viewport_as_render,
+)
+
+# Re-exported: other modules and tools import these from here.
+__all__ = [
+    "CYCLES_LIGHTS",
+    "ENGINES",
+    "WORKBENCH_AA",
+    "CameraFraming",
+    "FramingError",
+    "SceneRenderer",
+    "basis_coords",
+    "frame_camera",
+    "render_poses",
+    "rig_landmarks",
+]
+_key_deltas = key_deltas
 
 ENGINES = {"workbench": "BLENDER_WORKBENCH", "cycles": "CYCLES"}
 OWNED_PREFIX = "FPC_Render"
@@ -42,183 +70,6 @@ WORKBENCH_AA = "5"
 # to the camera: a soft key from the upper right and a broad, almost frontal fill that
 # reaches into the eye sockets (a side fill left the whites of the eyes in shadow).
 CYCLES_LIGHTS = (("Key", -25.0, 35.0, 0.9, 20.0), ("Fill", -3.0, -10.0, 1.1, 30.0))
-# Object types that put geometry in a render (attachments of an identity shown with it).
-_GEOMETRY_TYPES = frozenset(
-    ("MESH", "CURVE", "SURFACE", "META", "FONT", "CURVES", "POINTCLOUD", "VOLUME", "GREASEPENCIL")
-)
-
-
-@dataclass
-class CameraFraming:
-    """A camera described relative to an identity object.
-
-    ``matrix_object`` is the camera-to-object transform (4x4, object-local units;
-    Blender camera axes: looks down -Z, +Y up). ``lens_mm``/``sensor_mm`` give the
-    horizontal field of view; images are square.
-    """
-
-    matrix_object: Matrix
-    lens_mm: float = 85.0
-    sensor_mm: float = 36.0
-    clip_start: float = 0.01
-    clip_end: float = 100.0
-
-    def intrinsics(self, size: int) -> dict:
-        """Pinhole intrinsics in pixels for a ``size`` x ``size`` image."""
-        f = self.lens_mm / self.sensor_mm * size
-        return {"fx": f, "fy": f, "cx": size / 2.0, "cy": size / 2.0}
-
-    def to_dict(self, size: int) -> dict:
-        """JSON-ready description for manifests."""
-        return {
-            **self.intrinsics(size),
-            "lens_mm": float(self.lens_mm),
-            "sensor_width_mm": float(self.sensor_mm),
-            "clip_start": float(self.clip_start),
-            "clip_end": float(self.clip_end),
-            "matrix_object": [[round(float(v), 6) for v in row] for row in self.matrix_object],
-            "axes": "Blender camera: looks down -Z, +Y up; pose relative to each identity",
-        }
-
-    def world_matrix(self, obj: bpy.types.Object) -> Matrix:
-        """Camera-to-world for ``obj`` (scale removed, so the camera stays a rigid frame)."""
-        loc, rot, _scale = (obj.matrix_world @ self.matrix_object).decompose()
-        return Matrix.LocRotScale(loc, rot, None)
-
-
-def basis_coords(obj: bpy.types.Object) -> np.ndarray:
-    """``(V, 3)`` float32 rest (Basis) vertex positions in object-local units."""
-    mesh = obj.data
-    co = np.empty(len(mesh.vertices) * 3, dtype=np.float32)
-    mesh.vertices.foreach_get("co", co)
-    return co.reshape(-1, 3)
-
-
-def rig_landmarks(obj: bpy.types.Object) -> np.ndarray | None:
-    """``(68,)`` vertex index per iBUG landmark of ``obj``, or None if it has none."""
-    return landmark_vertices(obj.data)
-
-
-def _key_deltas(obj: bpy.types.Object, key_names: Sequence[str], rows: np.ndarray | None):
-    """``(len(key_names), P, 3)`` float32 offsets of the named shape keys from the keys they
-    are relative to, at vertices ``rows`` (all when None); keys the mesh lacks give 0."""
-    mesh = obj.data
-    n = len(mesh.vertices)
-    count = n if rows is None else len(rows)
-    out = np.zeros((len(key_names), count, 3), dtype=np.float32)
-    keys = mesh.shape_keys
-    if keys is None:
-        return out
-    buf = np.empty(n * 3, dtype=np.float32)
-    cache: dict[str, np.ndarray] = {}
-
-    def coords(block) -> np.ndarray:
-        if block.name not in cache:
-            block.data.foreach_get("co", buf)
-            co = buf.reshape(-1, 3)
-            cache[block.name] = (co if rows is None else co[rows]).copy()
-        return cache[block.name]
-
-    for k, name in enumerate(key_names):
-        block = keys.key_blocks.get(name)
-        if block is None:
-            continue
-        base = block.relative_key if keys.use_relative else keys.reference_key
-        if base is None or base == block or block.mute:
-            continue  # Blender skips a muted key
-        out[k] = coords(block) - coords(base)
-        if block.vertex_group:  # a key limited by a vertex group (e.g. split left/right)
-            out[k] *= _group_weights(obj, block.vertex_group, rows, n)[:, None]
-    return out
-
-
-def _group_weights(obj, group_name: str, rows: np.ndarray | None, n: int) -> np.ndarray:
-    """``(P,)`` weights of vertex group ``group_name`` at ``rows`` (0 where unassigned)."""
-    group = obj.vertex_groups.get(group_name)
-    indices = range(n) if rows is None else [int(v) for v in rows]
-    if group is None:
-        return np.zeros(len(indices), np.float32)
-    out = np.zeros(len(indices), np.float32)
-    for i, v in enumerate(indices):
-        try:
-            out[i] = group.weight(v)
-        except RuntimeError:  # the vertex is not in the group
-            pass
-    return out
-
-
-def frame_points(
-    target: bpy.types.Object, poses: np.ndarray | None = None, key_names: Sequence[str] = ()
-) -> tuple[np.ndarray, bool]:
-    """Object-local points the framing must keep in view, and whether they are landmarks.
-
-    The points are the 68 landmarks (every vertex when the rig has none) in the rest
-    pose, with each shape key alone at weight 1 (the per-key extremes, so e.g. a wide
-    jawOpen keeps the chin in frame) and in every pose of ``poses`` (``(n, len(key_names))``
-    weights, e.g. a pose library). Returns ``((P, 3) float32, has_landmarks)``.
-    """
-    co = basis_coords(target)
-    idx = rig_landmarks(target)
-    rows = None if idx is None else np.asarray(idx, dtype=np.int64)
-    rest = co if rows is None else co[rows]
-    keys = target.data.shape_keys
-    all_keys = [kb.name for kb in keys.key_blocks[1:]] if keys is not None else []
-    parts = [rest[None]]
-    if all_keys:
-        parts.append(rest[None] + _key_deltas(target, all_keys, rows))
-    if poses is not None and len(key_names):
-        weights = np.atleast_2d(np.asarray(poses, dtype=np.float32))
-        if weights.shape[1] != len(key_names):
-            raise ValueError(f"poses have {weights.shape[1]} columns for {len(key_names)} keys")
-        deltas = _key_deltas(target, list(key_names), rows)
-        parts.append(rest[None] + np.einsum("nk,kpc->npc", weights, deltas))
-    return np.concatenate([p.reshape(-1, 3) for p in parts]), idx is not None
-
-
-def frame_camera(
-    target: bpy.types.Object,
-    lens_mm: float = 85.0,
-    margin: float = 1.4,
-    poses: np.ndarray | None = None,
-    key_names: Sequence[str] = (),
-) -> CameraFraming:
-    """Frame the target's face so that it stays in view in every expression.
-
-    Centred on the box around :func:`frame_points` (the landmarks, or all vertices, in
-    the rest pose, at every shape key's extreme, and in ``poses``), seen from local -Y;
-    the square view spans ``margin`` times the box's larger side (x or z; ``margin``
-    1.25 when the rig has no landmarks, as the vertices already include the whole
-    head). It depends only on the target mesh (and ``poses``), so every caller framing
-    the same rig gets the same camera.
-    """
-    if target is None or target.type != "MESH":
-        raise RigError("frame_camera needs a mesh object")
-    co = basis_coords(target)
-    if len(co) == 0:
-        raise RigError(f"{target.name}: mesh has no vertices to frame")
-    pts, has_landmarks = frame_points(target, poses, key_names)
-    if not has_landmarks:
-        margin = 1.25
-    lo, hi = pts.min(axis=0), pts.max(axis=0)
-    centre = (lo + hi) / 2.0
-    extent = max(float(hi[0] - lo[0]), float(hi[2] - lo[2]), 1e-6) * margin
-    sensor_mm = 36.0
-    half_fov = math.atan(sensor_mm / 2.0 / lens_mm)
-    distance = extent / 2.0 / math.tan(half_fov)
-    front = float(co[:, 1].min())
-    # Look along +Y from in front of the face: rotate the camera's -Z onto +Y, +Y onto +Z.
-    rot = Euler((math.pi / 2.0, 0.0, 0.0)).to_matrix().to_4x4()
-    loc = Matrix.Translation(
-        Vector((float(centre[0]), float(centre[1]) - distance, float(centre[2])))
-    )
-    depth = float(co[:, 1].max() - front)
-    return CameraFraming(
-        matrix_object=loc @ rot,
-        lens_mm=lens_mm,
-        sensor_mm=sensor_mm,
-        clip_start=max(distance * 0.05, 1e-4),
-        clip_end=distance + depth * 2.0 + extent * 4.0,
-    )
 
 
 class SceneRenderer:
@@ -229,25 +80,34 @@ class SceneRenderer:
     sun lights of :data:`CYCLES_LIGHTS`), a black world, a square ``size`` image, adds
     its own camera and lights and hides every other object of the scene from the render
     (the user's lights, props, meshes that are not the identity shown; meshes parented
-    under an identity show with it). On exit, also after an error or a cancel, it
-    restores every setting, every object's ``hide_render`` and the identities'
-    shape-key values, and removes what it added.
+    under an identity show with it). An identity in a collection hidden from renders is
+    shown for its images; one in a collection excluded from the view layer is refused.
+    Modifiers are evaluated with their render settings, so the landmarks are those of
+    the rendered mesh. ``framing`` is one :class:`CameraFraming` per object, one shared
+    by all, or None (each object framed on its own); with ``check_frame`` a render whose
+    landmarks fall outside the image raises :class:`FramingError` before anything is
+    written. On exit, also after an error or a cancel, it restores every setting, every
+    object's ``hide_render`` and the identities' shape-key values, and removes what it
+    added.
     """
 
     def __init__(
         self,
         objects: Sequence[bpy.types.Object],
-        framing: CameraFraming,
+        framing: CameraFraming | Sequence[CameraFraming] | None,
         size: int = 256,
         engine: str = "workbench",
         cycles_samples: int = 16,
+        check_frame: bool = False,
     ) -> None:
         if engine not in ENGINES:
             raise ValueError(f"engine must be one of {', '.join(ENGINES)}, not {engine!r}")
         if size < 8:
             raise ValueError(f"image size must be at least 8 px, not {size}")
         self.objects = list(objects)
-        self.framing = framing
+        self.framings = framings_for(self.objects, framing)
+        self.framing = self.framings[0] if self.framings else None
+        self.check_frame = bool(check_frame)
         self.size = int(size)
         self.engine = engine
         self.cycles_samples = int(cycles_samples)
@@ -260,7 +120,7 @@ class SceneRenderer:
             [
                 c
                 for c in o.children_recursive
-                if c.type in _GEOMETRY_TYPES and not c.hide_render and c not in self.objects
+                if c.type in GEOMETRY_TYPES and not c.hide_render and c not in self.objects
             ]
             for o in self.objects
         ]
@@ -313,6 +173,10 @@ class SceneRenderer:
             if self.engine == "cycles":
                 self._add_lights()
             self._hide_scene_objects()
+            for obj in [*self.objects, *(c for group in self._attachments for c in group)]:
+                self._show_collections(obj)
+            for owner, attr, value in viewport_as_render(self.objects):
+                self._set(owner, attr, value)
             for obj in self.objects:
                 keys = obj.data.shape_keys
                 if keys is not None:
@@ -338,6 +202,27 @@ class SceneRenderer:
                     self._set(obj, "hide_render", True)
                 except AttributeError:  # linked from a library: read-only, left as is
                     pass
+
+    def _show_collections(self, obj: bpy.types.Object) -> None:
+        """Unhide (for renders and evaluation) the collections holding ``obj``; refuse an
+        object whose every collection is excluded from the view layer."""
+        if obj.name in self.scene.collection.objects:
+            return
+        paths = list(_layer_paths(bpy.context.view_layer.layer_collection, obj))
+        usable = [p for p in paths if not any(lc.exclude for lc in p)]
+        if not usable:
+            names = ", ".join(sorted({p[-1].name for p in paths})) or "none in this scene"
+            raise RigError(
+                f"{obj.name}: its collection ({names}) is excluded from view layer "
+                f"{bpy.context.view_layer.name!r}, so it cannot be rendered; tick the "
+                "collection's checkbox in the Outliner or leave this identity out"
+            )
+        for lc in usable[0]:
+            if lc.hide_viewport:
+                self._set(lc, "hide_viewport", False)
+            for attr in ("hide_render", "hide_viewport"):
+                if getattr(lc.collection, attr):
+                    self._set(lc.collection, attr, False)
 
     def _add_camera(self) -> None:
         data = bpy.data.cameras.new(f"{OWNED_PREFIX}Camera")
@@ -396,7 +281,11 @@ class SceneRenderer:
             obj.hide_render = j != index
             for child in self._attachments[j]:
                 child.hide_render = j != index
-        cam_world = self.framing.world_matrix(self.objects[index])
+        framing = self.framings[index]
+        data = self.camera.data
+        data.lens, data.sensor_width = framing.lens_mm, framing.sensor_mm
+        data.clip_start, data.clip_end = framing.clip_start, framing.clip_end
+        cam_world = framing.world_matrix(self.objects[index])
         self.camera.matrix_world = cam_world
         loc, rot, _ = cam_world.decompose()
         for light in self.lights:
@@ -410,16 +299,21 @@ class SceneRenderer:
         weights: np.ndarray,
         key_names: Sequence[str],
         path: str | Path,
+        what: str | None = None,
     ) -> np.ndarray:
         """Render identity ``index`` in pose ``weights`` (m,) to PNG ``path`` (atomically).
 
-        Returns the ``(68, 2)`` float32 pixel landmarks (NaN if the rig has none).
+        Returns the ``(68, 2)`` float32 pixel landmarks (NaN if the rig has none). With
+        ``check_frame``, landmarks outside the image raise :class:`FramingError` naming
+        ``what`` (default: the object and the image file) and no image is written.
         """
         obj = self.objects[index]
         self.show(index)
         set_pose(obj, weights, list(key_names))
         bpy.context.view_layer.update()
-        landmarks = self.project_landmarks(index)
+        landmarks, depth = self._project(index)
+        if self.check_frame:
+            check_in_frame(landmarks, depth, self.size, what or f"{obj.name}, {Path(path).name}")
         with atomic_output(path) as tmp:
             self.scene.render.filepath = str(tmp)
             with quiet_descriptor(1):  # Blender's per-image "Saved: ..."
@@ -430,22 +324,27 @@ class SceneRenderer:
 
     def project_landmarks(self, index: int) -> np.ndarray:
         """``(68, 2)`` pixel positions of identity ``index``'s landmarks as posed now."""
-        out = np.full((LANDMARK_COUNT, 2), np.nan, dtype=np.float32)
+        return self._project(index)[0]
+
+    def _project(self, index: int) -> tuple[np.ndarray, np.ndarray]:
+        """Pixels ``(68, 2)`` and depths ``(68,)`` of identity ``index``'s landmarks."""
         idx = self._landmarks[index]
         if idx is None:
-            return out
+            nan = np.full((LANDMARK_COUNT, 2), np.nan, dtype=np.float32)
+            return nan, np.full(LANDMARK_COUNT, np.nan)
         obj = self.objects[index]
-        depsgraph = bpy.context.evaluated_depsgraph_get()
-        evaluated = obj.evaluated_get(depsgraph)
-        mesh = evaluated.to_mesh()
-        try:
-            world = evaluated.matrix_world
-            for k, v in enumerate(idx):
-                p = world_to_camera_view(self.scene, self.camera, world @ mesh.vertices[int(v)].co)
-                out[k] = (p.x * self.size, (1.0 - p.y) * self.size)
-        finally:
-            evaluated.to_mesh_clear()
-        return out
+        world = evaluated_landmarks(obj, np.asarray(idx, np.int64))
+        return project_points(world, self.framings[index], obj, self.size)
+
+
+def _layer_paths(layer: bpy.types.LayerCollection, obj: bpy.types.Object, path=()):
+    """Every chain of layer collections from below the view layer's root to one holding
+    ``obj``."""
+    for child in layer.children:
+        here = (*path, child)
+        if obj.name in child.collection.objects:
+            yield here
+        yield from _layer_paths(child, obj, here)
 
 
 def render_poses(
@@ -455,11 +354,12 @@ def render_poses(
     out_dir: str | Path,
     size: int = 256,
     engine: str = "workbench",
-    camera: CameraFraming | None = None,
+    camera: CameraFraming | Sequence[CameraFraming] | None = None,
     progress: Progress | None = None,
     name_pattern: str = "{identity:02d}/{:05d}.png",
     cycles_samples: int = 16,
     skip_existing: bool = False,
+    check_frame: bool = False,
 ) -> np.ndarray:
     """Render every pose on every object; the reusable entry point.
 
@@ -469,11 +369,14 @@ def render_poses(
         weights: ``(T, m)`` shape-key weights in ``key_names`` order.
         out_dir: images go to ``out_dir / name_pattern.format(t, identity=i)``; use
             ``"{:05d}.png"`` for a single object.
-        camera: framing shared by all objects; default ``frame_camera(objects[0])``.
+        camera: one framing shared by all objects (placed relative to each), one per
+            object, or None: every object framed on its own (``frame_camera``).
         progress: ``core.progress.Progress``; ``step()`` after each image (it raises
             ``Cancelled`` when its ``should_cancel`` says so; finished images stay).
         skip_existing: keep images already on disk (their landmarks are re-projected
             without rendering).
+        check_frame: raise :class:`FramingError` for a pose whose landmarks leave the
+            image (before rendering it).
     Returns:
         ``(len(objects), T, 68, 2)`` float32 landmark pixels (x right, y down; NaN for
         rigs without landmarks).
@@ -490,9 +393,9 @@ def render_poses(
     ]
     if len({p for row in paths for p in row}) != len(objects) * len(weights):
         raise ValueError(f"name_pattern {name_pattern!r} gives several images the same file name")
-    framing = camera or frame_camera(objects[0])
+    framings = framings_for(objects, camera)
     out = np.full((len(objects), len(weights), LANDMARK_COUNT, 2), np.nan, dtype=np.float32)
-    with SceneRenderer(objects, framing, size, engine, cycles_samples) as renderer:
+    with SceneRenderer(objects, framings, size, engine, cycles_samples, check_frame) as renderer:
         for i in range(len(objects)):
             for t, w in enumerate(weights):
                 if skip_existing and paths[i][t].is_file():

@@ -29,16 +29,19 @@ def _poses(keys: list[str], count: int = 5, seed: int = 0) -> np.ndarray:
     return w.astype(np.float32)
 
 
-def _spy(monkeypatch) -> list[list[str]]:
-    """Record the objects each call of the evaluated (slow) path gets."""
-    calls: list[list[str]] = []
-    real = library._project_evaluated
+def _spy(monkeypatch) -> list[str]:
+    """Record the objects the evaluated (slow) path reads, once each."""
+    from fpc.fpc_addon.render import landmark_positions
 
-    def spy(objects, *args):
-        calls.append([o.name for o in objects])
-        return real(objects, *args)
+    calls: list[str] = []
+    real = landmark_positions.evaluated_landmarks
 
-    monkeypatch.setattr(library, "_project_evaluated", spy)
+    def spy(obj, rows):
+        if obj.name not in calls:
+            calls.append(obj.name)
+        return real(obj, rows)
+
+    monkeypatch.setattr(landmark_positions, "evaluated_landmarks", spy)
     return calls
 
 
@@ -50,8 +53,8 @@ def test_numpy_projection_matches_blender_evaluated_mesh(rig, monkeypatch):
     assert calls == []  # no modifiers: shape keys in numpy only
     assert fast.shape == (2, 5, 68, 2) and fast.dtype == np.float32
     assert np.isfinite(fast).all() and (fast > 0).all() and (fast < 256).all()
-    framing = frame_camera(objects[0])
-    slow = library._project_evaluated(objects, w, keys, 256, framing)
+    framings = [frame_camera(o) for o in objects]  # each identity framed on its own
+    slow = library._project_evaluated(objects, w, keys, 256, framings)
     np.testing.assert_allclose(fast, slow, atol=1e-3)
     # the poses move the landmarks, and the two identities differ
     assert np.abs(fast[:, 1:] - fast[:, :1]).max() > 1.0
@@ -59,26 +62,30 @@ def test_numpy_projection_matches_blender_evaluated_mesh(rig, monkeypatch):
     # every shape key is back at 0 after the evaluated path
     for obj in objects:
         assert all(kb.value == 0.0 for kb in obj.data.shape_keys.key_blocks)
-    # a framing given explicitly is the one used; a smaller image scales the pixels
+    # framings given explicitly are the ones used; a smaller image scales the pixels
     np.testing.assert_allclose(
-        library.project_landmarks(objects, w, keys, 128, framing), fast / 2, atol=1e-3
+        library.project_landmarks(objects, w, keys, 128, framings), fast / 2, atol=1e-3
     )
+    shared = library.project_landmarks(objects, w, keys, 256, framings[0])
+    np.testing.assert_array_equal(shared[0], fast[0])
+    assert np.abs(shared[1] - fast[1]).max() > 0.5  # identity 0's framing differs
 
 
 def test_object_with_a_render_modifier_goes_through_blender(rig, monkeypatch):
     objects, keys = rig
     w = _poses(keys, seed=1)
     plain = library.project_landmarks(objects, w, keys)
+    framings = [frame_camera(o) for o in objects]
     mod = objects[1].modifiers.new("noop", "DISPLACE")
     mod.strength = 0.0
     calls = _spy(monkeypatch)
-    out = library.project_landmarks(objects, w, keys)
-    assert calls == [[objects[1].name]]  # only the object with the modifier
+    out = library.project_landmarks(objects, w, keys, 256, framings)
+    assert calls == [objects[1].name]  # only the object with the modifier
     np.testing.assert_allclose(out, plain, atol=1e-3)
     # ... and the modifier's geometry is what is projected: a lift along local +Z
     mod.direction = "Z"
     mod.strength = 0.02
-    lifted = library.project_landmarks(objects, w, keys)
+    lifted = library.project_landmarks(objects, w, keys, 256, framings)
     np.testing.assert_array_equal(lifted[0], out[0])
     dy = lifted[1, ..., 1] - out[1, ..., 1]
     assert (dy < -0.1).all()  # every landmark higher in the image (y down)

@@ -119,9 +119,14 @@ def test_render_poses_images_follow_poses_and_scene_is_restored(two_heads, tmp_p
         assert np.abs(im[3].astype(int) - im[0]).sum() > 1000  # blink
         assert lm[i, 1, :, 1].max() > lm[i, 0, :, 1].max()  # the jaw moved down (y down)
         _check_on_face(im[0], lm[i, 0])
-    # the wider identity is wider in the image; same object-relative camera for both
-    assert np.ptp(lm[1, 0, :, 0]) > np.ptp(lm[0, 0, :, 0]) * 1.05
-    np.testing.assert_allclose(lm[0, 0, :, 1], lm[1, 0, :, 1], atol=1e-3)
+    # each identity is framed on its own: the wider head fills the view as the other one
+    # does (its camera stands further back), so its face looks narrower in height
+    np.testing.assert_allclose(np.ptp(lm[1, 0, :, 0]), np.ptp(lm[0, 0, :, 0]), rtol=0.01)
+    assert np.ptp(lm[1, 0, :, 1]) < np.ptp(lm[0, 0, :, 1]) / 1.05
+    # one framing given for both: placed relative to each, the wider head is wider
+    shared = render_poses([a, b], weights[:1], KEYS, tmp_path / "s", SIZE, camera=frame_camera(a))
+    assert np.ptp(shared[1, 0, :, 0]) > np.ptp(shared[0, 0, :, 0]) * 1.05
+    np.testing.assert_allclose(shared[0, 0], lm[0, 0], atol=1e-3)
     # nothing left behind: engine, objects, shape-key values, visibility
     assert scene.render.engine == engine and len(bpy.data.objects) == n_objects
     assert all(kb.value == 0.0 for kb in a.data.shape_keys.key_blocks[1:])
