@@ -1,4 +1,5 @@
-"""``fpc render-dataset``: render augmented training images of every identity rig."""
+"""``fpc render-dataset``: render augmented training images of every identity rig;
+``fpc merge-dataset``: join the shards of a render made on several machines."""
 
 from __future__ import annotations
 
@@ -39,7 +40,75 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
         action="store_true",
         help="replace a dataset made with other parameters (only the dataset's own files)",
     )
+    p.add_argument(
+        "--shard",
+        metavar="I/N",
+        help="render only shard I of N (1-based; a contiguous block of the samples) into "
+        "--out, for render farms; join the shards with `fpc merge-dataset`",
+    )
     p.set_defaults(func=run_render_dataset)
+    add_merge_command(subparsers)
+
+
+def add_merge_command(subparsers: argparse._SubParsersAction) -> None:
+    """Register ``merge-dataset``."""
+    p = subparsers.add_parser(
+        "merge-dataset",
+        help="merge the shards of a dataset render (render-dataset --shard I/N) into one",
+        description=(
+            "Check that the SHARD folders are all N shards of one render, complete, and copy "
+            "them into OUT: the same dataset a single machine renders with those parameters. "
+            "Re-running resumes an interrupted merge."
+        ),
+    )
+    p.add_argument("out", help="output dataset folder (new, empty, or an earlier merge)")
+    p.add_argument("shards", nargs="+", metavar="SHARD", help="the shard folders, all of them")
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace another dataset in OUT (only the dataset's own files)",
+    )
+    p.set_defaults(func=run_merge_dataset)
+
+    p = subparsers.add_parser(
+        "dataset-sheet",
+        help="write a contact sheet of a dataset's framing (identities x samples, landmarks)",
+        description=(
+            "One row per identity, a few samples spread over the dataset, each image with its "
+            "68 landmarks drawn (red where one leaves the image): check every identity's "
+            "framing at a glance."
+        ),
+    )
+    p.add_argument("dataset", help="dataset folder (or a shard)")
+    p.add_argument("--out", required=True, help="PNG file to write")
+    p.add_argument("--columns", type=int, default=4, help="samples per identity (default 4)")
+    p.set_defaults(func=run_dataset_sheet)
+
+
+def run_dataset_sheet(args: argparse.Namespace) -> int:
+    """Handler of ``fpc dataset-sheet`` (needs no Blender)."""
+    from ...core.rig.dataset import Dataset
+    from ...core.rig.dataset_sheet import write_framing_sheet
+
+    if args.columns < 1:
+        raise CommandError(f"--columns {args.columns}: give at least 1")
+    out = Path(args.out)
+    if out.suffix.lower() != ".png":
+        raise CommandError(f"--out {out}: the contact sheet is a .png file")
+    ds = Dataset.open(args.dataset)
+    write_framing_sheet(ds, out, args.columns)
+    print(f"dataset-sheet: {len(ds.identities)} identities -> {out}")
+    return 0
+
+
+def run_merge_dataset(args: argparse.Namespace) -> int:
+    """Handler of ``fpc merge-dataset`` (needs no Blender)."""
+    from ...core.rig.shards import merge_shards
+
+    ds = merge_shards(args.out, args.shards, args.overwrite, cli_progress("merge-dataset", start=0))
+    total = len(ds.identities) * ds.num_samples
+    print(f"merge-dataset: {len(args.shards)} shards, {total} images -> {ds.root}")
+    return 0
 
 
 def open_blend(path: str | None) -> None:
@@ -71,6 +140,14 @@ def run_render_dataset(args: argparse.Namespace) -> int:
     names = (
         [n.strip() for n in args.identities.split(",") if n.strip()] if args.identities else None
     )
+    shard = None
+    if args.shard is not None:
+        from ...core.rig.shards import parse_shard
+
+        try:
+            shard = parse_shard(args.shard)
+        except ValueError as exc:
+            raise CommandError(str(exc)) from exc
     settings = DatasetSettings(
         out_dir=args.out,
         samples=args.samples,
@@ -84,6 +161,7 @@ def run_render_dataset(args: argparse.Namespace) -> int:
         target=args.target,
         overwrite=args.overwrite,
         cycles_samples=args.cycles_samples,
+        shard=shard,
     )
     source = args.blend or bpy.data.filepath or "the open scene"
     try:
@@ -95,14 +173,19 @@ def run_render_dataset(args: argparse.Namespace) -> int:
     if job.unknown_keys:
         print(f"fpc: note: the pose library sets keys the rig lacks: {', '.join(job.unknown_keys)}")
     names = ", ".join(o.name for o in job.objects)
+    part = ""
+    if shard is not None:
+        block = job.dataset.sample_range()
+        part = f" (shard {shard[0]}/{shard[1]}: samples {block.start}..{block.stop - 1})"
     print(
-        f"render-dataset: {len(job.objects)} identities ({names}) x {settings.samples} samples, "
-        f"{settings.size} px, {settings.engine}; {job.done} already done -> {job.out_dir}"
+        f"render-dataset: {len(job.objects)} identities ({names}) x {settings.samples} samples"
+        f"{part}, {settings.size} px, {settings.engine}; {job.done} already done -> {job.out_dir}"
     )
     try:
         rendered = job.run(cli_progress("render-dataset", start=job.done))
     except Cancelled:
         print("render-dataset: cancelled; re-run the same command to resume")
         return 130
-    print(f"render-dataset: rendered {rendered} images; dataset complete in {job.out_dir}")
+    what = f"shard {shard[0]}/{shard[1]}" if shard is not None else "dataset"
+    print(f"render-dataset: rendered {rendered} images; {what} complete in {job.out_dir}")
     return 0

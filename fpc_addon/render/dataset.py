@@ -19,9 +19,11 @@ import bpy
 from ...core.common.progress import Progress
 from ...core.rig.dataset import Dataset, DatasetError, make_manifest
 from ...core.rig.poses import augment
+from ...core.rig.shards import shard_range, with_shard
 from ...core.rig.spec import RigError
 from ..bpy_io import rig as rig_io
 from ..bpy_io.poses import BUILTIN, resolve_pose_library
+from .framing import CameraFraming
 from .scene import CYCLES_LIGHTS, ENGINES, WORKBENCH_AA, SceneRenderer, frame_camera, rig_landmarks
 
 IDENTITY_PROP = "fpc_identity"
@@ -44,6 +46,7 @@ class DatasetSettings:
     target: str | None = None
     overwrite: bool = False
     cycles_samples: int = 16
+    shard: tuple[int, int] | None = None  # (I, N): render only shard I of N (1-based)
 
     def check(self) -> None:
         """Raise ValueError for out-of-range settings."""
@@ -59,6 +62,8 @@ class DatasetSettings:
             raise ValueError("noise must be in [0, 1]")
         if not str(self.out_dir).strip():
             raise ValueError("no output folder given: choose where the dataset is written")
+        if self.shard is not None:
+            shard_range(*self.shard, self.samples)  # ValueError for a bad I/N
 
 
 def normalise_pose_spec(spec: str) -> str:
@@ -151,9 +156,19 @@ class DatasetRender:
             noise=settings.noise,
             mirror_probability=settings.mirror_probability,
         )
-        self.framing = frame_camera(self.target)
+        # Every identity framed on its own; the manifest's "camera" is the target's.
+        self.framings = [frame_camera(o) for o in self.objects]
+        if self.target in self.objects:
+            self.framing = self.framings[self.objects.index(self.target)]
+        else:
+            self.framing = frame_camera(self.target)
         identities = [
-            {"name": o.name, "has_landmarks": rig_landmarks(o) is not None} for o in self.objects
+            {
+                "name": o.name,
+                "has_landmarks": rig_landmarks(o) is not None,
+                "camera": _identity_camera(f, settings.size),
+            }
+            for o, f in zip(self.objects, self.framings, strict=True)
         ]
         if settings.engine == "cycles":
             lights = [dict(zip(_LIGHT_FIELDS, light, strict=True)) for light in CYCLES_LIGHTS]
@@ -180,12 +195,14 @@ class DatasetRender:
             render,
         )
         manifest["created_by"] = {"tool": "fpc render-dataset", "time": time.time()}
+        if settings.shard is not None:
+            manifest = with_shard(manifest, *settings.shard)
         self.out_dir = Path(bpy.path.abspath(settings.out_dir))
         self.dataset = Dataset.create(
             self.out_dir, manifest, self.poses, self.library.weights, settings.overwrite
         )
         self.pending = self.dataset.missing()
-        self.total = len(self.objects) * settings.samples
+        self.total = len(self.objects) * len(self.dataset.sample_range())
         self.rendered = 0
         self.cancel_requested = False
         self._renderer: SceneRenderer | None = None
@@ -198,10 +215,11 @@ class DatasetRender:
     def __enter__(self) -> DatasetRender:
         self._renderer = SceneRenderer(
             self.objects,
-            self.framing,
+            self.framings,
             self.settings.size,
             self.settings.engine,
             self.settings.cycles_samples,
+            check_frame=True,
         ).__enter__()
         return self
 
@@ -218,15 +236,29 @@ class DatasetRender:
             raise RuntimeError("DatasetRender.step() outside its `with` block")
         i, s = self.pending[0]
         landmarks = self._renderer.render(
-            i, self.poses[s], self.rig.key_names, self.dataset.image_path(i, s)
+            i, self.poses[s], self.rig.key_names, self.dataset.image_path(i, s), self.describe(i, s)
         )
         self.dataset.write_sidecar(i, s, landmarks)  # second: marks the image as finished
         self.pending.pop(0)
         self.rendered += 1
         return i, s
 
+    def describe(self, identity: int, sample: int) -> str:
+        """``identity 1 'Head_01', sample 7 (upper 'smile', lower 'jaw', mirrored)``."""
+        recipe = self.dataset.manifest["samples"][sample]
+        names = self.library.names
+        flips = [h for h in ("upper", "lower") if recipe.get(f"mirror_{h}")]
+        return (
+            f"identity {identity} {self.objects[identity].name!r}, sample {sample} (upper "
+            f"{names[recipe['upper']]!r}, lower {names[recipe['lower']]!r}"
+            f"{', mirrored ' + ' and '.join(flips) if flips else ''})"
+        )
+
     def finish(self) -> Path:
-        """Assemble ``landmarks.npy`` once every image is on disk."""
+        """Assemble ``landmarks.npy`` once every image is on disk (a shard keeps its
+        sidecars only: ``fpc merge-dataset`` assembles the whole dataset)."""
+        if self.settings.shard is not None:
+            return self.out_dir
         return self.dataset.assemble_landmarks()
 
     def run(
@@ -248,6 +280,12 @@ class DatasetRender:
                 progress.step(message=f"identity {i} sample {s}")
         self.finish()
         return self.rendered
+
+
+def _identity_camera(framing: CameraFraming, size: int) -> dict:
+    """The manifest's per-identity camera: relative to that identity object."""
+    full = framing.to_dict(size)
+    return {k: full[k] for k in ("matrix_object", "clip_start", "clip_end")}
 
 
 # The render the modal operator is running (at most one), read by the panel.
