@@ -70,6 +70,14 @@ WORKBENCH_AA = "5"
 # to the camera: a soft key from the upper right and a broad, almost frontal fill that
 # reaches into the eye sockets (a side fill left the whites of the eyes in shadow).
 CYCLES_LIGHTS = (("Key", -25.0, 35.0, 0.9, 20.0), ("Fill", -3.0, -10.0, 1.1, 30.0))
+# RenderSettings flags that burn in (use_stamp) or write metadata into the image files.
+_STAMP_FLAGS = tuple(
+    f"use_stamp{suffix}"
+    for suffix in (
+        "", "_camera", "_date", "_filename", "_frame", "_frame_range", "_hostname", "_lens",
+        "_marker", "_memory", "_note", "_render_time", "_scene", "_sequencer_strip", "_time",
+    )
+)  # fmt: skip
 
 
 class SceneRenderer:
@@ -144,6 +152,11 @@ class SceneRenderer:
             self._set(r, "film_transparent", False)
             self._set(r, "use_file_extension", True)
             self._set(r, "filepath", r.filepath)
+            # No metadata in the PNGs (render time, date, temp file name, host): the same
+            # pose gives the same bytes on any machine, so farm shards merge exactly.
+            for flag in _STAMP_FLAGS:
+                if hasattr(r, flag):
+                    self._set(r, flag, False)
             self._set(r.image_settings, "file_format", "PNG")
             self._set(r.image_settings, "color_mode", "RGB")
             self._set(r.image_settings, "color_depth", "8")
