@@ -193,6 +193,7 @@ class SceneRenderer:
             for obj in self.objects:
                 keys = obj.data.shape_keys
                 if keys is not None:
+                    self._pause_key_animation(keys)
                     for kb in keys.key_blocks:
                         self._set(kb, "value", kb.value)
             # Evaluate the new visibility once now: without it the first image of freshly
@@ -215,6 +216,24 @@ class SceneRenderer:
                     self._set(obj, "hide_render", True)
                 except AttributeError:  # linked from a library: read-only, left as is
                     pass
+
+    def _pause_key_animation(self, keys: bpy.types.Key) -> None:
+        """Switch off what would overwrite the posed shape-key values at render time: the
+        shape keys' Action (and its slot), NLA strips and drivers (all restored on exit).
+        The render evaluates animation afresh, so an animated rig (after Apply Animation)
+        would otherwise render its animated frame instead of the training pose."""
+        anim = keys.animation_data
+        if anim is None:
+            return
+        if anim.action is not None:
+            if hasattr(anim, "action_slot"):  # Blender 4.4+: restore the slot after the action
+                self._set(anim, "action_slot", anim.action_slot)
+            self._set(anim, "action", None)
+        if anim.use_nla:
+            self._set(anim, "use_nla", False)
+        for driver in anim.drivers:
+            if driver.data_path.startswith("key_blocks") and not driver.mute:
+                self._set(driver, "mute", True)
 
     def _show_collections(self, obj: bpy.types.Object) -> None:
         """Unhide (for renders and evaluation) the collections holding ``obj``; refuse an

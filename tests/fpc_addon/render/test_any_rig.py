@@ -212,3 +212,27 @@ def test_numpy_projection_follows_parents_and_falls_back_for_modifiers(clean_sce
     sub.show_render = False
     coarse = library.project_landmarks([turned], w[:1], KEYS, SIZE, framing)
     assert np.abs(coarse - subdivided).max() > 0.05
+
+
+def test_animated_and_driven_shape_keys_render_the_training_pose(clean_scene, tmp_path):
+    """A rig with an Action on its shape keys (after Apply Animation) and a driver."""
+    from fpc.fpc_addon.render.scene import render_poses
+
+    obj = head("Animated")
+    keys = obj.data.shape_keys
+    jaw = keys.key_blocks["jawOpen"]
+    jaw.value = 1.0
+    jaw.keyframe_insert("value", frame=1)
+    jaw.value = 0.0
+    driver = keys.key_blocks["eyeBlink_L"].driver_add("value").driver
+    driver.expression = "1.0"
+    action = keys.animation_data.action
+    weights = np.array([[0, 0, 0], [1, 0, 0], [0, 0, 0]], np.float32)
+    lm = render_poses([obj], weights, KEYS, tmp_path, SIZE, name_pattern="{:05d}.png")
+    images = [read_png(tmp_path / f"{t:05d}.png") for t in range(3)]
+    np.testing.assert_array_equal(images[0], images[2])
+    assert np.abs(images[1].astype(int) - images[0]).sum() > 500  # the jaw opens only in 1
+    assert lm[0, 1, :, 1].max() > lm[0, 0, :, 1].max() + 1
+    neutral = render_poses([head("Plain")], weights[:1], KEYS, tmp_path / "p", SIZE)
+    np.testing.assert_allclose(lm[0, 0], neutral[0, 0], atol=1e-3)  # no blink from the driver
+    assert keys.animation_data.action == action and not keys.animation_data.drivers[0].mute
