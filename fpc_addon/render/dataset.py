@@ -306,8 +306,10 @@ def disk_status(out_dir: str, max_age: float = 2.0) -> str:
     else:
         try:
             ds = Dataset.open(root)
-            total = len(ds.identities) * ds.num_samples
+            total = len(ds.identities) * len(ds.sample_range())
             text = f"{ds.count_finished()} of {total} images on disk"
+            if ds.manifest.get("shard"):
+                text += f" (shard {ds.manifest['shard']['index']}/{ds.manifest['shard']['count']})"
         except DatasetError:
             text = "folder holds no FPC dataset"
     _STATUS_CACHE[out_dir] = (now, text)

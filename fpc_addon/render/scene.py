@@ -113,8 +113,10 @@ class SceneRenderer:
         if size < 8:
             raise ValueError(f"image size must be at least 8 px, not {size}")
         self.objects = list(objects)
+        if not self.objects:
+            raise ValueError("SceneRenderer needs at least one object to render")
         self.framings = framings_for(self.objects, framing)
-        self.framing = self.framings[0] if self.framings else None
+        self.framing = self.framings[0]
         self.check_frame = bool(check_frame)
         self.size = int(size)
         self.engine = engine

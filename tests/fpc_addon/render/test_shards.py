@@ -131,5 +131,8 @@ def test_sheet_and_status_of_a_shard(farm_scene, tmp_path, capsys):
     assert image.shape[0] > 2 * SIZE and image.shape[1] > 3 * SIZE
     assert cli.main(["dataset-sheet", str(tmp_path / "s"), "--out", str(tmp_path / "a.jpg")]) == 2
     assert "the contact sheet is a .png file" in capsys.readouterr().err
+    from fpc.fpc_addon.render.dataset import disk_status
+
+    assert disk_status(str(tmp_path / "s"), max_age=0) == "6 of 6 images on disk (shard 2/2)"
     lm = Dataset.open(tmp_path / "s").landmarks()
     assert np.isnan(lm[:, :2]).all() and np.isfinite(lm[:, 2:]).all()  # samples 2..4 only
