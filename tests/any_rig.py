@@ -2,7 +2,7 @@
 same shape keys and 68 landmarks, side by side 0.3 m apart, rotated, scaled, parented to
 an empty, deformed by an armature, subdivided at render time, one with its transform
 applied into the mesh (its origin at the world origin), and separate eye and teeth
-objects parented to the first head."""
+objects parented to the first head (the teeth with the rig's shape keys)."""
 
 from __future__ import annotations
 
@@ -40,6 +40,7 @@ def head(
     for key in keys:
         move = moves.get(key, np.where(co[:, 1:2] < 0.0, [shift, 0.0, 0.0], 0.0))
         block = obj.shape_key_add(name=key)
+        block.value = 0.0
         block.data.foreach_set("co", (base + move * radius).astype(np.float32).ravel())
     values = np.full(len(co), -1, dtype=np.int32)
     front = np.argsort(co[:, 1], kind="stable")[:68]
@@ -79,7 +80,7 @@ def users_rig() -> dict[str, bpy.types.Object]:
             (0.1, 0.2, 0.9),  # blue: visible in the render
             radius=0.2 * r,
         )
-    _child(
+    teeth = _child(
         target,
         "Teeth",
         bpy.ops.mesh.primitive_cube_add,
@@ -87,6 +88,13 @@ def users_rig() -> dict[str, bpy.types.Object]:
         (0.95, 0.95, 0.95),
         size=0.2 * r,
     )
+    teeth.shape_key_add(name="Basis")  # the rig's keys: jawOpen drops the lower teeth
+    for key in KEYS:
+        block = teeth.shape_key_add(name=key)
+        block.value = 0.0
+        if key == "jawOpen":
+            for point in block.data:
+                point.co.z -= 0.25 * r
 
     turned = head("Turned")  # rotated, 1.3 times larger, subdivided at render time only
     turned.location = (0.3, 0.0, 0.0)

@@ -128,6 +128,21 @@ def set_pose(obj: bpy.types.Object, weights: np.ndarray, key_names: list[str]) -
     obj.data.update()
 
 
+def set_matching_keys(obj: bpy.types.Object, weights: np.ndarray, key_names: list[str]) -> None:
+    """Set the keys of ``obj`` that ``key_names`` names to ``weights`` ``(m,)``; its other
+    keys are left as they are (an eye or teeth object with some of the rig's keys)."""
+    keys = obj.data.shape_keys if obj.type == "MESH" else None
+    if keys is None:
+        return
+    index = {kb.name: i for i, kb in enumerate(keys.key_blocks)}
+    values = _key_values(obj)
+    for name, weight in zip(key_names, np.asarray(weights, np.float32).reshape(-1), strict=True):
+        if name in index and index[name] != 0:
+            values[index[name]] = weight
+    keys.key_blocks.foreach_set("value", values)
+    obj.data.update()
+
+
 def get_pose(obj: bpy.types.Object, key_names: list[str]) -> np.ndarray:
     """Current shape-key values ``(m,)`` float32 over ``key_names``."""
     idx = _indices(obj, list(key_names))  # first: it raises RigError for a bad rig
@@ -143,7 +158,9 @@ def _objects(scene_or_objects) -> Iterable[bpy.types.Object]:
 def find_identities(scene_or_objects, target: bpy.types.Object) -> list[bpy.types.Object]:
     """``target`` first, then every other mesh whose shape keys equal the target's exactly.
 
-    ``scene_or_objects`` is a Scene (its objects are searched) or an iterable of objects.
+    A mesh parented (at any depth) under another such mesh is part of that head, not an
+    identity: eyes or teeth with the rig's keys render with their head and follow its
+    poses. ``scene_or_objects`` is a Scene (its objects are searched) or an iterable.
     """
     names = shape_key_names(target)
     found = [target]
@@ -152,7 +169,16 @@ def find_identities(scene_or_objects, target: bpy.types.Object) -> list[bpy.type
             continue
         if shape_key_names(obj) == names:
             found.append(obj)
-    return found
+    return [found[0]] + [o for o in found[1:] if not _parented_under(o, found)]
+
+
+def _parented_under(obj: bpy.types.Object, heads: list[bpy.types.Object]) -> bool:
+    parent = obj.parent
+    while parent is not None:
+        if parent in heads:
+            return True
+        parent = parent.parent
+    return False
 
 
 def check_identities(target: bpy.types.Object, objects: Iterable[bpy.types.Object]) -> None:

@@ -29,7 +29,7 @@ from ...core.common.progress import Progress
 from ...core.common.quiet import quiet_descriptor
 from ...core.common.regions import LANDMARK_COUNT
 from ...core.rig.spec import RigError
-from ..bpy_io.rig import set_pose
+from ..bpy_io.rig import set_matching_keys, set_pose
 from .framing import (
     GEOMETRY_TYPES,
     CameraFraming,
@@ -192,8 +192,8 @@ class SceneRenderer:
                 self._show_collections(obj)
             for owner, attr, value in viewport_as_render(self.objects):
                 self._set(owner, attr, value)
-            for obj in self.objects:
-                keys = obj.data.shape_keys
+            for obj in [*self.objects, *(c for group in self._attachments for c in group)]:
+                keys = obj.data.shape_keys if obj.type == "MESH" else None
                 if keys is not None:
                     self._pause_key_animation(keys)
                     for kb in keys.key_blocks:
@@ -343,8 +343,7 @@ class SceneRenderer:
         """
         obj = self.objects[index]
         self.show(index)
-        set_pose(obj, weights, list(key_names))
-        bpy.context.view_layer.update()
+        self.pose(index, weights, key_names)
         landmarks, depth = self._project(index)
         if self.check_frame:
             check_in_frame(landmarks, depth, self.size, what or f"{obj.name}, {Path(path).name}")
@@ -355,6 +354,14 @@ class SceneRenderer:
             if not tmp.is_file():
                 raise RuntimeError(f"{path}: Blender did not write the rendered image")
         return landmarks
+
+    def pose(self, index: int, weights: np.ndarray, key_names: Sequence[str]) -> None:
+        """Set identity ``index`` to ``weights`` ``(m,)``, and its attached objects that
+        have some of those keys (eyes, teeth), and evaluate the scene."""
+        set_pose(self.objects[index], weights, list(key_names))
+        for child in self._attachments[index]:
+            set_matching_keys(child, weights, list(key_names))
+        bpy.context.view_layer.update()
 
     def project_landmarks(self, index: int) -> np.ndarray:
         """``(68, 2)`` pixel positions of identity ``index``'s landmarks as posed now."""
@@ -434,8 +441,7 @@ def render_poses(
             for t, w in enumerate(weights):
                 if skip_existing and paths[i][t].is_file():
                     renderer.show(i)
-                    set_pose(objects[i], w, list(key_names))
-                    bpy.context.view_layer.update()
+                    renderer.pose(i, w, key_names)
                     out[i, t] = renderer.project_landmarks(i)
                 else:
                     out[i, t] = renderer.render(i, w, key_names, paths[i][t])

@@ -398,3 +398,25 @@ def test_rig_panel_draws_counts_and_warnings(registered):
         c.result.half for c in drawn.find("operator") if c.get("operator") == "fpc.set_key_half"
     ]
     assert halves == ["upper", "lower", "RULE"]
+
+
+def test_meshes_parented_under_a_head_are_no_identities(clean_scene):
+    """Eyes or teeth with the rig's keys, parented under a head, belong to that head."""
+    target = make_rig("Target", KEYS)
+    other = make_rig("Other", KEYS)
+    teeth = make_rig("Teeth", KEYS)
+    teeth.parent = target
+    lashes = make_rig("Lashes", KEYS)
+    root = bpy.data.objects.new("Root", None)
+    bpy.context.scene.collection.objects.link(root)
+    lashes.parent, root.parent = root, other  # under the other head, through an empty
+    loose = make_rig("Loose", KEYS)  # parented, but under no head: an identity
+    loose.parent = bpy.data.objects.new("Stand", None)
+    found = rig_io.find_identities(bpy.context.scene, target)
+    assert [o.name for o in found] == ["Target", "Other", "Loose"]
+    # and such a part follows its head's pose on the keys it has
+    part = make_rig("Part", ["jawOpen", "extra"])
+    part.data.shape_keys.key_blocks["extra"].value = 0.3
+    rig_io.set_matching_keys(part, np.array([0.5, 0.8], np.float32), ["jawOpen", "eyeBlink_L"])
+    values = {kb.name: kb.value for kb in part.data.shape_keys.key_blocks[1:]}
+    assert values == pytest.approx({"jawOpen": 0.5, "extra": 0.3})  # reference key untouched

@@ -51,9 +51,13 @@ def test_every_identity_of_a_users_rig_is_framed_on_its_own(clean_scene, tmp_pat
     rig = users_rig()
     seen, reference = [], []
 
+    teeth = bpy.data.objects["Teeth"].data.shape_keys.key_blocks["jawOpen"]
+    teeth_jaw = []
+
     def log(scene, *args):  # what is visible, and Blender's own projection of the landmarks
         shown = {o.name for o in scene.objects if not o.hide_render}
         seen.append(shown)
+        teeth_jaw.append(teeth.value)
         (name,) = shown & set(rig)
         obj = rig[name]
         ev = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
@@ -77,6 +81,9 @@ def test_every_identity_of_a_users_rig_is_framed_on_its_own(clean_scene, tmp_pat
         bpy.app.handlers.render_pre.remove(log)
     ds = Dataset.open(tmp_path / "ds")
     lm = ds.landmarks()
+    # The teeth (a child with the rig's keys) are no identity: they follow the target's pose.
+    assert teeth_jaw[:2] == pytest.approx(ds.poses[:, 0].tolist()) and teeth.value == 0.0
+    assert ds.poses[:, 0].max() > 0.5  # a sample opens the jaw
     # Landmarks computed by FPC are Blender's projection of the rendered mesh.
     np.testing.assert_allclose(lm.reshape(-1, 68, 2), np.array(reference), atol=0.01)
     for i, name in enumerate(rig):
