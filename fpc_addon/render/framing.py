@@ -25,6 +25,7 @@ from ...core.common.regions import LANDMARK_COUNT
 from ...core.rig.spec import RigError
 from .landmark_positions import (
     basis_coords,
+    evaluable,
     landmark_world_positions,
     rig_landmarks,
     to_world,
@@ -91,12 +92,15 @@ def _rotation(matrix: np.ndarray) -> np.ndarray:
     return np.array(Matrix(matrix.tolist()).to_quaternion().to_matrix(), np.float64)
 
 
+def rendered_children(obj: bpy.types.Object) -> list[bpy.types.Object]:
+    """Descendants of ``obj`` that put geometry in its renders (eyes, teeth, hair)."""
+    return [c for c in obj.children_recursive if c.type in GEOMETRY_TYPES and not c.hide_render]
+
+
 def _geometry_corners(obj: bpy.types.Object) -> np.ndarray:
     """``(8 * n, 3)`` world corners of the bounding boxes of ``obj`` and of the geometry
     children the user renders with it (eyes, teeth, hair as separate objects)."""
-    parts = [obj] + [
-        c for c in obj.children_recursive if c.type in GEOMETRY_TYPES and not c.hide_render
-    ]
+    parts = [obj, *rendered_children(obj)]
     return np.concatenate(
         [to_world(np.array([tuple(v) for v in o.bound_box]), world_matrix(o)) for o in parts]
     )
@@ -144,10 +148,12 @@ def frame_camera(
         raise RigError("frame_camera needs a mesh object")
     if len(basis_coords(target)) == 0:
         raise RigError(f"{target.name}: mesh has no vertices to frame")
-    pts, has_landmarks = framing_points(target, poses, key_names)
+    with evaluable([target, *rendered_children(target)]):
+        pts, has_landmarks = framing_points(target, poses, key_names)
+        to_object = world_matrix(target)
+        corners = _geometry_corners(target)
     if not has_landmarks:
         margin = 1.25
-    to_object = world_matrix(target)
     axes = _rotation(to_object) @ _FRONT_VIEW  # camera axes in world, columns x, y, z
     q = pts @ axes  # the points in camera-aligned coordinates
     lo, hi = q.min(axis=0), q.max(axis=0)
@@ -158,7 +164,7 @@ def frame_camera(
     camera = np.eye(4)
     camera[:3, :3] = axes
     camera[:3, 3] = axes @ np.array([centre[0], centre[1], centre[2] + distance])
-    depth = np.ptp(_geometry_corners(target) @ axes[:, 2])
+    depth = np.ptp(corners @ axes[:, 2])
     return CameraFraming(
         matrix_object=Matrix((np.linalg.inv(to_object) @ camera).tolist()),
         lens_mm=lens_mm,

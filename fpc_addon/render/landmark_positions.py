@@ -10,7 +10,8 @@ the 68 vertices, microseconds a pose); any other is posed and evaluated by Blend
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 
 import bpy
 import numpy as np
@@ -116,6 +117,11 @@ class SavedSettings:
         self._saved.append((owner, attr, getattr(owner, attr)))
         setattr(owner, attr, value)
 
+    @property
+    def changed(self) -> bool:
+        """Whether anything is set (and not restored yet)."""
+        return bool(self._saved)
+
     def restore(self) -> None:
         """Undo every :meth:`set`, newest first (objects deleted meanwhile are skipped)."""
         for owner, attr, value in reversed(self._saved):
@@ -124,6 +130,64 @@ class SavedSettings:
             except (ReferenceError, AttributeError, TypeError):
                 pass
         self._saved.clear()
+
+
+def _layer_paths(layer: bpy.types.LayerCollection, obj: bpy.types.Object, path=()):
+    """Every chain of layer collections from below the view layer's root to one holding
+    ``obj``."""
+    for child in layer.children:
+        here = (*path, child)
+        if obj.name in child.collection.objects:
+            yield here
+        yield from _layer_paths(child, obj, here)
+
+
+def visibility_changes(obj: bpy.types.Object) -> list[tuple[object, str, object]]:
+    """``(owner, attribute, value)`` changes that let Blender evaluate and render ``obj``:
+    the object and one chain of its collections enabled in viewports (a mesh disabled in
+    viewports is not evaluated, and renders black) and shown in renders. Raises RigError
+    for an object whose every collection is excluded from the view layer."""
+    changes: list[tuple[object, str, object]] = []
+    if obj.hide_viewport:
+        changes.append((obj, "hide_viewport", False))
+    scene, view_layer = bpy.context.scene, bpy.context.view_layer
+    if obj.name in scene.collection.objects:
+        return changes
+    paths = list(_layer_paths(view_layer.layer_collection, obj))
+    usable = [p for p in paths if not any(lc.exclude for lc in p)]
+    if not usable:
+        names = ", ".join(sorted({p[-1].name for p in paths})) or "none in this scene"
+        raise RigError(
+            f"{obj.name}: its collection ({names}) is excluded from view layer "
+            f"{view_layer.name!r}, so it cannot be rendered; tick the collection's checkbox "
+            "in the Outliner or leave this identity out"
+        )
+    for lc in usable[0]:
+        if lc.hide_viewport:
+            changes.append((lc, "hide_viewport", False))
+        for attr in ("hide_render", "hide_viewport"):
+            if getattr(lc.collection, attr):
+                changes.append((lc.collection, attr, False))
+    return changes
+
+
+@contextmanager
+def evaluable(objects: Sequence[bpy.types.Object]) -> Iterator[None]:
+    """While the block runs, ``objects`` are evaluated as they render (enabled in
+    viewports, modifiers at their render settings); everything is put back after."""
+    saved = SavedSettings()
+    try:
+        for obj in objects:
+            for owner, attr, value in [*visibility_changes(obj), *viewport_as_render([obj])]:
+                saved.set(owner, attr, value)
+        if saved.changed:
+            bpy.context.view_layer.update()
+        yield
+    finally:
+        changed = saved.changed
+        saved.restore()
+        if changed:
+            bpy.context.view_layer.update()
 
 
 def world_matrix(obj: bpy.types.Object) -> np.ndarray:
@@ -179,29 +243,33 @@ def landmark_world_positions(
         raise ValueError(f"weights have {weights.shape[1]} columns for {len(key_names)} keys")
     out = np.full((len(objects), len(weights), LANDMARK_COUNT, 3), np.nan, np.float64)
     bpy.context.view_layer.update()  # matrices of freshly moved or parented objects
-    for i, obj in enumerate(objects):
-        rows = rig_landmarks(obj)
-        if rows is None:
-            continue
-        rows = np.asarray(rows, np.int64)
-        if not needs_evaluation(obj):
-            local = basis_coords(obj)[rows][None] + np.einsum(
-                "tk,kpc->tpc", weights, key_deltas(obj, list(key_names), rows)
-            )
-            out[i] = to_world(local, world_matrix(obj))
-            continue
-        saved = SavedSettings()
-        for owner, attr, value in viewport_as_render([obj]):
-            saved.set(owner, attr, value)
-        for kb in obj.data.shape_keys.key_blocks if obj.data.shape_keys else ():
-            saved.set(kb, "value", kb.value)
-        try:
-            for t, w in enumerate(weights):
-                set_pose(obj, w, list(key_names))
-                bpy.context.view_layer.update()
-                out[i, t] = evaluated_landmarks(obj, rows)
-        finally:
-            saved.restore()
-            obj.data.update()
-            bpy.context.view_layer.update()
+    with evaluable(objects):
+        for i, obj in enumerate(objects):
+            _object_positions(obj, weights, key_names, out[i])
     return out
+
+
+def _object_positions(obj, weights: np.ndarray, key_names: Sequence[str], out: np.ndarray):
+    """Fill ``out`` ``(T, 68, 3)`` with ``obj``'s world landmarks in every pose."""
+    rows = rig_landmarks(obj)
+    if rows is None:
+        return
+    rows = np.asarray(rows, np.int64)
+    if not needs_evaluation(obj):
+        local = basis_coords(obj)[rows][None] + np.einsum(
+            "tk,kpc->tpc", weights, key_deltas(obj, list(key_names), rows)
+        )
+        out[:] = to_world(local, world_matrix(obj))
+        return
+    saved = SavedSettings()
+    for kb in obj.data.shape_keys.key_blocks if obj.data.shape_keys else ():
+        saved.set(kb, "value", kb.value)
+    try:
+        for t, w in enumerate(weights):
+            set_pose(obj, w, list(key_names))
+            bpy.context.view_layer.update()
+            out[t] = evaluated_landmarks(obj, rows)
+    finally:
+        saved.restore()
+        obj.data.update()
+        bpy.context.view_layer.update()

@@ -54,6 +54,7 @@ def render_sample_faces(
         seed=SEED,
         identities=names,
         target=names[0],
+        overwrite=True,  # FPC's own cache: one rendered by an older FPC is rendered again
     )
     job = DatasetRender(bpy.context.scene, settings)
     if job.done < job.total:

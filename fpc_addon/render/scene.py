@@ -28,16 +28,15 @@ from ...core.common.fileio import atomic_output
 from ...core.common.progress import Progress
 from ...core.common.quiet import quiet_descriptor
 from ...core.common.regions import LANDMARK_COUNT
-from ...core.rig.spec import RigError
 from ..bpy_io.rig import set_matching_keys, set_pose
 from .framing import (
-    GEOMETRY_TYPES,
     CameraFraming,
     FramingError,
     check_in_frame,
     frame_camera,
     framings_for,
     project_points,
+    rendered_children,
 )
 from .landmark_positions import (
     basis_coords,
@@ -45,6 +44,7 @@ from .landmark_positions import (
     key_deltas,
     rig_landmarks,
     viewport_as_render,
+    visibility_changes,
 )
 
 # Re-exported: other modules and tools import these from here.
@@ -88,8 +88,9 @@ class SceneRenderer:
     sun lights of :data:`CYCLES_LIGHTS`), a black world, a square ``size`` image, adds
     its own camera and lights and hides every other object of the scene from the render
     (the user's lights, props, meshes that are not the identity shown; meshes parented
-    under an identity show with it). An identity in a collection hidden from renders is
-    shown for its images; one in a collection excluded from the view layer is refused.
+    under an identity show with it). An identity disabled in viewports or in a collection
+    hidden from renders is shown for its images; one in a collection excluded from the
+    view layer is refused.
     Modifiers are evaluated with their render settings, so the landmarks are those of
     the rendered mesh. ``framing`` is one :class:`CameraFraming` per object, one shared
     by all, or None (each object framed on its own); with ``check_frame`` a render whose
@@ -127,12 +128,7 @@ class SceneRenderer:
         self._landmarks = [rig_landmarks(o) for o in self.objects]
         # Renderable descendants of each identity the user had visible in renders.
         self._attachments = [
-            [
-                c
-                for c in o.children_recursive
-                if c.type in GEOMETRY_TYPES and not c.hide_render and c not in self.objects
-            ]
-            for o in self.objects
+            [c for c in rendered_children(o) if c not in self.objects] for o in self.objects
         ]
         self.camera: bpy.types.Object | None = None
         self.lights: list[bpy.types.Object] = []
@@ -189,7 +185,8 @@ class SceneRenderer:
                 self._add_lights()
             self._hide_scene_objects()
             for obj in [*self.objects, *(c for group in self._attachments for c in group)]:
-                self._show_collections(obj)
+                for owner, attr, value in visibility_changes(obj):
+                    self._set(owner, attr, value)
             for owner, attr, value in viewport_as_render(self.objects):
                 self._set(owner, attr, value)
             for obj in [*self.objects, *(c for group in self._attachments for c in group)]:
@@ -236,27 +233,6 @@ class SceneRenderer:
         for driver in anim.drivers:
             if driver.data_path.startswith("key_blocks") and not driver.mute:
                 self._set(driver, "mute", True)
-
-    def _show_collections(self, obj: bpy.types.Object) -> None:
-        """Unhide (for renders and evaluation) the collections holding ``obj``; refuse an
-        object whose every collection is excluded from the view layer."""
-        if obj.name in self.scene.collection.objects:
-            return
-        paths = list(_layer_paths(bpy.context.view_layer.layer_collection, obj))
-        usable = [p for p in paths if not any(lc.exclude for lc in p)]
-        if not usable:
-            names = ", ".join(sorted({p[-1].name for p in paths})) or "none in this scene"
-            raise RigError(
-                f"{obj.name}: its collection ({names}) is excluded from view layer "
-                f"{bpy.context.view_layer.name!r}, so it cannot be rendered; tick the "
-                "collection's checkbox in the Outliner or leave this identity out"
-            )
-        for lc in usable[0]:
-            if lc.hide_viewport:
-                self._set(lc, "hide_viewport", False)
-            for attr in ("hide_render", "hide_viewport"):
-                if getattr(lc.collection, attr):
-                    self._set(lc.collection, attr, False)
 
     def _add_camera(self) -> None:
         data = bpy.data.cameras.new(f"{OWNED_PREFIX}Camera")
@@ -376,16 +352,6 @@ class SceneRenderer:
         obj = self.objects[index]
         world = evaluated_landmarks(obj, np.asarray(idx, np.int64))
         return project_points(world, self.framings[index], obj, self.size)
-
-
-def _layer_paths(layer: bpy.types.LayerCollection, obj: bpy.types.Object, path=()):
-    """Every chain of layer collections from below the view layer's root to one holding
-    ``obj``."""
-    for child in layer.children:
-        here = (*path, child)
-        if obj.name in child.collection.objects:
-            yield here
-        yield from _layer_paths(child, obj, here)
 
 
 def render_poses(

@@ -197,6 +197,33 @@ def test_identity_in_a_collection_hidden_from_renders_is_shown(clean_scene, tmp_
         render_poses([obj], weights, KEYS, tmp_path / "x", SIZE, name_pattern="{:05d}.png")
 
 
+def test_identities_disabled_in_viewports_render_and_frame_as_shown(clean_scene, tmp_path):
+    """Heads switched off in the viewport (the monitor icon, to declutter a scene of many
+    identities) rendered black before; they are evaluated and rendered as if shown."""
+    from fpc.fpc_addon.render.scene import frame_camera, render_poses
+
+    rig = users_rig()
+    objects = [rig["Turned"], rig["Parented"]]  # a subdivided head and a parented one
+    weights = np.zeros((1, len(KEYS)), np.float32)
+    shown = render_poses(objects, weights, KEYS, tmp_path / "shown", SIZE)
+    cameras = [np.array(frame_camera(o).matrix_object) for o in objects]
+    for obj in objects:
+        obj.hide_viewport = True
+    bpy.data.objects["HeadRoot"].hide_viewport = True
+    np.testing.assert_allclose(
+        [np.array(frame_camera(o).matrix_object) for o in objects], cameras, atol=1e-6
+    )
+    hidden = render_poses(objects, weights, KEYS, tmp_path / "hidden", SIZE, check_frame=True)
+    np.testing.assert_allclose(hidden, shown, atol=1e-3)
+    for i in range(2):
+        image = read_png(tmp_path / "hidden" / f"{i:02d}" / "00000.png")
+        np.testing.assert_array_equal(
+            image, read_png(tmp_path / "shown" / f"{i:02d}" / "00000.png")
+        )
+        assert (image.max(axis=2) > 20).mean() > 0.25
+    assert all(o.hide_viewport for o in objects)  # restored
+
+
 def test_numpy_projection_follows_parents_and_falls_back_for_modifiers(clean_scene):
     """project_landmarks (no render) gives the rendered landmarks for every placement."""
     from fpc.fpc_addon.render import library
