@@ -94,8 +94,14 @@ def needs_evaluation(obj: bpy.types.Object) -> bool:
 
 def viewport_as_render(objects: Sequence[bpy.types.Object]) -> list[tuple[object, str, object]]:
     """``(owner, attribute, value)`` changes that make the viewport evaluation of
-    ``objects`` give the rendered geometry (modifier visibility and subdivision levels)."""
+    ``objects`` give the rendered geometry (modifier visibility and subdivision levels),
+    with subdivision on the CPU: with GPU subdivision the first Workbench image of a
+    subdivided head differed from later ones of the same pose (one level, a few pixels),
+    so shards rendered elsewhere would not merge byte-identical."""
     changes: list[tuple[object, str, object]] = []
+    system = bpy.context.preferences.system
+    if getattr(system, "use_gpu_subdivision", False):
+        changes.append((system, "use_gpu_subdivision", False))
     for obj in objects:
         for mod in obj.modifiers:
             if mod.show_viewport != mod.show_render:

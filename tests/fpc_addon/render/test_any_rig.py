@@ -219,7 +219,7 @@ def test_identities_disabled_in_viewports_render_and_frame_as_shown(clean_scene,
         image = read_png(tmp_path / "hidden" / f"{i:02d}" / "00000.png")
         np.testing.assert_array_equal(
             image, read_png(tmp_path / "shown" / f"{i:02d}" / "00000.png")
-        )
+        )  # the same pixels (also for the subdivided head: subdivision on the CPU)
         assert (image.max(axis=2) > 20).mean() > 0.25
     assert all(o.hide_viewport for o in objects)  # restored
 

@@ -20,11 +20,13 @@ SAMPLES = 5
 
 @pytest.fixture
 def farm_scene(clean_scene, tmp_path):
-    """Two heads saved in a .blend, and a pose library file."""
+    """Two heads saved in a .blend (one subdivided at render time), and a pose library."""
     a = head("HeadA")
     a["fpc_identity"] = 0
     b = head("HeadB", radius=0.12)
     b.location = (0.3, 0.0, 0.0)
+    sub = b.modifiers.new("Subdivision", "SUBSURF")  # the first image of a shard is exact too
+    sub.levels, sub.render_levels = 0, 1
     blend = tmp_path / "heads.blend"
     bpy.ops.wm.save_as_mainfile(filepath=str(blend))
     lib = tmp_path / "lib.json"
