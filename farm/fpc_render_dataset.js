@@ -65,7 +65,7 @@ function compileJob(job) {
   const s = job.settings;
   const count = Number(s.shards);
   const samples = Number(s.samples);
-  if (!Number.isInteger(count) || count < 1) {
+  if (!(count >= 1) || count !== Math.floor(count)) {
     throw `shards must be a whole number of at least 1, not ${s.shards}`;
   }
   if (count > samples) {
@@ -84,16 +84,18 @@ function compileJob(job) {
     const dir = path.join(shardRoot, `shard-${label}`);
     const task = author.Task(`render-shard-${label}`, "blender");
     task.addCommand(
-      blenderCommand(s, s.blendfile, [
-        "render-dataset", "--out", dir, "--shard", `${i}/${count}`, ...renderArgs,
-      ]),
+      blenderCommand(
+        s,
+        s.blendfile,
+        ["render-dataset", "--out", dir, "--shard", `${i}/${count}`].concat(renderArgs),
+      ),
     );
     job.addTask(task);
     renderTasks.push(task);
     shardDirs.push(dir);
   }
   const merge = author.Task("merge-dataset", "blender");
-  merge.addCommand(blenderCommand(s, s.blendfile, ["merge-dataset", datasetDir, ...shardDirs]));
+  merge.addCommand(blenderCommand(s, s.blendfile, ["merge-dataset", datasetDir].concat(shardDirs)));
   merge.addCommand(
     blenderCommand(s, s.blendfile, [
       "dataset-sheet", datasetDir, "--out", path.join(shardRoot, "framing.png"),
@@ -129,7 +131,7 @@ function blenderCommand(s, blendfile, fpcArgs) {
     exeArgs: s.blender_args || "{blenderArgs}",
     argsBefore: [],
     blendfile: blendfile,
-    args: ["--python", s.fpc_cli || "{fpc_cli}", "--", ...fpcArgs],
+    args: ["--python", s.fpc_cli || "{fpc_cli}", "--"].concat(fpcArgs),
   });
 }
 
