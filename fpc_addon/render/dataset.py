@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import bpy
+import numpy as np
 
 from ...core.common.progress import Progress
 from ...core.rig.dataset import Dataset, DatasetError, make_manifest
@@ -23,7 +24,8 @@ from ...core.rig.shards import shard_range, with_shard
 from ...core.rig.spec import RigError
 from ..bpy_io import rig as rig_io
 from ..bpy_io.poses import BUILTIN, resolve_pose_library
-from .framing import CameraFraming
+from .framing import CameraFraming, check_in_frame, outside_image, project_points
+from .landmark_positions import landmark_world_positions, needs_evaluation
 from .scene import CYCLES_LIGHTS, ENGINES, WORKBENCH_AA, SceneRenderer, frame_camera, rig_landmarks
 
 IDENTITY_PROP = "fpc_identity"
@@ -148,7 +150,7 @@ class DatasetRender:
         self.rig = rig_io.rig_spec_from_object(self.target)
         self.pose_spec = normalise_pose_spec(settings.poses)
         self.library, self.unknown_keys = resolve_pose_library(self.pose_spec, self.rig.key_names)
-        self.poses, recipes = augment(
+        self.poses, self.recipes = augment(
             self.library.weights,
             self.rig,
             settings.samples,
@@ -162,6 +164,7 @@ class DatasetRender:
             self.framing = self.framings[self.objects.index(self.target)]
         else:
             self.framing = frame_camera(self.target)
+        self._check_frames()  # before any file is written
         identities = [
             {
                 "name": o.name,
@@ -191,7 +194,7 @@ class DatasetRender:
             settings.seed,
             settings.noise,
             settings.mirror_probability,
-            recipes,
+            self.recipes,
             render,
         )
         manifest["created_by"] = {"tool": "fpc render-dataset", "time": time.time()}
@@ -243,9 +246,27 @@ class DatasetRender:
         self.rendered += 1
         return i, s
 
+    def _check_frames(self) -> None:
+        """Raise :class:`FramingError` for the first sample (of this shard) whose landmarks
+        leave the image on an identity posed in numpy (no modifiers; microseconds a pose).
+        Identities with modifiers are checked image by image as they render."""
+        block = range(self.settings.samples)
+        if self.settings.shard is not None:
+            block = range(*shard_range(*self.settings.shard, self.settings.samples))
+        size = self.settings.size
+        for i, obj in enumerate(self.objects):
+            if needs_evaluation(obj) or rig_landmarks(obj) is None:
+                continue
+            world = landmark_world_positions([obj], self.poses[block], self.rig.key_names)[0]
+            pixels, depth = project_points(world, self.framings[i], obj, size)
+            bad = outside_image(pixels, depth, size).any(axis=-1)
+            if bad.any():
+                t = int(np.argmax(bad))
+                check_in_frame(pixels[t], depth[t], size, self.describe(i, block[t]))
+
     def describe(self, identity: int, sample: int) -> str:
         """``identity 1 'Head_01', sample 7 (upper 'smile', lower 'jaw', mirrored)``."""
-        recipe = self.dataset.manifest["samples"][sample]
+        recipe = self.recipes[sample]
         names = self.library.names
         flips = [h for h in ("upper", "lower") if recipe.get(f"mirror_{h}")]
         return (

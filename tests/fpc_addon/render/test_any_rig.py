@@ -158,21 +158,25 @@ def test_a_pose_beyond_the_framing_is_an_error_naming_identity_and_pose(clean_sc
             {"name": "far", "weights": dict.fromkeys(keys, 1.0)},
         ],
     )
-    job = DatasetRender(
-        bpy.context.scene,
-        _settings(tmp_path / "ds", poses, samples=4, seed=2, mirror_probability=0.0),
-    )
-    far = [s for s in range(4) if job.dataset.manifest["samples"][s]["lower"] == 1]
-    assert far and far[0] > 0, "seed 2 should draw 'far' after a framed sample"
+    settings = _settings(tmp_path / "ds", poses, samples=4, seed=2, mirror_probability=0.0)
+    # Seed 2 draws 'far' (lower half) for sample 2 only, after two framed samples.
+    message = "identity 0 'Wide', sample 2 (upper 'left', lower 'far'): "
+    # A head posed in numpy is checked for every sample before anything is written ...
+    with pytest.raises(FramingError) as err:
+        DatasetRender(bpy.context.scene, settings)
+    assert str(err.value).startswith(message)
+    assert "landmarks fall outside the 64 px image" in str(err.value)
+    assert not (tmp_path / "ds").exists()
+    # ... one that Blender must evaluate (modifiers) image by image, before each render.
+    obj.modifiers.new("Noop", "DISPLACE").strength = 0.0
+    job = DatasetRender(bpy.context.scene, settings)
+    assert [r["lower"] for r in job.recipes] == [0, 0, 1, 0]
     with pytest.raises(FramingError) as err:
         job.run()
-    assert str(err.value).startswith(
-        f"identity 0 'Wide', sample {far[0]} (upper 'left', lower 'far'): "
-    )
-    assert "landmarks fall outside the 64 px image" in str(err.value)
+    assert str(err.value).startswith(message)
     ds = Dataset.open(tmp_path / "ds")
-    assert not ds.image_path(0, far[0]).exists()  # no sample made of it
-    assert ds.count_finished() == far[0]
+    assert not ds.image_path(0, 2).exists()  # no sample made of it
+    assert ds.count_finished() == 2
     assert len(bpy.data.objects) == 1 and obj.hide_render is False  # scene restored
 
 
