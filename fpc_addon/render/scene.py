@@ -41,7 +41,6 @@ from .framing import (
 from .landmark_positions import (
     basis_coords,
     evaluated_landmarks,
-    key_deltas,
     rig_landmarks,
     viewport_as_render,
     visibility_changes,
@@ -60,7 +59,6 @@ __all__ = [
     "render_poses",
     "rig_landmarks",
 ]
-_key_deltas = key_deltas
 
 ENGINES = {"workbench": "BLENDER_WORKBENCH", "cycles": "CYCLES"}
 OWNED_PREFIX = "FPC_Render"
