@@ -278,28 +278,20 @@ class Dataset:
             raise ValueError(f"landmarks must be ({LANDMARK_COUNT}, 2), got {landmarks.shape}")
         return atomic_save_npy(self.sidecar_path(identity, sample), landmarks)
 
-    def sample_range(self) -> range:
-        """The samples this folder renders: all, or a shard's block (``core.rig.shards``)."""
-        shard = self.manifest.get("shard")
-        if not shard:
-            return range(self.num_samples)
-        return range(int(shard["first_sample"]), int(shard["end_sample"]))
-
     def missing(self) -> list[tuple[int, int]]:
-        """``(identity, sample)`` of every image not finished yet (of a shard: in its
-        block), identity-major order."""
+        """``(identity, sample)`` of every image not finished yet, identity-major order."""
         out = []
         for i in range(len(self.identities)):
             folder = self.root / IMAGES_DIR / f"{i:02d}"
             names = set(os.listdir(folder)) if folder.is_dir() else set()
-            for s in self.sample_range():
+            for s in range(self.num_samples):
                 if f"{s:05d}.png" not in names or f"{s:05d}.lm.npy" not in names:
                     out.append((i, s))
         return out
 
     def count_finished(self) -> int:
-        """Number of finished images (PNG and sidecar on disk; of a shard: in its block)."""
-        return len(self.identities) * len(self.sample_range()) - len(self.missing())
+        """Number of finished images (PNG and sidecar on disk)."""
+        return len(self.identities) * self.num_samples - len(self.missing())
 
     def is_complete(self) -> bool:
         """True when every image and its landmarks are on disk."""

@@ -13,6 +13,7 @@ import numpy as np
 
 from ..common.images import contact_sheet, write_png
 from .dataset import Dataset, DatasetError
+from .shards import sample_block
 
 INSIDE = (40, 230, 60)
 OUTSIDE = (240, 40, 40)
@@ -39,7 +40,7 @@ def framing_sheet(dataset: Dataset, columns: int = 4) -> np.ndarray:
     if columns < 1:
         raise ValueError(f"columns must be at least 1, not {columns}")
     missing = set(dataset.missing())
-    block = dataset.sample_range()
+    block = sample_block(dataset.manifest)
     picks = np.unique(np.linspace(block.start, block.stop - 1, columns).round().astype(int))
     landmarks = dataset.landmarks()
     grid = []

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from ..common.fileio import atomic_write
-from .dataset import Dataset, DatasetError, manifest_differences
+from .dataset import _VOLATILE_KEYS, Dataset, DatasetError, manifest_differences
 
 SHARD_KEY = "shard"
 
@@ -57,8 +57,27 @@ def with_shard(manifest: dict, index: int, count: int) -> dict:
     return {**manifest, SHARD_KEY: entry}
 
 
+def sample_block(manifest: dict) -> range:
+    """The samples a dataset folder renders: all, or a shard's block."""
+    shard = manifest.get(SHARD_KEY)
+    if not shard:
+        return range(int(manifest["num_samples"]))
+    return range(int(shard["first_sample"]), int(shard["end_sample"]))
+
+
+def block_missing(dataset: Dataset) -> list[tuple[int, int]]:
+    """``(identity, sample)`` of the images still to render in ``dataset``'s own block
+    (a whole dataset: all of :meth:`Dataset.missing`; a shard counts as incomplete
+    there, so nothing trains on it by mistake)."""
+    block = sample_block(dataset.manifest)
+    return [(i, s) for i, s in dataset.missing() if s in block]
+
+
 def _whole(manifest: dict) -> dict:
-    return {k: v for k, v in manifest.items() if k != SHARD_KEY}
+    """The manifest without its shard entry and without the entries a dataset writes for
+    itself (``created_by``, checksums): what a whole dataset of the render holds."""
+    volatile = set(_VOLATILE_KEYS) | {SHARD_KEY}
+    return {k: v for k, v in manifest.items() if k not in volatile}
 
 
 def _copy(src: Path, dst: Path) -> None:
@@ -112,7 +131,7 @@ def merge_shards(
         listed = ", ".join(f"{i}/{count}" for i in absent)
         raise DatasetError(f"merge: shards {listed} are missing; render them and list every shard")
     for ds in shards:
-        left = len(ds.missing())
+        left = len(block_missing(ds))
         if left:
             raise DatasetError(
                 f"{ds.root}: shard {ds.manifest[SHARD_KEY]['index']}/{count} has {left} images "

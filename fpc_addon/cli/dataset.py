@@ -142,7 +142,7 @@ def run_render_dataset(args: argparse.Namespace) -> int:
     )
     shard = None
     if args.shard is not None:
-        from ...core.rig.shards import parse_shard
+        from ...core.rig.shards import parse_shard, sample_block
 
         try:
             shard = parse_shard(args.shard)
@@ -175,7 +175,7 @@ def run_render_dataset(args: argparse.Namespace) -> int:
     names = ", ".join(o.name for o in job.objects)
     part = ""
     if shard is not None:
-        block = job.dataset.sample_range()
+        block = sample_block(job.dataset.manifest)
         part = f" (shard {shard[0]}/{shard[1]}: samples {block.start}..{block.stop - 1})"
     print(
         f"render-dataset: {len(job.objects)} identities ({names}) x {settings.samples} samples"

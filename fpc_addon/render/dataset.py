@@ -20,7 +20,7 @@ import numpy as np
 from ...core.common.progress import Progress
 from ...core.rig.dataset import Dataset, DatasetError, make_manifest
 from ...core.rig.poses import augment
-from ...core.rig.shards import shard_range, with_shard
+from ...core.rig.shards import block_missing, sample_block, shard_range, with_shard
 from ...core.rig.spec import RigError
 from ..bpy_io import rig as rig_io
 from ..bpy_io.poses import BUILTIN, resolve_pose_library
@@ -66,6 +66,12 @@ class DatasetSettings:
             raise ValueError("no output folder given: choose where the dataset is written")
         if self.shard is not None:
             shard_range(*self.shard, self.samples)  # ValueError for a bad I/N
+
+
+def _identity_camera(framing: CameraFraming, size: int) -> dict:
+    """The manifest's per-identity camera: relative to that identity object."""
+    full = framing.to_dict(size)
+    return {k: full[k] for k in ("matrix_object", "clip_start", "clip_end")}
 
 
 def normalise_pose_spec(spec: str) -> str:
@@ -204,8 +210,8 @@ class DatasetRender:
         self.dataset = Dataset.create(
             self.out_dir, manifest, self.poses, self.library.weights, settings.overwrite
         )
-        self.pending = self.dataset.missing()
-        self.total = len(self.objects) * len(self.dataset.sample_range())
+        self.pending = block_missing(self.dataset)
+        self.total = len(self.objects) * len(sample_block(self.dataset.manifest))
         self.rendered = 0
         self.cancel_requested = False
         self._renderer: SceneRenderer | None = None
@@ -276,10 +282,7 @@ class DatasetRender:
         )
 
     def finish(self) -> Path:
-        """Assemble ``landmarks.npy`` once every image is on disk (a shard keeps its
-        sidecars only: ``fpc merge-dataset`` assembles the whole dataset)."""
-        if self.settings.shard is not None:
-            return self.out_dir
+        """Assemble ``landmarks.npy`` once every image is on disk."""
         return self.dataset.assemble_landmarks()
 
     def run(
@@ -299,14 +302,9 @@ class DatasetRender:
             while self.pending:
                 i, s = self.step()
                 progress.step(message=f"identity {i} sample {s}")
-        self.finish()
+        if self.settings.shard is None:  # a shard keeps its sidecars: merge-dataset assembles
+            self.finish()
         return self.rendered
-
-
-def _identity_camera(framing: CameraFraming, size: int) -> dict:
-    """The manifest's per-identity camera: relative to that identity object."""
-    full = framing.to_dict(size)
-    return {k: full[k] for k in ("matrix_object", "clip_start", "clip_end")}
 
 
 # The render the modal operator is running (at most one), read by the panel.
@@ -327,8 +325,8 @@ def disk_status(out_dir: str, max_age: float = 2.0) -> str:
     else:
         try:
             ds = Dataset.open(root)
-            total = len(ds.identities) * len(ds.sample_range())
-            text = f"{ds.count_finished()} of {total} images on disk"
+            total = len(ds.identities) * len(sample_block(ds.manifest))
+            text = f"{total - len(block_missing(ds))} of {total} images on disk"
             if ds.manifest.get("shard"):
                 text += f" (shard {ds.manifest['shard']['index']}/{ds.manifest['shard']['count']})"
         except DatasetError:

@@ -12,7 +12,13 @@ bpy = pytest.importorskip("bpy")
 
 from any_rig import head  # noqa: E402
 
-from fpc.core.rig.dataset import Dataset, DatasetError, manifest_differences  # noqa: E402
+from fpc.core.rig.dataset import (  # noqa: E402
+    LANDMARKS_NAME,
+    Dataset,
+    DatasetError,
+    manifest_differences,
+)
+from fpc.core.rig.shards import block_missing, sample_block  # noqa: E402
 
 SIZE = 32
 SAMPLES = 5
@@ -59,20 +65,24 @@ def test_shards_merge_into_the_single_machine_dataset(farm_scene, tmp_path, caps
     out = capsys.readouterr().out
     assert "shard 2/3: samples 1..2" in out and "shard 3/3 complete" in out
     part = Dataset.open(shards[1])
-    assert [s for s in part.sample_range()] == [1, 2] and part.is_complete()
+    assert list(sample_block(part.manifest)) == [1, 2] and not block_missing(part)
+    assert not part.is_complete()  # as a dataset a shard is unfinished: nothing trains on it
     assert len(_files(shards[1])) == 2 * 2 * 2  # 2 identities x 2 samples x (png, sidecar)
-    assert not (shards[1] / "landmarks.npy").exists()
+    assert not (shards[1] / LANDMARKS_NAME).exists()
 
     assert cli.main(["merge-dataset", str(tmp_path / "merged"), *map(str, shards)]) == 0
     assert "3 shards, 10 images" in capsys.readouterr().out
     whole, merged = Dataset.open(tmp_path / "whole"), Dataset.open(tmp_path / "merged")
     assert manifest_differences(whole.manifest, merged.manifest) == []
     assert "shard" not in merged.manifest and merged.is_complete()
-    for name in ("poses.npy", "library.npy", "landmarks.npy"):
-        assert (whole.root / name).read_bytes() == (merged.root / name).read_bytes(), name
+    np.testing.assert_array_equal(whole.poses, merged.poses)
+    np.testing.assert_array_equal(whole.library_weights(), merged.library_weights())
+    np.testing.assert_array_equal(whole.landmarks(), merged.landmarks())
+    assert np.isfinite(merged.landmarks()).all() and (merged.root / LANDMARKS_NAME).is_file()
     assert _files(whole.root) == _files(merged.root)
     for rel in _files(whole.root):
-        assert (whole.root / rel).read_bytes() == (merged.root / rel).read_bytes(), rel
+        if rel.suffix == ".png":  # the images byte for byte
+            assert (whole.root / rel).read_bytes() == (merged.root / rel).read_bytes(), rel
     # the poses differ from sample to sample, so equal bytes are not an accident
     assert len({whole.load_image(0, s).tobytes() for s in range(SAMPLES)}) > 2
     # merging again resumes: nothing to copy, same result
@@ -94,7 +104,7 @@ def test_merge_refuses_incomplete_foreign_and_missing_shards(farm_scene, tmp_pat
     assert cli.main([*merge, str(one), str(two)]) == 2
     assert "is a shard of another render" in capsys.readouterr().err
     assert cli.main(_argv(blend, lib, two, "--shard", "2/2", "--overwrite")) == 0
-    (two / "images" / "01" / "00004.lm.npy").unlink()  # an unfinished shard
+    Dataset.open(two).sidecar_path(1, 4).unlink()  # an unfinished shard
     assert cli.main([*merge, str(one), str(two)]) == 2
     assert "shard 2/2 has 1 images still to render" in capsys.readouterr().err
     assert not (tmp_path / "m").exists()  # nothing written by a refused merge
