@@ -57,4 +57,5 @@ def test_takes_preprocessed_in_parallel_equal_sequential_runs(tmp_path):
         for m in (meta, ref):
             m["summary"].pop("seconds")
             m.pop("video_relative")
+            m.pop("checksum", None)  # of the file's text, which holds the two above
         assert meta == ref
