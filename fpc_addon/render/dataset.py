@@ -15,13 +15,17 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import bpy
+import numpy as np
 
 from ...core.common.progress import Progress
 from ...core.rig.dataset import Dataset, DatasetError, make_manifest
 from ...core.rig.poses import augment
+from ...core.rig.shards import block_missing, sample_block, shard_range, with_shard
 from ...core.rig.spec import RigError
 from ..bpy_io import rig as rig_io
 from ..bpy_io.poses import BUILTIN, resolve_pose_library
+from .framing import CameraFraming, check_in_frame, outside_image, project_points
+from .landmark_positions import landmark_world_positions, needs_evaluation
 from .scene import CYCLES_LIGHTS, ENGINES, WORKBENCH_AA, SceneRenderer, frame_camera, rig_landmarks
 
 IDENTITY_PROP = "fpc_identity"
@@ -44,6 +48,7 @@ class DatasetSettings:
     target: str | None = None
     overwrite: bool = False
     cycles_samples: int = 16
+    shard: tuple[int, int] | None = None  # (I, N): render only shard I of N (1-based)
 
     def check(self) -> None:
         """Raise ValueError for out-of-range settings."""
@@ -59,6 +64,14 @@ class DatasetSettings:
             raise ValueError("noise must be in [0, 1]")
         if not str(self.out_dir).strip():
             raise ValueError("no output folder given: choose where the dataset is written")
+        if self.shard is not None:
+            shard_range(*self.shard, self.samples)  # ValueError for a bad I/N
+
+
+def _identity_camera(framing: CameraFraming, size: int) -> dict:
+    """The manifest's per-identity camera: relative to that identity object."""
+    full = framing.to_dict(size)
+    return {k: full[k] for k in ("matrix_object", "clip_start", "clip_end")}
 
 
 def normalise_pose_spec(spec: str) -> str:
@@ -143,7 +156,7 @@ class DatasetRender:
         self.rig = rig_io.rig_spec_from_object(self.target)
         self.pose_spec = normalise_pose_spec(settings.poses)
         self.library, self.unknown_keys = resolve_pose_library(self.pose_spec, self.rig.key_names)
-        self.poses, recipes = augment(
+        self.poses, self.recipes = augment(
             self.library.weights,
             self.rig,
             settings.samples,
@@ -151,9 +164,20 @@ class DatasetRender:
             noise=settings.noise,
             mirror_probability=settings.mirror_probability,
         )
-        self.framing = frame_camera(self.target)
+        # Every identity framed on its own; the manifest's "camera" is the target's.
+        self.framings = [frame_camera(o) for o in self.objects]
+        if self.target in self.objects:
+            self.framing = self.framings[self.objects.index(self.target)]
+        else:
+            self.framing = frame_camera(self.target)
+        self._check_frames()  # before any file is written
         identities = [
-            {"name": o.name, "has_landmarks": rig_landmarks(o) is not None} for o in self.objects
+            {
+                "name": o.name,
+                "has_landmarks": rig_landmarks(o) is not None,
+                "camera": _identity_camera(f, settings.size),
+            }
+            for o, f in zip(self.objects, self.framings, strict=True)
         ]
         if settings.engine == "cycles":
             lights = [dict(zip(_LIGHT_FIELDS, light, strict=True)) for light in CYCLES_LIGHTS]
@@ -176,16 +200,18 @@ class DatasetRender:
             settings.seed,
             settings.noise,
             settings.mirror_probability,
-            recipes,
+            self.recipes,
             render,
         )
         manifest["created_by"] = {"tool": "fpc render-dataset", "time": time.time()}
+        if settings.shard is not None:
+            manifest = with_shard(manifest, *settings.shard)
         self.out_dir = Path(bpy.path.abspath(settings.out_dir))
         self.dataset = Dataset.create(
             self.out_dir, manifest, self.poses, self.library.weights, settings.overwrite
         )
-        self.pending = self.dataset.missing()
-        self.total = len(self.objects) * settings.samples
+        self.pending = block_missing(self.dataset)
+        self.total = len(self.objects) * len(sample_block(self.dataset.manifest))
         self.rendered = 0
         self._renderer: SceneRenderer | None = None
 
@@ -197,10 +223,11 @@ class DatasetRender:
     def __enter__(self) -> DatasetRender:
         self._renderer = SceneRenderer(
             self.objects,
-            self.framing,
+            self.framings,
             self.settings.size,
             self.settings.engine,
             self.settings.cycles_samples,
+            check_frame=True,
         ).__enter__()
         return self
 
@@ -217,12 +244,41 @@ class DatasetRender:
             raise RuntimeError("DatasetRender.step() outside its `with` block")
         i, s = self.pending[0]
         landmarks = self._renderer.render(
-            i, self.poses[s], self.rig.key_names, self.dataset.image_path(i, s)
+            i, self.poses[s], self.rig.key_names, self.dataset.image_path(i, s), self.describe(i, s)
         )
         self.dataset.write_sidecar(i, s, landmarks)  # second: marks the image as finished
         self.pending.pop(0)
         self.rendered += 1
         return i, s
+
+    def _check_frames(self) -> None:
+        """Raise :class:`FramingError` for the first sample (of this shard) whose landmarks
+        leave the image on an identity posed in numpy (no modifiers; microseconds a pose).
+        Identities with modifiers are checked image by image as they render."""
+        block = range(self.settings.samples)
+        if self.settings.shard is not None:
+            block = range(*shard_range(*self.settings.shard, self.settings.samples))
+        size = self.settings.size
+        for i, obj in enumerate(self.objects):
+            if needs_evaluation(obj) or rig_landmarks(obj) is None:
+                continue
+            world = landmark_world_positions([obj], self.poses[block], self.rig.key_names)[0]
+            pixels, depth = project_points(world, self.framings[i], obj, size)
+            bad = outside_image(pixels, depth, size).any(axis=-1)
+            if bad.any():
+                t = int(np.argmax(bad))
+                check_in_frame(pixels[t], depth[t], size, self.describe(i, block[t]))
+
+    def describe(self, identity: int, sample: int) -> str:
+        """``identity 1 'Head_01', sample 7 (upper 'smile', lower 'jaw', mirrored)``."""
+        recipe = self.recipes[sample]
+        names = self.library.names
+        flips = [h for h in ("upper", "lower") if recipe.get(f"mirror_{h}")]
+        return (
+            f"identity {identity} {self.objects[identity].name!r}, sample {sample} (upper "
+            f"{names[recipe['upper']]!r}, lower {names[recipe['lower']]!r}"
+            f"{', mirrored ' + ' and '.join(flips) if flips else ''})"
+        )
 
     def finish(self) -> Path:
         """Assemble ``landmarks.npz`` once every image is on disk."""
@@ -245,7 +301,8 @@ class DatasetRender:
             while self.pending:
                 i, s = self.step()
                 progress.step(message=f"identity {i} sample {s}")
-        self.finish()
+        if self.settings.shard is None:  # a shard keeps its sidecars: merge-dataset assembles
+            self.finish()
         return self.rendered
 
 
@@ -264,8 +321,10 @@ def disk_status(out_dir: str, max_age: float = 2.0) -> str:
     else:
         try:
             ds = Dataset.open(root)
-            total = len(ds.identities) * ds.num_samples
-            text = f"{ds.count_finished()} of {total} images on disk"
+            total = len(ds.identities) * len(sample_block(ds.manifest))
+            text = f"{total - len(block_missing(ds))} of {total} images on disk"
+            if ds.manifest.get("shard"):
+                text += f" (shard {ds.manifest['shard']['index']}/{ds.manifest['shard']['count']})"
         except DatasetError:
             text = "folder holds no FPC dataset"
     _STATUS_CACHE[out_dir] = (now, text)
