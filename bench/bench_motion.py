@@ -53,7 +53,7 @@ from fpc.core.motion.train import Trainer, choose_device, images_to_tensor  # no
 
 # The short trainings use the cpu preset at 32 px with 8-32 channels: on a shared 2-core
 # machine the full cpu preset manages only a dozen steps in a minute.
-SHORT = dict(TINY_OVERRIDES, warmup=30)
+SHORT = dict(TINY_OVERRIDES)
 VIDEOS = ("grid_bbaf2n.mpg", "liveportrait_d18.mp4", "cremad_1001_DFA_HAP_XX.flv")
 COLOURS = {
     R.FACE: (255, 255, 255),
@@ -189,7 +189,7 @@ def evaluate(trainer: Trainer, held: list[FrameGroup]) -> dict[str, tuple[float,
             n = min(len(g), 16)
             face = g.masks[R.FACE][:n]
             recon = model.reconstruct(
-                g.images[0], g.images[:n], {r: m[0] for r, m in g.masks.items()}
+                g.images[0], g.images[:n], {r: m[:n] for r, m in g.masks.items()}
             )
             diff = np.abs(recon.astype(np.float32) - g.images[:n].astype(np.float32)).mean(-1)
             errs.append(float(diff[face].mean()))
@@ -197,7 +197,9 @@ def evaluate(trainer: Trainer, held: list[FrameGroup]) -> dict[str, tuple[float,
             for region, net in trainer.net.models.items():
                 kp = net.detector(x)
                 mask = torch.from_numpy(g.masks[region][:n]).float().to(trainer.device)
-                bgs.append(background_loss(kp["heatmap"], 1 - mask).item())
+                # Heatmap mass on the background: eq. 2 times h w (before its weight).
+                hw = kp["heatmap"].shape[-1] * kp["heatmap"].shape[-2]
+                bgs.append(background_loss(kp["heatmap"], 1 - mask).item() * hw)
                 px = (
                     ((kp["value"].cpu().numpy() + 1) * g.images.shape[1] / 2)
                     .astype(int)

@@ -6,6 +6,7 @@ A config is stored inside every checkpoint; training resumes only into the same 
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 
 from ..common import regions as R
@@ -14,6 +15,7 @@ PRESETS = ("cpu", "paper")
 ABLATIONS = ("none", "no-seg", "no-extra", "fomm")
 REGION_CHOICES = ("all", "full")
 PERCEPTUAL = ("pyramid", "random-vgg", "vgg19")
+DIST_FORMS = ("exp", "hinge")
 
 # Keypoints of the single-model ablations: "no-seg" keeps the paper's total (24+24+12+12),
 # "fomm" is the original first-order model's 10.
@@ -71,19 +73,32 @@ class MotionConfig:
     sigma_affine: float = 0.05
     sigma_tps: float = 0.005
     points_tps: int = 5
+    # Sec. 4.3: lambda_bg = lambda_dist = lambda_reg = 5, T = 300 (eq. 2-4).
     lambda_bg: float = 5.0
     lambda_dist: float = 5.0
     lambda_reg: float = 5.0
-    warmup: int = 300
-    # L_dist hinge per region, in normalised units (a region's keypoints live in its area).
+    dist_temperature: float = 300.0
+    # Additions, off by default: "hinge" replaces eq. 3 by max(0, threshold_r - |kp_i -
+    # kp_j|) with these per-region thresholds; warmup > 0 ramps the extra terms in.
+    dist_form: str = "exp"
     dist_threshold: dict[str, float] = field(
         default_factory=lambda: {R.FACE: 0.1, R.MOUTH: 0.05, R.LEFT_EYE: 0.04, R.RIGHT_EYE: 0.04}
     )
+    warmup: int = 0
     masked_loss: bool = True
-    # Training.
+    # Sec. 4.2: region outputs blended into the face model's by the driving image's region
+    # masks, softened by a Gaussian of this sigma (fraction of the image side).
+    merge_feather: float = 0.02
+    # Training (FOMM vox-256: Adam 2e-4, betas (0.5, 0.999), batch 40, 100 epochs of
+    # 75 repeats of the groups, learning rate x0.1 at epochs 60 and 90). An empty
+    # ``epoch_milestones`` keeps the learning rate constant (the cpu preset).
     batch_size: int = 4
     lr: float = 2e-4
     adam_betas: tuple[float, float] = (0.5, 0.999)
+    epochs: int = 100
+    num_repeats: int = 75
+    epoch_milestones: tuple[int, ...] = ()
+    lr_decay: float = 0.1
     p_render: float = 0.5
     # Pair-consistent augmentation: mirror half the pairs (FOMM vox), colour jitter 0.3
     # (FOMM uses 0.1; 0.3 matched unseen skin tones better, docs/motion_model.md).
@@ -116,10 +131,22 @@ class MotionConfig:
         return [k for k in a if k != "vgg_weights" and a[k] != b[k]]
 
     def extra_weight(self, iteration: int) -> float:
-        """Ramp factor of L_bg, L_dist, L_reg: 0 at iteration 0, 1 from ``warmup`` on."""
+        """Ramp factor of L_bg, L_dist, L_reg: 1 (the paper); with the ``warmup`` addition
+        0 at iteration 0 and 1 from ``warmup`` on."""
         if self.warmup <= 0:
             return 1.0
         return min(1.0, iteration / self.warmup)
+
+    def steps_per_epoch(self, groups: int) -> int:
+        """FOMM's epoch in optimiser steps: ``num_repeats`` passes over the ``groups``
+        (videos / identities), ``batch_size`` pairs a step."""
+        return max(1, math.ceil(groups * self.num_repeats / self.batch_size))
+
+    def learning_rate(self, iteration: int, steps_per_epoch: int) -> float:
+        """FOMM's MultiStepLR: ``lr * lr_decay ** (milestones passed)`` at ``iteration``."""
+        epoch = iteration // max(1, steps_per_epoch)
+        passed = sum(1 for m in self.epoch_milestones if epoch >= m)
+        return self.lr * self.lr_decay**passed
 
 
 def make_config(
@@ -154,7 +181,8 @@ def make_config(
             gen_max_features=512,
             gen_down_blocks=2,
             gen_bottleneck_blocks=6,
-            batch_size=16,
+            batch_size=40,
+            epoch_milestones=(60, 90),
             max_frames_per_group=2000,
         )
     if regions == "full" or ablation in ("no-seg", "fomm"):
@@ -172,6 +200,8 @@ def make_config(
         if not hasattr(cfg, key):
             raise ValueError(f"unknown motion-model setting {key!r}")
         setattr(cfg, key, value)
+    if cfg.dist_form not in DIST_FORMS:
+        raise ValueError(f"unknown dist_form {cfg.dist_form!r}; choose one of {DIST_FORMS}")
     if cfg.perceptual not in PERCEPTUAL:
         raise ValueError(f"unknown perceptual loss {cfg.perceptual!r}; choose one of {PERCEPTUAL}")
     return cfg

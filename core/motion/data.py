@@ -56,6 +56,10 @@ class Batch:
     driving: np.ndarray
     masks: dict[str, np.ndarray]
     kinds: list[str]
+    # Standard-normal draws of each pair's equivariance warp: (B, 2, 3) affine and
+    # (B, 1, P) thin-plate spline (``core.motion.losses.RandomWarp``); None: not drawn.
+    warp_affine: np.ndarray | None = None
+    warp_tps: np.ndarray | None = None
 
 
 class TrainingData:
@@ -90,40 +94,64 @@ class TrainingData:
         self.flip = flip
         self.colour = colour
 
+    def num_groups(self) -> int:
+        """Rendered identities plus takes (FOMM's "videos" of an epoch)."""
+        return sum(len(v) for v in self.by_kind.values())
+
     def num_frames(self, kind: str | None = None) -> int:
         kinds = [kind] if kind else list(self.by_kind)
         return sum(len(g) for k in kinds for g in self.by_kind[k])
 
+    def draw_pair(self, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, dict, str]:
+        """One augmented pair of distinct frames of one group: source, driving ``(S, S, 3)``,
+        the driving's masks region -> ``(S, S)`` and the group's kind."""
+        if self.by_kind[RENDER] and self.by_kind[RECORDING]:
+            kind = RENDER if rng.random() < self.p_render else RECORDING
+        else:
+            kind = RENDER if self.by_kind[RENDER] else RECORDING
+        groups = self.by_kind[kind]
+        group = groups[int(rng.integers(len(groups)))]
+        if len(group) > 1:
+            i, j = (int(v) for v in rng.choice(len(group), size=2, replace=False))
+        else:
+            i = j = 0
+        s_img, d_img = group.images[i], group.images[j]
+        d_masks = {r: group.masks[r][j] for r in self.regions}
+        if self.flip > 0 and rng.random() < self.flip:
+            s_img, d_img, d_masks = flip_pair(s_img, d_img, d_masks)
+        if self.colour > 0:
+            params = colour_params(rng, self.colour)
+            s_img, d_img = apply_colour(s_img, params), apply_colour(d_img, params)
+        return s_img, d_img, d_masks, kind
+
     def sample(self, rng: np.random.Generator, batch_size: int) -> Batch:
         """``batch_size`` random pairs of distinct frames of one group each."""
-        src, drv, kinds = [], [], []
-        masks: dict[str, list[np.ndarray]] = {r: [] for r in self.regions}
-        for _ in range(batch_size):
-            if self.by_kind[RENDER] and self.by_kind[RECORDING]:
-                kind = RENDER if rng.random() < self.p_render else RECORDING
-            else:
-                kind = RENDER if self.by_kind[RENDER] else RECORDING
-            groups = self.by_kind[kind]
-            group = groups[int(rng.integers(len(groups)))]
-            if len(group) > 1:
-                i, j = (int(v) for v in rng.choice(len(group), size=2, replace=False))
-            else:
-                i = j = 0
-            s_img, d_img = group.images[i], group.images[j]
-            d_masks = {r: group.masks[r][j] for r in self.regions}
-            if self.flip > 0 and rng.random() < self.flip:
-                s_img, d_img, d_masks = flip_pair(s_img, d_img, d_masks)
-            if self.colour > 0:
-                params = colour_params(rng, self.colour)
-                s_img, d_img = apply_colour(s_img, params), apply_colour(d_img, params)
-            src.append(s_img)
-            drv.append(d_img)
-            for r in self.regions:
-                masks[r].append(d_masks[r])
-            kinds.append(kind)
-        return Batch(
-            np.stack(src), np.stack(drv), {r: np.stack(m) for r, m in masks.items()}, kinds
-        )
+        return _stack([self.draw_pair(rng) for _ in range(batch_size)], self.regions)
+
+    def pairs(self, indices, seed: int, tps_points: int = 0) -> Batch:
+        """The training pairs numbered ``indices``: pair k is drawn from its own generator
+        ``default_rng([seed, k])``, with its warp's normal draws (``tps_points`` spline
+        weights), so a pair is the same whichever process or worker draws it, and a run
+        resumes from its step count alone."""
+        drawn, affine, tps = [], [], []
+        for k in indices:
+            rng = np.random.default_rng([seed, int(k)])
+            drawn.append(self.draw_pair(rng))
+            affine.append(rng.standard_normal((2, 3)))
+            tps.append(rng.standard_normal((1, tps_points)))
+        batch = _stack(drawn, self.regions)
+        batch.warp_affine = np.asarray(affine, np.float32)
+        batch.warp_tps = np.asarray(tps, np.float32).reshape(len(drawn), 1, tps_points)
+        return batch
+
+
+def _stack(drawn: list[tuple], regions) -> Batch:
+    return Batch(
+        np.stack([d[0] for d in drawn]),
+        np.stack([d[1] for d in drawn]),
+        {r: np.stack([d[2][r] for d in drawn]) for r in regions},
+        [d[3] for d in drawn],
+    )
 
 
 def _resize_frames(images: np.ndarray, masks: dict[str, np.ndarray], size: int):

@@ -4,6 +4,7 @@
 >>> feats = model.keypoints(images)            # region -> (kp (B,k,2), jac (B,k,2,2))
 >>> feats = model.keypoints(images, shifted=True)
 >>> out = model.transfer(actor_frame, renders, driving_reference=neutral_render)
+>>> same = model.self_transfer(take_frames, masks=take_masks)   # Sec. 5.4
 
 Every call works in chunks of ``batch_size`` images, so memory stays bounded however
 long the input; outputs are numpy arrays (float32 keypoints, uint8 images).
@@ -106,13 +107,18 @@ class MotionModel:
 
     @torch.no_grad()
     def keypoints(
-        self, images, shifted: bool = False, reference=None, batch_size: int = 32
+        self,
+        images,
+        shifted: bool = False,
+        reference=None,
+        batch_size: int = 32,
+        masks: dict | None = None,
     ) -> Features:
         """Keypoints and Jacobians of every region model.
 
-        ``images``: see :meth:`prepare`. ``shifted`` (Sec. 5.4): each frame is first
-        transferred onto a reference frame of the same recording (``reference``, default the
-        first image) and the keypoints are detected on that reconstruction.
+        ``images``: see :meth:`prepare`. ``shifted``: the shifted detector of Sec. 5.4
+        (:meth:`self_transfer`: each frame re-synthesised from ``reference``, default the
+        first image, by the merged model with the frames' region ``masks``), then detected.
         Returns region -> ``(kp (B, k, 2), jac (B, k, 2, 2))`` float32 numpy.
         """
         images = _batched(images)
@@ -120,15 +126,11 @@ class MotionModel:
         out: dict[str, tuple[list, list]] = {r: ([], []) for r in self.regions}
         for part in self._chunks(len(images), batch_size):
             x = self.prepare(images[part])  # one chunk at a time: bounded memory
+            if shifted:
+                src = ref.expand(len(x), -1, -1, -1)
+                x = self._transfer_chunk(src, x, None, self._chunk_masks(masks, part, len(x)))
             for region, model in self.net.models.items():
                 kp = model.detector(x)
-                if shifted:
-                    kp_ref = model.detector(ref)
-                    kp_ref = {k: v.expand(len(x), *v.shape[1:]) for k, v in kp_ref.items()}
-                    recon = model.generator(ref.expand(len(x), -1, -1, -1), kp, kp_ref)[
-                        "prediction"
-                    ]
-                    kp = model.detector(recon)
                 out[region][0].append(kp["value"].float().cpu().numpy())
                 out[region][1].append(kp["jacobian"].float().cpu().numpy())
         return {r: (np.concatenate(v[0]), np.concatenate(v[1])) for r, v in out.items()}
@@ -140,7 +142,34 @@ class MotionModel:
         for images in batches:
             yield self.keypoints(images, shifted=shifted, reference=reference)
 
+    def self_transfer(self, images, reference=None, masks: dict | None = None) -> np.ndarray:
+        """Sec. 5.4's shifted frames: ``images`` of one recording re-synthesised from its
+        ``reference`` frame (default the first) by the merged model, with the frames' own
+        region ``masks`` (region -> (B, H, W) bool; None: the face model's output alone).
+        -> ``(B, S, S, 3)`` uint8, nearly the input, in the generator's output domain."""
+        images = _batched(images)
+        ref = images[:1] if reference is None else reference
+        return self.transfer(ref, images, None, masks)
+
     # ------------------------------------------------------------ style transfer
+
+    def _chunk_masks(self, masks: dict | None, part: slice, count: int):
+        if masks is None:
+            return None
+        return self._masks({r: m if np.ndim(m) == 2 else m[part] for r, m in masks.items()}, count)
+
+    def _transfer_chunk(self, src, drv, ref, masks) -> torch.Tensor:
+        """Merged output ``(B, 3, S, S)`` in [0, 1] for prepared tensors (``ref``: the
+        driving's reference for relative motion, or None for absolute motion)."""
+        preds = {}
+        for region, model in self.net.models.items():
+            kp_s, kp_d = model.detector(src), model.detector(drv)
+            if ref is not None:
+                kp_r = model.detector(ref)
+                kp_r = {k: v.expand(len(drv), *v.shape[1:]) for k, v in kp_r.items()}
+                kp_d = relative_keypoints(kp_s, kp_d, kp_r)
+            preds[region] = model.generator(src, kp_d, kp_s)["prediction"]
+        return merge_regions(preds, masks, self.config.merge_feather).clamp(0, 1)
 
     @torch.no_grad()
     def transfer(
@@ -148,7 +177,7 @@ class MotionModel:
         source,
         driving,
         driving_reference=None,
-        source_masks: dict | None = None,
+        masks: dict | None = None,
         batch_size: int = 16,
     ) -> np.ndarray:
         """Animate ``source`` (one image or one per driving frame) with the expression of
@@ -156,9 +185,11 @@ class MotionModel:
 
         With ``driving_reference`` (e.g. the driving identity's neutral frame) motion is
         relative (FOMM): the source moves as the driving moved away from its reference,
-        which transfers expression across identities. Region outputs are merged with
-        ``source_masks`` (region -> (H, W) or (B, H, W) bool); without masks the face
-        model's output is returned.
+        which transfers expression across identities. Region outputs are merged
+        (Sec. 4.2, :func:`merge_regions`) by ``masks`` region -> (H, W) or (B, H, W) bool:
+        the driving frames' masks (the paper; the output has the driving's layout when
+        source and driving are one face), or, across identities, the source's (the
+        output keeps the source's layout). Without masks the face model's output.
         """
         driving, source = _batched(driving), _batched(source)
         one_source = len(source) == 1
@@ -170,27 +201,14 @@ class MotionModel:
         for part in self._chunks(len(driving), batch_size):
             drv = self.prepare(driving[part])
             src = single.expand(len(drv), -1, -1, -1) if one_source else self.prepare(source[part])
-            preds = {}
-            for region, model in self.net.models.items():
-                kp_s, kp_d = model.detector(src), model.detector(drv)
-                if ref is not None:
-                    kp_r = model.detector(ref)
-                    kp_r = {k: v.expand(len(drv), *v.shape[1:]) for k, v in kp_r.items()}
-                    kp_d = relative_keypoints(kp_s, kp_d, kp_r)
-                preds[region] = model.generator(src, kp_d, kp_s)["prediction"]
-            part_masks = None
-            if source_masks is not None:
-                chunk = {r: m if np.ndim(m) == 2 else m[part] for r, m in source_masks.items()}
-                part_masks = self._masks(chunk, len(drv))
-            merged = merge_regions(preds, part_masks)
-            results.append(
-                (merged.clamp(0, 1) * 255 + 0.5).byte().permute(0, 2, 3, 1).cpu().numpy()
-            )
+            merged = self._transfer_chunk(src, drv, ref, self._chunk_masks(masks, part, len(drv)))
+            results.append((merged * 255 + 0.5).byte().permute(0, 2, 3, 1).cpu().numpy())
         return np.concatenate(results)
 
-    def reconstruct(self, source, driving, source_masks: dict | None = None) -> np.ndarray:
-        """Same-identity reconstruction of ``driving`` from ``source`` (absolute motion)."""
-        return self.transfer(source, driving, None, source_masks)
+    def reconstruct(self, source, driving, masks: dict | None = None) -> np.ndarray:
+        """Same-identity reconstruction of ``driving`` from ``source`` (absolute motion),
+        merged by the driving frames' ``masks``."""
+        return self.transfer(source, driving, None, masks)
 
 
 def _batched(images):
@@ -210,5 +228,6 @@ def style_transfer_expressions(
 ) -> np.ndarray:
     """Sec. 5.3's extra encoder examples: rendered expressions ``(N, H, W, 3)`` carried onto
     a recorded actor's neutral-ish frame ``(H, W, 3)``, relative to the render identity's
-    neutral image. Returns ``(N, S, S, 3)`` uint8 images of the actor."""
+    neutral image. Across identities the output keeps the actor's layout, so the regions
+    are merged by the actor frame's masks. Returns ``(N, S, S, 3)`` uint8 images."""
     return model.transfer(actor_image, render_images, render_neutral, actor_masks, batch_size)

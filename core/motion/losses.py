@@ -1,6 +1,7 @@
 """Losses of eq. 1: reconstruction, equivariance, L_bg (eq. 2), L_dist (eq. 3), L_reg (eq. 4).
 
-Read ``docs/motion_model.md`` for how each of the paper's extra losses is read here.
+The extra terms are the paper's equations; ``docs/motion_model.md`` lists them and the
+additions (each off by default or measured).
 """
 
 from __future__ import annotations
@@ -168,15 +169,26 @@ class RandomWarp:
         points_tps: int,
         device=None,
         generator: torch.Generator | None = None,
+        noise: tuple[torch.Tensor, torch.Tensor] | None = None,
     ):
+        """``noise``: standard-normal draws ``(B, 2, 3)`` and ``(B, 1, points_tps**2)``
+        given by the caller (one per training pair, so a pair's warp does not depend on
+        how a batch is split over processes); without it they come from ``generator``."""
+
         def normal(*shape):
             return torch.randn(*shape, generator=generator).to(device)
 
-        self.theta = normal(batch, 2, 3) * sigma_affine + torch.eye(2, 3, device=device)
         self.use_tps = sigma_tps > 0 and points_tps > 0
+        if noise is None:
+            theta_noise = normal(batch, 2, 3)
+            tps_noise = normal(batch, 1, points_tps**2) if self.use_tps else None
+        else:
+            theta_noise = noise[0].to(device)
+            tps_noise = noise[1].to(device)
+        self.theta = theta_noise * sigma_affine + torch.eye(2, 3, device=device)
         if self.use_tps:
             self.control_points = coordinate_grid(points_tps, points_tps, device).view(1, -1, 2)
-            self.control_params = normal(batch, 1, points_tps**2) * sigma_tps
+            self.control_params = tps_noise * sigma_tps
         self.batch = batch
 
     def warp_coordinates(self, points: torch.Tensor) -> torch.Tensor:
@@ -227,20 +239,34 @@ def equivariance_losses(
 
 
 def background_loss(heatmap: torch.Tensor, background: torch.Tensor) -> torch.Tensor:
-    """L_bg (eq. 2): mean over batch and keypoints of the heatmap mass on background.
+    """L_bg (eq. 2) without its weight: ``1/(k h w) sum_i sum_{x,y} C_i[x, y] M[x, y]``,
+    averaged over the batch.
 
-    ``heatmap (B, K, h, w)`` (each map sums to 1), ``background (B, H, W)`` in {0, 1} (1 =
-    background of the black-masked driving image), area-resampled to ``(h, w)``.
+    ``heatmap (B, K, h, w)`` the confidence maps C (softmax over the pixels, each map sums
+    to 1); ``background (B, H, W)`` the mask M in {0, 1} (1 = background of the
+    black-masked driving image), area-resampled to ``(h, w)``.
     """
     bg = background.to(heatmap.dtype).unsqueeze(1)
     if bg.shape[-2:] != heatmap.shape[-2:]:
         bg = F.interpolate(bg, size=heatmap.shape[-2:], mode="area")
-    return (heatmap * bg).sum(dim=(2, 3)).mean()
+    return (heatmap * bg).mean()
 
 
-def distance_loss(kp: torch.Tensor, threshold: float) -> torch.Tensor:
-    """L_dist (eq. 3): mean over batch and keypoint pairs ``i < j`` of
-    ``max(0, threshold - |kp_i - kp_j|)``; ``kp (B, K, 2)``, threshold in [-1, 1] units."""
+def distance_loss(kp: torch.Tensor, temperature: float) -> torch.Tensor:
+    """L_dist (eq. 3) without its weight: the mean over keypoint pairs ``i < j`` (and the
+    batch) of ``exp(-d_ij T)``, ``d_ij = ||kp_i - kp_j||^2`` the squared distance in the
+    keypoints' [-1, 1] units; ``kp (B, K, 2)``, ``temperature`` T."""
+    k = kp.shape[1]
+    if k < 2:
+        return kp.new_zeros(())
+    i, j = torch.triu_indices(k, k, offset=1, device=kp.device)
+    squared = ((kp[:, i] - kp[:, j]) ** 2).sum(-1)
+    return torch.exp(-squared * temperature).mean()
+
+
+def distance_hinge(kp: torch.Tensor, threshold: float) -> torch.Tensor:
+    """FPC's earlier L_dist (an addition, off by default, ``dist_form="hinge"``): the mean
+    over pairs of ``max(0, threshold - |kp_i - kp_j|)``, threshold in [-1, 1] units."""
     k = kp.shape[1]
     if k < 2:
         return kp.new_zeros(())

@@ -1,20 +1,28 @@
-"""Training loop of the motion model: resumable, cancellable, with progress.
+"""Training loop of the motion model: resumable, cancellable, on one or several processes.
 
-Resuming restores network, optimizer, iteration and every RNG the loop draws from
-(numpy for pair sampling, a torch generator for the equivariance warps), so a run that
-stops and resumes ends in the same state as one that never stopped.
+Every training pair has a number: step ``t`` trains on pairs ``t B .. t B + B - 1`` of the
+global batch ``B``, and pair ``k`` (frames, augmentation and equivariance warp) is drawn
+from its own generator seeded by ``(seed, k)`` (:meth:`TrainingData.pairs`). So a run
+resumes from its step count alone, data loading can run in worker processes, and with
+``torchrun`` each of N processes takes every N-th pair of each global batch (the
+partition DistributedSampler makes, :class:`StepSampler`) and DDP averages the gradients:
+the same steps as one process with the same global batch. GPU speed: mixed precision
+(``amp``: bf16, or fp16 with a GradScaler), channels-last tensors, pinned memory.
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import nullcontext
 from pathlib import Path
 
 import numpy as np
 import torch
+from torch import nn
 
 from ..common.progress import Cancelled, Progress
+from . import distributed
 from .checkpoint import MotionModelError, load_checkpoint, save_checkpoint
 from .config import MotionConfig
 from .data import Batch, TrainingData
@@ -30,6 +38,7 @@ SUMMARY_KEYS = (
     "dist",
     "reg",
 )
+AMP_CHOICES = ("auto", "off", "bf16", "fp16")
 
 
 def choose_device(name: str = "auto") -> torch.device:
@@ -44,67 +53,187 @@ def choose_device(name: str = "auto") -> torch.device:
     return torch.device("cpu")
 
 
-def images_to_tensor(images: np.ndarray, device: torch.device) -> torch.Tensor:
-    """``(B, H, W, 3)`` uint8 -> ``(B, 3, H, W)`` float32 in [0, 1] on ``device``."""
-    return (
-        torch.from_numpy(np.ascontiguousarray(images)).to(device).permute(0, 3, 1, 2).float()
-        / 255.0
-    )
+def resolve_amp(amp: str, device: torch.device) -> torch.dtype | None:
+    """The autocast dtype for ``amp`` on ``device``: ``auto`` is bf16 on a CUDA GPU that
+    has it (fp16 on older ones) and off elsewhere; None means full float32."""
+    if amp not in AMP_CHOICES:
+        raise ValueError(f"unknown amp {amp!r}; choose one of {', '.join(AMP_CHOICES)}")
+    if amp == "auto":
+        if device.type != "cuda":
+            return None
+        return torch.bfloat16 if torch.cuda.is_bf16_supported() else torch.float16
+    return {"off": None, "bf16": torch.bfloat16, "fp16": torch.float16}[amp]
+
+
+def images_to_tensor(images, device: torch.device) -> torch.Tensor:
+    """``(B, H, W, 3)`` uint8 (numpy or tensor) -> ``(B, 3, H, W)`` float32 in [0, 1]."""
+    if isinstance(images, np.ndarray):
+        images = torch.from_numpy(np.ascontiguousarray(images))
+    return images.to(device, non_blocking=True).permute(0, 3, 1, 2).float() / 255.0
+
+
+def batch_tensors(batch: Batch) -> dict:
+    """A :class:`Batch` as CPU tensors (what a DataLoader worker hands over)."""
+    return {
+        "source": torch.from_numpy(batch.source),
+        "driving": torch.from_numpy(batch.driving),
+        "masks": {r: torch.from_numpy(m) for r, m in batch.masks.items()},
+        "warp_affine": torch.from_numpy(batch.warp_affine),
+        "warp_tps": torch.from_numpy(batch.warp_tps),
+    }
+
+
+class PairDataset(torch.utils.data.Dataset):
+    """Map-style dataset whose item is a whole (per-process) batch: ``dataset[indices]``
+    -> :func:`batch_tensors` of the pairs ``indices`` (:meth:`TrainingData.pairs`)."""
+
+    def __init__(self, data: TrainingData, seed: int, tps_points: int) -> None:
+        self.data, self.seed, self.tps_points = data, seed, tps_points
+
+    def __getitem__(self, indices: list[int]) -> dict:
+        return batch_tensors(self.data.pairs(indices, self.seed, self.tps_points))
+
+
+class StepSampler(torch.utils.data.Sampler):
+    """Pair numbers of steps ``start .. stop - 1`` for process ``rank`` of ``world``: every
+    ``world``-th pair of each global batch of ``batch`` pairs (DistributedSampler's
+    partition, here resumable at any step)."""
+
+    def __init__(self, start: int, stop: int, batch: int, rank: int = 0, world: int = 1):
+        self.start, self.stop, self.batch, self.rank, self.world = start, stop, batch, rank, world
+
+    def __len__(self) -> int:
+        return max(0, self.stop - self.start)
+
+    def __iter__(self) -> Iterator[list[int]]:
+        for step in range(self.start, self.stop):
+            yield list(range(step * self.batch + self.rank, (step + 1) * self.batch, self.world))
+
+
+class TrainingObjective(nn.Module):
+    """Eq. 1 summed over the region models, as one module (what DDP wraps)."""
+
+    def __init__(self, net: MotionNetwork, recon: ReconstructionLoss, cfg: MotionConfig):
+        super().__init__()
+        self.net, self.recon, self.cfg = net, recon, cfg
+
+    def forward(self, source, driving, masks: dict, warp_noise, iteration: int):
+        """Images ``(B, 3, H, W)``, masks region -> ``(B, H, W)`` float -> the total loss and
+        the unweighted terms summed over regions ``(len(SUMMARY_KEYS) - 1,)``."""
+        total = source.new_zeros((), dtype=torch.float32)
+        terms = source.new_zeros(len(SUMMARY_KEYS) - 1, dtype=torch.float32)
+        for region, model in self.net.models.items():
+            mask = masks.get(region)
+            if mask is None:
+                mask = torch.ones(driving.shape[0], *driving.shape[-2:], device=driving.device)
+            losses, _ = region_losses(
+                model, self.cfg, self.recon, source, driving, mask, region, warp_noise=warp_noise
+            )
+            losses = {k: v.float() for k, v in losses.items()}
+            total = total + total_loss(losses, self.cfg, iteration)
+            terms = terms + torch.stack([losses[k] for k in SUMMARY_KEYS[1:]])
+        return total, terms
 
 
 class Trainer:
-    """Network, optimizer and RNGs of one training run."""
+    """Network, optimizer and step count of one training run (one process of ``world``).
 
-    def __init__(self, cfg: MotionConfig, device: torch.device | str = "auto"):
+    ``amp`` (:func:`resolve_amp`) and ``channels_last`` are speed settings: they do not
+    enter the checkpoint, so a run may resume with other ones or on another device.
+    """
+
+    def __init__(
+        self,
+        cfg: MotionConfig,
+        device: torch.device | str = "auto",
+        world: distributed.World = distributed.SINGLE,
+        amp: str = "off",
+        channels_last: bool = False,
+    ):
         self.cfg = cfg
+        self.world = world
         self.device = choose_device(device) if isinstance(device, str) else device
+        if cfg.batch_size % world.size:
+            raise ValueError(
+                f"batch_size {cfg.batch_size} does not split over {world.size} processes; "
+                "give a multiple of the process count (--set batch_size=N)"
+            )
+        self.local_batch = cfg.batch_size // world.size
         torch.manual_seed(cfg.seed)
         self.net = MotionNetwork(cfg).to(self.device)
+        self.channels_last = channels_last
+        if channels_last:
+            self.net = self.net.to(memory_format=torch.channels_last)
         self.recon = ReconstructionLoss(
             cfg.perceptual, cfg.pyramid_scales, cfg.perceptual_weights, cfg.vgg_weights
         ).to(self.device)
+        objective = TrainingObjective(self.net, self.recon, cfg)
+        if world.size > 1:
+            objective.net = self.net = distributed.sync_batchnorm(self.net, self.device)
+            ids = [self.device.index] if self.device.type == "cuda" else None
+            objective = nn.parallel.DistributedDataParallel(objective, device_ids=ids)
+        self.objective = objective
+        self.amp_dtype = resolve_amp(amp, self.device)
+        self.scaler = (
+            torch.amp.GradScaler(self.device.type) if self.amp_dtype == torch.float16 else None
+        )
         self.optimizer = torch.optim.Adam(
             self.net.parameters(), lr=cfg.lr, betas=tuple(cfg.adam_betas)
         )
-        self.rng = np.random.default_rng(cfg.seed)
-        self.warp_rng = torch.Generator().manual_seed(cfg.seed + 1)
+        self.pairs = PairDataset(None, cfg.seed, cfg.points_tps**2 if cfg.sigma_tps > 0 else 0)
         self.iteration = 0
+        self.steps_per_epoch = 1
         self.history: dict[str, list[float]] = {k: [] for k in SUMMARY_KEYS}
 
-    def batch_losses(self, batch: Batch, iteration: int) -> tuple[torch.Tensor, dict[str, float]]:
-        """Total loss (eq. 1, summed over regions) and per-term values summed over regions."""
-        source = images_to_tensor(batch.source, self.device)
-        driving = images_to_tensor(batch.driving, self.device)
-        total = source.new_zeros(())
-        logs = dict.fromkeys(SUMMARY_KEYS, 0.0)
-        for region, model in self.net.models.items():
-            if region in batch.masks:
-                mask = torch.from_numpy(batch.masks[region]).to(self.device).float()
-            else:
-                mask = torch.ones(driving.shape[0], *driving.shape[-2:], device=self.device)
-            losses, _ = region_losses(
-                model, self.cfg, self.recon, source, driving, mask, region, iteration, self.warp_rng
-            )
-            total = total + total_loss(losses, self.cfg, iteration)
-            for key, value in losses.items():
-                logs[key] += float(value.detach())
-        logs["total"] = float(total.detach())
-        return total, logs
+    def batch_indices(self, iteration: int) -> list[int]:
+        """This process's pair numbers of step ``iteration``."""
+        world = self.world
+        sampler = StepSampler(iteration, iteration + 1, self.cfg.batch_size, world.rank, world.size)
+        return next(iter(sampler))
 
     def step(self, data: TrainingData) -> dict[str, float]:
-        """One optimisation step on a fresh batch; returns the loss terms."""
-        batch = data.sample(self.rng, self.cfg.batch_size)
+        """One optimisation step on this step's pairs drawn in-process; the loss terms."""
+        self.pairs.data = data
+        return self.train_step(self.pairs[self.batch_indices(self.iteration)])
+
+    def _images(self, images: torch.Tensor) -> torch.Tensor:
+        x = images_to_tensor(images, self.device)
+        return x.contiguous(memory_format=torch.channels_last) if self.channels_last else x
+
+    def train_step(self, batch: dict) -> dict[str, float]:
+        """One optimisation step on ``batch`` (:func:`batch_tensors`); the loss terms
+        summed over regions and averaged over processes."""
+        source, driving = self._images(batch["source"]), self._images(batch["driving"])
+        masks = {r: m.to(self.device, non_blocking=True).float() for r, m in batch["masks"].items()}
+        noise = (batch["warp_affine"].to(self.device), batch["warp_tps"].to(self.device))
+        lr = self.cfg.learning_rate(self.iteration, self.steps_per_epoch)
+        for group in self.optimizer.param_groups:
+            group["lr"] = lr
         self.net.train()
         self.optimizer.zero_grad(set_to_none=True)
-        total, logs = self.batch_losses(batch, self.iteration)
+        autocast = (
+            torch.autocast(self.device.type, dtype=self.amp_dtype)
+            if self.amp_dtype is not None
+            else nullcontext()
+        )
+        with autocast:
+            total, terms = self.objective(source, driving, masks, noise, self.iteration)
         if not torch.isfinite(total):
             raise FloatingPointError(
                 f"motion-model loss became {float(total)} at iteration {self.iteration}; "
-                "lower the learning rate (lr) or check the training images"
+                "lower the learning rate (lr), turn mixed precision off (--amp off) or check "
+                "the training images"
             )
-        total.backward()
-        self.optimizer.step()
+        if self.scaler is not None:
+            self.scaler.scale(total).backward()
+            self.scaler.step(self.optimizer)
+            self.scaler.update()
+        else:
+            total.backward()
+            self.optimizer.step()
         self.iteration += 1
+        values = distributed.mean_over_processes(torch.cat([total.detach()[None], terms.detach()]))
+        logs = dict(zip(SUMMARY_KEYS, values.cpu().tolist(), strict=True))
         for key in SUMMARY_KEYS:
             self.history[key].append(logs[key])
         return logs
@@ -115,13 +244,9 @@ class Trainer:
         return {
             "config": self.cfg.to_dict(),
             "iteration": self.iteration,
+            "steps_per_epoch": self.steps_per_epoch,
             "model": self.net.state_dict(),
             "optimizer": self.optimizer.state_dict(),
-            "rng": {
-                "numpy": self.rng.bit_generator.state,
-                "warp": self.warp_rng.get_state(),
-                "torch": torch.get_rng_state(),
-            },
             "history": self.history,
         }
 
@@ -136,10 +261,14 @@ class Trainer:
             "iterations": iterations if iterations is not None else self.iteration,
             "losses": recent,
             "device": str(self.device),
+            "processes": self.world.size,
             "updated": time.strftime("%Y-%m-%d %H:%M:%S"),
         }
 
-    def save(self, path: str | Path, iterations: int | None = None) -> Path:
+    def save(self, path: str | Path, iterations: int | None = None) -> Path | None:
+        """Write the checkpoint (the main process only; others return None)."""
+        if not self.world.main:
+            return None
         return save_checkpoint(path, self.payload(), self.summary(iterations))
 
     def load_state(self, data: dict, source: str = "checkpoint") -> None:
@@ -154,13 +283,7 @@ class Trainer:
         self.net.load_state_dict(data["model"])
         self.optimizer.load_state_dict(data["optimizer"])
         self.iteration = int(data["iteration"])
-        rng = data.get("rng", {})
-        if "numpy" in rng:
-            self.rng.bit_generator.state = rng["numpy"]
-        if "warp" in rng:
-            self.warp_rng.set_state(rng["warp"])
-        if "torch" in rng:
-            torch.set_rng_state(rng["torch"])
+        self.steps_per_epoch = int(data.get("steps_per_epoch", self.steps_per_epoch))
         self.history = {k: list(v) for k, v in data.get("history", {}).items()} or self.history
 
 
@@ -179,6 +302,23 @@ def check_resumable(cfg: MotionConfig, out: str | Path) -> int:
     return int(data["iteration"])
 
 
+def _batches(trainer: Trainer, data: TrainingData, start: int, stop: int, workers: int):
+    trainer.pairs.data = data
+    sampler = StepSampler(
+        start, stop, trainer.cfg.batch_size, trainer.world.rank, trainer.world.size
+    )
+    if workers <= 0:
+        return (trainer.pairs[indices] for indices in sampler)
+    return torch.utils.data.DataLoader(
+        trainer.pairs,
+        batch_size=None,
+        sampler=sampler,
+        num_workers=workers,
+        pin_memory=trainer.device.type == "cuda",
+        persistent_workers=True,
+    )
+
+
 def train_motion(
     cfg: MotionConfig,
     data: TrainingData,
@@ -188,37 +328,59 @@ def train_motion(
     should_cancel: Callable[[], bool] | None = None,
     device: torch.device | str = "auto",
     checkpoint_every: int = 100,
+    num_workers: int = 0,
+    amp: str = "off",
+    channels_last: bool = False,
+    world: distributed.World | None = None,
 ) -> Trainer:
     """Train (or resume training of) the model at ``out`` up to ``iterations`` steps.
 
     Writes the checkpoint every ``checkpoint_every`` steps, on cancel (Cancelled /
-    KeyboardInterrupt, re-raised) and at the end.
+    KeyboardInterrupt, re-raised) and at the end. ``num_workers`` > 0 draws the pairs in
+    that many DataLoader processes. ``world`` (default: what ``torchrun`` set in the
+    environment): one process of several, each on its GPU ``cuda:LOCAL_RANK``; the main
+    process writes the checkpoint, which any process count can resume.
     """
     if data.size != cfg.image_size:
         raise ValueError(
             f"training frames are {data.size} px but the model expects {cfg.image_size} px"
         )
-    out = Path(out)
-    trainer = Trainer(cfg, device)
-    if out.exists():
-        trainer.load_state(load_checkpoint(out, trainer.device), str(out))
-    start = trainer.iteration
-    progress = Progress(
-        total=max(iterations - start, 0), on_update=on_update, should_cancel=should_cancel
-    )
+    world = world or distributed.world_from_env()
+    device = choose_device(device) if isinstance(device, str) else device
+    if world.size > 1 and device.type == "cuda" and device.index is None:
+        device = torch.device("cuda", world.local_rank)
+        torch.cuda.set_device(device)
+    started_group = world.size > 1 and not torch.distributed.is_initialized()
+    distributed.init(world, device)
     try:
-        while trainer.iteration < iterations:
-            logs = trainer.step(data)
-            if trainer.iteration % checkpoint_every == 0:
-                trainer.save(out, iterations)
-            progress.step(
-                1,
-                f"it {trainer.iteration}/{iterations} loss {logs['total']:.3f} "
-                f"(rec {logs['reconstruction']:.3f}, bg {logs['bg']:.3f})",
-            )
-    except (Cancelled, KeyboardInterrupt):
-        trainer.save(out, iterations)
-        raise
-    if trainer.iteration != start or not out.exists():
-        trainer.save(out, iterations)
-    return trainer
+        out = Path(out)
+        trainer = Trainer(cfg, device, world, amp, channels_last)
+        trainer.steps_per_epoch = cfg.steps_per_epoch(data.num_groups())
+        if out.exists():
+            trainer.load_state(load_checkpoint(out, trainer.device), str(out))
+        start = trainer.iteration
+        progress = Progress(
+            total=max(iterations - start, 0),
+            on_update=on_update if world.main else None,
+            should_cancel=should_cancel,
+        )
+        try:
+            for batch in _batches(trainer, data, start, iterations, num_workers):
+                logs = trainer.train_step(batch)
+                if trainer.iteration % checkpoint_every == 0:
+                    trainer.save(out, iterations)
+                progress.step(
+                    1,
+                    f"it {trainer.iteration}/{iterations} loss {logs['total']:.3f} "
+                    f"(rec {logs['reconstruction']:.3f}, bg {logs['bg']:.3f})",
+                )
+        except (Cancelled, KeyboardInterrupt):
+            trainer.save(out, iterations)
+            raise
+        if trainer.iteration != start or not out.exists():
+            trainer.save(out, iterations)
+        distributed.barrier()
+        return trainer
+    finally:
+        if started_group:
+            distributed.shutdown()

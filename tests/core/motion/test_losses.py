@@ -11,6 +11,7 @@ from fpc.core.motion.losses import (
     ReconstructionLoss,
     VGG19Features,
     background_loss,
+    distance_hinge,
     distance_loss,
     equivariance_losses,
     jacobian_regulariser,
@@ -19,29 +20,41 @@ from fpc.core.motion.losses import (
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
-def test_background_loss_is_heatmap_mass_on_background():
+def test_background_loss_is_eq2_mean_over_keypoints_and_pixels():
     heat = torch.tensor(
         [[[[0.5, 0.5], [0.0, 0.0]], [[0.25, 0.25], [0.25, 0.25]]]]
-    )  # (1, 2, 2, 2), each map sums to 1
+    )  # (1, 2, 2, 2): k = 2, h = w = 2, each map sums to 1
     background = torch.tensor([[[0.0, 1.0], [1.0, 1.0]]])
-    # keypoint 0: 0.5 on background, keypoint 1: 0.75 -> mean 0.625
-    assert background_loss(heat, background).item() == pytest.approx(0.625)
+    # eq. 2 without lambda: sum_i sum_xy C_i M / (k h w) = (0.5 + 0.75) / (2 * 2 * 2)
+    assert background_loss(heat, background).item() == pytest.approx(1.25 / 8)
     # A 4x4 mask is area-averaged onto the 2x2 heatmap grid.
     big = torch.zeros(1, 4, 4)
     big[0, :2, 2:] = 1.0  # the top-right heatmap cell is fully background
-    assert background_loss(heat, big).item() == pytest.approx((0.5 + 0.25) / 2)
+    assert background_loss(heat, big).item() == pytest.approx((0.5 + 0.25) / 8)
+    # Batch: the mean of the samples' eq. 2.
+    flipped = torch.tensor([[[1.0, 0.0], [0.0, 0.0]]])  # keypoint 0: 0.5, keypoint 1: 0.25
+    both = background_loss(heat.repeat(2, 1, 1, 1), torch.cat([background, flipped]))
+    assert both.item() == pytest.approx((1.25 / 8 + 0.75 / 8) / 2)
 
 
-def test_distance_loss_hinge_on_close_pairs():
-    kp = torch.tensor([[[0.0, 0.0], [0.05, 0.0], [1.0, 1.0]]])
-    # only pair (0, 1) is closer than 0.1: hinge 0.05, averaged over 3 pairs
-    assert distance_loss(kp, 0.1).item() == pytest.approx(0.05 / 3, abs=1e-6)
-    assert distance_loss(kp, 0.01).item() == 0.0
-    assert distance_loss(kp[:, :1], 0.1).item() == 0.0
+def test_distance_loss_is_eq3_mean_of_exp_minus_squared_distance_times_t():
+    kp = torch.tensor([[[0.0, 0.0], [0.1, 0.0], [0.0, 0.2]]])
+    # d_01 = 0.01, d_02 = 0.04, d_12 = 0.05; T = 300: mean of exp(-3), exp(-12), exp(-15)
+    expected = (np.exp(-3.0) + np.exp(-12.0) + np.exp(-15.0)) / 3
+    assert distance_loss(kp, 300.0).item() == pytest.approx(expected, rel=1e-5)
+    assert distance_loss(kp, 0.0).item() == pytest.approx(1.0)  # T = 0: every pair counts 1
+    assert distance_loss(kp[:, :1], 300.0).item() == 0.0
     # Its gradient pushes the close pair apart.
     kp = kp.clone().requires_grad_(True)
-    distance_loss(kp, 0.1).backward()
+    distance_loss(kp, 300.0).backward()
     assert kp.grad[0, 0, 0] > 0 and kp.grad[0, 1, 0] < 0
+
+
+def test_distance_hinge_addition_on_close_pairs():
+    kp = torch.tensor([[[0.0, 0.0], [0.05, 0.0], [1.0, 1.0]]])
+    # only pair (0, 1) is closer than 0.1: hinge 0.05, averaged over 3 pairs
+    assert distance_hinge(kp, 0.1).item() == pytest.approx(0.05 / 3, abs=1e-6)
+    assert distance_hinge(kp, 0.01).item() == 0.0
 
 
 def test_jacobian_regulariser_is_squared_distance_to_identity():
@@ -67,6 +80,18 @@ def test_equivariance_loss_is_zero_for_an_exactly_equivariant_detector():
     # A detector that ignores the warp is penalised.
     value, jac = equivariance_losses({"value": x.detach(), "jacobian": a}, kp_warped, warp)
     assert value.item() > 1e-3 and jac.item() > 1e-3
+
+
+def test_random_warp_from_given_noise_equals_the_generator_draw():
+    gen = RandomWarp(3, 0.05, 0.005, 5, generator=torch.Generator().manual_seed(4))
+    g = torch.Generator().manual_seed(4)
+    noise = (torch.randn(3, 2, 3, generator=g), torch.randn(3, 1, 25, generator=g))
+    given = RandomWarp(3, 0.05, 0.005, 5, noise=noise)
+    pts = torch.rand(3, 7, 2) * 2 - 1
+    torch.testing.assert_close(given.warp_coordinates(pts), gen.warp_coordinates(pts))
+    # One pair's warp does not depend on the rest of the batch.
+    alone = RandomWarp(1, 0.05, 0.005, 5, noise=(noise[0][1:2], noise[1][1:2]))
+    torch.testing.assert_close(alone.warp_coordinates(pts[1:2]), gen.warp_coordinates(pts)[1:2])
 
 
 def test_random_warp_identity_and_jacobian():

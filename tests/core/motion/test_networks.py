@@ -9,7 +9,12 @@ import torch
 from fpc.core.common import regions as R
 from fpc.core.motion.blocks import Hourglass, coordinate_grid, inverse_2x2, keypoint_gaussians
 from fpc.core.motion.config import MotionConfig, make_config
-from fpc.core.motion.model import MotionNetwork, merge_regions, relative_keypoints
+from fpc.core.motion.model import (
+    MotionNetwork,
+    merge_regions,
+    relative_keypoints,
+    soft_masks,
+)
 from fpc.core.motion.networks import DenseMotionNetwork, Generator, KeypointDetector
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
@@ -115,23 +120,37 @@ def test_motion_network_has_four_region_models_with_paper_keypoints():
         assert model.detector(x)["value"].shape == (1, R.KEYPOINTS_PER_REGION[region], 2)
 
 
-def test_merge_regions_pastes_region_outputs_inside_masks():
+def test_merge_regions_blends_region_outputs_by_the_masks_weights():
     preds = {r: torch.full((1, 3, 2, 2), float(i)) for i, r in enumerate(R.REGIONS)}
     masks = {
         R.MOUTH: torch.tensor([[[1.0, 0.0], [0.0, 0.0]]]),
         R.LEFT_EYE: torch.tensor([[[0.0, 1.0], [0.0, 0.0]]]),
     }
-    out = merge_regions(preds, masks)
+    out = merge_regions(preds, masks)  # hard masks: each region inside its mask
     np.testing.assert_array_equal(out[0, 0].numpy(), [[1.0, 2.0], [0.0, 0.0]])
     assert merge_regions(preds, None) is preds[R.FACE]
     masks[R.FACE] = torch.tensor([[[1.0, 1.0], [1.0, 0.0]]])
-    np.testing.assert_array_equal(
-        merge_regions(preds, masks)[0, 0].numpy(), [[1.0, 2.0], [0.0, 0.0]]
-    )
     preds[R.FACE] = torch.full((1, 3, 2, 2), 7.0)
     np.testing.assert_array_equal(
         merge_regions(preds, masks)[0, 0].numpy(), [[1.0, 2.0], [7.0, 0.0]]
     )
+    # Weights blend: out = face (1 - w) + region w.
+    soft = {R.FACE: torch.ones(1, 2, 2), R.MOUTH: torch.tensor([[[0.25, 0.0], [0.0, 0.0]]])}
+    got = merge_regions({R.FACE: preds[R.FACE], R.MOUTH: preds[R.MOUTH]}, soft)
+    np.testing.assert_allclose(got[0, 0].numpy(), [[7 * 0.75 + 1 * 0.25, 7], [7, 7]])
+
+
+def test_soft_masks_are_the_gaussian_blurred_masks():
+    mask = torch.zeros(1, 1, 9)
+    mask[0, 0, 4:] = 1.0  # a step along x, 9 px wide
+    soft = soft_masks({R.MOUTH: mask.expand(1, 9, 9)}, feather=1 / 9)[R.MOUTH]  # sigma 1 px
+    x = np.arange(-3, 4)
+    kernel = np.exp(-(x**2) / 2.0)
+    kernel /= kernel.sum()
+    padded = np.concatenate([[0.0] * 3, np.r_[np.zeros(4), np.ones(5)], [1.0] * 3])
+    expected = np.convolve(padded, kernel[::-1], mode="valid")
+    np.testing.assert_allclose(soft[0, 4].numpy(), expected, atol=1e-6)
+    torch.testing.assert_close(soft_masks({R.MOUTH: mask}, 0.0)[R.MOUTH], mask)
 
 
 def test_relative_keypoints_moves_source_by_driving_change():
@@ -151,7 +170,18 @@ def test_presets_and_ablations():
         and paper.temperature == 0.1
         and paper.gen_bottleneck_blocks == 6
     )
-    assert cpu.lambda_bg == cpu.lambda_dist == cpu.lambda_reg == 5.0 and cpu.warmup == 300
+    # Sec. 4.3: lambda_bg = lambda_dist = lambda_reg = 5, T = 300, no warm-up, eq. 3's form.
+    assert cpu.lambda_bg == cpu.lambda_dist == cpu.lambda_reg == 5.0 and cpu.warmup == 0
+    assert cpu.dist_temperature == 300.0 and cpu.dist_form == "exp"
+    # FOMM vox-256's training: Adam 2e-4 (0.5, 0.999), batch 40, 100 epochs of 75 repeats,
+    # x0.1 at epochs 60 and 90; the cpu preset keeps a constant rate.
+    assert paper.batch_size == 40 and paper.lr == 2e-4 and paper.adam_betas == (0.5, 0.999)
+    assert paper.epochs == 100 and paper.num_repeats == 75 and paper.epoch_milestones == (60, 90)
+    assert paper.steps_per_epoch(groups=16) == 30  # ceil(16 * 75 / 40)
+    assert paper.learning_rate(30 * 59 + 29, 30) == pytest.approx(2e-4)
+    assert paper.learning_rate(30 * 60, 30) == pytest.approx(2e-5)
+    assert paper.learning_rate(30 * 90, 30) == pytest.approx(2e-6)
+    assert cpu.learning_rate(10**6, 1) == cpu.lr
     assert cpu.num_keypoints == {"face": 24, "mouth": 24, "left_eye": 12, "right_eye": 12}
     assert make_config(regions="full").regions == (R.FACE,)
     noseg = make_config(ablation="no-seg")
@@ -171,4 +201,10 @@ def test_presets_and_ablations():
         make_config(bogus=1)
     assert MotionConfig.from_dict(paper.to_dict()) == paper
     assert paper.differences(cpu)[:2] == ["preset", "image_size"]
-    assert cpu.extra_weight(0) == 0 and cpu.extra_weight(150) == 0.5 and cpu.extra_weight(900) == 1
+    assert cpu.extra_weight(0) == 1
+    ramp = make_config(warmup=300)
+    assert (
+        ramp.extra_weight(0) == 0 and ramp.extra_weight(150) == 0.5 and ramp.extra_weight(900) == 1
+    )
+    with pytest.raises(ValueError, match="unknown dist_form 'x'"):
+        make_config(dist_form="x")

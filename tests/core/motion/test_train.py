@@ -22,7 +22,7 @@ pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 # A tiny model: 32 px, 8-32 channels (about 0.1 s per step on one core).
-TINY = dict(TINY_OVERRIDES, kp_num_blocks=3, warmup=10, pyramid_scales=(1.0, 0.5))
+TINY = dict(TINY_OVERRIDES, kp_num_blocks=3, pyramid_scales=(1.0, 0.5))
 
 
 @pytest.fixture(scope="module")
@@ -72,7 +72,9 @@ def _held_out_bg(trainer, batch):
 def test_training_lowers_reconstruction_and_l_bg_keeps_keypoints_on_the_face(data):
     held = TrainingData(synthetic_groups(2, 8, 32, seed=5)).sample(np.random.default_rng(1), 8)
     results = {}
-    for lam in (5.0, 0.0):
+    # Eq. 2 divides by the heatmap's h w (16 x 16 here), so lambda_bg = 5 moves little in 30
+    # steps; 5 h w (FPC's earlier, undivided strength) shows what the term does.
+    for lam in (5.0 * 256, 0.0):
         trainer = Trainer(make_config("cpu", regions="full", lambda_bg=lam, **TINY), "cpu")
         for _ in range(30):
             trainer.step(data)
@@ -80,7 +82,7 @@ def test_training_lowers_reconstruction_and_l_bg_keeps_keypoints_on_the_face(dat
         results[lam] = (np.mean(rec[:5]), np.mean(rec[-5:]), _held_out_bg(trainer, held))
     for first, last, _ in results.values():
         assert last < 0.85 * first
-    assert results[5.0][2] < 0.5 * results[0.0][2]
+    assert results[5.0 * 256][2] < 0.5 * results[0.0][2]
 
 
 def test_resume_gives_the_same_state_as_an_uninterrupted_run(tmp_path, data):
@@ -126,6 +128,12 @@ def test_checkpoint_of_other_version_or_config_is_refused(tmp_path, data):
     torch.save(payload, tmp_path / "v99.pt")
     with pytest.raises(FormatError, match="v99.pt: fpc-motion-model version 99 is not supported"):
         MotionModel.load(tmp_path / "v99.pt", "cpu")
+    payload["version"] = 1  # the losses before the paper's eq. 2 / eq. 3
+    torch.save(payload, tmp_path / "v1.pt")
+    with pytest.raises(
+        FormatError, match=r"v1\.pt: motion model version 1 .*; retrain it with `fpc train-motion"
+    ):
+        MotionModel.load(tmp_path / "v1.pt", "cpu")
     (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
     with pytest.raises(FormatError, match="junk.pt: not an FPC motion model"):
         load_checkpoint(tmp_path / "junk.pt")
@@ -156,7 +164,7 @@ def test_motion_model_inference_api(tmp_path, data):
     assert shifted[R.FACE][0].shape == (5, 24, 2)
     assert not np.allclose(shifted[R.FACE][0], feats[R.FACE][0])
     out = model.transfer(
-        group.images[0], group.images[:3], source_masks={r: m[0] for r, m in group.masks.items()}
+        group.images[0], group.images[:3], masks={r: m[:3] for r, m in group.masks.items()}
     )
     assert out.shape == (3, 32, 32, 3) and out.dtype == np.uint8
     styled = style_transfer_expressions(model, group.images[0], group.images[1:4], group.images[0])
