@@ -1,7 +1,9 @@
 """Training the expression encoders (Sec. 5.3): eq. 5 on cross-identity pairs, with jitter.
 
 Every iteration draws ``batch`` triples (expression i, identity a, identity b) and
-trains ``decode(encode(jitter(x_i^a)), b) ~ x_i^b``. The jitter is one random similarity
+minimises eq. 5, ``||E(x_i^a) - E(x_i^b)||^2 + ||D(E(x_i^a), 1_b) - x_i^b||^2`` (squared
+norms summed over their values, averaged over the batch), with the input ``x_i^a``
+jittered (the paper perturbs the input only). The jitter is one random similarity
 per sample (rotation within +-10 degrees, scale in [0.925, 1.075], translation within
 +-0.025 of the image width = +-0.05 in [-1, 1] units) applied to keypoints *and*
 Jacobians: ``kp' = A kp + t``, ``J' = A J``.
@@ -49,6 +51,9 @@ class Schedule:
     translation: float = 0.05  # [-1, 1] units: 0.025 of the image width
     jitter: bool = True
     seed: int = 0
+    # Weight of eq. 5's latent term ||E(x_i^a) - E(x_i^b)||^2 (1: the paper; 0: the
+    # reconstruction alone, FPC's earlier loss).
+    latent_weight: float = 1.0
 
     @property
     def iterations(self) -> int:
@@ -136,13 +141,21 @@ class _Grouped(torch.nn.Module):
 
     def forward(self, x: torch.Tensor, onehot: torch.Tensor) -> torch.Tensor:
         """``x (G, B, width)``, ``onehot (G, B, I)`` -> ``(G, B, width)``."""
+        return self.decode(self.encode(x), onehot)
+
+    def encode(self, x: torch.Tensor) -> torch.Tensor:
+        """``x (G, B, width)`` -> codes ``(G, B, code)``."""
         h = x
         n = len(self.enc_w)
         for k in range(n):
             h = torch.baddbmm(self.enc_b[k], h, self.enc_w[k])
             if k < n - 1:
                 h = torch.relu(h)
-        h = torch.cat([h, onehot], 2)
+        return h
+
+    def decode(self, code: torch.Tensor, onehot: torch.Tensor) -> torch.Tensor:
+        """Codes ``(G, B, code)`` and ``onehot (G, B, I)`` -> ``(G, B, width)``."""
+        h = torch.cat([code, onehot], 2)
         n = len(self.dec_w)
         for k in range(n):
             h = torch.baddbmm(self.dec_b[k], h, self.dec_w[k])
@@ -228,9 +241,10 @@ def _train(
     models = [ExpressionEncoder(dims[n], identities) for n in names]
     grouped = _Grouped(models, width)
     optimiser = torch.optim.Adam(grouped.parameters(), lr=schedule.lr_at(0), fused=True)
+    # Eq. 5's squared norms summed over each model's own values, averaged over the batch.
     mask = torch.zeros(len(names), 1, width)
     for g, n in enumerate(names):
-        mask[g, :, : dims[n]] = 1.0 / (schedule.batch * dims[n])
+        mask[g, :, : dims[n]] = 1.0 / schedule.batch
 
     signature = {
         "identities": identities,
@@ -278,8 +292,9 @@ def _train(
         for s in range(skip, skip + steps):
             for group in optimiser.param_groups:
                 group["lr"] = schedule.lr_at(iteration)
-            out = grouped(inputs[s], onehot[s])
-            per_group = (((out - targets[s]) ** 2) * mask).sum(dim=(1, 2))
+            per_group = eq5_loss(
+                grouped, inputs[s], targets[s], onehot[s], mask, schedule.latent_weight
+            )
             optimiser.zero_grad(set_to_none=True)
             per_group.sum().backward()
             optimiser.step()
@@ -320,6 +335,26 @@ def _train(
     if partial_path is not None and Path(partial_path).is_file():
         Path(partial_path).unlink()
     return bundle
+
+
+def eq5_loss(
+    grouped: _Grouped,
+    inputs: torch.Tensor,
+    targets: torch.Tensor,
+    onehot: torch.Tensor,
+    mask: torch.Tensor,
+    latent_weight: float = 1.0,
+) -> torch.Tensor:
+    """Eq. 5 per model ``(G,)``: ``latent_weight ||E(x^a) - E(x^b)||^2 + ||D(E(x^a), 1_b) -
+    x^b||^2``, each summed over its values (``mask (G, 1, width)``: 1/B on a model's own
+    values, 0 on padding) and averaged over the batch. ``inputs`` x^a (jittered) and
+    ``targets`` x^b ``(G, B, width)``, ``onehot`` 1_b ``(G, B, I)``."""
+    code = grouped.encode(inputs)
+    loss = (((grouped.decode(code, onehot) - targets) ** 2) * mask).sum(dim=(1, 2))
+    if latent_weight:
+        latent = ((code - grouped.encode(targets)) ** 2).sum(dim=2).mean(dim=1)
+        loss = loss + latent_weight * latent
+    return loss
 
 
 def _draw_chunk(rng, data, names, kcount, stats, schedule, steps, width, identities):

@@ -57,8 +57,8 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
         choices=("auto", "on", "off"),
         default="auto",
         help=(
-            "the paper's input jitter: auto = on for exact landmarks, off for motion features "
-            "(held-out eq. 11 0.08 without it against 0.12 with it, docs/solve.md)"
+            "the paper's input jitter (Sec. 5.3) on keypoints and Jacobians: auto = on "
+            "for exact landmarks and motion features alike"
         ),
     )
     p.add_argument("--no-jitter", action="store_true", help="same as --jitter off")

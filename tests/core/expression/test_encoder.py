@@ -16,6 +16,7 @@ from fpc.core.expression.training import (
     Schedule,
     _Grouped,
     apply_jitter,
+    eq5_loss,
     jitter_params,
     train_expression_encoders,
 )
@@ -71,6 +72,46 @@ def test_expression_loss_eq5_hand_computed():
     decoded = torch.tensor([[1.0, 2.0], [3.0, 4.0]])
     target = torch.tensor([[0.0, 2.0], [3.0, 2.0]])
     assert enc.expression_loss(decoded, target).item() == pytest.approx((1 + 0 + 0 + 4) / 4)
+
+
+def test_eq5_loss_is_latent_plus_reconstruction_of_the_separate_models():
+    torch.manual_seed(2)
+    models = [enc.ExpressionEncoder(d, 3) for d in (6, 4)]
+    grouped = _Grouped(models, 6)
+    xa, xb = torch.randn(2, 5, 6), torch.randn(2, 5, 6)
+    xa[1, :, 4:] = xb[1, :, 4:] = 0  # the narrower model's padding
+    ident = torch.tensor([0, 2, 1, 1, 0])
+    onehot = torch.nn.functional.one_hot(ident, 3).float().expand(2, 5, 3)
+    mask = torch.zeros(2, 1, 6)
+    mask[0, :, :6] = mask[1, :, :4] = 1 / 5
+    got = eq5_loss(grouped, xa, xb, onehot, mask)
+    for g, (model, d) in enumerate(zip(models, (6, 4), strict=True)):
+        a, b = xa[g, :, :d], xb[g, :, :d]
+        latent = ((model.encode(a) - model.encode(b)) ** 2).sum(1)
+        recon = ((model(a, ident) - b) ** 2).sum(1)
+        torch.testing.assert_close(got[g], (latent + recon).mean())
+        only_recon = eq5_loss(grouped, xa, xb, onehot, mask, latent_weight=0.0)[g]
+        torch.testing.assert_close(only_recon, recon.mean())
+    # The same expression on both identities: no latent term, only the reconstruction.
+    same = eq5_loss(grouped, xb, xb, onehot, mask)
+    torch.testing.assert_close(same, eq5_loss(grouped, xb, xb, onehot, mask, latent_weight=0.0))
+
+
+def test_eq5_loss_hand_computed_on_a_one_unit_network():
+    model = enc.ExpressionEncoder(1, 1)
+    grouped = _Grouped([model], 1)
+    with torch.no_grad():  # unit 0 of every layer passes x on (ReLU keeps x > 0), rest 0
+        for p in grouped.parameters():
+            p.zero_()
+        for w in list(grouped.enc_w) + list(grouped.dec_w):
+            w[0, 0, 0] = 1.0
+    xa, xb = torch.tensor([[[2.0]]]), torch.tensor([[[3.0]]])
+    onehot = torch.ones(1, 1, 1)
+    # E(2) = 2, E(3) = 3, D(2, 1_b) = 2: (2 - 3)^2 + (2 - 3)^2
+    loss = eq5_loss(grouped, xa, xb, onehot, torch.ones(1, 1, 1))
+    assert loss.item() == pytest.approx(2.0)
+    xa = torch.tensor([[[5.0]]])  # (5 - 3)^2 + (5 - 3)^2
+    assert eq5_loss(grouped, xa, xb, onehot, torch.ones(1, 1, 1)).item() == pytest.approx(8.0)
 
 
 def test_jitter_moves_keypoints_and_jacobians_consistently():

@@ -204,11 +204,11 @@ def test_train_expression_on_motion_model_features(workspace, tmp_path, monkeypa
     assert bundle.config.features == "motion"
     assert bundle.config.input_dims == {"full": 24 * 6, "upper": 24 * 6, "lower": 24 * 6}
     assert bundle.config.identities == 3
-    # Jitter "auto": off for motion features, on for exact landmarks; --jitter on overrides.
-    assert bundle.extra["schedule"]["jitter"] is False
+    # Jitter "auto": on (Sec. 5.3) for motion features and exact landmarks; --jitter off.
+    assert bundle.extra["schedule"]["jitter"] is True
     assert EncoderBundle.load(workspace[3]).extra["schedule"]["jitter"] is True
-    assert cli.main([*args, "--out", str(out), "--schedule-scale", "0.005", "--jitter", "on"]) == 0
-    assert EncoderBundle.load(out).extra["schedule"]["jitter"] is True
+    assert cli.main([*args, "--out", str(out), "--schedule-scale", "0.005", "--jitter", "off"]) == 0
+    assert EncoderBundle.load(out).extra["schedule"]["jitter"] is False
     # A motion encoder of an earlier FPC (absolute Jacobians) is refused with the fix.
     import torch
 
