@@ -240,9 +240,11 @@ def concatenate(parts: list[Features]) -> Features:
 
 def features_from_motion_model(
     model,
-    images: Iterable[np.ndarray],
+    images: Iterable,
     progress: Callable[[int, int, str], None] | None = None,
     total: int = 0,
+    shifted: bool = False,
+    reference: np.ndarray | None = None,
 ) -> Features:
     """Region features from a motion model, batch by batch.
 
@@ -250,9 +252,13 @@ def features_from_motion_model(
         model: any object with ``.keypoints(images (B, H, W, 3) uint8) -> dict region ->
             (kp (B, k, 2), jac (B, k, 2, 2))`` (``core.motion``'s loaded model; ``kp`` in
             [-1, 1], as FOMM). A ``{"value", "jacobian"}`` dict per region is accepted too.
-        images: an iterable of image batches ``(B, H, W, 3)`` (e.g. from
-            ``core.take.iter_faces``).
+        images: an iterable of image batches ``(B, H, W, 3)``, or of ``(images, masks)``
+            pairs with the frames' region masks (e.g. ``core.motion.data.iter_take_frames``).
         progress: optional ``(done, total, message)`` callback, ``total`` in batches.
+        shifted: the shifted detector of Sec. 5.4 (for recordings): each frame re-made
+            from ``reference`` (one frame of the same recording; default the first image)
+            by the merged model with its masks, then detected
+            (``MotionModel.keypoints(shifted=True)``).
     """
     if not hasattr(model, "keypoints"):
         raise FeatureError(
@@ -261,7 +267,15 @@ def features_from_motion_model(
         )
     parts: list[Features] = []
     for i, batch in enumerate(images):
-        out = model.keypoints(batch)
+        masks = None
+        if isinstance(batch, tuple):
+            batch, masks = batch
+        if shifted:
+            if reference is None:
+                reference = np.asarray(batch[0])
+            out = model.keypoints(batch, shifted=True, reference=reference, masks=masks)
+        else:
+            out = model.keypoints(batch)
         part: Features = {}
         for region, value in out.items():
             if isinstance(value, dict):

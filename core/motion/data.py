@@ -204,23 +204,102 @@ def groups_from_dataset(path: str | Path, size: int, max_frames: int) -> list[Fr
     return groups
 
 
-def group_from_take(path: str | Path, size: int, max_frames: int, batch: int = 32) -> FrameGroup:
-    """One recording group from a preprocessed take (``core.take``): ``max_frames`` evenly
-    spaced face crops with black background and region masks, resized to ``size``."""
+def take_frame_masks(take, frame: int) -> dict[str, np.ndarray]:
+    """Region masks ``(256, 256)`` bool of one take frame from that frame's own 68
+    landmarks (``take.landmarks``: the face mesh's points where the take has a mesh,
+    detected by the 68-point model otherwise, interpolated on filled frames): the convex
+    hull of each region grown by the take's margin, the face hull unchanged (the
+    background mask of eq. 2). A user's region polygon (``fpc take --set-mask``) stays."""
+    from ..take import face_masks, store
+
+    masks = face_masks.region_masks(take.landmarks[frame], store.SIZE, take.margin)
+    fixed = take.overrides.get("masks") or {}
+    if fixed:
+        stored = take.masks_at(frame)
+        masks.update({r: stored[r] for r in fixed if r in stored})
+    return masks
+
+
+def iter_take_frames(take, batch: int = 32, frames=None):
+    """The landmark model's view of a take: the take's crops (as
+    ``core.take.store.iter_faces``), but every frame black outside its own face hull and
+    with its own region masks (:func:`take_frame_masks`, Sec. 4.2-4.3), where the take
+    may store one set for all frames (helmet mode: the union over the take, so the mouth
+    mask of a closed mouth covered every jaw position). Yields ``(frames (B,), images (B,
+    256, 256, 3) uint8, masks region -> (B, 256, 256) bool)`` for frames with a face."""
+    from ..take import face_masks, store
+    from ..take.video import open_video
+
+    wanted = np.flatnonzero(take.face_found)
+    if frames is not None:
+        wanted = np.intersect1d(wanted, np.asarray(frames, np.int64))
+    if not len(wanted):
+        return
+    idx, images, masks = [], [], {r: [] for r in R.REGIONS}
+
+    def flush():
+        out = (
+            np.asarray(idx, np.int64),
+            np.stack(images),
+            {r: np.stack(v) for r, v in masks.items()},
+        )
+        idx.clear()
+        images.clear()
+        for v in masks.values():
+            v.clear()
+        return out
+
+    source = open_video(take.video_path, fps=take.fps)
+    for index, frame in source.iter_frames(wanted.tolist()):
+        own = take_frame_masks(take, index)
+        image = face_masks.crop_image(frame, take.crop_boxes[index], store.SIZE)
+        image[~own[R.FACE]] = 0
+        idx.append(index)
+        images.append(image)
+        for r in R.REGIONS:
+            masks[r].append(own[r])
+        if len(idx) >= batch:
+            yield flush()
+    if idx:
+        yield flush()
+
+
+def take_training_frames(take) -> np.ndarray:
+    """Frames of a take the landmark model trains on: those where the landmarks were
+    detected (real per-frame landmarks; a helmet take examines 48 frames unless
+    preprocessed with ``--every``), or every frame with a face when fewer than two were."""
+    from ..take import store
+
+    detected = np.flatnonzero(take.status == store.DETECTED)
+    return detected if len(detected) >= 2 else np.flatnonzero(take.face_found)
+
+
+def group_from_take(
+    path: str | Path, size: int, max_frames: int, batch: int = 32, notify=None
+) -> FrameGroup:
+    """One recording group from a preprocessed take (``core.take``): up to ``max_frames``
+    evenly spaced frames of :func:`take_training_frames`, cropped as the take is, black
+    outside each frame's face hull, with each frame's region masks
+    (:func:`iter_take_frames`), resized to ``size``. ``notify(message)`` hears a warning
+    when the take's landmarks were only estimated (the masks then follow little)."""
     from ..take import store as take_module
 
     take = take_module.Take.open(path)
-    found = np.flatnonzero(take.face_found)
-    if not len(found):
+    if not take.face_found.any():
         raise ValueError(
             f"{path}: the take has no frames with a detected face; check `fpc preprocess`"
         )
-    frames = found[_even_subset(len(found), max_frames)]
-    images, masks = [], {r: [] for r in R.REGIONS}
-    for _, imgs, msk in take_module.iter_faces(take, batch, frames=frames):
-        imgs, msk = _resize_frames(
-            np.asarray(imgs), {r: np.asarray(msk[r]) for r in R.REGIONS}, size
+    if take.landmark_source == "estimated" and notify is not None:
+        notify(
+            f"warning: {path}: the take's landmarks were estimated from the face box, so its "
+            "background hull and region masks follow little of the face; re-run `fpc "
+            "preprocess` where MediaPipe is installed (`make venv`)"
         )
+    usable = take_training_frames(take)
+    frames = usable[_even_subset(len(usable), max_frames)]
+    images, masks = [], {r: [] for r in R.REGIONS}
+    for _, imgs, msk in iter_take_frames(take, batch, frames=frames):
+        imgs, msk = _resize_frames(imgs, msk, size)
         images.append(imgs)
         for r in R.REGIONS:
             masks[r].append(msk[r])

@@ -175,6 +175,7 @@ def take_codes(
     rest_frame: int | None = None,
     notify: Notify = _silent,
     motion: TakeMotion | None = None,
+    shifted: bool = True,
 ) -> tuple[dict[str, np.ndarray], int]:
     """Upper/lower codes ``(T, c)`` of a take under encoder ``bundle``, and the number of
     frames filled in (no face there: interpolated from the nearest frames).
@@ -183,6 +184,9 @@ def take_codes(
     one per half (:func:`rest_frames`). Landmark takes are first aligned frame by frame to
     the rest face on the eye corners and nose (head roll, scale and position removed).
     Warnings go to ``notify``; ``motion``: the take's :func:`take_motion` if already known.
+    A landmark-model encoder reads the take's keypoints through the shifted detector
+    (Sec. 5.4, ``shifted``): the take transferred onto itself by the merged model (each
+    frame's own region masks, :func:`take_motion_features`), then detected.
     """
     check_rest_frame(rest_frame, take.frame_count)
     kind = bundle.config.features
@@ -194,23 +198,41 @@ def take_codes(
     if kind == ft.EXACT:
         feats, filled = take_features(take, rest_frame, motion, notify)
         return {h: bundle.encode(feats[h], h) for h in HALVES}, filled
-    from ..take.store import iter_faces
-
     model = load_motion_model(bundle.config.motion_model)
-    frames, parts = [], []
-    for idx, images, _masks in iter_faces(take, batch=16):
-        frames.append(idx)
-        parts.append(ft.features_from_motion_model(model, [images]))
-    if not parts:
-        raise PipelineError(f"{take.folder}: no frame of the take has a face")
-    frames = np.concatenate(frames)
+    frames, feats = take_motion_features(take, model, shifted)
     rest = None
     if rest_frame is not None:
         rest = int(np.argmin(np.abs(frames - rest_frame)))  # nearest frame with a face
-    feats = ft.relative_to_rest(ft.concatenate(parts), rest)
+    feats = ft.relative_to_rest(feats, rest)
     codes = {}
     t = np.arange(take.frame_count)
     for half in HALVES:
         c = bundle.encode(feats, half)
         codes[half] = np.stack([np.interp(t, frames, c[:, j]) for j in range(c.shape[1])], 1)
     return codes, take.frame_count - len(frames)
+
+
+def take_motion_features(take, model, shifted: bool = True, batch: int = 16):
+    """Landmark-model keypoints of every take frame with a face: ``(frames (N,), features)``.
+
+    Frames are cropped as the take is, with each frame's background hull and region
+    masks from its own landmarks (:func:`core.motion.data.iter_take_frames`). ``shifted``
+    (Sec. 5.4): the frames are first transferred onto themselves from the take's first
+    face frame by the merged model, so the keypoints are read in the generator's output
+    domain, where the encoder's training features come from.
+    """
+    from ..motion.data import iter_take_frames
+
+    frames, parts, reference = [], [], None
+    for idx, images, masks in iter_take_frames(take, batch=batch):
+        if reference is None:
+            reference = images[0]
+        frames.append(idx)
+        parts.append(
+            ft.features_from_motion_model(
+                model, [(images, masks)], shifted=shifted, reference=reference
+            )
+        )
+    if not parts:
+        raise PipelineError(f"{take.folder}: no frame of the take has a face")
+    return np.concatenate(frames), ft.concatenate(parts)

@@ -9,7 +9,7 @@ from pathlib import Path
 from ...core.common.progress import Cancelled, Progress, cli_progress, sigterm_as_interrupt
 from .main import CommandError
 
-DEFAULT_ITERATIONS = {"cpu": 1500, "paper": 100_000}
+DEFAULT_ITERATIONS = {"cpu": 1500}
 KEYPOINTS_FORMAT = "fpc-motion-keypoints"
 KEYPOINTS_VERSION = 1
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".webp")
@@ -22,7 +22,8 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
         help="train the four-region landmark model on renders and recorded takes",
         description=(
             "Train (or resume) the FOMM-style landmark model of Sec. 4 on a rendered dataset "
-            "and/or preprocessed takes. Re-running the same command resumes from MODEL."
+            "and/or preprocessed takes. Re-running the same command resumes from MODEL. "
+            "Several GPUs: torchrun --nproc_per_node N -m fpc.fpc_addon.cli train-motion ..."
         ),
     )
     t.add_argument(
@@ -57,7 +58,10 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
     )
     t.add_argument("--ablation", choices=("none", "no-seg", "no-extra", "fomm"), default="none")
     t.add_argument(
-        "--iterations", type=int, default=None, help="total steps (cpu 1500, paper 100000)"
+        "--iterations",
+        type=int,
+        default=None,
+        help="total steps (cpu 1500; paper: FOMM's 100 epochs of 75 repeats of the groups)",
     )
     t.add_argument("--perceptual", choices=("pyramid", "random-vgg", "vgg19"), default=None)
     t.add_argument(
@@ -70,6 +74,25 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
     t.add_argument("--checkpoint-every", type=int, default=50, metavar="N")
     t.add_argument(
         "--threads", type=int, default=0, help="CPU threads for torch (0: torch's default)"
+    )
+    t.add_argument(
+        "--amp",
+        choices=("auto", "off", "bf16", "fp16"),
+        default="auto",
+        help="mixed precision: auto = bf16 on a CUDA GPU (fp16 + GradScaler on older ones), off elsewhere",
+    )
+    t.add_argument(
+        "--channels-last",
+        choices=("auto", "on", "off"),
+        default="auto",
+        help="channels-last tensors (auto: on CUDA)",
+    )
+    t.add_argument(
+        "--workers",
+        type=int,
+        default=0,
+        metavar="N",
+        help="DataLoader worker processes drawing the training pairs (0: in the training process)",
     )
     t.add_argument(
         "--set",
@@ -148,6 +171,7 @@ def run_train_motion(args: argparse.Namespace) -> int:
     from ...core.motion.checkpoint import MotionModelError
     from ...core.motion.config import make_config
     from ...core.motion.data import TrainingData, group_from_take, groups_from_dataset
+    from ...core.motion.distributed import world_from_env
     from ...core.motion.train import check_resumable, train_motion
 
     _set_threads(args.threads)
@@ -167,14 +191,15 @@ def run_train_motion(args: argparse.Namespace) -> int:
         cfg = make_config(args.preset, args.regions, args.ablation, **overrides)
     except (ValueError, TypeError) as exc:
         raise CommandError(f"train-motion: {exc}") from exc
-    iterations = args.iterations or DEFAULT_ITERATIONS[args.preset]
+    world = world_from_env()
+    say = print if world.main else (lambda *_a, **_k: None)
     try:
         done = check_resumable(cfg, args.out)
     except (MotionModelError, FormatError) as exc:
         raise CommandError(str(exc)) from exc
-    if done >= iterations:
-        print(
-            f"model {args.out}: already trained for {done} iterations (asked {iterations}); nothing to do"
+    if args.iterations and done >= args.iterations:
+        say(
+            f"model {args.out}: already trained for {done} iterations (asked {args.iterations}); nothing to do"
         )
         return 0
     datasets = list(args.data)
@@ -185,15 +210,24 @@ def run_train_motion(args: argparse.Namespace) -> int:
         for path in datasets:
             groups += groups_from_dataset(path, cfg.image_size, cfg.max_frames_per_group)
         for path in args.takes:
-            groups.append(group_from_take(path, cfg.image_size, cfg.max_frames_per_group))
+            groups.append(
+                group_from_take(path, cfg.image_size, cfg.max_frames_per_group, notify=say)
+            )
         data = TrainingData(groups, cfg.p_render, cfg.flip_probability, cfg.colour_jitter)
     except (ValueError, FormatError, FileNotFoundError) as exc:
         raise CommandError(str(exc)) from exc
     renders, recordings = data.num_frames("render"), data.num_frames("recording")
-    print(
+    iterations = args.iterations or default_iterations(cfg, data.num_groups())
+    if done >= iterations:
+        say(f"model {args.out}: already trained for {done} iterations; nothing to do")
+        return 0
+    say(
         f"train-motion: {cfg.preset} preset, regions {', '.join(cfg.regions)}, ablation {cfg.ablation}; "
-        f"{renders} rendered and {recordings} recorded frames at {cfg.image_size} px"
+        f"{renders} rendered and {recordings} recorded frames at {cfg.image_size} px; "
+        f"{iterations} iterations, batch {cfg.batch_size} over {world.size} process(es)"
     )
+    if args.workers < 0:
+        raise CommandError("--workers must be 0 or more")
     try:
         with sigterm_as_interrupt():
             trainer = train_motion(
@@ -204,6 +238,10 @@ def run_train_motion(args: argparse.Namespace) -> int:
                 on_update=cli_progress("train-motion"),
                 device=args.device,
                 checkpoint_every=max(1, args.checkpoint_every),
+                num_workers=args.workers,
+                amp=args.amp,
+                channels_last=_channels_last(args.channels_last, args.device),
+                world=world,
             )
     except (MotionModelError, FormatError, FileNotFoundError, FloatingPointError) as exc:
         raise CommandError(str(exc)) from exc
@@ -211,11 +249,27 @@ def run_train_motion(args: argparse.Namespace) -> int:
         print("fpc: train-motion cancelled; re-run the same command to resume")
         return 130
     last = trainer.summary(iterations)["losses"]
-    print(
+    say(
         f"model {args.out}: {trainer.iteration} iterations on {trainer.device}; "
         + ", ".join(f"{k} {v:.4f}" for k, v in last.items())
     )
     return 0
+
+
+def default_iterations(cfg, groups: int) -> int:
+    """Steps when ``--iterations`` is not given: the cpu preset's 1500; with FOMM's
+    learning-rate milestones (the paper preset), ``epochs`` of its epoch length."""
+    if cfg.epoch_milestones:
+        return cfg.epochs * cfg.steps_per_epoch(groups)
+    return DEFAULT_ITERATIONS.get(cfg.preset, DEFAULT_ITERATIONS["cpu"])
+
+
+def _channels_last(choice: str, device: str) -> bool:
+    if choice != "auto":
+        return choice == "on"
+    from ...core.motion.train import choose_device
+
+    return choose_device(device).type == "cuda"
 
 
 def _read_image_folder(folder: Path):
@@ -267,12 +321,16 @@ def run_keypoints(args: argparse.Namespace) -> int:
             take = take_module.Take.open(args.take)
         except (take_module.TakeError, FormatError, FileNotFoundError) as exc:
             raise CommandError(str(exc)) from exc
+        from ...core.motion.data import iter_take_frames
+
         progress = Progress(int(np.count_nonzero(take.face_found)), update)
         frames, reference = [], None
-        for idx, images, _ in take_module.iter_faces(take, args.batch_size):
+        for idx, images, masks in iter_take_frames(take, args.batch_size):
             if args.shifted and reference is None:
                 reference = images[0]
-            chunks.append(model.keypoints(images, shifted=args.shifted, reference=reference))
+            chunks.append(
+                model.keypoints(images, shifted=args.shifted, reference=reference, masks=masks)
+            )
             frames.append(idx)
             progress.step(len(idx))
         if not frames:

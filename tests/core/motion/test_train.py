@@ -163,6 +163,16 @@ def test_motion_model_inference_api(tmp_path, data):
     shifted = model.keypoints(images, shifted=True)
     assert shifted[R.FACE][0].shape == (5, 24, 2)
     assert not np.allclose(shifted[R.FACE][0], feats[R.FACE][0])
+    # Sec. 5.4: detection on the frames re-made from the first by the merged model with the
+    # frames' own masks (self_transfer is that image, rounded to uint8).
+    masks = {r: m[:5] for r, m in group.masks.items()}
+    merged = model.keypoints(images, shifted=True, masks=masks)
+    remade = model.self_transfer(images, masks=masks)
+    assert remade.shape == (5, 32, 32, 3) and remade.dtype == np.uint8
+    again = model.keypoints(remade)
+    for region in R.REGIONS:
+        np.testing.assert_allclose(merged[region][0], again[region][0], atol=0.02)
+    assert not np.allclose(merged[R.MOUTH][0], shifted[R.MOUTH][0], atol=1e-4)
     out = model.transfer(
         group.images[0], group.images[:3], masks={r: m[:3] for r, m in group.masks.items()}
     )
