@@ -302,7 +302,9 @@ def check_resumable(cfg: MotionConfig, out: str | Path) -> int:
     return int(data["iteration"])
 
 
-def _batches(trainer: Trainer, data: TrainingData, start: int, stop: int, workers: int):
+def training_batches(trainer: Trainer, data: TrainingData, start: int, stop: int, workers: int):
+    """Batches of steps ``start .. stop - 1`` for the trainer's process: drawn inline, or
+    by ``workers`` DataLoader processes (pinned memory on CUDA)."""
     trainer.pairs.data = data
     sampler = StepSampler(
         start, stop, trainer.cfg.batch_size, trainer.world.rank, trainer.world.size
@@ -365,7 +367,7 @@ def train_motion(
             should_cancel=should_cancel,
         )
         try:
-            for batch in _batches(trainer, data, start, iterations, num_workers):
+            for batch in training_batches(trainer, data, start, iterations, num_workers):
                 logs = trainer.train_step(batch)
                 if trainer.iteration % checkpoint_every == 0:
                     trainer.save(out, iterations)
