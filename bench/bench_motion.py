@@ -12,8 +12,11 @@
 3. ``keypoints.png``: keypoints of every ablation on held-out renders and recordings.
 4. The perceptual-loss choice: the default ``pyramid`` loss against a fixed random VGG19
    (``random-vgg``) at equal wall time.
+5. ``earlier losses``: the paper's eq. 2 / eq. 3 (the default) against FPC's earlier
+   reading (eq. 2 without 1/(h w), a hinge for eq. 3, a warm-up) at equal wall time.
 
-Usage: ``python bench/bench_motion.py [--out DIR] [--data DIR] [--seconds 50] [--quick] [--threads 1]``
+Usage: ``python bench/bench_motion.py [--out DIR] [--data DIR] [--seconds 50] [--quick] [--threads 1]
+[--skip-speed] [--runs none "earlier losses" ...]``
 """
 
 from __future__ import annotations
@@ -54,6 +57,9 @@ from fpc.core.motion.train import Trainer, choose_device, images_to_tensor  # no
 # The short trainings use the cpu preset at 32 px with 8-32 channels: on a shared 2-core
 # machine the full cpu preset manages only a dozen steps in a minute.
 SHORT = dict(TINY_OVERRIDES)
+# FPC's losses before the paper's text was read (the "earlier losses" run): eq. 2 without
+# its 1/(h w) (16 x 16 heatmaps here), a hinge for eq. 3, the extra terms ramped in.
+EARLIER_LOSSES = dict(lambda_bg=5.0 * 16 * 16, dist_form="hinge", warmup=30)
 VIDEOS = ("grid_bbaf2n.mpg", "liveportrait_d18.mp4", "cremad_1001_DFA_HAP_XX.flv")
 COLOURS = {
     R.FACE: (255, 255, 255),
@@ -231,6 +237,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quick", action="store_true", help="fewer timing steps, 20 s trainings")
     parser.add_argument("--skip-speed", action="store_true")
     parser.add_argument(
+        "--runs", nargs="+", default=None, help="only these trainings (default: all of them)"
+    )
+    parser.add_argument(
         "--threads", type=int, default=1, help="torch threads (1: the machine is shared)"
     )
     args = parser.parse_args(argv)
@@ -278,6 +287,14 @@ def main(argv: list[str] | None = None) -> int:
     )
     runs = [(ab, make_config("cpu", ablation=ab, **SHORT)) for ab in ABLATIONS]
     runs.append(("random-vgg", make_config("cpu", perceptual="random-vgg", **SHORT)))
+    runs.append(("earlier losses", make_config("cpu", **SHORT, **EARLIER_LOSSES)))
+    if args.runs:
+        unknown = set(args.runs) - {name for name, _ in runs}
+        if unknown:
+            raise SystemExit(
+                f"--runs: unknown {sorted(unknown)}; choose from {[n for n, _ in runs]}"
+            )
+        runs = [(name, cfg) for name, cfg in runs if name in args.runs]
     for name, cfg in runs:
         trainer = train_for(cfg, data, seconds, device)
         res = evaluate(trainer, held)
