@@ -181,3 +181,32 @@ def test_motion_model_inference_api(tmp_path, data):
     assert styled.shape == (3, 32, 32, 3)
     with pytest.raises(ValueError, match="2 source images for 3 driving images"):
         model.transfer(group.images[:2], group.images[:3])
+
+
+def test_training_follows_fomms_learning_rate_milestones(tmp_path, data):
+    # 3 groups x 4 repeats / batch 4: an epoch is 3 steps; x0.1 from epoch 1 on.
+    cfg = make_config("cpu", regions="full", **TINY, num_repeats=4, epoch_milestones=(1,))
+    trainer = train_motion(cfg, data, tmp_path / "m.pt", 3, device="cpu")
+    assert trainer.steps_per_epoch == 3
+    assert trainer.optimizer.param_groups[0]["lr"] == pytest.approx(cfg.lr)
+    trainer = train_motion(cfg, data, tmp_path / "m.pt", 4, device="cpu")  # resumed
+    assert trainer.optimizer.param_groups[0]["lr"] == pytest.approx(0.1 * cfg.lr)
+    assert load_checkpoint(tmp_path / "m.pt")["steps_per_epoch"] == 3
+
+
+def test_mixed_precision_and_channels_last_train_the_same_model(data):
+    from fpc.core.motion.train import resolve_amp
+
+    cfg = make_config("cpu", regions="full", **TINY)
+    plain = Trainer(cfg, "cpu")
+    last = Trainer(cfg, "cpu", channels_last=True)
+    half = Trainer(cfg, "cpu", amp="bf16")
+    for _ in range(2):
+        a, b, c = plain.step(data), last.step(data), half.step(data)
+    assert b["total"] == pytest.approx(a["total"], rel=1e-4)
+    assert np.isfinite(c["total"]) and c["total"] == pytest.approx(a["total"], rel=0.05)
+    assert half.amp_dtype == torch.bfloat16 and half.scaler is None
+    assert resolve_amp("auto", torch.device("cpu")) is None
+    assert resolve_amp("fp16", torch.device("cpu")) == torch.float16
+    with pytest.raises(ValueError, match="unknown amp 'fast'"):
+        resolve_amp("fast", torch.device("cpu"))
