@@ -58,8 +58,8 @@ from fpc.core.motion.train import Trainer, choose_device, images_to_tensor  # no
 # machine the full cpu preset manages only a dozen steps in a minute.
 SHORT = dict(TINY_OVERRIDES)
 # FPC's losses before the paper's text was read (the "earlier losses" run): eq. 2 without
-# its 1/(h w) (16 x 16 heatmaps here), a hinge for eq. 3, the extra terms ramped in.
-EARLIER_LOSSES = dict(lambda_bg=5.0 * 16 * 16, dist_form="hinge", warmup=30)
+# its 1/(h w), a hinge for eq. 3, the extra terms ramped in.
+EARLIER_LOSSES = dict(bg_form="mass", dist_form="hinge", warmup=30)
 VIDEOS = ("grid_bbaf2n.mpg", "liveportrait_d18.mp4", "cremad_1001_DFA_HAP_XX.flv")
 COLOURS = {
     R.FACE: (255, 255, 255),
@@ -288,6 +288,8 @@ def main(argv: list[str] | None = None) -> int:
     runs = [(ab, make_config("cpu", ablation=ab, **SHORT)) for ab in ABLATIONS]
     runs.append(("random-vgg", make_config("cpu", perceptual="random-vgg", **SHORT)))
     runs.append(("earlier losses", make_config("cpu", **SHORT, **EARLIER_LOSSES)))
+    runs.append(("paper, bg mass", make_config("cpu", **SHORT, bg_form="mass")))
+    runs.append(("paper, eq. 2", make_config("cpu", **SHORT, bg_form="paper")))
     if args.runs:
         unknown = set(args.runs) - {name for name, _ in runs}
         if unknown:

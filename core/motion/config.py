@@ -16,6 +16,7 @@ ABLATIONS = ("none", "no-seg", "no-extra", "fomm")
 REGION_CHOICES = ("all", "full")
 PERCEPTUAL = ("pyramid", "random-vgg", "vgg19")
 DIST_FORMS = ("exp", "hinge")
+BG_FORMS = ("paper", "mass")
 
 # Keypoints of the single-model ablations: "no-seg" keeps the paper's total (24+24+12+12),
 # "fomm" is the original first-order model's 10.
@@ -78,6 +79,11 @@ class MotionConfig:
     lambda_dist: float = 5.0
     lambda_reg: float = 5.0
     dist_temperature: float = 300.0
+    # An addition, on by default: "mass" is eq. 2 without its 1/(h w), 1/k sum C M, the
+    # heatmap mass on the background (h w times stronger); "paper" is eq. 2 as written.
+    # bench/bench_motion.py, 90 s each: keypoints off their region 0.02 ("mass") against
+    # 0.67 ("paper", as many as without L_bg at all), docs/motion_model.md.
+    bg_form: str = "mass"
     # Additions, off by default: "hinge" replaces eq. 3 by max(0, threshold_r - |kp_i -
     # kp_j|) with these per-region thresholds; warmup > 0 ramps the extra terms in.
     dist_form: str = "exp"
@@ -200,6 +206,8 @@ def make_config(
         if not hasattr(cfg, key):
             raise ValueError(f"unknown motion-model setting {key!r}")
         setattr(cfg, key, value)
+    if cfg.bg_form not in BG_FORMS:
+        raise ValueError(f"unknown bg_form {cfg.bg_form!r}; choose one of {BG_FORMS}")
     if cfg.dist_form not in DIST_FORMS:
         raise ValueError(f"unknown dist_form {cfg.dist_form!r}; choose one of {DIST_FORMS}")
     if cfg.perceptual not in PERCEPTUAL:

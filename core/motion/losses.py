@@ -238,9 +238,12 @@ def equivariance_losses(
 # ---------------------------------------------------------------- the paper's extra losses
 
 
-def background_loss(heatmap: torch.Tensor, background: torch.Tensor) -> torch.Tensor:
+def background_loss(
+    heatmap: torch.Tensor, background: torch.Tensor, per_pixel: bool = True
+) -> torch.Tensor:
     """L_bg (eq. 2) without its weight: ``1/(k h w) sum_i sum_{x,y} C_i[x, y] M[x, y]``,
-    averaged over the batch.
+    averaged over the batch; ``per_pixel=False`` leaves out the ``1/(h w)`` (the heatmap
+    mass on the background, FPC's ``bg_form="mass"``).
 
     ``heatmap (B, K, h, w)`` the confidence maps C (softmax over the pixels, each map sums
     to 1); ``background (B, H, W)`` the mask M in {0, 1} (1 = background of the
@@ -249,7 +252,8 @@ def background_loss(heatmap: torch.Tensor, background: torch.Tensor) -> torch.Te
     bg = background.to(heatmap.dtype).unsqueeze(1)
     if bg.shape[-2:] != heatmap.shape[-2:]:
         bg = F.interpolate(bg, size=heatmap.shape[-2:], mode="area")
-    return (heatmap * bg).mean()
+    mass = (heatmap * bg).sum(dim=(2, 3)).mean()
+    return mass / (heatmap.shape[-1] * heatmap.shape[-2]) if per_pixel else mass
 
 
 def distance_loss(kp: torch.Tensor, temperature: float) -> torch.Tensor:

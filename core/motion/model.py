@@ -113,7 +113,7 @@ def region_losses(
         "reconstruction": rec,
         "equivariance_value": eq_value,
         "equivariance_jacobian": eq_jac,
-        "bg": background_loss(kp_d["heatmap"], 1.0 - mask),
+        "bg": background_loss(kp_d["heatmap"], 1.0 - mask, per_pixel=cfg.bg_form == "paper"),
         "dist": (
             distance_hinge(kp_d["value"], cfg.dist_threshold.get(region, 0.0))
             if cfg.dist_form == "hinge"

@@ -35,6 +35,8 @@ def test_background_loss_is_eq2_mean_over_keypoints_and_pixels():
     flipped = torch.tensor([[[1.0, 0.0], [0.0, 0.0]]])  # keypoint 0: 0.5, keypoint 1: 0.25
     both = background_loss(heat.repeat(2, 1, 1, 1), torch.cat([background, flipped]))
     assert both.item() == pytest.approx((1.25 / 8 + 0.75 / 8) / 2)
+    # The "mass" addition leaves out 1/(h w): the mean over keypoints of the mass on M.
+    assert background_loss(heat, background, per_pixel=False).item() == pytest.approx(1.25 / 2)
 
 
 def test_distance_loss_is_eq3_mean_of_exp_minus_squared_distance_times_t():

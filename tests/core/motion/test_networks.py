@@ -173,6 +173,9 @@ def test_presets_and_ablations():
     # Sec. 4.3: lambda_bg = lambda_dist = lambda_reg = 5, T = 300, no warm-up, eq. 3's form.
     assert cpu.lambda_bg == cpu.lambda_dist == cpu.lambda_reg == 5.0 and cpu.warmup == 0
     assert cpu.dist_temperature == 300.0 and cpu.dist_form == "exp"
+    assert cpu.bg_form == "mass"  # the one measured addition: eq. 2 without 1/(h w)
+    with pytest.raises(ValueError, match="unknown bg_form 'x'"):
+        make_config(bg_form="x")
     # FOMM vox-256's training: Adam 2e-4 (0.5, 0.999), batch 40, 100 epochs of 75 repeats,
     # x0.1 at epochs 60 and 90; the cpu preset keeps a constant rate.
     assert paper.batch_size == 40 and paper.lr == 2e-4 and paper.adam_betas == (0.5, 0.999)

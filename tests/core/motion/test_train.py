@@ -72,9 +72,7 @@ def _held_out_bg(trainer, batch):
 def test_training_lowers_reconstruction_and_l_bg_keeps_keypoints_on_the_face(data):
     held = TrainingData(synthetic_groups(2, 8, 32, seed=5)).sample(np.random.default_rng(1), 8)
     results = {}
-    # Eq. 2 divides by the heatmap's h w (16 x 16 here), so lambda_bg = 5 moves little in 30
-    # steps; 5 h w (FPC's earlier, undivided strength) shows what the term does.
-    for lam in (5.0 * 256, 0.0):
+    for lam in (5.0, 0.0):
         trainer = Trainer(make_config("cpu", regions="full", lambda_bg=lam, **TINY), "cpu")
         for _ in range(30):
             trainer.step(data)
@@ -82,7 +80,7 @@ def test_training_lowers_reconstruction_and_l_bg_keeps_keypoints_on_the_face(dat
         results[lam] = (np.mean(rec[:5]), np.mean(rec[-5:]), _held_out_bg(trainer, held))
     for first, last, _ in results.values():
         assert last < 0.85 * first
-    assert results[5.0 * 256][2] < 0.5 * results[0.0][2]
+    assert results[5.0][2] < 0.5 * results[0.0][2]
 
 
 def test_resume_gives_the_same_state_as_an_uninterrupted_run(tmp_path, data):
