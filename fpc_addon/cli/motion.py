@@ -117,7 +117,14 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
     src.add_argument("--images", metavar="DIR")
     src.add_argument("--take", metavar="TAKE")
     k.add_argument("--out", required=True, metavar="FILE")
-    k.add_argument("--shifted", action="store_true", help="the shifted detector of Sec. 5.4")
+    k.add_argument(
+        "--shifted",
+        action="store_true",
+        help=(
+            "the shifted detector of Sec. 5.4: frames re-made from the first by the merged "
+            "model (--take: each frame's region masks; --images: the face model alone)"
+        ),
+    )
     k.add_argument("--batch-size", type=int, default=32)
     k.add_argument("--device", default="auto")
     k.add_argument(
