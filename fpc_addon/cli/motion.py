@@ -172,6 +172,33 @@ def _sample_faces(model_path: str, count: int) -> str:
     return str(path)
 
 
+def _shared_sample_faces(model_path: str, count: int, world, device: str) -> str:
+    """:func:`_sample_faces` rendered by one process: under ``torchrun`` the main process
+    renders (or finds) them while the others wait at a barrier, then all read them."""
+    if world.size <= 1:
+        return _sample_faces(model_path, count)
+    import atexit
+
+    import torch
+
+    from ...core.motion import distributed
+    from ...core.motion.train import choose_device
+
+    target = choose_device(device)
+    if target.type == "cuda":
+        target = torch.device("cuda", world.local_rank)
+        torch.cuda.set_device(target)
+    distributed.init(world, target)  # train_motion joins this group
+    atexit.register(distributed.shutdown)
+    path = _sample_faces(model_path, count) if world.main else ""
+    distributed.barrier()
+    if not world.main:
+        from ..render.sample_faces import sample_faces_dir
+
+        path = str(sample_faces_dir(model_path, count) / "renders")
+    return path
+
+
 def run_train_motion(args: argparse.Namespace) -> int:
     """Handler of ``fpc train-motion``."""
     from ...core.common.fileio import FormatError
@@ -211,7 +238,7 @@ def run_train_motion(args: argparse.Namespace) -> int:
         return 0
     datasets = list(args.data)
     if args.sample_faces:
-        datasets.append(_sample_faces(args.out, args.sample_faces))
+        datasets.append(_shared_sample_faces(args.out, args.sample_faces, world, args.device))
     groups = []
     try:
         for path in datasets:

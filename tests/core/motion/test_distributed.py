@@ -90,3 +90,29 @@ def test_batch_must_split_over_the_processes():
 
     with pytest.raises(ValueError, match="batch_size 4 does not split over 3 processes"):
         Trainer(_config(), "cpu", distributed.World(0, 3))
+
+
+def test_torchrun_runs_the_train_motion_command(tmp_path):
+    """The documented command: ``torchrun --nproc_per_node 2 -m fpc.fpc_addon.cli
+    train-motion ...`` (here ``python -m torch.distributed.run``, gloo on CPU)."""
+    import subprocess
+    import sys
+
+    from fpc.core.motion.synthetic import write_synthetic_dataset
+
+    write_synthetic_dataset(tmp_path / "ds", identities=2, samples=4, size=48)
+    sets = ["image_size=32", "kp_block_expansion=8", "kp_max_features=32"]
+    sets += ["dm_block_expansion=8", "dm_max_features=32", "dm_num_blocks=2"]
+    sets += ["gen_block_expansion=8", "gen_max_features=32", "gen_bottleneck_blocks=1"]
+    command = [sys.executable, "-m", "torch.distributed.run", "--standalone"]
+    command += ["--nproc_per_node=2", "-m", "fpc.fpc_addon.cli", "train-motion"]
+    command += ["--data", str(tmp_path / "ds"), "--out", str(tmp_path / "m.pt")]
+    command += ["--regions", "full", "--iterations", "2", "--device", "cpu", "--threads", "1"]
+    for item in sets:
+        command += ["--set", item]
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    done = subprocess.run(command, capture_output=True, text=True, env=env, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.count("over 2 process(es)") == 1  # only the main process prints
+    data = load_checkpoint(tmp_path / "m.pt")
+    assert data["iteration"] == 2 and len(data["history"]["total"]) == 2
