@@ -85,6 +85,12 @@ def main(argv: list[str] | None = None) -> int:
         default=1.0,
         help="Gaussian noise (px of 256) on every landmark, as a detector would add",
     )
+    parser.add_argument(
+        "--latent-weight",
+        type=float,
+        default=1.0,
+        help="weight of eq. 5's latent term (1: the paper; 0: reconstruction only)",
+    )
     args = parser.parse_args(argv)
     import ict_rig
 
@@ -107,7 +113,7 @@ def main(argv: list[str] | None = None) -> int:
     held = range(args.train, n_id)
     rows = []
     for jitter in (True, False):
-        schedule = Schedule(jitter=jitter).scaled(args.scale)
+        schedule = Schedule(jitter=jitter, latent_weight=args.latent_weight).scaled(args.scale)
         started = time.monotonic()
         bundle = train_expression_encoders(feats[: args.train], schedule)
         seconds = time.monotonic() - started
