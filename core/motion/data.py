@@ -209,7 +209,7 @@ def take_frame_masks(take, frame: int) -> dict[str, np.ndarray]:
     landmarks (``take.landmarks``: the face mesh's points where the take has a mesh,
     detected by the 68-point model otherwise, interpolated on filled frames): the convex
     hull of each region grown by the take's margin, the face hull unchanged (the
-    background mask of eq. 2). A user's region polygon (``fpc take --set-mask``) stays."""
+    background mask of eq. 2). A user's region polygon (``fpc take-override --mask``) stays."""
     from ..take import face_masks, store
 
     masks = face_masks.region_masks(take.landmarks[frame], store.SIZE, take.margin)
