@@ -182,7 +182,9 @@ class Trainer:
         )
         self.pairs = PairDataset(None, cfg.seed, cfg.points_tps**2 if cfg.sigma_tps > 0 else 0)
         self.iteration = 0
-        self.steps_per_epoch = 1
+        # FOMM's epoch in steps (the learning-rate milestones count epochs): set from the
+        # training data's group count by train_motion / the first step().
+        self.steps_per_epoch: int | None = None
         self.history: dict[str, list[float]] = {k: [] for k in SUMMARY_KEYS}
 
     def batch_indices(self, iteration: int) -> list[int]:
@@ -194,6 +196,8 @@ class Trainer:
     def step(self, data: TrainingData) -> dict[str, float]:
         """One optimisation step on this step's pairs drawn in-process; the loss terms."""
         self.pairs.data = data
+        if self.steps_per_epoch is None:
+            self.steps_per_epoch = self.cfg.steps_per_epoch(data.num_groups())
         return self.train_step(self.pairs[self.batch_indices(self.iteration)])
 
     def _images(self, images: torch.Tensor) -> torch.Tensor:
@@ -206,6 +210,8 @@ class Trainer:
         source, driving = self._images(batch["source"]), self._images(batch["driving"])
         masks = {r: m.to(self.device, non_blocking=True).float() for r, m in batch["masks"].items()}
         noise = (batch["warp_affine"].to(self.device), batch["warp_tps"].to(self.device))
+        if self.steps_per_epoch is None:
+            raise ValueError("Trainer.steps_per_epoch is not set (cfg.steps_per_epoch(groups))")
         lr = self.cfg.learning_rate(self.iteration, self.steps_per_epoch)
         for group in self.optimizer.param_groups:
             group["lr"] = lr
@@ -283,7 +289,8 @@ class Trainer:
         self.net.load_state_dict(data["model"])
         self.optimizer.load_state_dict(data["optimizer"])
         self.iteration = int(data["iteration"])
-        self.steps_per_epoch = int(data.get("steps_per_epoch", self.steps_per_epoch))
+        if data.get("steps_per_epoch"):
+            self.steps_per_epoch = int(data["steps_per_epoch"])
         self.history = {k: list(v) for k, v in data.get("history", {}).items()} or self.history
 
 
