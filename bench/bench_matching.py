@@ -88,8 +88,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--latent-weight",
         type=float,
-        default=1.0,
-        help="weight of eq. 5's latent term (1: the paper; 0: reconstruction only)",
+        default=Schedule.latent_weight,
+        help="weight of eq. 5's latent term (1: the paper; 0: reconstruction only, the default)",
     )
     args = parser.parse_args(argv)
     import ict_rig

@@ -1,8 +1,9 @@
 """Training the expression encoders (Sec. 5.3): eq. 5 on cross-identity pairs, with jitter.
 
 Every iteration draws ``batch`` triples (expression i, identity a, identity b) and
-minimises eq. 5, ``||E(x_i^a) - E(x_i^b)||^2 + ||D(E(x_i^a), 1_b) - x_i^b||^2`` (squared
-norms summed over their values, averaged over the batch), with the input ``x_i^a``
+minimises eq. 5, ``w ||E(x_i^a) - E(x_i^b)||^2 + ||D(E(x_i^a), 1_b) - x_i^b||^2`` (squared
+norms summed over their values, averaged over the batch; ``w = Schedule.latent_weight``,
+1 in the paper, 0 by default as measured better here), with the input ``x_i^a``
 jittered (the paper perturbs the input only). The jitter is one random similarity
 per sample (rotation within +-10 degrees, scale in [0.925, 1.075], translation within
 +-0.025 of the image width = +-0.05 in [-1, 1] units) applied to keypoints *and*
@@ -51,9 +52,12 @@ class Schedule:
     translation: float = 0.05  # [-1, 1] units: 0.025 of the image width
     jitter: bool = True
     seed: int = 0
-    # Weight of eq. 5's latent term ||E(x_i^a) - E(x_i^b)||^2 (1: the paper; 0: the
-    # reconstruction alone, FPC's earlier loss).
-    latent_weight: float = 1.0
+    # Weight of eq. 5's latent term ||E(x_i^a) - E(x_i^b)||^2: 1 is the paper; 0 (the
+    # default, an addition) the reconstruction alone. Measured with exact landmarks:
+    # make demo's dense-solve weight MAE 0.0186 at 0 against 0.0260 at 1, its automatic
+    # keyframe picks 0.0180 against 0.0271; ICT eq. 11 upper 0.060 against 0.072
+    # (bench/bench_matching.py --latent-weight, 2 seeds); docs/solve.md.
+    latent_weight: float = 0.0
 
     @property
     def iterations(self) -> int:

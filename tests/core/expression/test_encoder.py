@@ -92,6 +92,8 @@ def test_eq5_loss_is_latent_plus_reconstruction_of_the_separate_models():
         torch.testing.assert_close(got[g], (latent + recon).mean())
         only_recon = eq5_loss(grouped, xa, xb, onehot, mask, latent_weight=0.0)[g]
         torch.testing.assert_close(only_recon, recon.mean())
+    # The default schedule leaves the latent term out (measured, docs/solve.md).
+    assert Schedule().latent_weight == 0.0
     # The same expression on both identities: no latent term, only the reconstruction.
     same = eq5_loss(grouped, xb, xb, onehot, mask)
     torch.testing.assert_close(same, eq5_loss(grouped, xb, xb, onehot, mask, latent_weight=0.0))
