@@ -16,7 +16,8 @@ side by side on the same renders:
 - the same rows on the exact projected landmarks (an upper bound: no detection at all).
 
 Usage: ``python bench/bench_motion_matching.py [--out DIR] [--model MODEL.pt | --iterations N]
-[--data SHARED] [--samples 100] [--schedule-scale 0.2] [--threads 2] [--extra-model NAME=PATH]``.
+[--data SHARED] [--samples 100] [--schedule-scale 0.2] [--threads 2] [--extra-model NAME=PATH]
+[--motion-set KEY=VALUE ...]``.
 Without ``--model`` it trains ``fpc train-motion`` (cpu preset) and reports the wall time.
 """
 
@@ -164,6 +165,13 @@ def main(argv: list[str] | None = None) -> int:
         help="train-motion --sample-faces: faces of a second sample rig for the motion model",
     )
     parser.add_argument(
+        "--motion-set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="train-motion --set for the trained model (e.g. bg_form='\"paper\"'); repeatable",
+    )
+    parser.add_argument(
         "--extra-model",
         action="append",
         default=[],
@@ -206,6 +214,8 @@ def main(argv: list[str] | None = None) -> int:
         if take_paths:
             cmd += ["--takes", *map(str, take_paths)]
         cmd += ["--iterations", str(args.iterations), "--threads", str(args.threads)]
+        for item in args.motion_set:
+            cmd += ["--set", item]
         fpc(*cmd)
         minutes = (time.monotonic() - t0) / 60
         print(f"training: {minutes:.1f} min ({minutes * 60 / args.iterations:.2f} s per step)")
