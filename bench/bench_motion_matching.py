@@ -169,7 +169,7 @@ def main(argv: list[str] | None = None) -> int:
         action="append",
         default=[],
         metavar="KEY=VALUE",
-        help="train-motion --set for the trained model (e.g. bg_form='\"paper\"'); repeatable",
+        help="train-motion --set for the trained model (e.g. bg_form=paper); repeatable",
     )
     parser.add_argument(
         "--extra-model",
