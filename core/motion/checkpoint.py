@@ -17,8 +17,12 @@ from ..common.fileio import FormatError, load_torch, save_torch
 from . import status as status_module
 
 CHECKPOINT_FORMAT = "fpc-motion-model"
-CHECKPOINT_VERSION = 2  # 2: a checksum of the whole dict
-CHECKPOINT_FIX = "train it again with `fpc train-motion` (delete it first)"
+# 2: the paper's eq. 2 / eq. 3 losses, FOMM's schedule, per-pair random draws;
+# 3: a checksum of the whole dict.
+CHECKPOINT_VERSION = 3
+CHECKPOINT_FIX = (
+    "retrain it with `fpc train-motion ... --out NEW_MODEL` (or delete it and run the same command)"
+)
 
 
 class MotionModelError(ValueError):

@@ -23,7 +23,7 @@ pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 # A tiny model: 32 px, 8-32 channels (about 0.1 s per step on one core).
-TINY = dict(TINY_OVERRIDES, kp_num_blocks=3, warmup=10, pyramid_scales=(1.0, 0.5))
+TINY = dict(TINY_OVERRIDES, kp_num_blocks=3, pyramid_scales=(1.0, 0.5))
 
 
 @pytest.fixture(scope="module")
@@ -127,6 +127,13 @@ def test_checkpoint_of_other_version_or_config_is_refused(tmp_path, data):
     torch.save(integrity.with_checksum(payload), tmp_path / "v99.pt")
     with pytest.raises(FormatError, match="v99.pt: fpc-motion-model version 99 is not supported"):
         MotionModel.load(tmp_path / "v99.pt", "cpu")
+    payload["version"] = 1  # the losses before the paper's eq. 2 / eq. 3
+    torch.save(payload, tmp_path / "v1.pt")
+    with pytest.raises(
+        FormatError,
+        match=r"v1\.pt: fpc-motion-model version 1 is not supported.*; retrain it with `fpc train-motion",
+    ):
+        MotionModel.load(tmp_path / "v1.pt", "cpu")
     (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
     with pytest.raises(FormatError, match="junk.pt: not an FPC fpc-motion-model file"):
         load_checkpoint(tmp_path / "junk.pt")
@@ -170,11 +177,50 @@ def test_motion_model_inference_api(tmp_path, data):
     shifted = model.keypoints(images, shifted=True)
     assert shifted[R.FACE][0].shape == (5, 24, 2)
     assert not np.allclose(shifted[R.FACE][0], feats[R.FACE][0])
+    # Sec. 5.4: detection on the frames re-made from the first by the merged model with the
+    # frames' own masks (self_transfer is that image, rounded to uint8).
+    masks = {r: m[:5] for r, m in group.masks.items()}
+    merged = model.keypoints(images, shifted=True, masks=masks)
+    remade = model.self_transfer(images, masks=masks)
+    assert remade.shape == (5, 32, 32, 3) and remade.dtype == np.uint8
+    again = model.keypoints(remade)
+    for region in R.REGIONS:
+        np.testing.assert_allclose(merged[region][0], again[region][0], atol=0.02)
+    assert not np.allclose(merged[R.MOUTH][0], shifted[R.MOUTH][0], atol=1e-4)
     out = model.transfer(
-        group.images[0], group.images[:3], source_masks={r: m[0] for r, m in group.masks.items()}
+        group.images[0], group.images[:3], masks={r: m[:3] for r, m in group.masks.items()}
     )
     assert out.shape == (3, 32, 32, 3) and out.dtype == np.uint8
     styled = style_transfer_expressions(model, group.images[0], group.images[1:4], group.images[0])
     assert styled.shape == (3, 32, 32, 3)
     with pytest.raises(ValueError, match="2 source images for 3 driving images"):
         model.transfer(group.images[:2], group.images[:3])
+
+
+def test_training_follows_fomms_learning_rate_milestones(tmp_path, data):
+    # 3 groups x 4 repeats / batch 4: an epoch is 3 steps; x0.1 from epoch 1 on.
+    cfg = make_config("cpu", regions="full", **TINY, num_repeats=4, epoch_milestones=(1,))
+    trainer = train_motion(cfg, data, tmp_path / "m.pt", 3, device="cpu")
+    assert trainer.steps_per_epoch == 3
+    assert trainer.optimizer.param_groups[0]["lr"] == pytest.approx(cfg.lr)
+    trainer = train_motion(cfg, data, tmp_path / "m.pt", 4, device="cpu")  # resumed
+    assert trainer.optimizer.param_groups[0]["lr"] == pytest.approx(0.1 * cfg.lr)
+    assert load_checkpoint(tmp_path / "m.pt")["steps_per_epoch"] == 3
+
+
+def test_mixed_precision_and_channels_last_train_the_same_model(data):
+    from fpc.core.motion.train import resolve_amp
+
+    cfg = make_config("cpu", regions="full", **TINY)
+    plain = Trainer(cfg, "cpu")
+    last = Trainer(cfg, "cpu", channels_last=True)
+    half = Trainer(cfg, "cpu", amp="bf16")
+    for _ in range(2):
+        a, b, c = plain.step(data), last.step(data), half.step(data)
+    assert b["total"] == pytest.approx(a["total"], rel=1e-4)
+    assert np.isfinite(c["total"]) and c["total"] == pytest.approx(a["total"], rel=0.05)
+    assert half.amp_dtype == torch.bfloat16 and half.scaler is None
+    assert resolve_amp("auto", torch.device("cpu")) is None
+    assert resolve_amp("fp16", torch.device("cpu")) == torch.float16
+    with pytest.raises(ValueError, match="unknown amp 'fast'"):
+        resolve_amp("fast", torch.device("cpu"))
