@@ -128,6 +128,7 @@ def test_checkpoint_of_other_version_or_config_is_refused(tmp_path, data):
     with pytest.raises(FormatError, match="v99.pt: fpc-motion-model version 99 is not supported"):
         MotionModel.load(tmp_path / "v99.pt", "cpu")
     payload["version"] = 1  # the losses before the paper's eq. 2 / eq. 3
+    del payload[integrity.CHECKSUM_KEY]  # version 1 files carried none
     torch.save(payload, tmp_path / "v1.pt")
     with pytest.raises(
         FormatError,
@@ -148,7 +149,7 @@ def test_damaged_checkpoint_is_refused_and_set_aside_when_resuming(tmp_path, dat
     raw = bytearray((tmp_path / "m.pt").read_bytes())
     raw[len(raw) // 2] ^= 0x01  # one bit of some tensor
     (tmp_path / "m.pt").write_bytes(bytes(raw))
-    with pytest.raises(DamagedFileError, match=r"m\.pt: damaged \(.*\); train it again"):
+    with pytest.raises(DamagedFileError, match=r"m\.pt: damaged \(.*\); retrain it"):
         MotionModel.load(tmp_path / "m.pt", "cpu")
     with pytest.warns(integrity.DamagedFileWarning, match="starts from iteration 0"):
         assert check_resumable(cfg, tmp_path / "m.pt") == 0
