@@ -8,7 +8,9 @@ region masks (Sec. 4.2-4.3) and caches them in a folder ``<name>.fpctake/``:
   the whole take; ``"free"``: per-frame crops, temporally smoothed), detector,
   ``landmark_source`` ("mesh", "lbf", "dlib" or "estimated"; ``landmark_note`` says why
   when the face mesh was wanted but missing), margin, the user's overrides and a
-  summary;
+  summary; ``video_fingerprint`` (what identifies the video when it moves) and, when the
+  video decoded to fewer frames than its container claims, ``frames_claimed`` and
+  ``video_note`` (:func:`.video.short_read_note`);
 * ``take.npz`` -- the arrays (see :class:`Take`), written atomically, then take.json.
   Masks are stored only where they are fixed (helmet mode's one set, user polygons);
   free-mode masks are rebuilt per frame from the cached landmarks and the margin.
@@ -16,7 +18,9 @@ region masks (Sec. 4.2-4.3) and caches them in a folder ``<name>.fpctake/``:
 Reopening costs nothing (:meth:`Take.open`); the pixels are re-read from the video when
 needed (:func:`iter_faces`), so a long take never sits in memory. The user's overrides
 (a fixed crop box, region polygons) live in take.json; :func:`set_overrides` applies
-them without re-detecting, and re-running preprocessing keeps them.
+them without re-detecting, and re-running preprocessing keeps them. A take folder of
+*another* video is refused unless ``overwrite``, and then starts clean (no overrides of
+the old video).
 
 Per-frame status: ``DETECTED`` (the detector found the face in this frame),
 ``FILLED`` (not examined, or no face here: landmarks interpolated from the nearest
@@ -31,7 +35,9 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import os
+import shutil
 import time
 import zipfile
 from collections.abc import Callable, Sequence
@@ -59,7 +65,7 @@ from .store import (
     TakeError,
     take_dir,
 )
-from .video import VideoError, open_video
+from .video import VideoError, fingerprint, open_video, short_read_note
 
 DETECTORS = ("auto", "mesh", "haar")
 HELMET_SAMPLES = 48  # frames examined in helmet mode when --every is not given
@@ -299,11 +305,48 @@ def _write(folder: Path, meta: dict, arrays: dict[str, np.ndarray]) -> None:
     fileio.atomic_write_json(folder / "take.json", meta)
 
 
-def _read_overrides(folder: Path) -> dict:
+def _read_meta(folder: Path) -> dict | None:
     meta_path = folder / "take.json"
     if not meta_path.is_file():
+        return None
+    return fileio.read_json(meta_path, TAKE_FORMAT, TAKE_VERSION)
+
+
+def same_video(meta: dict, video: Path, video_fingerprint: str) -> bool:
+    """True where the take ``meta`` was made from ``video``: the same path, the same
+    fingerprint (a moved or renamed copy), or a take without a fingerprint whose video is
+    gone from its stored path (the user moved it and points at the new place)."""
+    stored = Path(meta.get("video", ""))
+    if stored == video.resolve():
+        return True
+    if meta.get("video_fingerprint"):
+        return meta["video_fingerprint"] == video_fingerprint
+    return not stored.exists()
+
+
+def is_unfinished_take(folder: str | Path) -> bool:
+    """True for a folder that an interrupted first run of :func:`preprocess_take` left
+    (detections so far, no take.json yet): its own output, resumed by the next run."""
+    folder = Path(folder)
+    return (folder / _PARTIAL).is_file() and not (folder / "take.json").exists()
+
+
+def _existing_overrides(folder: Path, video: Path, video_fingerprint: str, overwrite: bool) -> dict:
+    """The overrides to keep from a take already in ``folder``: its own when it is of
+    ``video``; none when it is of another video and ``overwrite`` (else refused)."""
+    meta = _read_meta(folder)
+    if meta is None:
         return {}
-    return dict(fileio.read_json(meta_path, TAKE_FORMAT, TAKE_VERSION).get("overrides") or {})
+    if same_video(meta, video, video_fingerprint):
+        return dict(meta.get("overrides") or {})
+    if not overwrite:
+        raise TakeError(
+            f"{folder}: is a take of another video ({meta.get('video')}), not of {video}; "
+            "pass --overwrite to replace it (its crop and mask overrides are dropped) or "
+            "choose another --out"
+        )
+    (folder / _PARTIAL).unlink(missing_ok=True)  # nothing of the other video is resumed
+    return {}
 
 
 def preprocess_take(
@@ -320,6 +363,7 @@ def preprocess_take(
     on_update: Callable[[int, int, str], None] | None = None,
     should_cancel: Callable[[], bool] | None = None,
     detector: str = "auto",
+    overwrite: bool = False,
 ) -> Take:
     """Detect, crop and mask a take; write ``out`` (a ``.fpctake`` folder); return it.
 
@@ -330,18 +374,23 @@ def preprocess_take(
     (default: about 48 frames spread over the take); else per-frame detection on every
     ``every``-th frame (default 1) with crops smoothed over ``smooth_s`` seconds and
     gaps up to ``max_gap_s`` seconds filled. ``margin`` grows the region masks (crop
-    px). Overrides already in ``out`` are kept. Cancelling (``should_cancel`` or
-    Ctrl-C / SIGTERM) keeps the detections so far; the next call resumes.
+    px). Overrides already in ``out`` are kept when it is a take of the same video; a take
+    of another video is refused unless ``overwrite`` (then it starts clean). Cancelling
+    (``should_cancel`` or Ctrl-C / SIGTERM) keeps the detections so far; the next call
+    resumes. A take folder that this call creates is removed again if it fails.
     """
     video = Path(video)
     folder = take_dir(out)
-    if margin < 0 or margin > SIZE / 4:
+    if not (math.isfinite(margin) and 0 <= margin <= SIZE / 4):
         raise TakeError(f"margin {margin} px is out of range; use 0 to {SIZE // 4} crop pixels")
+    if fps is not None and not (math.isfinite(fps) and 0 < fps <= 1000):
+        raise TakeError(f"fps {fps} is out of range; give a frame rate above 0 and up to 1000")
     try:
         source = open_video(video, fps=fps)
+        video_fingerprint = fingerprint(video)
     except VideoError as exc:
         raise TakeError(str(exc)) from exc
-    overrides = _read_overrides(folder)
+    overrides = _existing_overrides(folder, video, video_fingerprint, overwrite)
     if detector not in DETECTORS:
         raise TakeError(f"detector {detector!r}: use one of {', '.join(DETECTORS)}")
     mode = HELMET if helmet else FREE
@@ -353,6 +402,7 @@ def preprocess_take(
         finder = load_face_finder([str(m) for m in face_models], mesh=mesh, video_mode=every == 1)
     except face_mesh.FaceMeshUnavailable as exc:
         raise TakeError(str(exc)) from exc
+    created = not folder.exists()
     folder.mkdir(parents=True, exist_ok=True)
     signature = _signature(video, mode, every, finder, [str(m) for m in face_models])
     started = time.monotonic()
@@ -360,10 +410,18 @@ def preprocess_take(
         count, examined, detected, raw, raw_mesh = _detect(
             finder, video, fps, every, folder, signature, on_update, should_cancel
         )
+    except (Cancelled, KeyboardInterrupt):
+        raise  # the detections so far are kept for the next run
+    except BaseException:
+        if created:  # no empty or half-made take folder left behind
+            shutil.rmtree(folder, ignore_errors=True)
+        raise
     finally:
         finder.close()
     if not detected.any():
         (folder / _PARTIAL).unlink(missing_ok=True)
+        if created:
+            shutil.rmtree(folder, ignore_errors=True)
         raise TakeError(
             f"{video}: no face found in any of the {int(examined.sum())} frames examined; "
             "check that the face is frontal and visible, or give a better detector with "
@@ -374,6 +432,7 @@ def preprocess_take(
         "version": TAKE_VERSION,
         "video": str(video.resolve()),
         "video_relative": os.path.relpath(video.resolve(), folder.resolve()),
+        "video_fingerprint": video_fingerprint,
         "fps": source.info.fps,
         "frame_count": count,
         "width": source.info.width,
@@ -390,12 +449,60 @@ def preprocess_take(
         "crop_size": SIZE,
         "overrides": overrides,
     }
+    note = short_read_note(source.info, count)
+    if note:
+        meta["frames_claimed"] = source.info.frame_count
+        meta["video_note"] = note
     arrays = _layout(meta, raw, detected, examined, raw_mesh)
     meta["summary"] = _summary(arrays["status"], detected, examined)
     meta["summary"]["seconds"] = round(time.monotonic() - started, 3)
     _write(folder, meta, arrays)
     (folder / _PARTIAL).unlink(missing_ok=True)
     return Take.open(folder)
+
+
+MIN_CROP_PX = 16
+
+
+def _checked_crop(crop: Sequence[float], width: int, height: int) -> list[float]:
+    """The crop box ``[x0, y0, x1, y1]`` (video px) if it is finite, at least
+    ``MIN_CROP_PX`` wide and tall and at least half inside the ``width`` x ``height``
+    frame; else :class:`TakeError`."""
+    box = [float(v) for v in crop]
+    if len(box) != 4 or not all(math.isfinite(v) for v in box):
+        raise TakeError(f"crop override {list(crop)}: give four finite numbers x0 y0 x1 y1")
+    x0, y0, x1, y1 = box
+    if x1 - x0 < MIN_CROP_PX or y1 - y0 < MIN_CROP_PX:
+        raise TakeError(
+            f"crop override {box}: give x0 y0 x1 y1 with x1 > x0 and y1 > y0, at least "
+            f"{MIN_CROP_PX} px apart"
+        )
+    inside = max(0.0, min(x1, width) - max(x0, 0.0)) * max(0.0, min(y1, height) - max(y0, 0.0))
+    if inside < 0.5 * (x1 - x0) * (y1 - y0):
+        raise TakeError(
+            f"crop override {box}: the box lies mostly outside the video frame "
+            f"(0 0 {width} {height} px); give a box on the face in video pixels"
+        )
+    return box
+
+
+def _checked_polygon(region: str, points: Sequence[Sequence[float]]) -> np.ndarray:
+    """A region polygon ``(n, 2)`` in crop px if it has 3+ finite points inside the crop."""
+    try:
+        pts = np.asarray(points, np.float64)
+    except (TypeError, ValueError):
+        pts = np.zeros((0,))
+    if pts.ndim != 2 or pts.shape[1] != 2 or len(pts) < 3:
+        raise TakeError(f"mask override for {region}: give at least 3 x,y points in crop pixels")
+    if not np.isfinite(pts).all() or pts.min() < 0 or pts.max() > SIZE:
+        raise TakeError(
+            f"mask override for {region}: every point must be a finite x,y in the crop "
+            f"(0 to {SIZE} px)"
+        )
+    x, y = pts[:, 0], pts[:, 1]
+    if abs(float(np.dot(x, np.roll(y, 1)) - np.dot(y, np.roll(x, 1)))) / 2 < 1.0:
+        raise TakeError(f"mask override for {region}: the points enclose no area")
+    return pts.astype(np.float32)
 
 
 def set_overrides(
@@ -408,33 +515,28 @@ def set_overrides(
 ) -> Take:
     """Store the user's crop box (x0, y0, x1, y1 source px, made square) and/or region
     polygons ((n, 2) crop px per region) in a take, recompute its crops and masks from
-    the cached detections (no video pass), and return it reopened."""
+    the cached detections (no video pass), and return it reopened. Everything is checked
+    before anything is written: a box mostly inside the video frame, polygons of finite
+    points inside the 256 px crop, known regions and a margin in range."""
     take = Take.open(path)
     meta = dict(take.meta)
     overrides = take.overrides
-    if clear_crop:
-        overrides.pop("crop", None)
-    if crop is not None:
-        box = [float(v) for v in crop]
-        if len(box) != 4 or box[2] <= box[0] or box[3] <= box[1]:
-            raise TakeError(
-                f"crop override {list(crop)}: give x0 y0 x1 y1 with x1 > x0 and y1 > y0"
-            )
-        overrides["crop"] = box
-    poly = dict(overrides.get("masks") or {})
-    for region in clear_masks:
-        poly.pop(region, None)
-    for region, points in (masks or {}).items():
+    for region in [*clear_masks, *(masks or {})]:
         if region not in MASK_REGIONS:
             raise TakeError(
                 f"mask override: unknown region {region!r}; use one of {', '.join(MASK_REGIONS)}"
             )
-        pts = np.asarray(points, np.float32)
-        if pts.ndim != 2 or pts.shape[1] != 2 or len(pts) < 3:
-            raise TakeError(
-                f"mask override for {region}: give at least 3 x,y points in crop pixels"
-            )
-        poly[region] = pts.tolist()
+    if margin is not None and not (math.isfinite(margin) and 0 <= margin <= SIZE / 4):
+        raise TakeError(f"margin {margin} px is out of range; use 0 to {SIZE // 4} crop pixels")
+    if clear_crop:
+        overrides.pop("crop", None)
+    if crop is not None:
+        overrides["crop"] = _checked_crop(crop, int(meta["width"]), int(meta["height"]))
+    poly = dict(overrides.get("masks") or {})
+    for region in clear_masks:
+        poly.pop(region, None)
+    for region, points in (masks or {}).items():
+        poly[region] = _checked_polygon(region, points).tolist()
     overrides["masks"] = poly
     meta["overrides"] = overrides
     if margin is not None:

@@ -8,11 +8,17 @@ is frame-accurate for every container, where ``CAP_PROP_POS_FRAMES`` seeking is 
 
 An image sequence is a folder of images (sorted by name, numbers compared as numbers)
 or a ``printf`` pattern such as ``shots/frame_%04d.png``; its fps is given by the caller
-(default 25).
+(default 25). A path that names an existing file is that file, whatever its name holds
+(``50%_speed.mpg`` is a video, not a pattern).
+
+A container's frame count can be wrong: a truncated or damaged file decodes fewer
+frames than it claims. :func:`short_read_note` words the difference, which preprocessing
+records in the take.
 """
 
 from __future__ import annotations
 
+import hashlib
 import re
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
@@ -47,20 +53,34 @@ def _natural_key(name: str) -> list:
     return [int(part) if part.isdigit() else part.lower() for part in re.split(r"(\d+)", name)]
 
 
+_PRINTF = re.compile(r"%%|%0?\d*d")
+
+
+def frame_pattern(name: str) -> re.Pattern | None:
+    """The regex of a ``printf`` frame pattern (``frame_%04d.png``: one ``%d``, ``%%`` a
+    literal percent), its one group the frame number; None when ``name`` is no pattern."""
+    parts, numbers, last = [], 0, 0
+    for match in _PRINTF.finditer(name):
+        parts.append(re.escape(name[last : match.start()]))
+        if match.group() == "%%":
+            parts.append("%")
+        else:
+            parts.append(r"(\d+)")
+            numbers += 1
+        last = match.end()
+    parts.append(re.escape(name[last:]))
+    return re.compile("^" + "".join(parts) + "$") if numbers == 1 else None
+
+
 def _sequence_files(path: Path) -> list[Path] | None:
     """The files of an image sequence, or None if ``path`` names a single video file."""
     if path.is_dir():
         files = [p for p in path.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES]
         return sorted(files, key=lambda p: _natural_key(p.name))
-    if "%" in path.name:
-        try:
-            regex = re.compile(
-                "^"
-                + re.sub(r"%0?(\d*)d", lambda m: r"(\d+)", re.escape(path.name).replace(r"\%", "%"))
-                + "$"
-            )
-        except re.error as exc:
-            raise VideoError(f"{path}: not a valid frame pattern ({exc})") from exc
+    if path.is_file():
+        return [path] if path.suffix.lower() in IMAGE_SUFFIXES else None
+    regex = frame_pattern(path.name)
+    if regex is not None:
         folder = path.parent
         if not folder.is_dir():
             return []
@@ -69,6 +89,34 @@ def _sequence_files(path: Path) -> list[Path] | None:
     if path.suffix.lower() in IMAGE_SUFFIXES:
         return [path]
     return None
+
+
+def fingerprint(path: str | Path) -> str:
+    """What identifies a take's video without its path (a moved file keeps it): the size
+    and SHA-1 of the first MiB of a file; the names and sizes of a sequence's images."""
+    path = Path(path)
+    h = hashlib.sha1()
+    files = _sequence_files(path)
+    if files is None:
+        h.update(str(path.stat().st_size).encode())
+        with open(path, "rb") as handle:
+            h.update(handle.read(1 << 20))
+    else:
+        for file in files:
+            h.update(f"{file.name}:{file.stat().st_size};".encode())
+    return h.hexdigest()
+
+
+def short_read_note(info: VideoInfo, frames_read: int) -> str | None:
+    """A note when a video decoded to fewer frames than its container claims (truncated
+    or damaged), else None."""
+    if info.kind != "video" or frames_read >= info.frame_count:
+        return None
+    return (
+        f"{info.path}: the container claims {info.frame_count} frames but only {frames_read} "
+        f"could be read (the file is truncated or damaged after frame {frames_read - 1}); "
+        "the take has the frames read. Re-export or re-encode the video for the whole take"
+    )
 
 
 class FrameSource:
@@ -124,9 +172,20 @@ class FrameSource:
 
     def _read_image(self, index: int) -> np.ndarray:
         file = self._files[index]
-        image = cv2.imread(str(file), cv2.IMREAD_COLOR)
+        try:
+            image = cv2.imread(str(file), cv2.IMREAD_COLOR)
+        except cv2.error:
+            image = None
         if image is None:
-            raise VideoError(f"{file}: cannot read this image (frame {index} of the sequence)")
+            raise VideoError(
+                f"{file}: cannot read this image (frame {index} of {len(self._files)} in the "
+                "sequence; damaged or not an image); replace or remove it and re-run"
+            )
+        if hasattr(self, "info") and image.shape[:2] != (self.info.height, self.info.width):
+            raise VideoError(
+                f"{file}: {image.shape[1]}x{image.shape[0]} px, but the sequence's first image "
+                f"is {self.info.width}x{self.info.height}; give frames of one size"
+            )
         return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
 
     def iter_frames(

@@ -13,8 +13,10 @@ import argparse
 import time
 from pathlib import Path
 
+from ...core.common import outputs
 from ...core.common.progress import Cancelled, cancel_on_signals, cli_progress
 from ...core.pipeline import capture as cap
+from .arguments import BLEND_OVERWRITE, add_overwrite, nonneg_int, positive_float, positive_int
 from .main import CommandError
 
 
@@ -37,7 +39,10 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--cache", help="folder of the rig's cached encoder (default: beside --blend)")
     p.add_argument("--helmet", action="store_true", help="head-mounted camera")
     p.add_argument(
-        "--rest-frame", type=int, default=None, help="a neutral take frame (default: automatic)"
+        "--rest-frame",
+        type=nonneg_int(10_000_000),
+        default=None,
+        help="a neutral take frame (default: automatic)",
     )
     p.add_argument(
         "--head-target",
@@ -46,7 +51,7 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--no-gaze", action="store_true", help="leave eyeLook keys to the solve")
     p.add_argument(
         "--neighbours",
-        type=int,
+        type=positive_int(1000),
         default=None,
         help="examples blended per frame by the dense solve (default: core.solve.dense)",
     )
@@ -55,10 +60,14 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--schedule-scale",
-        type=float,
+        type=positive_float(1.0),
         default=cap.SCHEDULE_SCALE,
         help="fraction of the paper's encoder schedule when the rig's encoder is trained "
         f"(default {cap.SCHEDULE_SCALE}: about 20 s on 2 cores for 8 identities)",
+    )
+    add_overwrite(
+        p,
+        f"{BLEND_OVERWRITE}, existing --json/--csv files and a --take of another video",
     )
     p.set_defaults(func=run_capture)
 
@@ -68,10 +77,10 @@ def _take(args, out_dir: Path):
     made with the face mesh, else made (resumes an interrupted run)."""
     from ...core.common.progress import sigterm_as_interrupt
     from ...core.take.preprocess import preprocess_take
-    from ...core.take.store import Take, TakeError, default_take_path
+    from ...core.take.store import Take, TakeError
 
     video = Path(args.video)
-    folder = Path(args.take) if args.take else default_take_path(video, out_dir)
+    folder = take_folder(args, out_dir)
     if (folder / "take.json").is_file():
         try:
             take = Take.open(folder)
@@ -87,9 +96,20 @@ def _take(args, out_dir: Path):
     started = time.monotonic()
     with sigterm_as_interrupt():
         take = preprocess_take(
-            video, folder, helmet=args.helmet, on_update=cli_progress("capture: preprocess")
+            video,
+            folder,
+            helmet=args.helmet,
+            on_update=cli_progress("capture: preprocess"),
+            overwrite=args.overwrite,
         )
     return take, time.monotonic() - started
+
+
+def take_folder(args, out_dir: Path) -> Path:
+    """The take folder of a capture: ``--take`` or ``<video name>.fpctake`` in ``out_dir``."""
+    from ...core.take.store import default_take_path
+
+    return Path(args.take) if args.take else default_take_path(Path(args.video), out_dir)
 
 
 def run_capture(args: argparse.Namespace) -> int:
@@ -101,6 +121,7 @@ def run_capture(args: argparse.Namespace) -> int:
     from ...core.rig.poses import augment
     from ...core.solve import dense
     from ...core.solve import export as wx
+    from ...core.take.preprocess import is_unfinished_take
     from ..bpy_io.poses import resolve_pose_library
     from ..bpy_io.rig import find_identities, rig_spec_from_object
     from ..bpy_io.scene_time import apply_solve
@@ -108,12 +129,21 @@ def run_capture(args: argparse.Namespace) -> int:
     from ..render.library import project_landmarks, solve_inputs
     from ..render.scene import frame_camera
     from .dataset import open_blend
-    from .solve import save_blend
+    from .solve import check_weight_outputs, save_blend
+    from .take import print_take_notes
 
     if not (args.out or args.json or args.csv):
         raise CommandError("give --out (a .blend) and/or --json / --csv for the weights")
-    if args.out and Path(args.out).suffix.lower() != ".blend":
-        raise CommandError(f"--out {args.out}: the output must be a .blend file")
+    if args.out:
+        outputs.check_output(args.out, outputs.BLEND, overwrite=args.overwrite)
+    check_weight_outputs(args)
+    outputs.check_output(
+        take_folder(args, Path(args.out or args.json or args.csv).resolve().parent),
+        outputs.TAKE,
+        resume=True,
+        is_own=is_unfinished_take,
+        option="--take",
+    )
     started = time.monotonic()
     timings: dict[str, float] = {}
     open_blend(args.blend)
@@ -129,8 +159,7 @@ def run_capture(args: argparse.Namespace) -> int:
 
     take, timings["preprocess_s"] = _take(args, out_dir)
     print(f"capture: take {take.folder.name}: {take.describe()}")
-    if take.meta.get("landmark_note"):
-        print(f"capture: note: {take.meta['landmark_note']}")
+    print_take_notes(take, "capture:")
 
     t0 = time.monotonic()
     if args.encoder:
@@ -138,8 +167,6 @@ def run_capture(args: argparse.Namespace) -> int:
     else:
         framing = frame_camera(target)
         neutral = project_landmarks(identities, [[0.0] * rig.size], rig.key_names, 256, framing)
-        if not 0 < args.schedule_scale <= 1:
-            raise CommandError(f"--schedule-scale {args.schedule_scale}: use a value in (0, 1]")
         key = cap.cache_key(
             list(rig.key_names),
             [o.name for o in identities],

@@ -5,7 +5,9 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from ...core.common import outputs
 from ...core.common.progress import Cancelled, cli_progress
+from .arguments import FRACTION, SEED, int_range, positive_int
 from .main import CommandError
 
 
@@ -22,13 +24,27 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--blend", help="the .blend to render (default: the file open in Blender)")
     p.add_argument("--out", required=True, help="output dataset folder")
-    p.add_argument("--samples", type=int, default=2000, help="augmented poses S (default 2000)")
-    p.add_argument("--size", type=int, default=256, help="image side in pixels (default 256)")
+    p.add_argument(
+        "--samples",
+        type=positive_int(1_000_000),
+        default=2000,
+        help="augmented poses S (default 2000)",
+    )
+    p.add_argument(
+        "--size", type=int_range(16, 4096), default=256, help="image side in pixels (default 256)"
+    )
     p.add_argument("--engine", choices=("workbench", "cycles"), default="workbench")
-    p.add_argument("--cycles-samples", type=int, default=16, help="Cycles samples per pixel")
-    p.add_argument("--seed", type=int, default=0, help="augmentation seed")
-    p.add_argument("--noise", type=float, default=0.15, help="U(-noise, noise) on used weights")
-    p.add_argument("--mirror-probability", type=float, default=0.5)
+    p.add_argument(
+        "--cycles-samples", type=positive_int(65536), default=16, help="Cycles samples per pixel"
+    )
+    p.add_argument("--seed", type=SEED, default=0, help="augmentation seed")
+    p.add_argument("--noise", type=FRACTION, default=0.15, help="U(-noise, noise) on used weights")
+    p.add_argument(
+        "--mirror-probability",
+        type=FRACTION,
+        default=0.5,
+        help="share of samples mirrored (default 0.5)",
+    )
     p.add_argument(
         "--poses", default="builtin", help="pose library: builtin | ACTION name | file.json"
     )
@@ -67,6 +83,9 @@ def run_render_dataset(args: argparse.Namespace) -> int:
     from ...core.rig.spec import RigError
     from ..render.dataset import DatasetRender, DatasetSettings
 
+    # A folder of other files is written into only with --overwrite, which replaces the
+    # dataset's own files and never the others (core.rig.dataset.Dataset.create).
+    outputs.check_output(args.out, outputs.DATASET, resume=True, is_own=lambda _: args.overwrite)
     open_blend(args.blend)
     names = (
         [n.strip() for n in args.identities.split(",") if n.strip()] if args.identities else None

@@ -13,8 +13,10 @@ import argparse
 import time
 from pathlib import Path
 
+from ...core.common import outputs
 from ...core.common.fileio import atomic_write_json
 from ...core.common.progress import cli_progress
+from .arguments import SEED, int_range, positive_int
 from .main import CommandError
 
 
@@ -26,11 +28,22 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
         description=__doc__.splitlines()[0],
     )
     parser.add_argument("--out", type=Path, default=Path("demo_out"), help="output folder")
-    parser.add_argument("--identities", type=int, default=8, help="sample-rig identities (>= 3)")
-    parser.add_argument("--held-out", type=int, default=2, help="identities kept out of training")
-    parser.add_argument("--samples", type=int, default=60, help="training samples per identity")
-    parser.add_argument("--size", type=int, default=128, help="image size in pixels")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--identities", type=int_range(3, 64), default=8, help="sample-rig identities"
+    )
+    parser.add_argument(
+        "--held-out", type=positive_int(62), default=2, help="identities kept out of training"
+    )
+    parser.add_argument(
+        "--samples",
+        type=positive_int(100_000),
+        default=60,
+        help="training samples per identity",
+    )
+    parser.add_argument(
+        "--size", type=int_range(16, 1024), default=128, help="image size in pixels"
+    )
+    parser.add_argument("--seed", type=SEED, default=0, help="random seed (default 0)")
     parser.add_argument(
         "--stage",
         choices=("1", "all"),
@@ -48,7 +61,9 @@ def run_demo(args: argparse.Namespace) -> int:
         raise CommandError(
             f"--held-out must be between 1 and {args.identities - 2} for {args.identities} identities"
         )
-    out: Path = args.out.resolve()
+    out: Path = outputs.check_output(
+        args.out.resolve(), outputs.DEMO, resume=True, is_own=_is_demo_folder
+    )
     out.mkdir(parents=True, exist_ok=True)
     started = time.monotonic()
     summary: dict = {"format": "fpc-demo-summary", "version": 1}
@@ -68,6 +83,11 @@ def run_demo(args: argparse.Namespace) -> int:
     atomic_write_json(out / "summary.json", summary)
     print(f"demo: done in {summary['seconds']} s; results in {out} (summary.json)")
     return 0
+
+
+def _is_demo_folder(folder: Path) -> bool:
+    """A demo's own unfinished output folder (the rig, the dataset), resumed by a re-run."""
+    return (folder / "sample_rig.blend").is_file() or (folder / "dataset").is_dir()
 
 
 def _build_rig(out: Path, args: argparse.Namespace):

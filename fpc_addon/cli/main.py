@@ -10,14 +10,23 @@ Two ways in, one code path:
 
 Each command lives in a module listed in ``COMMAND_MODULES`` that defines
 ``add_commands(subparsers)``; a command's handler returns an exit code.
+
+Errors: every failure a user can cause ends in one line ``fpc: error: ...`` naming the
+file or option and the fix, exit status 2, no traceback (:func:`main`); ``--debug`` (before
+or after the command) shows the traceback instead. Operating-system errors (read-only
+folder, full disk, a folder where a file is expected...) are worded by :func:`os_error_message`.
 """
 
 from __future__ import annotations
 
 import argparse
+import errno
 import importlib
 import importlib.util
 import sys
+import traceback
+
+from .arguments import FpcArgumentParser
 
 COMMAND_MODULES: tuple[str, ...] = (
     ".dataset",
@@ -40,6 +49,7 @@ def user_errors() -> tuple[type[Exception], ...]:
     from ...core.common.fileio import FormatError
     from ...core.common.images import ImageError
     from ...core.common.optional import MissingDependency
+    from ...core.common.outputs import OutputError
     from ...core.expression.features import FeatureError
     from ...core.pipeline.errors import PipelineError
     from ...core.rig.dataset import DatasetError
@@ -52,6 +62,7 @@ def user_errors() -> tuple[type[Exception], ...]:
 
     return (
         CommandError,
+        OutputError,
         PipelineError,
         FormatError,
         ImageError,
@@ -79,14 +90,47 @@ def _loaded_error(module: str, name: str) -> tuple[type[Exception], ...]:
 
 def build_parser() -> argparse.ArgumentParser:
     """The full argument parser with every registered command."""
-    parser = argparse.ArgumentParser(
+    parser = FpcArgumentParser(
         prog="fpc", description="FPC facial performance capture (Blender extension CLI)"
     )
+    parser.add_argument("--debug", action="store_true", help=DEBUG_HELP)
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
     subparsers.required = True
     for name in COMMAND_MODULES:
         importlib.import_module(name, __package__).add_commands(subparsers)
+    for command in subparsers.choices.values():  # `fpc CMD ... --debug` works too
+        command.add_argument(
+            "--debug", action="store_true", default=argparse.SUPPRESS, help=DEBUG_HELP
+        )
     return parser
+
+
+DEBUG_HELP = "on an error, show the Python traceback (for a bug report) instead of one line"
+
+
+def os_error_message(exc: OSError) -> str:
+    """One line for an operating-system error, naming the path and the fix."""
+    path = exc.filename if exc.filename is not None else "a file"
+    other = f" (or {exc.filename2})" if getattr(exc, "filename2", None) else ""
+    code = exc.errno
+    if code == errno.ENOSPC or code == getattr(errno, "EDQUOT", -1):
+        return f"{path}{other}: no space left on the disk; free some space or choose another folder"
+    if code in (errno.EACCES, errno.EPERM):
+        return f"{path}{other}: permission denied; choose a folder you can write to, or fix its permissions"
+    if code == errno.EROFS:
+        return f"{path}{other}: the folder is read-only; choose a writable folder"
+    if code == errno.EISDIR:
+        return f"{path}: is a folder where a file is expected; pass a file name"
+    if code == errno.ENOTDIR:
+        return f"{path}: a part of this path is a file, not a folder; check the path"
+    if code == errno.ENOENT:
+        return f"{path}: not found; check the path"
+    if code == errno.EEXIST:
+        return f"{path}: already exists; choose another name"
+    if code == errno.ENAMETOOLONG:
+        return f"{path}: the name is too long; choose a shorter path"
+    reason = exc.strerror or str(exc)
+    return f"{path}{other}: {reason}; check the path, the permissions and the free space"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -94,6 +138,7 @@ def main(argv: list[str] | None = None) -> int:
     if argv is None:
         argv = sys.argv[sys.argv.index("--") + 1 :] if "--" in sys.argv else sys.argv[1:]
     args = build_parser().parse_args(argv)
+    debug = bool(getattr(args, "debug", False))
     try:
         return int(args.func(args) or 0)
     except KeyboardInterrupt:
@@ -103,8 +148,31 @@ def main(argv: list[str] | None = None) -> int:
         )
         return 130
     except user_errors() as exc:  # evaluated when raised: sees modules loaded by then
-        print(f"fpc: error: {exc}", file=sys.stderr)
-        return 2
+        return _fail(str(exc), debug)
+    except OSError as exc:
+        return _fail(os_error_message(exc), debug)
+    except MemoryError:
+        return _fail(
+            "out of memory; use smaller sizes or counts, or a machine with more memory", debug
+        )
+    except Exception as exc:  # a bug, not the user's doing: still one line unless --debug
+        return _fail(
+            f"unexpected {type(exc).__name__}: {exc}; re-run with --debug for the traceback "
+            "and report it",
+            debug,
+        )
+
+
+def _fail(message: str, debug: bool) -> int:
+    """Print the error line (and with ``--debug`` the traceback first); exit status 2."""
+    if debug:
+        traceback.print_exc()
+    print(f"fpc: error: {_one_line(message)}", file=sys.stderr)
+    return 2
+
+
+def _one_line(message: str) -> str:
+    return " ".join(message.split()) or "failed (no message); re-run with --debug"
 
 
 def _load_as_package() -> None:

@@ -4,9 +4,12 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 from pathlib import Path
 
+from ...core.common import outputs
 from ...core.common.progress import Cancelled, Progress, cli_progress, sigterm_as_interrupt
+from .arguments import THREADS, add_overwrite, device, nonneg_int, positive_int
 from .main import CommandError
 
 DEFAULT_ITERATIONS = {"cpu": 1500, "paper": 100_000}
@@ -37,7 +40,7 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
     )
     t.add_argument(
         "--sample-faces",
-        type=int,
+        type=nonneg_int(1000),
         default=0,
         metavar="N",
         help=(
@@ -57,7 +60,10 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
     )
     t.add_argument("--ablation", choices=("none", "no-seg", "no-extra", "fomm"), default="none")
     t.add_argument(
-        "--iterations", type=int, default=None, help="total steps (cpu 1500, paper 100000)"
+        "--iterations",
+        type=positive_int(100_000_000),
+        default=None,
+        help="total steps (cpu 1500, paper 100000)",
     )
     t.add_argument("--perceptual", choices=("pyramid", "random-vgg", "vgg19"), default=None)
     t.add_argument(
@@ -66,10 +72,16 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
         metavar="FILE",
         help="local torchvision VGG19 state dict (implies --perceptual vgg19)",
     )
-    t.add_argument("--device", default="auto", help="auto (CUDA, MPS, CPU), cpu, cuda, mps")
-    t.add_argument("--checkpoint-every", type=int, default=50, metavar="N")
+    t.add_argument("--device", type=device, default="auto")
     t.add_argument(
-        "--threads", type=int, default=0, help="CPU threads for torch (0: torch's default)"
+        "--checkpoint-every",
+        type=positive_int(100_000_000),
+        default=50,
+        metavar="N",
+        help="write the checkpoint every N steps (default 50)",
+    )
+    t.add_argument(
+        "--threads", type=THREADS, default=0, help="CPU threads for torch (0: torch's default)"
     )
     t.add_argument(
         "--set",
@@ -78,6 +90,7 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
         metavar="KEY=VALUE",
         help="override a config field, VALUE as JSON (e.g. --set image_size=96 --set warmup=100)",
     )
+    add_overwrite(t, "an existing model at --out with a new one (default: resume it)")
     t.set_defaults(func=run_train_motion)
 
     k = subparsers.add_parser(
@@ -95,11 +108,14 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
     src.add_argument("--take", metavar="TAKE")
     k.add_argument("--out", required=True, metavar="FILE")
     k.add_argument("--shifted", action="store_true", help="the shifted detector of Sec. 5.4")
-    k.add_argument("--batch-size", type=int, default=32)
-    k.add_argument("--device", default="auto")
     k.add_argument(
-        "--threads", type=int, default=0, help="CPU threads for torch (0: torch's default)"
+        "--batch-size", type=positive_int(4096), default=32, help="images per batch (default 32)"
     )
+    k.add_argument("--device", type=device, default="auto")
+    k.add_argument(
+        "--threads", type=THREADS, default=0, help="CPU threads for torch (0: torch's default)"
+    )
+    add_overwrite(k, "an existing keypoints file at --out")
     k.set_defaults(func=run_keypoints)
 
 
@@ -110,17 +126,96 @@ def _set_threads(threads: int) -> None:
         torch.set_num_threads(threads)
 
 
+def check_device(name: str) -> None:
+    """Refuse a device torch has no hardware or build for here (``--device cuda`` on a
+    machine without a CUDA GPU), before any work."""
+    import torch
+
+    if name.startswith("cuda"):
+        if not torch.cuda.is_available():
+            raise CommandError(
+                f"--device {name}: torch finds no CUDA GPU here; use --device auto or cpu"
+            )
+        index = int(name.partition(":")[2] or 0)
+        if index >= torch.cuda.device_count():
+            raise CommandError(
+                f"--device {name}: only {torch.cuda.device_count()} CUDA GPU(s) here; "
+                f"use cuda:0 to cuda:{torch.cuda.device_count() - 1}"
+            )
+    if name == "mps" and not torch.backends.mps.is_available():
+        raise CommandError("--device mps: Apple's MPS is not available here; use auto or cpu")
+
+
+# Integer settings that may be 0; every other integer setting is at least 1.
+_ZERO_OK = {"warmup", "seed"}
+_FRACTIONS = {"p_render", "flip_probability", "colour_jitter"}
+_INT_LIMIT = 1_000_000
+_IMAGE_SIZES = (16, 1024)
+
+
 def _overrides(items: list[str]) -> dict:
+    """``--set KEY=VALUE`` items as a dict, each value checked against the type and range
+    of the config field it sets (ints, finite non-negative numbers, fractions, ...)."""
+    from ...core.motion.config import MotionConfig
+
+    defaults = MotionConfig()
     out = {}
     for item in items:
         key, sep, text = item.partition("=")
-        if not sep:
+        key = key.strip()
+        if not sep or not key:
             raise CommandError(f"--set {item!r}: write KEY=VALUE, e.g. --set image_size=96")
+        if not hasattr(defaults, key):
+            raise CommandError(
+                f"--set {key}: not a motion-model setting; see core/motion/config.py "
+                "(MotionConfig) for the names"
+            )
         try:
-            out[key.strip()] = json.loads(text)
+            value = json.loads(text)
         except json.JSONDecodeError:
-            out[key.strip()] = text
+            value = text
+        problem = _setting_problem(key, value, getattr(defaults, key))
+        if problem:
+            raise CommandError(f"--set {key}={text}: {problem}")
+        out[key] = tuple(value) if isinstance(getattr(defaults, key), tuple) else value
     return out
+
+
+def _setting_problem(key: str, value, default) -> str | None:
+    """Why ``value`` cannot be the setting ``key`` (whose default is ``default``), or None."""
+    if isinstance(default, bool):
+        return None if isinstance(value, bool) else "must be true or false"
+    if isinstance(default, int):
+        if key == "image_size":
+            low, high = _IMAGE_SIZES
+        else:
+            low = 0 if key in _ZERO_OK else 1
+            high = 2**32 - 1 if key == "seed" else _INT_LIMIT
+        whole = isinstance(value, int) and not isinstance(value, bool)
+        return None if whole and low <= value <= high else f"must be a whole number {low} to {high}"
+    if isinstance(default, float):
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            return "must be a number"
+        if not math.isfinite(value) or value < 0:
+            return "must be a finite number >= 0"
+        if key in _FRACTIONS and value > 1:
+            return "must be 0 to 1"
+        return None
+    if isinstance(default, str):
+        return None if isinstance(value, str) else "must be text"
+    if isinstance(default, tuple | dict):
+        kind = list if isinstance(default, tuple) else dict
+        if not isinstance(value, kind):
+            return f"must be a JSON {'list' if kind is list else 'object'}"
+        items = value if kind is list else list(value.values())
+        if isinstance(default, tuple) and default and not isinstance(default[0], str):
+            if not all(
+                isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+                for v in items
+            ):
+                return "must hold finite numbers"
+        return None
+    return None
 
 
 def _sample_faces(model_path: str, count: int) -> str:
@@ -155,8 +250,8 @@ def run_train_motion(args: argparse.Namespace) -> int:
         raise CommandError(
             "train-motion: no training frames; give --data DATASET and/or --takes TAKE ..."
         )
-    if args.sample_faces < 0:
-        raise CommandError("--sample-faces must be 0 or more")
+    outputs.check_output(args.out, outputs.MOTION_MODEL, resume=True)
+    check_device(args.device)
     overrides = _overrides(args.set)
     if args.vgg_weights:
         overrides["perceptual"] = "vgg19"
@@ -169,9 +264,9 @@ def run_train_motion(args: argparse.Namespace) -> int:
         raise CommandError(f"train-motion: {exc}") from exc
     iterations = args.iterations or DEFAULT_ITERATIONS[args.preset]
     try:
-        done = check_resumable(cfg, args.out)
+        done = 0 if args.overwrite else check_resumable(cfg, args.out)
     except (MotionModelError, FormatError) as exc:
-        raise CommandError(str(exc)) from exc
+        raise CommandError(f"{exc} (or pass --overwrite to start a new model there)") from exc
     if done >= iterations:
         print(
             f"model {args.out}: already trained for {done} iterations (asked {iterations}); nothing to do"
@@ -189,6 +284,9 @@ def run_train_motion(args: argparse.Namespace) -> int:
         data = TrainingData(groups, cfg.p_render, cfg.flip_probability, cfg.colour_jitter)
     except (ValueError, FormatError, FileNotFoundError) as exc:
         raise CommandError(str(exc)) from exc
+    if args.overwrite and Path(args.out).exists():  # the old model goes only now, with its summary
+        Path(args.out).unlink()
+        outputs.remove_sidecars(args.out, outputs.MOTION_MODEL)
     renders, recordings = data.num_frames("render"), data.num_frames("recording")
     print(
         f"train-motion: {cfg.preset} preset, regions {', '.join(cfg.regions)}, ablation {cfg.ablation}; "
@@ -238,6 +336,8 @@ def run_keypoints(args: argparse.Namespace) -> int:
     from ...core.motion.inference import MotionModel
 
     _set_threads(args.threads)
+    outputs.check_output(args.out, outputs.KEYPOINTS, overwrite=args.overwrite)
+    check_device(args.device)
     try:
         model = MotionModel.load(args.model, args.device)
     except (FormatError, FileNotFoundError, ValueError) as exc:

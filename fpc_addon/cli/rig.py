@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import argparse
-import os
 import time
-from pathlib import Path
 
+from ...core.common import outputs
+from .arguments import BLEND_OVERWRITE, SEED, add_overwrite, positive_int
 from .main import CommandError
+
+MAX_IDENTITIES = 64  # about 10 MB of shape keys each in Blender
 
 
 def add_commands(subparsers: argparse._SubParsersAction) -> None:
@@ -22,40 +24,28 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
         ),
     )
     p.add_argument("--out", required=True, help="the .blend file to write")
-    p.add_argument("--identities", type=int, default=8, help="number of identities (default 8)")
-    p.add_argument("--seed", type=int, default=0, help="random seed of the identities (default 0)")
+    p.add_argument(
+        "--identities",
+        type=positive_int(MAX_IDENTITIES),
+        default=8,
+        help="number of identities (default 8)",
+    )
+    p.add_argument("--seed", type=SEED, default=0, help="random seed of the identities (default 0)")
+    add_overwrite(p, BLEND_OVERWRITE)
     p.set_defaults(func=run_sample_rig)
-
-
-def _check_out(out: str) -> Path:
-    path = Path(out).expanduser()
-    if path.is_dir():
-        raise CommandError(
-            f"{path}: is a folder; pass a file name such as {path / 'sample_rig.blend'}"
-        )
-    if path.suffix.lower() != ".blend":
-        raise CommandError(f"{path}: the output must be a .blend file; pass --out NAME.blend")
-    parent = path.resolve().parent
-    existing = parent
-    while not existing.exists():
-        existing = existing.parent
-    if not existing.is_dir() or not os.access(existing, os.W_OK):
-        raise CommandError(
-            f"{path}: cannot write into {existing}; choose a writable folder for --out"
-        )
-    return path
 
 
 def run_sample_rig(args: argparse.Namespace) -> int:
     """Handler of ``fpc sample-rig``; prints one summary line."""
-    if args.identities < 1:
-        raise CommandError(f"--identities {args.identities}: need at least 1 identity")
-    path = _check_out(args.out)
+    path = outputs.check_output(
+        args.out, outputs.BLEND, overwrite=args.overwrite, size_bytes=args.identities * 4_000_000
+    )
     from ..bpy_io import sample_rig
 
     started = time.monotonic()
     try:
-        objects = sample_rig.save_sample_rig(path, identities=args.identities, seed=args.seed)
+        with outputs.blend_output(path) as tmp:
+            objects = sample_rig.save_sample_rig(tmp, identities=args.identities, seed=args.seed)
     except (OSError, RuntimeError) as exc:
         raise CommandError(
             f"{path}: could not write the .blend ({exc}); check the path and free space"

@@ -18,12 +18,25 @@ import sys
 import time
 from pathlib import Path
 
+from ...core.common import outputs
 from ...core.common.progress import Cancelled, cancel_on_signals, cli_progress
 from ...core.expression import features as ft
 from ...core.pipeline import solving
 from ...core.pipeline.errors import PipelineError
 from ..render.library import THUMBNAIL_SIZE
+from .arguments import (
+    BLEND_OVERWRITE,
+    SEED,
+    add_overwrite,
+    nonneg_float,
+    nonneg_int,
+    positive_float,
+    positive_int,
+)
 from .main import CommandError
+
+MAX_FPS = 1000.0
+MAX_FRAME = 10_000_000
 
 
 def add_commands(subparsers: argparse._SubParsersAction) -> None:
@@ -48,7 +61,7 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--out", required=True, help="encoder checkpoint to write (.pt)")
     p.add_argument(
         "--schedule-scale",
-        type=float,
+        type=positive_float(10.0),
         default=1.0,
         help="scale the paper's 30k/15k/15k iterations (default 1.0)",
     )
@@ -62,10 +75,10 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
         ),
     )
     p.add_argument("--no-jitter", action="store_true", help="same as --jitter off")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=SEED, default=0, help="training seed (default 0)")
     p.add_argument(
         "--hold-out",
-        type=int,
+        type=nonneg_int(1000),
         default=0,
         help="leave the last N identities out of training and report eq. 11 on them",
     )
@@ -81,10 +94,11 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--actor-frames",
-        type=int,
+        type=positive_int(100_000),
         default=200,
         help="take frames (evenly spaced) searched for the actor's source face (default 200)",
     )
+    add_overwrite(p, "an existing encoder at --out")
     p.set_defaults(func=run_train_expression)
 
     p = subparsers.add_parser(
@@ -118,14 +132,23 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
         default="auto",
         help="auto | spread | keyframes.json (with --method dense, auto and spread mean none)",
     )
-    p.add_argument("--per-second", type=float, default=1.0, help="auto keyframes per second")
+    p.add_argument(
+        "--per-second",
+        type=positive_float(100.0),
+        default=1.0,
+        help="auto keyframes per second (default 1)",
+    )
     p.add_argument("--out", required=True, help="the .blend to write")
     p.add_argument("--csv", help="also write per-frame weights as CSV")
     p.add_argument("--json", help="also write per-frame weights as JSON")
     p.add_argument("--save-keyframes", help="write the keyframes used as JSON")
-    p.add_argument("--sigma-upper", type=float, default=0.0, help="GP sigma (0: heuristic)")
-    p.add_argument("--sigma-lower", type=float, default=0.0, help="GP sigma (0: heuristic)")
-    p.add_argument("--smoothing", type=float, default=0.0, help="temporal sigma in frames")
+    sigma = nonneg_float(1e6)
+    p.add_argument("--sigma-upper", type=sigma, default=0.0, help="GP sigma (0: heuristic)")
+    p.add_argument("--sigma-lower", type=sigma, default=0.0, help="GP sigma (0: heuristic)")
+    p.add_argument(
+        "--smoothing", type=nonneg_float(1e4), default=0.0, help="temporal sigma in frames"
+    )
+    add_overwrite(p, f"{BLEND_OVERWRITE}, and existing --csv/--json/--save-keyframes files")
     p.set_defaults(func=run_solve)
 
 
@@ -137,10 +160,12 @@ def _solve_inputs_args(p: argparse.ArgumentParser) -> None:
         help="preprocessed take folder (.fpctake), or a .npy of (T, 68, 2) landmark pixels "
         "of a fixed-camera performance (e.g. exact landmarks of a render)",
     )
-    p.add_argument("--fps", type=float, default=24.0, help="frame rate of a .npy take")
+    p.add_argument(
+        "--fps", type=positive_float(MAX_FPS), default=24.0, help="frame rate of a .npy take"
+    )
     p.add_argument(
         "--rest-frame",
-        type=int,
+        type=nonneg_int(MAX_FRAME),
         default=None,
         help="take frame (0 = first) where the actor holds a neutral face; default: one per "
         "half, chosen automatically (a closed mouth of median width, open eyes at median brow "
@@ -151,7 +176,7 @@ def _solve_inputs_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--target", help="target rig object (default: fpc_identity == 0 or first rig)")
     p.add_argument(
         "--thumbnails",
-        type=int,
+        type=nonneg_int(1024),
         default=THUMBNAIL_SIZE,
         help=f"library thumbnail size in px, 0 for none (default {THUMBNAIL_SIZE})",
     )
@@ -207,17 +232,26 @@ def save_blend(path: str | Path) -> Path:
     """Save the open file to ``path`` atomically (temp name in the folder, then rename)."""
     import bpy
 
-    from ...core.common.fileio import atomic_output
-
     path = Path(path).resolve()
-    with atomic_output(path) as tmp:
+    with outputs.blend_output(path) as tmp:
         bpy.ops.wm.save_as_mainfile(filepath=str(tmp), copy=True)
     return path
 
 
+def check_weight_outputs(args: argparse.Namespace) -> None:
+    """The --csv / --json / --save-keyframes outputs that a command was given, checked."""
+    for option, path, kind in (
+        ("--csv", args.csv, outputs.WEIGHTS_CSV),
+        ("--json", args.json, outputs.WEIGHTS_JSON),
+        ("--save-keyframes", getattr(args, "save_keyframes", None), outputs.KEYFRAMES),
+    ):
+        if path:
+            outputs.check_output(path, kind, overwrite=args.overwrite, option=option)
+
+
 def run_solve_prepare(args: argparse.Namespace) -> int:
     """Handler of ``fpc solve-prepare``."""
-    out = Path(args.out)
+    out = outputs.check_output(args.out, outputs.SOLVE_INPUTS, resume=True)
     try:
         inputs, _ = prepare(args, out)
     except Cancelled:
@@ -240,7 +274,11 @@ def run_solve(args: argparse.Namespace) -> int:
     from ..bpy_io.scene_time import apply_solve
 
     started = time.monotonic()
+    outputs.check_output(args.out, outputs.BLEND, overwrite=args.overwrite)
+    check_weight_outputs(args)
     cache = Path(args.out).with_suffix(".solve")
+    if args.thumbnails > 0:
+        outputs.check_writable(cache, "the thumbnail cache", folder=True)
     inputs, target = prepare(args, cache if args.thumbnails > 0 else None)
     if args.method == "dense" and args.keyframes in solving.KEYFRAME_SPECS:
         keyframes = []
@@ -279,6 +317,7 @@ def run_train_expression(args: argparse.Namespace) -> int:
     kind = args.features[0]
     if len(args.features) > 2 or (kind == ft.MOTION) != (len(args.features) == 2):
         raise PipelineError("--features must be 'exact' or 'motion MODEL.pt'")
+    outputs.check_output(args.out, outputs.ENCODER, overwrite=args.overwrite)
     job = EncoderTraining(
         data=args.data,
         features=kind,
@@ -303,6 +342,7 @@ def run_train_expression(args: argparse.Namespace) -> int:
     except Cancelled:
         print("train-expression: cancelled; re-run the same command to resume", file=sys.stderr)
         return 130
+    outputs.clear_stale_sidecars(args.out)
     report = bundle.extra.get("held_out_eq11")
     if report:
         print(

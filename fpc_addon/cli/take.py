@@ -6,8 +6,12 @@ import argparse
 import json
 from pathlib import Path
 
+from ...core.common import outputs
 from ...core.common.progress import Cancelled, cli_progress, sigterm_as_interrupt
+from .arguments import add_overwrite, finite_float, nonneg_float, positive_float, positive_int
 from .main import CommandError
+
+MAX_MARGIN = 64.0  # a quarter of the 256 px crop
 
 
 def add_commands(subparsers: argparse._SubParsersAction) -> None:
@@ -44,15 +48,27 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
         help="auto: the face mesh (or the --face-model files), Haar + template landmarks only "
         "where MediaPipe is missing; mesh: require it; haar: the old OpenCV path",
     )
-    p.add_argument("--margin", type=float, default=None, help="region mask margin, crop px (10)")
+    p.add_argument(
+        "--margin",
+        type=nonneg_float(MAX_MARGIN),
+        default=None,
+        help="region mask margin, crop px (10)",
+    )
     p.add_argument(
         "--every",
-        type=int,
+        type=positive_int(100_000),
         default=None,
         help="detect on every N-th frame (default: 1; helmet: ~48 frames over the take)",
     )
-    p.add_argument("--fps", type=float, default=None, help="frame rate of an image sequence")
+    p.add_argument(
+        "--fps", type=positive_float(1000.0), default=None, help="frame rate of an image sequence"
+    )
     p.add_argument("--sheet", help="also write a PNG contact sheet of crops with mask outlines")
+    add_overwrite(
+        p,
+        "a take of another video at --out (it starts clean, without the old overrides) and "
+        "an existing --sheet",
+    )
     p.set_defaults(func=run_preprocess)
 
     o = subparsers.add_parser(
@@ -61,7 +77,11 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
     )
     o.add_argument("--take", required=True, help="the .fpctake folder")
     o.add_argument(
-        "--crop", nargs=4, type=float, metavar=("X0", "Y0", "X1", "Y1"), help="crop box, video px"
+        "--crop",
+        nargs=4,
+        type=finite_float(),
+        metavar=("X0", "Y0", "X1", "Y1"),
+        help="crop box, video px, mostly inside the frame",
     )
     o.add_argument("--clear-crop", action="store_true", help="back to the automatic crop")
     o.add_argument(
@@ -72,27 +92,48 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
         metavar=("REGION", "POINTS"),
         help="region polygon in 256-crop px, POINTS as 'x,y;x,y;...' (repeatable)",
     )
-    o.add_argument("--clear-mask", action="append", default=[], metavar="REGION")
-    o.add_argument("--margin", type=float, default=None, help="new region margin, crop px")
+    o.add_argument(
+        "--clear-mask",
+        action="append",
+        default=[],
+        metavar="REGION",
+        help="back to the automatic mask of REGION (repeatable)",
+    )
+    o.add_argument(
+        "--margin", type=nonneg_float(MAX_MARGIN), default=None, help="new region margin, crop px"
+    )
     o.set_defaults(func=run_take_override)
 
 
 def _parse_points(region: str, text: str) -> list[list[float]]:
     try:
-        return [[float(v) for v in pair.split(",")] for pair in text.split(";") if pair.strip()]
+        points = [[float(v) for v in pair.split(",")] for pair in text.split(";") if pair.strip()]
     except ValueError as exc:
         raise CommandError(
             f"--mask {region}: cannot read points {text!r}; write them as 'x,y;x,y;x,y'"
         ) from exc
+    if any(len(p) != 2 for p in points):
+        raise CommandError(f"--mask {region}: each point is x,y; write 'x,y;x,y;x,y'")
+    return points
+
+
+def print_take_notes(take, prefix: str = " ") -> None:
+    """The notes a take carries (estimated landmarks, a short or damaged video)."""
+    for key in ("landmark_note", "video_note"):
+        if take.meta.get(key):
+            print(f"{prefix} note: {take.meta[key]}")
 
 
 def run_preprocess(args: argparse.Namespace) -> int:
     """Handler of ``fpc preprocess``; prints a one-line summary with ``faces N/M``."""
     from ...core.take import face_masks
-    from ...core.take.preprocess import preprocess_take
-    from ...core.take.store import contact_sheet
+    from ...core.take.preprocess import is_unfinished_take, preprocess_take
+    from ...core.take.store import contact_sheet, take_dir
 
     margin = face_masks.DEFAULT_MARGIN if args.margin is None else args.margin
+    outputs.check_output(take_dir(args.out), outputs.TAKE, resume=True, is_own=is_unfinished_take)
+    if args.sheet:
+        outputs.check_output(args.sheet, outputs.PNG, overwrite=args.overwrite, option="--sheet")
     try:
         with sigterm_as_interrupt():  # a cancelled background job keeps what it detected
             take = preprocess_take(
@@ -105,6 +146,7 @@ def run_preprocess(args: argparse.Namespace) -> int:
                 fps=args.fps,
                 on_update=cli_progress("preprocess"),
                 detector=args.detector,
+                overwrite=args.overwrite,
             )
     except (Cancelled, KeyboardInterrupt):
         print("fpc: preprocess cancelled; re-run the same command to resume")
@@ -114,8 +156,7 @@ def run_preprocess(args: argparse.Namespace) -> int:
 
         write_png(args.sheet, contact_sheet(take))
     print(f"take {Path(args.out)}: {take.describe()}")
-    if take.meta.get("landmark_note"):
-        print(f"  note: {take.meta['landmark_note']}")
+    print_take_notes(take)
     if take.summary["missing"]:
         frames = take.summary["missing_frames"]
         print(f"  no face on {take.summary['missing']} frames (skipped): {json.dumps(frames[:20])}")
