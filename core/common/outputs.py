@@ -230,9 +230,11 @@ def check_output(
     """
     path = Path(path).expanduser()
     label = f"{option} {path}"
+    if not kind.folder and path.is_dir():
+        raise OutputError(f"{label}: is a folder; pass a file name such as {path / kind.example}")
     if kind.suffixes and path.suffix.lower() not in kind.suffixes:
         raise OutputError(
-            f"{label}: {kind.name} must end in {' or '.join(kind.suffixes)}; "
+            f"{label}: the output must be {kind.name} (ending in {' or '.join(kind.suffixes)}); "
             f"pass {option} {path.with_suffix(kind.suffixes[0]).name}"
         )
     tag = identify(path)
@@ -247,8 +249,6 @@ def _check_existing(path, tag, kind, label, overwrite, resume, is_own) -> None:
         return
     if not kind.folder and tag == "empty file":
         return  # nothing in it to lose
-    if not kind.folder and path.is_dir():
-        raise OutputError(f"{label}: is a folder; pass a file name such as {path / kind.example}")
     if kind.folder and not path.is_dir():
         raise OutputError(
             f"{label}: exists and is {describe(path)}, not a folder; choose another "
@@ -279,7 +279,10 @@ def check_writable(
     while not existing.exists() and existing != existing.parent:
         existing = existing.parent
     if not existing.is_dir():
-        raise OutputError(f"{label}: {existing} is a file, not a folder; choose a path in a folder")
+        raise OutputError(
+            f"{label}: cannot write into {existing}: it is a file, not a folder; choose a "
+            "path in a folder"
+        )
     try:
         fd, probe = tempfile.mkstemp(prefix=".fpc-write-test.", dir=existing)
         os.close(fd)

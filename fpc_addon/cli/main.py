@@ -137,7 +137,10 @@ def main(argv: list[str] | None = None) -> int:
     """Parse ``argv`` (default: ``sys.argv[1:]`` or what follows ``--`` in Blender) and run."""
     if argv is None:
         argv = sys.argv[sys.argv.index("--") + 1 :] if "--" in sys.argv else sys.argv[1:]
-    args = build_parser().parse_args(argv)
+    try:
+        args = build_parser().parse_args(argv)
+    except SystemExit as exc:  # a usage error (printed, status 2) or --help (status 0)
+        return int(exc.code or 0)
     debug = bool(getattr(args, "debug", False))
     try:
         return int(args.func(args) or 0)

@@ -106,7 +106,9 @@ def test_cli_writes_a_blend_that_loads(clean_scene, tmp_path, capsys):
 
 def test_cli_errors(tmp_path, capsys):
     assert cli.main(["sample-rig", "--out", str(tmp_path / "a.blend"), "--identities", "0"]) == 2
-    assert "--identities 0: need at least 1" in capsys.readouterr().err
+    assert "argument --identities: 0 is out of range: use an integer in [1, 64]" in (
+        capsys.readouterr().err
+    )
     assert cli.main(["sample-rig", "--out", str(tmp_path / "a.txt")]) == 2
     assert "must be a .blend" in capsys.readouterr().err
     assert cli.main(["sample-rig", "--out", str(tmp_path)]) == 2

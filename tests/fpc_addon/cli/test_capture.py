@@ -64,10 +64,16 @@ def test_capture_follows_the_performance_and_caches_the_encoder(performance, cap
     head = wx.read_head_euler(root / "w.json")
     assert head.shape == (FRAMES, 3) and np.abs(head).max() < 5  # the head did not turn
 
+    before = (root / "out.blend").read_bytes()
+    assert cli.main(args) == 2  # the outputs exist now: replaced only when asked
+    assert "out.blend: a .blend file exists; pass --overwrite" in capsys.readouterr().err
+    assert (root / "out.blend").read_bytes() == before
+    args.append("--overwrite")
     assert cli.main(args) == 0  # second take on the same rig: cached encoder, cached take
     out = capsys.readouterr().out
     assert "the rig's expression encoder" in out and "training" not in out
     np.testing.assert_allclose(wx.read_weights_json(root / "w.json")[3], solved, atol=1e-6)
+    assert (root / "out.blend1").read_bytes() == before  # Blender's backup of the old file
 
 
 def test_capture_refuses_bad_requests(performance, capsys):
@@ -80,4 +86,4 @@ def test_capture_refuses_bad_requests(performance, capsys):
     assert cli.main([*base, "--out", str(root / "x.txt")]) == 2
     assert "must be a .blend" in capsys.readouterr().err
     assert cli.main([*base, "--json", str(root / "y.json"), "--schedule-scale", "2"]) == 2
-    assert "--schedule-scale 2" in capsys.readouterr().err
+    assert "argument --schedule-scale: 2 is out of range" in capsys.readouterr().err

@@ -224,4 +224,4 @@ def test_sample_faces_are_rendered_once_and_join_training(tmp_path, dataset, cap
     assert cli.main([*args, "--sample-faces", "2", "--iterations", "2", *TINY_SET]) == 0
     assert (folder / "renders" / "manifest.json").stat().st_mtime_ns == stamp  # not redone
     assert cli.main([*args, "--sample-faces", "-1"]) == 2
-    assert "--sample-faces must be 0 or more" in capsys.readouterr().err
+    assert "argument --sample-faces: -1 is out of range" in capsys.readouterr().err

@@ -132,7 +132,9 @@ def test_solve_writes_a_new_action_and_weights(workspace, capsys):
     # The default dense solve follows the held-out actor's performance frame by frame.
     dense_json = root / "dense.json"
     dense_args = [a if a != str(root / "w.json") else str(dense_json) for a in args]
-    assert cli.main([*dense_args, "--out", str(root / "dense.blend")]) == 0
+    assert cli.main([*dense_args, "--out", str(root / "dense.blend")]) == 2  # w.csv exists
+    assert "--csv" in capsys.readouterr().err
+    assert cli.main([*dense_args, "--out", str(root / "dense.blend"), "--overwrite"]) == 0
     assert "solve (dense): 30 frames, 0 keyframes" in capsys.readouterr().out
     dense = wx.read_weights_json(dense_json)[3]
     # (this encoder trains for 1 % of the schedule: quality is measured in the demo/bench)
@@ -207,7 +209,8 @@ def test_train_expression_on_motion_model_features(workspace, tmp_path, monkeypa
     # Jitter "auto": off for motion features, on for exact landmarks; --jitter on overrides.
     assert bundle.extra["schedule"]["jitter"] is False
     assert EncoderBundle.load(workspace[3]).extra["schedule"]["jitter"] is True
-    assert cli.main([*args, "--out", str(out), "--schedule-scale", "0.005", "--jitter", "on"]) == 0
+    again = [*args, "--out", str(out), "--schedule-scale", "0.005", "--jitter", "on"]
+    assert cli.main([*again, "--overwrite"]) == 0
     assert EncoderBundle.load(out).extra["schedule"]["jitter"] is True
     # A motion encoder of an earlier FPC (absolute Jacobians) is refused with the fix.
     import torch
