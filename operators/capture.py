@@ -43,6 +43,7 @@ def capture_argv(scene, blend_path: str) -> list[str]:
         "--json",
         str(_weights_path(scene, video)),
     ]
+    argv.append("--overwrite")  # the take and weights in the work folder are this panel's own
     return argv + (["--no-gaze"] if not s.gaze else [])
 
 

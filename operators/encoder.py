@@ -57,6 +57,8 @@ class FPC_OT_train_expression(JobOperatorMixin, bpy.types.Operator):
     job_kind = "train_expression"
     job_label = "Train expression encoder"
 
+    overwrite: bpy.props.BoolProperty(options={"HIDDEN", "SKIP_SAVE"})
+
     @classmethod
     def poll(cls, context):
         scene = context.scene
@@ -66,8 +68,19 @@ class FPC_OT_train_expression(JobOperatorMixin, bpy.types.Operator):
             and not cls.job_running()
         )
 
+    def invoke(self, context, event):
+        out = abspath(context.scene.fpc_solve.encoder_path)
+        if out and os.path.isfile(out):  # the CLI replaces it only with --overwrite
+            self.overwrite = True
+            return context.window_manager.invoke_confirm(
+                self, event, title="Replace the encoder?", message=f"{out} exists", icon="WARNING"
+            )
+        return self.execute(context)
+
     def job_argv(self, context) -> list[str]:
-        return train_expression_argv(context.scene)
+        return train_expression_argv(context.scene) + (
+            ["--overwrite"] if getattr(self, "overwrite", False) else []
+        )
 
     def job_finished(self, context, job: jobs.Job) -> None:
         path = abspath(context.scene.fpc_solve.encoder_path)

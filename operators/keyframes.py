@@ -240,6 +240,7 @@ class FPC_OT_save_keyframes(bpy.types.Operator):
     bl_label = "Save Keyframes"
 
     filepath: bpy.props.StringProperty(subtype="FILE_PATH")
+    check_existing: bpy.props.BoolProperty(default=True, options={"HIDDEN"})  # warns
     filter_glob: bpy.props.StringProperty(default="*.json", options={"HIDDEN"})
 
     @classmethod

@@ -90,6 +90,7 @@ class FPC_OT_export_weights(bpy.types.Operator):
     bl_label = "Export Weights"
 
     filepath: bpy.props.StringProperty(subtype="FILE_PATH")
+    check_existing: bpy.props.BoolProperty(default=True, options={"HIDDEN"})  # warns
     filter_glob: bpy.props.StringProperty(default="*.csv;*.json", options={"HIDDEN"})
 
     @classmethod

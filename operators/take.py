@@ -127,10 +127,28 @@ class FPC_OT_preprocess_take(JobOperatorMixin, bpy.types.Operator):
     job_kind = "take"
     job_label = "Preprocess take"
 
+    overwrite: bpy.props.BoolProperty(options={"HIDDEN", "SKIP_SAVE"})
+
     @classmethod
     def poll(cls, context):
         props = getattr(context.scene, "fpc_take", None)
         return props is not None and bool(props.video) and not cls.job_running()
+
+    def invoke(self, context, event):
+        from ..core.take.preprocess import take_of_another_video
+
+        props = context.scene.fpc_take
+        video, out = props.resolved_video(), props.resolved_take()
+        if video is not None and video.exists() and take_of_another_video(out, video):
+            self.overwrite = True  # the CLI replaces it only with --overwrite
+            return context.window_manager.invoke_confirm(
+                self,
+                event,
+                title="Replace the take?",
+                message=f"{out} is a take of another video; its overrides are dropped",
+                icon="WARNING",
+            )
+        return self.execute(context)
 
     def job_argv(self, context) -> list[str]:
         props = context.scene.fpc_take
@@ -153,7 +171,7 @@ class FPC_OT_preprocess_take(JobOperatorMixin, bpy.types.Operator):
             argv += ["--face-model", str(Path(bpy.path.abspath(props.face_model)).resolve())]
         if props.every > 0:
             argv += ["--every", str(props.every)]
-        return argv
+        return argv + (["--overwrite"] if getattr(self, "overwrite", False) else [])
 
     def job_finished(self, context, job) -> None:
         props_take.forget_takes()

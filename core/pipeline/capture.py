@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..common.outputs import check_writable
 from ..common.progress import ProgressCallback
 from ..expression import features as ft
 from .errors import PipelineError
@@ -106,6 +107,7 @@ def train_landmark_encoder(
     ``<out>.partial``). Returns the :class:`core.expression.encoder.EncoderBundle`."""
     from ..expression.training import Schedule, train_expression_encoders
 
+    check_writable(out, f"the rig's encoder cache {out}")  # before the training
     lm = np.asarray(landmarks, np.float32)
     names = list(identity_names)
     if len(lm) < 2:

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..common.outputs import check_writable
 from ..common.progress import ProgressCallback
 from ..expression import features as ft
 from .errors import PipelineError
@@ -72,6 +73,7 @@ def train_encoder(
     from ..rig.dataset import Dataset
 
     job.check()
+    check_writable(out, f"the encoder {out}")  # before the training, not after it
     dataset = Dataset.open(job.data)
     if not dataset.is_complete():
         raise PipelineError(

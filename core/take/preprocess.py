@@ -324,6 +324,16 @@ def same_video(meta: dict, video: Path, video_fingerprint: str) -> bool:
     return not stored.exists()
 
 
+def take_of_another_video(folder: str | Path, video: str | Path) -> bool:
+    """True where ``folder`` holds a take made from another video than ``video`` (which
+    preprocessing replaces only with ``overwrite``)."""
+    try:
+        meta = _read_meta(Path(folder))
+        return meta is not None and not same_video(meta, Path(video), fingerprint(video))
+    except (OSError, ValueError):
+        return False
+
+
 def is_unfinished_take(folder: str | Path) -> bool:
     """True for a folder that an interrupted first run of :func:`preprocess_take` left
     (detections so far, no take.json yet): its own output, resumed by the next run."""
