@@ -148,6 +148,9 @@ def take_features(
             "re-run `fpc preprocess` where MediaPipe is installed (`make venv`), give "
             "--face-model, or use a landmark-model encoder"
         )
+    video_note = (getattr(take, "meta", None) or {}).get("video_note")
+    if video_note:  # a truncated or damaged video: the take is shorter than the file claims
+        notify(f"note: {take.folder}: {video_note}")
     motion = motion or take_motion(take, rest_frame)
     landmarks, filled = ft.fill_missing(motion.landmarks)
     rest = rest_frames(landmarks, rest_frame)
