@@ -185,24 +185,43 @@ class OutputKind:
     suffixes: tuple[str, ...] = ()
     folder: bool = False
     example: str = "NAME"
+    min_bytes: int = 16_000  # the least it takes on disk: a full disk is refused up front
 
 
-BLEND = OutputKind("a .blend file", ("blend",), (".blend",), example="NAME.blend")
-ENCODER = OutputKind("an expression encoder", ("fpc-expression-encoder",), example="encoder.pt")
-MOTION_MODEL = OutputKind("a motion model", ("fpc-motion-model",), example="motion.pt")
+BLEND = OutputKind(
+    "a .blend file", ("blend",), (".blend",), example="NAME.blend", min_bytes=1_000_000
+)
+ENCODER = OutputKind(
+    "an expression encoder", ("fpc-expression-encoder",), example="encoder.pt", min_bytes=500_000
+)
+MOTION_MODEL = OutputKind(
+    "a motion model", ("fpc-motion-model",), example="motion.pt", min_bytes=4_000_000
+)
 KEYPOINTS = OutputKind(
     "a keypoints file", ("fpc-motion-keypoints",), (".npz",), example="keypoints.npz"
 )
 WEIGHTS_CSV = OutputKind("a weights CSV file", ("fpc-weights-csv",), (".csv",), example="w.csv")
 WEIGHTS_JSON = OutputKind("a weights JSON file", ("fpc-weights",), (".json",), example="w.json")
 KEYFRAMES = OutputKind("a keyframes file", ("fpc-keyframes",), (".json",), example="keys.json")
-PNG = OutputKind("a PNG image", ("png",), (".png",), example="sheet.png")
-TAKE = OutputKind("a take", ("fpc-take",), folder=True, example="shot.fpctake")
-DATASET = OutputKind("a rendered dataset", ("fpc-dataset",), folder=True, example="dataset")
-SOLVE_INPUTS = OutputKind(
-    "a solve-inputs folder", ("fpc-solve-inputs",), folder=True, example="inputs"
+PNG = OutputKind("a PNG image", ("png",), (".png",), example="sheet.png", min_bytes=64_000)
+TAKE = OutputKind("a take", ("fpc-take",), folder=True, example="shot.fpctake", min_bytes=64_000)
+DATASET = OutputKind(
+    "a rendered dataset", ("fpc-dataset",), folder=True, example="dataset", min_bytes=1_000_000
 )
-DEMO = OutputKind("a demo output folder", ("fpc-demo-summary",), folder=True, example="demo_out")
+SOLVE_INPUTS = OutputKind(
+    "a solve-inputs folder",
+    ("fpc-solve-inputs",),
+    folder=True,
+    example="inputs",
+    min_bytes=256_000,
+)
+DEMO = OutputKind(
+    "a demo output folder",
+    ("fpc-demo-summary",),
+    folder=True,
+    example="demo_out",
+    min_bytes=20_000_000,
+)
 
 # Files FPC keeps beside an output, which belong to it: removed when it is replaced.
 SIDECARS: dict[OutputKind, tuple[Callable[[Path], Path], ...]] = {
@@ -226,7 +245,8 @@ def check_output(
     continues in an existing output of this kind (its own), so that needs no overwrite.
     A folder output may also be an empty folder, or (with ``is_own``) a folder that test
     says is an unfinished one of this job. ``size_bytes``: a rough size of what will be
-    written, checked against the free space. Raises :class:`OutputError`.
+    written (at least ``kind.min_bytes``), checked against the free space. Raises
+    :class:`OutputError`.
     """
     path = Path(path).expanduser()
     label = f"{option} {path}"
@@ -237,10 +257,14 @@ def check_output(
             f"{label}: the output must be {kind.name} (ending in {' or '.join(kind.suffixes)}); "
             f"pass {option} {path.with_suffix(kind.suffixes[0]).name}"
         )
+    if path.exists() and not (path.is_file() or path.is_dir()):
+        raise OutputError(
+            f"{label}: is a device or other special file, not {kind.name}; choose a file name"
+        )
     tag = identify(path)
     if tag != "missing":
         _check_existing(path, tag, kind, label, overwrite, resume, is_own)
-    check_writable(path, label, size_bytes, folder=kind.folder)
+    check_writable(path, label, max(size_bytes, kind.min_bytes), folder=kind.folder)
     return path
 
 

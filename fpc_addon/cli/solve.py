@@ -233,8 +233,14 @@ def save_blend(path: str | Path) -> Path:
     import bpy
 
     path = Path(path).resolve()
-    with outputs.blend_output(path) as tmp:
-        bpy.ops.wm.save_as_mainfile(filepath=str(tmp), copy=True)
+    try:
+        with outputs.blend_output(path) as tmp:
+            bpy.ops.wm.save_as_mainfile(filepath=str(tmp), copy=True)
+    except RuntimeError as exc:  # Blender's own write errors (full disk, permissions)
+        raise CommandError(
+            f"{path}: Blender could not save the .blend ({' '.join(str(exc).split())}); check "
+            "the folder's free space and permissions"
+        ) from exc
     return path
 
 
@@ -274,7 +280,8 @@ def run_solve(args: argparse.Namespace) -> int:
     from ..bpy_io.scene_time import apply_solve
 
     started = time.monotonic()
-    outputs.check_output(args.out, outputs.BLEND, overwrite=args.overwrite)
+    blend_size = Path(args.blend).stat().st_size if args.blend and Path(args.blend).is_file() else 0
+    outputs.check_output(args.out, outputs.BLEND, overwrite=args.overwrite, size_bytes=blend_size)
     check_weight_outputs(args)
     cache = Path(args.out).with_suffix(".solve")
     if args.thumbnails > 0:

@@ -4,6 +4,7 @@ replaced only when asked, writability and space checked first, .blend1 backups."
 from __future__ import annotations
 
 import errno
+import shutil
 
 import numpy as np
 import pytest
@@ -106,6 +107,14 @@ def test_writability_and_free_space_are_checked_first(files, tmp_path, monkeypat
         check_output(files["text"] / "x.pt", outputs.ENCODER)
     with pytest.raises(OutputError, match=r"needs about 1000000000 MB but .* free; free some"):
         check_output(out, outputs.ENCODER, size_bytes=10**12 * 1000)
+
+    with pytest.raises(OutputError, match=r"/dev/null: is a device or other special file"):
+        check_output("/dev/null", outputs.ENCODER, overwrite=True)
+
+    full = shutil.disk_usage(tmp_path)._replace(free=0)
+    monkeypatch.setattr(outputs.shutil, "disk_usage", lambda _: full)
+    with pytest.raises(OutputError, match=r"needs about 4 MB but .* has 0 kB free"):
+        check_output(tmp_path / "m.pt", outputs.MOTION_MODEL, resume=True)  # the floor
 
     def refuse(*args, **kwargs):
         raise OSError(errno.EACCES, "Permission denied")

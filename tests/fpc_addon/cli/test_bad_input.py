@@ -322,6 +322,14 @@ def test_operating_system_errors_are_one_line(ws, tmp_path, monkeypatch, capsys)
     err = capsys.readouterr().err
     assert "Traceback" in err and err.strip().splitlines()[-1].startswith("fpc: error:")
 
+    full = shutil.disk_usage(tmp_path)._replace(free=1000)
+    monkeypatch.setattr(outputs.shutil, "disk_usage", lambda _: full)
+    out = tmp_path / "m.pt"
+    argv = ["train-motion", "--data", str(ws / "ds"), "--out", str(out)]
+    assert cli.main(argv) == 2  # a full disk is met before the training
+    assert f"--out {out}: needs about 4 MB but {tmp_path} has 1 kB free" in capsys.readouterr().err
+    monkeypatch.undo()
+
     def read_only(*args, **kwargs):
         raise OSError(errno.EROFS, "Read-only file system")
 
