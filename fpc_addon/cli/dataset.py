@@ -67,6 +67,10 @@ def open_blend(path: str | None) -> None:
     blend = Path(path)
     if not blend.is_file():
         raise CommandError(f"{blend}: .blend file not found; check the --blend path")
+    if outputs.identify(blend) != "blend":  # Blender would keep its empty scene and go on
+        raise CommandError(
+            f"{blend}: not a .blend file ({outputs.describe(blend)}); check the --blend path"
+        )
     try:
         bpy.ops.wm.open_mainfile(filepath=str(blend.resolve()))
     except RuntimeError as exc:

@@ -120,6 +120,8 @@ CASES = [
     ("video moved after preprocessing",
      ["keypoints", "--model", "{ws}/mm.pt", "--take", "{ws}/moved.fpctake", "--out", "{ws}/k.npz"],
      "moved.avi is missing; put it back or re-run `fpc preprocess --video NEW_PATH`"),
+    ("--blend is a text file", ["render-dataset", "--blend", "{ws}/notes.txt", "--out", "{ws}/d2"],
+     "notes.txt: not a .blend file (a file of another kind); check the --blend path"),
     ("motion model missing", ["train-expression", "--data", "{ws}/ds", "--features", "motion",
                               "{ws}/nothing.pt", "--out", "{ws}/new.pt"],
      "nothing.pt: motion model not found"),
