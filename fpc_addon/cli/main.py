@@ -109,28 +109,38 @@ DEBUG_HELP = "on an error, show the Python traceback (for a bug report) instead 
 
 
 def os_error_message(exc: OSError) -> str:
-    """One line for an operating-system error, naming the path and the fix."""
-    path = exc.filename if exc.filename is not None else "a file"
-    other = f" (or {exc.filename2})" if getattr(exc, "filename2", None) else ""
-    code = exc.errno
-    if code == errno.ENOSPC or code == getattr(errno, "EDQUOT", -1):
-        return f"{path}{other}: no space left on the disk; free some space or choose another folder"
-    if code in (errno.EACCES, errno.EPERM):
-        return f"{path}{other}: permission denied; choose a folder you can write to, or fix its permissions"
-    if code == errno.EROFS:
-        return f"{path}{other}: the folder is read-only; choose a writable folder"
-    if code == errno.EISDIR:
-        return f"{path}: is a folder where a file is expected; pass a file name"
-    if code == errno.ENOTDIR:
-        return f"{path}: a part of this path is a file, not a folder; check the path"
-    if code == errno.ENOENT:
-        return f"{path}: not found; check the path"
-    if code == errno.EEXIST:
-        return f"{path}: already exists; choose another name"
-    if code == errno.ENAMETOOLONG:
-        return f"{path}: the name is too long; choose a shorter path"
-    reason = exc.strerror or str(exc)
-    return f"{path}{other}: {reason}; check the path, the permissions and the free space"
+    """One line for an operating-system error, naming the path (when the error has one)
+    and the fix."""
+    where = f"{exc.filename}: " if exc.filename is not None else ""
+    if getattr(exc, "filename2", None) is not None:
+        where = f"{exc.filename} -> {exc.filename2}: "
+    reasons = {
+        errno.ENOSPC: "no space left on the disk; free some space or choose another folder",
+        errno.EACCES: "permission denied; choose a folder you can write to, or fix its "
+        "permissions",
+        errno.EPERM: "operation not permitted; choose a folder you can write to, or fix its "
+        "permissions",
+        errno.EROFS: "the folder is read-only; choose a writable folder",
+        errno.EISDIR: "is a folder where a file is expected; pass a file name",
+        errno.ENOTDIR: "a part of this path is a file, not a folder; check the path",
+        errno.ENOENT: "not found; check the path",
+        errno.EEXIST: "already exists; choose another name",
+        errno.ENAMETOOLONG: "the name is too long; choose a shorter path",
+    }
+    if hasattr(errno, "EDQUOT"):
+        reasons[errno.EDQUOT] = "disk quota exceeded; free some space or choose another folder"
+    reason = reasons.get(exc.errno)
+    if reason is None:
+        reason = f"{exc.strerror or exc}; check the path, the permissions and the free space"
+    return where + reason
+
+
+def _message(exc: Exception) -> str:
+    """The user's line for ``exc``: an OS error (with an errno) worded by
+    :func:`os_error_message`, FPC's own errors by their message."""
+    if isinstance(exc, OSError) and exc.errno is not None:
+        return os_error_message(exc)
+    return str(exc)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -151,9 +161,9 @@ def main(argv: list[str] | None = None) -> int:
         )
         return 130
     except user_errors() as exc:  # evaluated when raised: sees modules loaded by then
-        return _fail(str(exc), debug)
+        return _fail(_message(exc), debug)
     except OSError as exc:
-        return _fail(os_error_message(exc), debug)
+        return _fail(_message(exc), debug)
     except MemoryError:
         return _fail(
             "out of memory; use smaller sizes or counts, or a machine with more memory", debug

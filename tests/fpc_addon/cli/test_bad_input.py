@@ -358,3 +358,24 @@ def test_the_console_script_prints_no_traceback(ws, tmp_path):
         "fpc: error: mask override: unknown region 'nose'; use one of mouth, left_eye, "
         "right_eye, face"
     ]
+
+
+@pytest.mark.parametrize(
+    ("error", "line"),
+    [
+        (OSError(28, "No space left on device", "/d/enc.pt"),
+         "/d/enc.pt: no space left on the disk; free some space or choose another folder"),
+        (PermissionError(13, "Permission denied", "/d/x.blend"),
+         "/d/x.blend: permission denied; choose a folder you can write to"),
+        (OSError(30, "Read-only file system", "/ro/t.fpctake"),
+         "/ro/t.fpctake: the folder is read-only; choose a writable folder"),
+        (IsADirectoryError(21, "Is a directory", "/d/out"),
+         "/d/out: is a folder where a file is expected; pass a file name"),
+        (OSError(28, "No space left on device"),
+         "no space left on the disk; free some space"),
+        (OSError(5, "Input/output error", "/d/v.mp4"),
+         "/d/v.mp4: Input/output error; check the path, the permissions and the free space"),
+    ],
+)  # fmt: skip
+def test_os_errors_name_the_path_and_the_fix(error, line):
+    assert cli.os_error_message(error).startswith(line)
