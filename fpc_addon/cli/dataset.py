@@ -115,6 +115,9 @@ def run_render_dataset(args: argparse.Namespace) -> int:
         raise CommandError(f"{source}: {exc}") from exc
     except (DatasetError, FormatError, ValueError) as exc:
         raise CommandError(str(exc)) from exc
+    # About one byte a pixel for a rendered PNG face: a full disk is met before rendering.
+    left = (job.total - job.done) * settings.size * settings.size
+    outputs.check_writable(job.out_dir, f"--out {job.out_dir}", size_bytes=left, folder=True)
     if job.unknown_keys:
         print(f"fpc: note: the pose library sets keys the rig lacks: {', '.join(job.unknown_keys)}")
     names = ", ".join(o.name for o in job.objects)

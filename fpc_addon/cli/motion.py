@@ -362,11 +362,13 @@ def run_keypoints(args: argparse.Namespace) -> int:
         extra["names"] = np.array([p.name for p in files])
     else:
         from ...core.take import store as take_module
+        from .take import print_take_notes
 
         try:
             take = take_module.Take.open(args.take)
         except (take_module.TakeError, FormatError, FileNotFoundError) as exc:
             raise CommandError(str(exc)) from exc
+        print_take_notes(take, "keypoints:")
         progress = Progress(int(np.count_nonzero(take.face_found)), update)
         frames, reference = [], None
         for idx, images, _ in take_module.iter_faces(take, args.batch_size):
