@@ -149,7 +149,9 @@ _DESCRIPTIONS = {
     "png": "a PNG image",
     "npz": "an npz file of other arrays",
     "folder": "a folder with other files",
+    "empty folder": "an empty folder",
     "file": "a file of another kind",
+    "empty file": "an empty file",
 }
 
 
