@@ -285,7 +285,7 @@ def _check_existing(path, tag, kind, label, overwrite, resume, is_own) -> None:
             return
         raise OutputError(
             f"{label}: exists and is {describe(path)}, not {kind.name}; FPC does not replace "
-            f"it: choose another {label.split()[0]}, or move that file away first"
+            f"it: choose another {label.split()[0]}, or move it away first"
         )
     if resume or overwrite:
         return
