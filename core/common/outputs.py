@@ -103,6 +103,8 @@ def identify(path: str | Path) -> str:
         for fmt, marker in _FOLDER_MARKERS.items():
             if _json_format(path / marker) == fmt:
                 return fmt
+        if (path / "take.json").is_file():  # a damaged take is still a take (FPC's own name)
+            return "fpc-take"
         try:
             return "folder" if any(path.iterdir()) else "empty folder"
         except OSError:

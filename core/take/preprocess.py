@@ -344,7 +344,13 @@ def is_unfinished_take(folder: str | Path) -> bool:
 def _existing_overrides(folder: Path, video: Path, video_fingerprint: str, overwrite: bool) -> dict:
     """The overrides to keep from a take already in ``folder``: its own when it is of
     ``video``; none when it is of another video and ``overwrite`` (else refused)."""
-    meta = _read_meta(folder)
+    try:
+        meta = _read_meta(folder)
+    except fileio.FormatError as exc:
+        if overwrite:  # a damaged take is made again from the video
+            (folder / _PARTIAL).unlink(missing_ok=True)
+            return {}
+        raise TakeError(f"{exc}; pass --overwrite to make the take again from the video") from exc
     if meta is None:
         return {}
     if same_video(meta, video, video_fingerprint):

@@ -271,6 +271,20 @@ def test_a_take_of_another_video_is_replaced_clean_with_overwrite(ws, tmp_path, 
     assert Take.open(take).overrides["crop"] == [10.0, 10.0, 150.0, 150.0]
 
 
+def test_a_damaged_take_is_refused_then_made_again_with_overwrite(ws, tmp_path, capsys):
+    take = tmp_path / "t.fpctake"
+    shutil.copytree(ws / "t.fpctake", take)
+    (take / "take.json").write_text('{"format": "fpc-ta')
+    argv = ["preprocess", "--detector", "haar", "--video", str(ws / "v.avi"), "--out", str(take)]
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err
+    assert f"{take / 'take.json'}: " in err and "pass --overwrite to make the take again" in err
+    assert cli.main([*argv, "--overwrite"]) == 0
+    from fpc.core.take.store import Take
+
+    assert Take.open(take).frame_count == 16
+
+
 def test_corrupt_image_in_a_sequence_leaves_no_take_folder(ws, tmp_path, capsys):
     import cv2
 
