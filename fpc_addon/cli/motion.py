@@ -351,8 +351,9 @@ def run_keypoints(args: argparse.Namespace) -> int:
         reference = read(files[0]) if args.shifted else None
         for start in range(0, len(files), args.batch_size):
             part = files[start : start + args.batch_size]
+            loaded = [read(p) for p in part]  # a damaged image is named by its own error
             try:
-                images = np.stack([read(p) for p in part])
+                images = np.stack(loaded)
             except ValueError as exc:
                 raise CommandError(
                     f"{args.images}: images must all be the same size ({exc})"

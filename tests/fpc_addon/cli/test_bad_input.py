@@ -54,6 +54,8 @@ def ws(tmp_path_factory):
     enc = ["train-expression", "--data", str(root / "ds"), "--out", str(root / "enc.pt")]
     assert cli.main([*enc, "--schedule-scale", "0.002"]) == 0
     assert cli.main(["sample-rig", "--out", str(root / "mywork.blend"), "--identities", "2"]) == 0
+    shutil.copytree(root / "ds" / "images" / "00", root / "crops")
+    (root / "crops" / "00001.png").write_bytes(b"\x89PNG\r\n\x1a\n damaged")
     (root / "notes.txt").write_text("my notes\n")
     (root / "notes.blend").write_text("not a blend at all\n")
     (root / "folder.npz").mkdir()
@@ -138,6 +140,9 @@ CASES = [
      "moved.avi is missing; put it back or re-run `fpc preprocess --video NEW_PATH`"),
     ("--blend is a text file", ["render-dataset", "--blend", "{ws}/notes.txt", "--out", "{ws}/d2"],
      "notes.txt: not a .blend file (a file of another kind); check the --blend path"),
+    ("a damaged image to keypoints", ["keypoints", "--model", "{ws}/mm.pt", "--images",
+                                      "{ws}/crops", "--out", "{ws}/k.npz"],
+     "crops/00001.png: not a readable image"),
     ("motion model missing", ["train-expression", "--data", "{ws}/ds", "--features", "motion",
                               "{ws}/nothing.pt", "--out", "{ws}/new.pt"],
      "nothing.pt: motion model not found"),
