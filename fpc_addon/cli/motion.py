@@ -149,8 +149,21 @@ def check_device(name: str) -> None:
 # Integer settings that may be 0; every other integer setting is at least 1.
 _ZERO_OK = {"warmup", "seed"}
 _FRACTIONS = {"p_render", "flip_probability", "colour_jitter"}
+_SCALES = {"kp_scale_factor", "dm_scale_factor"}  # in (0, 1]
+_POSITIVE = {"temperature", "kp_variance", "lr", *_SCALES}  # divided by or stepped with
 _INT_LIMIT = 1_000_000
 _IMAGE_SIZES = (16, 1024)
+# Upper bounds of the settings that size the networks or a batch (memory grows with them).
+_INT_LIMITS = {
+    "batch_size": 1024,
+    "kp_num_blocks": 16,
+    "dm_num_blocks": 16,
+    "gen_down_blocks": 8,
+    "gen_bottleneck_blocks": 64,
+    "points_tps": 32,
+    **{f"{net}_block_expansion": 1024 for net in ("kp", "dm", "gen")},
+    **{f"{net}_max_features": 8192 for net in ("kp", "dm", "gen")},
+}
 
 
 def _overrides(items: list[str]) -> dict:
@@ -190,7 +203,7 @@ def _setting_problem(key: str, value, default) -> str | None:
             low, high = _IMAGE_SIZES
         else:
             low = 0 if key in _ZERO_OK else 1
-            high = 2**32 - 1 if key == "seed" else _INT_LIMIT
+            high = 2**32 - 1 if key == "seed" else _INT_LIMITS.get(key, _INT_LIMIT)
         whole = isinstance(value, int) and not isinstance(value, bool)
         return None if whole and low <= value <= high else f"must be a whole number {low} to {high}"
     if isinstance(default, float):
@@ -198,7 +211,9 @@ def _setting_problem(key: str, value, default) -> str | None:
             return "must be a number"
         if not math.isfinite(value) or value < 0:
             return "must be a finite number >= 0"
-        if key in _FRACTIONS and value > 1:
+        if key in _POSITIVE and value == 0:
+            return "must be above 0"
+        if (key in _FRACTIONS or key in _SCALES) and value > 1:
             return "must be 0 to 1"
         return None
     if isinstance(default, str):

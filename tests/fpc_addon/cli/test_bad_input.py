@@ -190,6 +190,12 @@ CASES = [
      "--set image_size=abc: must be a whole number 16 to 1024"),
     ("--set lr=nan", ["train-motion", "--data", "{ws}/ds", "--out", "{ws}/m2.pt", "--set", "lr=NaN"],
      "--set lr=NaN: must be a finite number >= 0"),
+    ("--set batch_size=100000", ["train-motion", "--data", "{ws}/ds", "--out", "{ws}/m2.pt",
+                                 "--set", "batch_size=100000"],
+     "--set batch_size=100000: must be a whole number 1 to 1024"),
+    ("--set temperature=0", ["train-motion", "--data", "{ws}/ds", "--out", "{ws}/m2.pt",
+                             "--set", "temperature=0"],
+     "--set temperature=0: must be above 0"),
     ("--set unknown", ["train-motion", "--data", "{ws}/ds", "--out", "{ws}/m2.pt", "--set", "nope=1"],
      "--set nope: not a motion-model setting"),
     # --- take overrides checked against the video
