@@ -198,7 +198,18 @@ def test_actor_takes_join_expression_training(tmp_path, shared_data, dataset, ca
     assert bundle.extra["train_identities"][-1] == "actor:grid.fpctake"
     missing = tmp_path / "nothing.fpctake"
     assert (
-        cli.main([*train, "--features", "motion", str(model), "--actor-takes", str(missing)]) == 2
+        cli.main(
+            [
+                *train,
+                "--features",
+                "motion",
+                str(model),
+                "--actor-takes",
+                str(missing),
+                "--overwrite",
+            ]
+        )
+        == 2
     )
     assert "nothing.fpctake" in capsys.readouterr().err
 
