@@ -13,7 +13,6 @@ import argparse
 import math
 import re
 import sys
-from collections.abc import Sequence
 
 MAX_SEED = 2**32 - 1  # numpy's and torch's seed range
 
@@ -134,13 +133,6 @@ def device(text: str) -> str:
 
 
 device.__name__ = "device"
-
-
-def check_finite(option: str, values: Sequence[float]) -> None:
-    """Raise argparse's error for ``option`` unless every value is finite."""
-    bad = [v for v in values if not math.isfinite(v)]
-    if bad:
-        raise argparse.ArgumentTypeError(f"{option}: {bad[0]} is not a finite number")
 
 
 class FpcArgumentParser(argparse.ArgumentParser):
