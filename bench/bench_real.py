@@ -115,6 +115,7 @@ def main(argv: list[str] | None = None) -> int:
         code = cli.main(
             ["capture", "--blend", str(blend), "--video", str(video), "--json", str(weights_path)]
             + ["--take", str(args.out / f"{clip}.fpctake"), "--cache", str(args.out / "cache")]
+            + ["--overwrite"]  # the bench's own outputs of an earlier run
             + shlex.split(args.extra)
         )
         seconds = time.monotonic() - started

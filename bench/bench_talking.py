@@ -124,7 +124,7 @@ def main(argv: list[str] | None = None) -> int:
     started = time.perf_counter()
     code = cli.main(
         ["capture", *common, "--video", str(out / "frames"), "--take", str(take)]
-        + ["--json", str(out / "dense.json"), "--cache", str(out / "cache")]
+        + ["--json", str(out / "dense.json"), "--cache", str(out / "cache"), "--overwrite"]
     )
     if code:
         return code
@@ -133,6 +133,7 @@ def main(argv: list[str] | None = None) -> int:
     code = cli.main(
         ["solve", *common, "--take", str(take), "--encoder", str(encoder), "--method", "gp"]
         + ["--thumbnails", "0", "--out", str(out / "gp.blend"), "--json", str(out / "gp.json")]
+        + ["--overwrite"]  # the bench's own outputs of an earlier run
     )
     if code:
         return code
