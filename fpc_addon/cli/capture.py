@@ -121,7 +121,7 @@ def run_capture(args: argparse.Namespace) -> int:
     from ...core.rig.poses import augment
     from ...core.solve import dense
     from ...core.solve import export as wx
-    from ...core.take.preprocess import is_unfinished_take
+    from ...core.take.preprocess import is_unfinished_take, take_of_another_video
     from ..bpy_io.poses import resolve_pose_library
     from ..bpy_io.rig import find_identities, rig_spec_from_object
     from ..bpy_io.scene_time import apply_solve
@@ -137,13 +137,18 @@ def run_capture(args: argparse.Namespace) -> int:
     if args.out:
         outputs.check_output(args.out, outputs.BLEND, overwrite=args.overwrite)
     check_weight_outputs(args)
-    outputs.check_output(
+    take_path = outputs.check_output(
         take_folder(args, Path(args.out or args.json or args.csv).resolve().parent),
         outputs.TAKE,
         resume=True,
         is_own=is_unfinished_take,
         option="--take",
     )
+    if not args.overwrite and take_of_another_video(take_path, args.video):
+        raise CommandError(
+            f"--take {take_path}: is a take of another video; pass --overwrite to replace it "
+            "(its crop and mask overrides are dropped) or choose another --take"
+        )
     started = time.monotonic()
     timings: dict[str, float] = {}
     open_blend(args.blend)
