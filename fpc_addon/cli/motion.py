@@ -233,6 +233,27 @@ def _setting_problem(key: str, value, default) -> str | None:
     return None
 
 
+def _check_vgg_weights(perceptual: str, path: str) -> None:
+    """The VGG19 loss needs a local torchvision state dict (nothing is downloaded): refuse a
+    missing one, or a file that is no torch file, before any work."""
+    import zipfile
+
+    if perceptual != "vgg19":
+        return
+    if not path:
+        raise CommandError(
+            "--perceptual vgg19 needs --vgg-weights FILE (a torchvision vgg19 state dict; "
+            "nothing is downloaded), or use --perceptual pyramid"
+        )
+    if not Path(path).is_file():
+        raise CommandError(f"--vgg-weights {path}: file not found; give a torchvision vgg19 .pth")
+    if not zipfile.is_zipfile(path):
+        raise CommandError(
+            f"--vgg-weights {path}: not a torch weights file; give torchvision's vgg19 state "
+            "dict (.pth)"
+        )
+
+
 def _sample_faces(model_path: str, count: int) -> str:
     try:
         import bpy  # noqa: F401  (the faces are rendered with Blender)
@@ -277,6 +298,7 @@ def run_train_motion(args: argparse.Namespace) -> int:
         cfg = make_config(args.preset, args.regions, args.ablation, **overrides)
     except (ValueError, TypeError) as exc:
         raise CommandError(f"train-motion: {exc}") from exc
+    _check_vgg_weights(cfg.perceptual, cfg.vgg_weights)
     iterations = args.iterations or DEFAULT_ITERATIONS[args.preset]
     try:
         done = 0 if args.overwrite else check_resumable(cfg, args.out)

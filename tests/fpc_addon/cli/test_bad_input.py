@@ -200,6 +200,12 @@ CASES = [
     ("--set temperature=0", ["train-motion", "--data", "{ws}/ds", "--out", "{ws}/m2.pt",
                              "--set", "temperature=0"],
      "--set temperature=0: must be above 0"),
+    ("--perceptual vgg19 without weights", ["train-motion", "--data", "{ws}/ds", "--out",
+                                            "{ws}/m2.pt", "--perceptual", "vgg19"],
+     "--perceptual vgg19 needs --vgg-weights FILE"),
+    ("--vgg-weights a text file", ["train-motion", "--data", "{ws}/ds", "--out", "{ws}/m2.pt",
+                                   "--vgg-weights", "{ws}/notes.txt"],
+     "--vgg-weights {ws}/notes.txt: not a torch weights file"),
     ("--set unknown", ["train-motion", "--data", "{ws}/ds", "--out", "{ws}/m2.pt", "--set", "nope=1"],
      "--set nope: not a motion-model setting"),
     # --- take overrides checked against the video
