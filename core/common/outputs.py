@@ -267,12 +267,22 @@ def check_output(
         )
     tag = identify(path)
     if tag != "missing":
-        _check_existing(path, tag, kind, label, overwrite, resume, is_own)
+        _check_existing(path, tag, kind, option, overwrite or resume, is_own)
     check_writable(path, label, max(size_bytes, kind.min_bytes), folder=kind.folder)
     return path
 
 
-def _check_existing(path, tag, kind, label, overwrite, resume, is_own) -> None:
+def _check_existing(
+    path: Path,
+    tag: str,
+    kind: OutputKind,
+    option: str,
+    may_replace: bool,
+    is_own: Callable[[Path], bool] | None,
+) -> None:
+    """Refuse an existing ``path`` (of :func:`identify` ``tag``) as an output of ``kind``:
+    another kind always, the same kind unless ``may_replace``."""
+    label = f"{option} {path}"
     if kind.folder and tag == "empty folder":
         return
     if not kind.folder and tag == "empty file":
@@ -280,18 +290,17 @@ def _check_existing(path, tag, kind, label, overwrite, resume, is_own) -> None:
     if kind.folder and not path.is_dir():
         raise OutputError(
             f"{label}: exists and is {describe(path)}, not a folder; choose another "
-            f"{label.split()[0]} (FPC never replaces a file with {kind.name})"
+            f"{option} (FPC never replaces a file with {kind.name})"
         )
     if tag not in kind.tags:
         if is_own is not None and is_own(path):
             return
         raise OutputError(
             f"{label}: exists and is {describe(path)}, not {kind.name}; FPC does not replace "
-            f"it: choose another {label.split()[0]}, or move it away first"
+            f"it: choose another {option}, or move it away first"
         )
-    if resume or overwrite:
-        return
-    raise OutputError(f"{label}: {kind.name} exists; pass --overwrite to replace it")
+    if not may_replace:
+        raise OutputError(f"{label}: {kind.name} exists; pass --overwrite to replace it")
 
 
 def check_writable(
