@@ -46,6 +46,7 @@ from pathlib import Path
 import numpy as np
 
 from ..common import fileio
+from ..common.outputs import check_writable
 from ..common.progress import Cancelled, Progress
 from ..common.regions import LANDMARK_COUNT
 from ..common.smoothing import gaussian_smooth
@@ -418,6 +419,8 @@ def preprocess_take(
         finder = load_face_finder([str(m) for m in face_models], mesh=mesh, video_mode=every == 1)
     except face_mesh.FaceMeshUnavailable as exc:
         raise TakeError(str(exc)) from exc
+    # take.npz holds about 8 kB a frame with the face mesh: a full disk is met up front
+    check_writable(folder, str(folder), source.info.frame_count * 8_000, folder=True)
     created = not folder.exists()
     folder.mkdir(parents=True, exist_ok=True)
     signature = _signature(video, mode, every, finder, [str(m) for m in face_models])

@@ -162,6 +162,8 @@ def main(argv: list[str] | None = None) -> int:
         return 130
     except user_errors() as exc:  # evaluated when raised: sees modules loaded by then
         return _fail(_message(exc), debug)
+    except BrokenPipeError:  # the reader of our output went away (`fpc ... | head`)
+        return 141  # as a shell reports SIGPIPE; nothing to say to a closed pipe
     except OSError as exc:
         return _fail(_message(exc), debug)
     except MemoryError:

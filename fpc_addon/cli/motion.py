@@ -286,7 +286,8 @@ def run_train_motion(args: argparse.Namespace) -> int:
         raise CommandError(
             "train-motion: no training frames; give --data DATASET and/or --takes TAKE ..."
         )
-    outputs.check_output(args.out, outputs.MOTION_MODEL, resume=True)
+    paper_size = 60_000_000 if args.preset == "paper" else 0  # the cpu preset: a few MB
+    outputs.check_output(args.out, outputs.MOTION_MODEL, resume=True, size_bytes=paper_size)
     check_device(args.device)
     overrides = _overrides(args.set)
     if args.vgg_weights:
