@@ -11,6 +11,7 @@ from ...core.common import outputs
 from ...core.common.progress import Cancelled, Progress, cli_progress, sigterm_as_interrupt
 from .arguments import THREADS, add_overwrite, device, nonneg_int, positive_int
 from .main import CommandError
+from .take import print_video_notes
 
 DEFAULT_ITERATIONS = {"cpu": 1500, "paper": 100_000}
 KEYPOINTS_FORMAT = "fpc-motion-keypoints"
@@ -310,6 +311,7 @@ def run_train_motion(args: argparse.Namespace) -> int:
             f"model {args.out}: already trained for {done} iterations (asked {iterations}); nothing to do"
         )
         return 0
+    print_video_notes(args.takes, "train-motion:")
     datasets = list(args.data)
     if args.sample_faces:
         datasets.append(_sample_faces(args.out, args.sample_faces))

@@ -34,6 +34,7 @@ from .arguments import (
     positive_int,
 )
 from .main import CommandError
+from .take import print_video_notes
 
 MAX_FPS = 1000.0
 MAX_FRAME = 10_000_000
@@ -325,6 +326,7 @@ def run_train_expression(args: argparse.Namespace) -> int:
     if len(args.features) > 2 or (kind == ft.MOTION) != (len(args.features) == 2):
         raise PipelineError("--features must be 'exact' or 'motion MODEL.pt'")
     outputs.check_output(args.out, outputs.ENCODER, overwrite=args.overwrite)
+    print_video_notes(args.actor_takes, "train-expression:")
     job = EncoderTraining(
         data=args.data,
         features=kind,

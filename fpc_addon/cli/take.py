@@ -124,6 +124,21 @@ def print_take_notes(take, prefix: str = " ") -> None:
             print(f"{prefix} note: {take.meta[key]}")
 
 
+def print_video_notes(paths: list[str], prefix: str) -> None:
+    """The short-video notes of the takes at ``paths`` (their take.json; a take that cannot
+    be read is left to the command, which says why)."""
+    from ...core.common.fileio import FormatError
+    from ...core.take.store import Take, TakeError
+
+    for path in paths:
+        try:
+            note = Take.open(path).meta.get("video_note")
+        except (TakeError, FormatError, OSError):
+            continue
+        if note:
+            print(f"{prefix} note: {path}: {note}")
+
+
 def run_preprocess(args: argparse.Namespace) -> int:
     """Handler of ``fpc preprocess``; prints a one-line summary with ``faces N/M``."""
     from ...core.take import face_masks

@@ -340,6 +340,10 @@ def test_truncated_video_is_reported_and_recorded(ws, tmp_path, capsys):
     assert "the take has the frames read" in take.meta["video_note"]
     full = Take.open(ws / "t.fpctake")
     assert "video_note" not in full.meta and "frames_claimed" not in full.meta
+    # later commands say so too
+    model = ["train-motion", "--takes", str(out), "--out", str(tmp_path / "m.pt"), *TINY_MOTION]
+    assert cli.main(model) == 0
+    assert f"train-motion: note: {out}: {short}: the container claims 16" in capsys.readouterr().out
 
 
 def test_a_percent_in_a_video_name_is_a_file_not_a_pattern(ws, tmp_path, capsys):
