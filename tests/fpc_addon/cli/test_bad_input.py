@@ -400,10 +400,11 @@ def test_operating_system_errors_are_one_line(ws, tmp_path, monkeypatch, capsys)
 
 
 def test_the_console_script_prints_no_traceback(ws, tmp_path):
-    """The real entry point (a subprocess, once): one line on stderr, status 2."""
-    script = Path(sys.executable).with_name("fpc")
+    """The real entry point (a subprocess, once; what background jobs run): one line on
+    stderr, status 2."""
     result = subprocess.run(
-        [str(script), "take-override", "--take", str(ws / "t.fpctake"), "--clear-mask", "nose"],
+        [sys.executable, "-m", "fpc.fpc_addon.cli"]
+        + ["take-override", "--take", str(ws / "t.fpctake"), "--clear-mask", "nose"],
         capture_output=True,
         text=True,
         timeout=120,
