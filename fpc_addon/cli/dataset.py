@@ -87,9 +87,15 @@ def run_render_dataset(args: argparse.Namespace) -> int:
     from ...core.rig.spec import RigError
     from ..render.dataset import DatasetRender, DatasetSettings
 
-    # A folder of other files is written into only with --overwrite, which replaces the
-    # dataset's own files and never the others (core.rig.dataset.Dataset.create).
-    outputs.check_output(args.out, outputs.DATASET, resume=True, is_own=lambda _: args.overwrite)
+    # A plain folder of other files is written into only with --overwrite, which replaces
+    # the dataset's own files and never the others (core.rig.dataset.Dataset.create); a
+    # folder of another FPC kind (a take...) never.
+    outputs.check_output(
+        args.out,
+        outputs.DATASET,
+        resume=True,
+        is_own=lambda folder: args.overwrite and outputs.identify(folder) == "folder",
+    )
     open_blend(args.blend)
     names = (
         [n.strip() for n in args.identities.split(",") if n.strip()] if args.identities else None

@@ -107,7 +107,7 @@ CASES = [
     ("train-motion onto an encoder", ["train-motion", "--data", "{ws}/ds", "--out", "{ws}/enc.pt"],
      "enc.pt: exists and is an expression encoder, not a motion model"),
     ("render-dataset onto the take", ["render-dataset", "--blend", "{ws}/mywork.blend", "--out",
-                                      "{ws}/t.fpctake", "--samples", "1"],
+                                      "{ws}/t.fpctake", "--samples", "1", "--overwrite"],
      "t.fpctake: exists and is a take (.fpctake folder), not a rendered dataset"),
     ("capture onto a .blend", ["capture", "--blend", "{ws}/mywork.blend", "--video", "{ws}/v.avi",
                                "--out", "{ws}/mywork.blend"],
