@@ -247,8 +247,8 @@ def check_output(
 
     ``overwrite``: an existing output of this kind may be replaced. ``resume``: the job
     continues in an existing output of this kind (its own), so that needs no overwrite.
-    A folder output may also be an empty folder, or (with ``is_own``) a folder that test
-    says is an unfinished one of this job. ``size_bytes``: a rough size of what will be
+    A folder output may also be an empty folder, or (with ``is_own``) a plain folder (of
+    no FPC kind) that test says is this job's own, e.g. an unfinished first run. ``size_bytes``: a rough size of what will be
     written (at least ``kind.min_bytes``), checked against the free space. Raises
     :class:`OutputError`.
     """
@@ -293,8 +293,8 @@ def _check_existing(
             f"{option} (FPC never replaces a file with {kind.name})"
         )
     if tag not in kind.tags:
-        if is_own is not None and is_own(path):
-            return
+        if tag == "folder" and is_own is not None and is_own(path):
+            return  # a plain folder this job calls its own (never another FPC kind)
         raise OutputError(
             f"{label}: exists and is {describe(path)}, not {kind.name}; FPC does not replace "
             f"it: choose another {option}, or move it away first"

@@ -94,7 +94,7 @@ def run_render_dataset(args: argparse.Namespace) -> int:
         args.out,
         outputs.DATASET,
         resume=True,
-        is_own=lambda folder: args.overwrite and outputs.identify(folder) == "folder",
+        is_own=lambda _: args.overwrite,
     )
     open_blend(args.blend)
     names = (
