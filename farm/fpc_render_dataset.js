@@ -98,7 +98,8 @@ function compileJob(job) {
   merge.addCommand(blenderCommand(s, s.blendfile, ["merge-dataset", datasetDir].concat(shardDirs)));
   merge.addCommand(
     blenderCommand(s, s.blendfile, [
-      "dataset-sheet", datasetDir, "--out", path.join(shardRoot, "framing.png"),
+      // The job's own sheet: a re-run of the merge task replaces it.
+      "dataset-sheet", datasetDir, "--out", path.join(shardRoot, "framing.png"), "--overwrite",
     ]),
   );
   for (const task of renderTasks) {

@@ -57,6 +57,8 @@ class FPC_OT_train_expression(JobOperatorMixin, bpy.types.Operator):
     job_kind = "train_expression"
     job_label = "Train expression encoder"
 
+    overwrite: bpy.props.BoolProperty(options={"HIDDEN", "SKIP_SAVE"})
+
     @classmethod
     def poll(cls, context):
         scene = context.scene
@@ -64,8 +66,19 @@ class FPC_OT_train_expression(JobOperatorMixin, bpy.types.Operator):
             return False
         return cls.job_poll()
 
+    def invoke(self, context, event):
+        out = abspath(context.scene.fpc_solve.encoder_path)
+        if out and os.path.isfile(out):  # the CLI replaces it only with --overwrite
+            self.overwrite = True
+            return context.window_manager.invoke_confirm(
+                self, event, title="Replace the encoder?", message=f"{out} exists", icon="WARNING"
+            )
+        return self.execute(context)
+
     def job_argv(self, context) -> list[str]:
-        return train_expression_argv(context.scene)
+        return train_expression_argv(context.scene) + (
+            ["--overwrite"] if getattr(self, "overwrite", False) else []
+        )
 
     @classmethod
     def job_finished(cls, scene, job: jobs.Job) -> str:

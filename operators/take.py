@@ -152,6 +152,8 @@ class FPC_OT_preprocess_take(JobOperatorMixin, bpy.types.Operator):
     job_kind = "take"
     job_label = "Preprocess take"
 
+    overwrite: bpy.props.BoolProperty(options={"HIDDEN", "SKIP_SAVE"})
+
     @classmethod
     def poll(cls, context):
         props = getattr(context.scene, "fpc_take", None)
@@ -159,6 +161,22 @@ class FPC_OT_preprocess_take(JobOperatorMixin, bpy.types.Operator):
             cls.poll_message_set("Add the actor's video first (Add Take)")
             return False
         return cls.job_poll()
+
+    def invoke(self, context, event):
+        from ..core.take.preprocess import take_of_another_video
+
+        props = context.scene.fpc_take
+        video, out = props.resolved_video(), props.resolved_take()
+        if video is not None and video.exists() and take_of_another_video(out, video):
+            self.overwrite = True  # the CLI replaces it only with --overwrite
+            return context.window_manager.invoke_confirm(
+                self,
+                event,
+                title="Replace the take?",
+                message=f"{out} is a take of another video; its overrides are dropped",
+                icon="WARNING",
+            )
+        return self.execute(context)
 
     def job_argv(self, context) -> list[str]:
         props = context.scene.fpc_take
@@ -181,7 +199,7 @@ class FPC_OT_preprocess_take(JobOperatorMixin, bpy.types.Operator):
             argv += ["--face-model", str(Path(bpy.path.abspath(props.face_model)).resolve())]
         if props.every > 0:
             argv += ["--every", str(props.every)]
-        return argv
+        return argv + (["--overwrite"] if getattr(self, "overwrite", False) else [])
 
     @classmethod
     def job_finished(cls, scene, job) -> str:

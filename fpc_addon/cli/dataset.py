@@ -6,7 +6,9 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from ...core.common import outputs
 from ...core.common.progress import Cancelled, cli_progress
+from .arguments import FRACTION, SEED, add_overwrite, int_range, positive_int
 from .main import CommandError
 
 
@@ -23,13 +25,27 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--blend", help="the .blend to render (default: the file open in Blender)")
     p.add_argument("--out", required=True, help="output dataset folder")
-    p.add_argument("--samples", type=int, default=2000, help="augmented poses S (default 2000)")
-    p.add_argument("--size", type=int, default=256, help="image side in pixels (default 256)")
+    p.add_argument(
+        "--samples",
+        type=positive_int(1_000_000),
+        default=2000,
+        help="augmented poses S (default 2000)",
+    )
+    p.add_argument(
+        "--size", type=int_range(16, 4096), default=256, help="image side in pixels (default 256)"
+    )
     p.add_argument("--engine", choices=("workbench", "cycles"), default="workbench")
-    p.add_argument("--cycles-samples", type=int, default=16, help="Cycles samples per pixel")
-    p.add_argument("--seed", type=int, default=0, help="augmentation seed")
-    p.add_argument("--noise", type=float, default=0.15, help="U(-noise, noise) on used weights")
-    p.add_argument("--mirror-probability", type=float, default=0.5)
+    p.add_argument(
+        "--cycles-samples", type=positive_int(65536), default=16, help="Cycles samples per pixel"
+    )
+    p.add_argument("--seed", type=SEED, default=0, help="augmentation seed")
+    p.add_argument("--noise", type=FRACTION, default=0.15, help="U(-noise, noise) on used weights")
+    p.add_argument(
+        "--mirror-probability",
+        type=FRACTION,
+        default=0.5,
+        help="share of samples mirrored (default 0.5)",
+    )
     p.add_argument(
         "--poses", default="builtin", help="pose library: builtin | ACTION name | file.json"
     )
@@ -63,11 +79,7 @@ def add_merge_command(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("out", help="output dataset folder (new, empty, or an earlier merge)")
     p.add_argument("shards", nargs="+", metavar="SHARD", help="the shard folders, all of them")
-    p.add_argument(
-        "--overwrite",
-        action="store_true",
-        help="replace another dataset in OUT (only the dataset's own files)",
-    )
+    add_overwrite(p, "another dataset in OUT (only the dataset's own files)")
     p.set_defaults(func=run_merge_dataset)
 
     p = subparsers.add_parser(
@@ -81,7 +93,10 @@ def add_merge_command(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("dataset", help="dataset folder (or a shard)")
     p.add_argument("--out", required=True, help="PNG file to write")
-    p.add_argument("--columns", type=int, default=4, help="samples per identity (default 4)")
+    p.add_argument(
+        "--columns", type=positive_int(64), default=4, help="samples per identity (default 4)"
+    )
+    add_overwrite(p, "an existing PNG at --out")
     p.set_defaults(func=run_dataset_sheet)
 
 
@@ -90,11 +105,7 @@ def run_dataset_sheet(args: argparse.Namespace) -> int:
     from ...core.rig.dataset import Dataset
     from ...core.rig.dataset_sheet import write_framing_sheet
 
-    if args.columns < 1:
-        raise CommandError(f"--columns {args.columns}: give at least 1")
-    out = Path(args.out)
-    if out.suffix.lower() != ".png":
-        raise CommandError(f"--out {out}: the contact sheet is a .png file")
+    out = outputs.check_output(args.out, outputs.PNG, overwrite=args.overwrite)
     ds = Dataset.open(args.dataset)
     write_framing_sheet(ds, out, args.columns)
     print(f"dataset-sheet: {len(ds.identities)} identities -> {out}")
@@ -105,6 +116,7 @@ def run_merge_dataset(args: argparse.Namespace) -> int:
     """Handler of ``fpc merge-dataset`` (needs no Blender)."""
     from ...core.rig.shards import merge_shards
 
+    outputs.check_writable(args.out, f"OUT {args.out}", outputs.DATASET.min_bytes, folder=True)
     ds = merge_shards(args.out, args.shards, args.overwrite, cli_progress("merge-dataset", start=0))
     total = len(ds.identities) * ds.num_samples
     print(f"merge-dataset: {len(args.shards)} shards, {total} images -> {ds.root}")
@@ -120,6 +132,10 @@ def open_blend(path: str | None) -> None:
     blend = Path(path)
     if not blend.is_file():
         raise CommandError(f"{blend}: .blend file not found; check the --blend path")
+    if outputs.identify(blend) != "blend":  # Blender would keep its empty scene and go on
+        raise CommandError(
+            f"{blend}: not a .blend file ({outputs.describe(blend)}); check the --blend path"
+        )
     try:
         bpy.ops.wm.open_mainfile(filepath=str(blend.resolve()))
     except RuntimeError as exc:
@@ -136,6 +152,15 @@ def run_render_dataset(args: argparse.Namespace) -> int:
     from ...core.rig.spec import RigError
     from ..render.dataset import DatasetRender, DatasetSettings
 
+    # A plain folder of other files is written into only with --overwrite, which replaces
+    # the dataset's own files and never the others (core.rig.dataset.Dataset.create); a
+    # folder of another FPC kind (a take...) never.
+    outputs.check_output(
+        args.out,
+        outputs.DATASET,
+        resume=True,
+        is_own=lambda _: args.overwrite,
+    )
     open_blend(args.blend)
     names = (
         [n.strip() for n in args.identities.split(",") if n.strip()] if args.identities else None
@@ -170,6 +195,9 @@ def run_render_dataset(args: argparse.Namespace) -> int:
         raise CommandError(f"{source}: {exc}") from exc
     except (DatasetError, FormatError, ValueError) as exc:
         raise CommandError(str(exc)) from exc
+    # About one byte a pixel for a rendered PNG face: a full disk is met before rendering.
+    left = (job.total - job.done) * settings.size * settings.size
+    outputs.check_writable(job.out_dir, f"--out {job.out_dir}", size_bytes=left, folder=True)
     if job.unknown_keys:
         print(f"fpc: note: the pose library sets keys the rig lacks: {', '.join(job.unknown_keys)}")
     names = ", ".join(o.name for o in job.objects)

@@ -89,7 +89,11 @@ def test_compile_job_authors_shards_and_a_merge_the_cli_accepts(tmp_path):
     merged, sheet = (parser.parse_args(c["parameters"]["args"][3:]) for c in merge["commands"])
     assert merged.command == "merge-dataset" and merged.out == "/farm/ds"
     assert merged.shards == shard_dirs
-    assert sheet.command == "dataset-sheet" and sheet.out == "/farm/ds_shards/framing.png"
+    assert (
+        sheet.command == "dataset-sheet"
+        and sheet.out == "/farm/ds_shards/framing.png"
+        and sheet.overwrite
+    )
     names = [t["name"] for t in _compile(tmp_path, shards=10)["tasks"]]
     assert names[0] == "render-shard-01-of-10" and len(names) == 11  # folders sort in order
 

@@ -201,7 +201,18 @@ def test_actor_takes_join_expression_training(tmp_path, shared_data, dataset, ca
     assert bundle.extra["train_identities"][-1] == "actor:grid.fpctake"
     missing = tmp_path / "nothing.fpctake"
     assert (
-        cli.main([*train, "--features", "motion", str(model), "--actor-takes", str(missing)]) == 2
+        cli.main(
+            [
+                *train,
+                "--features",
+                "motion",
+                str(model),
+                "--actor-takes",
+                str(missing),
+                "--overwrite",
+            ]
+        )
+        == 2
     )
     assert "nothing.fpctake" in capsys.readouterr().err
 
@@ -227,4 +238,4 @@ def test_sample_faces_are_rendered_once_and_join_training(tmp_path, dataset, cap
     assert cli.main([*args, "--sample-faces", "2", "--iterations", "2", *TINY_SET]) == 0
     assert (folder / "renders" / "manifest.json").stat().st_mtime_ns == stamp  # not redone
     assert cli.main([*args, "--sample-faces", "-1"]) == 2
-    assert "--sample-faces must be 0 or more" in capsys.readouterr().err
+    assert "argument --sample-faces: -1 is out of range" in capsys.readouterr().err
