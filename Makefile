@@ -6,20 +6,38 @@ STAMP := $(VENV)/.fpc-installed
 BENCH_STAMP := $(VENV)/.fpc-bench-installed
 DEMO_OUT ?= demo_out
 BENCH_OUT ?= bench_out
-# The face-mesh landmark model; --no-deps: it asks for the non-headless OpenCV.
-MEDIAPIPE := mediapipe==0.10.14
+REQUIREMENTS := requirements.txt requirements-dev.txt worker-requirements.txt \
+	worker-requirements-nodeps.txt pyproject.toml
+# The Blender-facing tests (they import bpy); `make test-blender BPY=4.2.0` runs them on
+# another bpy release, in its own environment .venv-bpy-<release>.
+BLENDER_TESTS := tests/extension tests/fpc_addon tests/operators tests/test_strict_layout.py
+BPY ?= 4.2.0
+BPY_VENV = .venv-bpy-$(BPY)
 
-.PHONY: venv test demo bench lint clean
+.PHONY: venv test test-blender demo bench lint clean
 
 venv: $(STAMP)
 
-$(STAMP): requirements.txt requirements-dev.txt pyproject.toml
+# mediapipe goes in with --no-deps (worker-requirements-nodeps.txt says why).
+$(STAMP): $(REQUIREMENTS)
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --upgrade pip setuptools wheel
 	$(PY) -m pip install -r requirements.txt -r requirements-dev.txt
-	$(PY) -m pip install --no-deps $(MEDIAPIPE)
+	$(PY) -m pip install --no-deps -r worker-requirements-nodeps.txt
 	$(PY) -m pip install --no-deps --no-build-isolation -e .
 	touch $(STAMP)
+
+# The same pins with another bpy (4.2 LTS, 4.5 LTS).
+.venv-bpy-%/.fpc-installed: $(REQUIREMENTS)
+	$(PYTHON) -m venv .venv-bpy-$*
+	.venv-bpy-$*/bin/python -m pip install --upgrade pip setuptools wheel
+	.venv-bpy-$*/bin/python -m pip install bpy==$* -r worker-requirements.txt -r requirements-dev.txt
+	.venv-bpy-$*/bin/python -m pip install --no-deps -r worker-requirements-nodeps.txt
+	.venv-bpy-$*/bin/python -m pip install --no-deps --no-build-isolation -e .
+	touch $@
+
+test-blender: $(BPY_VENV)/.fpc-installed
+	OMP_NUM_THREADS=2 $(BPY_VENV)/bin/python -m pytest -q $(BLENDER_TESTS)
 
 test: $(STAMP)
 	OMP_NUM_THREADS=2 $(PY) -m pytest -q tests
@@ -40,4 +58,4 @@ lint: $(STAMP)
 	$(VENV)/bin/ruff format --check .
 
 clean:
-	rm -rf $(VENV) $(DEMO_OUT) $(BENCH_OUT) *.egg-info
+	rm -rf $(VENV) .venv-bpy-* $(DEMO_OUT) $(BENCH_OUT) *.egg-info

@@ -1,13 +1,39 @@
-"""Add-on preferences: where background jobs find a Python with torch and OpenCV."""
+"""Add-on preferences: the worker that runs FPC's background jobs (torch, OpenCV, MediaPipe).
+
+The status line tells whether a worker was found (checked once on a thread, cached:
+:mod:`.jobs.worker_env`). *Install Worker* builds one with Blender's own Python under the
+extension's user folder, which updates of the extension keep: a background install with
+progress, a log file and Cancel.
+"""
 
 from __future__ import annotations
 
 import bpy
 
+from .jobs import worker_env
+
+STATUS_ICONS = {
+    worker_env.READY: "CHECKMARK",
+    worker_env.MISSING: "ERROR",
+    worker_env.BROKEN: "ERROR",
+    worker_env.CHECKING: "TIME",
+}
+# The install in progress or last finished (one at a time), read by draw().
+INSTALL: dict[str, worker_env.WorkerInstall] = {}
+
 
 def _package_name() -> str:
     # ``bl_ext.<repo>.fpc`` inside Blender, ``fpc`` when loaded from the bpy module.
     return __package__.rsplit(".", 1)[0]
+
+
+def _worker_python_changed(self, context) -> None:
+    worker_env.forget_worker()
+
+
+def install_running() -> bool:
+    install = INSTALL.get("worker")
+    return install is not None and install.running()
 
 
 class FPC_AP_preferences(bpy.types.AddonPreferences):
@@ -17,14 +43,33 @@ class FPC_AP_preferences(bpy.types.AddonPreferences):
         name="Worker Python",
         description=(
             "Python interpreter with torch and OpenCV that runs training and take processing "
-            "in the background. Empty: this Blender's Python, then the extension's .venv"
+            "in the background. Empty: the worker made by Install Worker, then this "
+            "Blender's Python, then a .venv in the extension folder"
         ),
         subtype="FILE_PATH",
         default="",
+        update=_worker_python_changed,
     )
 
     def draw(self, context):
-        self.layout.prop(self, "worker_python")
+        layout = self.layout
+        status = worker_env.worker_status(self.worker_python)  # cached; never waits
+        box = layout.box()
+        box.label(text=status.line(), icon=STATUS_ICONS[status.state])
+        install = INSTALL.get("worker")
+        if install is not None and install.running():
+            box.label(text=f"Installing ({install.done}/{install.total}): {install.message}")
+            box.operator("fpc.cancel_worker_install", icon="CANCEL")
+        else:
+            row = box.row()
+            label = "Reinstall Worker" if status.state == worker_env.READY else "Install Worker"
+            row.operator("fpc.install_worker", text=label, icon="IMPORT")
+            row.operator("fpc.check_worker", icon="FILE_REFRESH")
+            if install is not None and install.error:
+                box.label(text=f"Install failed: {install.error}", icon="ERROR")
+        if install is not None:
+            box.label(text=f"Log: {install.log_path}")
+        layout.prop(self, "worker_python")
 
 
 class _DefaultPrefs:
@@ -38,4 +83,125 @@ def get_prefs(context=None):
     return addon.preferences if addon is not None else _DefaultPrefs()
 
 
-CLASSES = (FPC_AP_preferences,)
+def _redraw_preferences(context) -> None:
+    for window in context.window_manager.windows:
+        for area in window.screen.areas:
+            if area.type == "PREFERENCES":
+                area.tag_redraw()
+
+
+class FPC_OT_install_worker(bpy.types.Operator):
+    """Make the worker environment for FPC's background jobs: a Python environment of this
+    Blender's Python with the pinned torch, OpenCV and MediaPipe, in the extension's user
+    folder (kept across updates). Uses pip's cache and the extension's wheels first"""
+
+    bl_idname = "fpc.install_worker"
+    bl_label = "Install Worker"
+    bl_options = {"REGISTER"}
+
+    _timer = None
+
+    @classmethod
+    def poll(cls, context):
+        if not worker_env.is_extension():
+            cls.poll_message_set(
+                "Only an installed extension has a user folder; from a clone run `make venv`"
+            )
+            return False
+        if install_running():
+            cls.poll_message_set("The worker is being installed")
+            return False
+        return True
+
+    def execute(self, context):
+        folder = worker_env.user_folder("worker")
+        install = worker_env.WorkerInstall(folder / "venv", folder / "install.log")
+        INSTALL["worker"] = install
+        if bpy.app.background:  # no event loop to poll from: install now
+            install.run()
+            return self._finish(install)
+        install.start()
+        wm = context.window_manager
+        self._timer = wm.event_timer_add(0.5, window=context.window)
+        wm.progress_begin(0, install.total)
+        wm.modal_handler_add(self)
+        self.report({"INFO"}, f"Installing the worker; log: {install.log_path}")
+        return {"RUNNING_MODAL"}
+
+    def modal(self, context, event):
+        if event.type != "TIMER":
+            return {"PASS_THROUGH"}
+        install = INSTALL.get("worker")
+        wm = context.window_manager
+        if install is not None:
+            wm.progress_update(install.done)
+        _redraw_preferences(context)
+        if install is not None and install.running():
+            return {"PASS_THROUGH"}
+        wm.event_timer_remove(self._timer)
+        wm.progress_end()
+        return self._finish(install)
+
+    def _finish(self, install):
+        worker_env.forget_worker()
+        if install is None or install.result is None:
+            error = install.error if install is not None else "stopped"
+            self.report({"WARNING" if error == "cancelled" else "ERROR"}, f"Worker: {error}")
+            return {"CANCELLED"}
+        self.report({"INFO"}, install.result.line())
+        return {"FINISHED"}
+
+
+class FPC_OT_cancel_worker_install(bpy.types.Operator):
+    """Stop installing the worker (the previous worker, if any, is kept)"""
+
+    bl_idname = "fpc.cancel_worker_install"
+    bl_label = "Cancel Install"
+    bl_options = {"REGISTER"}
+
+    @classmethod
+    def poll(cls, context):
+        if not install_running():
+            cls.poll_message_set("No worker install is running")
+            return False
+        return True
+
+    def execute(self, context):
+        INSTALL["worker"].cancel()
+        return {"FINISHED"}
+
+
+class FPC_OT_check_worker(bpy.types.Operator):
+    """Look for the worker again (after installing torch yourself or changing Worker Python)"""
+
+    bl_idname = "fpc.check_worker"
+    bl_label = "Check Again"
+    bl_options = {"REGISTER"}
+
+    def execute(self, context):
+        worker_env.forget_worker()
+        status = worker_env.worker_status(get_prefs(context).worker_python, wait=bpy.app.background)
+        self.report({"INFO"}, status.line())
+        return {"FINISHED"}
+
+
+CLASSES = (
+    FPC_AP_preferences,
+    FPC_OT_install_worker,
+    FPC_OT_cancel_worker_install,
+    FPC_OT_check_worker,
+)
+
+
+def register_properties() -> None:
+    """Start the worker check on its thread, so the first job or the preferences find the
+    answer ready (not in background sessions, which check when a job asks)."""
+    if not bpy.app.background:
+        worker_env.worker_status(get_prefs().worker_python)
+
+
+def unregister_properties() -> None:
+    """Stop an install in progress (its partial environment is removed)."""
+    install = INSTALL.get("worker")
+    if install is not None and install.running():
+        install.cancel()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import sys
 from pathlib import Path
 
 import pytest
@@ -10,6 +11,38 @@ import pytest
 os.environ.setdefault("OMP_NUM_THREADS", "2")
 
 REPO = Path(__file__).resolve().parent.parent
+
+
+def bpy_version() -> tuple[int, int, int] | None:
+    """The loaded bpy module's version, None when bpy is not imported (nor importable)."""
+    try:
+        import bpy
+    except ImportError:
+        return None
+    return tuple(bpy.app.version)
+
+
+def bpy_module_exits_badly() -> bool:
+    """True for bpy 4.2/4.5 as a Python module: at process exit its C++ exit handlers crash
+    (4.2.0: a segfault once classes with properties were registered) or hang (4.5.17:
+    after a render, a GPU worker thread's condition variable). Blender 5.0 exits cleanly,
+    and so does the Blender program; only the module's teardown is affected."""
+    return "bpy" in sys.modules and sys.modules["bpy"].app.version < (5, 0, 0)
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_sessionfinish(session, exitstatus):
+    session.config._fpc_exitstatus = int(exitstatus)
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_unconfigure(config):
+    """End the test process before bpy 4.x's exit handlers (see bpy_module_exits_badly),
+    after pytest's summary and with its exit status."""
+    if bpy_module_exits_badly():
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(getattr(config, "_fpc_exitstatus", 1))
 
 
 def shared_data_dir() -> Path | None:

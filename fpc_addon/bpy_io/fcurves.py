@@ -1,7 +1,7 @@
-"""Solved weights <-> shape-key F-curves on a rig's Key, with Blender 5's layered actions.
+"""Solved weights <-> shape-key F-curves on a rig's Key, on Blender 4.2 to 5.x.
 
-Blender 5 keeps F-curves in a channelbag per action slot; a shape-key curve belongs to
-the Key datablock with data path ``key_blocks["name"].value``. Curves are written in
+Blender 4.4+ keeps F-curves in a channelbag per action slot (4.2: flat on the action);
+a shape-key curve belongs to the Key datablock with data path ``key_blocks["name"].value``. Curves are written in
 bulk (``keyframe_points.add(n)`` + ``foreach_set("co", float32)``), linear between
 frames, into a *new* action: an action the Key already had keeps a fake user so it
 survives, and the user can switch back to it.
@@ -23,21 +23,46 @@ def shape_key_data_path(name: str) -> str:
     return f'key_blocks["{bpy.utils.escape_identifier(name)}"].value'
 
 
+def layered_actions() -> bool:
+    """True on Blender 4.4+, where an Action keeps its F-curves per slot in channelbags.
+
+    There the flat ``action.fcurves`` of 4.2 still exists on 4.4/4.5 but writes into a
+    legacy slot that is not assigned to anything, so the curves animate nothing."""
+    return bpy.app.version >= (4, 4, 0)
+
+
+def channelbag_for(action: bpy.types.Action, slot):
+    """The channelbag of ``slot`` in ``action``'s first layer and keyframe strip, made where
+    missing (Blender 4.4+)."""
+    ensure = getattr(anim_utils, "action_ensure_channelbag_for_slot", None)  # 4.5+
+    if ensure is not None:
+        return ensure(action, slot)
+    layer = action.layers[0] if len(action.layers) else action.layers.new("Layer")
+    strip = layer.strips[0] if len(layer.strips) else layer.strips.new(type="KEYFRAME")
+    return strip.channelbag(slot, ensure=True)
+
+
 def curve_factory(action: bpy.types.Action, anim, owner: bpy.types.ID, group: str):
     """A function ``new(data_path, index=0) -> FCurve`` adding curves of ``owner`` (a Key,
-    an Object...) to ``action``.
+    an Object...) to ``action``, in group ``group``. ``action`` must already be assigned
+    to ``anim`` (``owner``'s animation data).
 
-    Blender 5: into the channelbag of a new slot for the owner. Blender 4.2-4.5 lack
-    ``action_ensure_channelbag_for_slot`` but still have the flat ``action.fcurves``
-    (whose group keyword is ``action_group``). ``action`` must already be assigned.
+    Blender 4.4+: into the channelbag of a new slot for the owner, assigned to it.
+    Blender 4.2/4.3: the flat ``action.fcurves`` (group keyword ``action_group``).
     """
-    ensure = getattr(anim_utils, "action_ensure_channelbag_for_slot", None)
-    if ensure is None:
+    if not layered_actions():
         return lambda path, index=0: action.fcurves.new(path, index=index, action_group=group)
     slot = action.slots.new(id_type=owner.id_type, name=owner.name)
     anim.action_slot = slot
-    curves = ensure(action, slot).fcurves
-    return lambda path, index=0: curves.new(path, index=index, group_name=group)
+    bag = channelbag_for(action, slot)
+    curve_group = bag.groups.get(group) or bag.groups.new(group)
+
+    def new(path: str, index: int = 0):
+        curve = bag.fcurves.new(path, index=index)
+        curve.group = curve_group
+        return curve
+
+    return new
 
 
 def write_action(
@@ -73,7 +98,7 @@ def action_curves(action: bpy.types.Action | None, anim) -> list:
     """Every F-curve of ``action`` that animates ``anim``'s slot (all curves before 4.4)."""
     if action is None:
         return []
-    if not hasattr(action, "layers"):
+    if not layered_actions():
         return list(action.fcurves)
     bag = anim_utils.action_get_channelbag_for_slot(action, getattr(anim, "action_slot", None))
     return list(bag.fcurves) if bag is not None else []

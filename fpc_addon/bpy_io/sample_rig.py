@@ -28,6 +28,8 @@ def _material(name: str, rgb: np.ndarray) -> bpy.types.Material:
     # camera (the open mouth read grey, not dark); a "metallic" viewport material takes its
     # specular colour from the dark base colour instead. Cycles uses the node tree.
     mat.metallic = 1.0 if dark else 0.0
+    if mat.node_tree is None:  # Blender 4.x makes the node tree on request; 5.0 always has it
+        mat.use_nodes = True
     tree = mat.node_tree
     bsdf = tree.nodes.get("Principled BSDF") if tree else None
     if bsdf is not None:

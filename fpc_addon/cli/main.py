@@ -125,7 +125,9 @@ def _load_as_package() -> None:
 if __name__ == "__main__":
     _load_as_package()
     from fpc.fpc_addon.cli import main as _cli
+    from fpc.fpc_addon.jobs.worker_env import exit_without_teardown
 
     code = _cli.main()
+    exit_without_teardown(code)  # the bpy 4.x module's exit handlers crash or hang
     if code:
         sys.exit(code)

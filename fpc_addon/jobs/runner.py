@@ -10,85 +10,17 @@ worker; every FPC job writes atomically and resumes, so stopping loses nothing.
 from __future__ import annotations
 
 import json
-import os
 import queue
 import subprocess
-import sys
 import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ...core.common.progress import PROGRESS_ENV, PROGRESS_PREFIX, eta_seconds, format_seconds
+from ...core.common.progress import PROGRESS_PREFIX, eta_seconds, format_seconds
+from .worker_env import _worker_env, find_worker_python
 
 EXTENSION_ROOT = Path(__file__).resolve().parents[2]
-
-
-_FOUND_WORKER: dict[str, str] = {}  # preference -> the Python found for it
-
-
-def find_worker_python(preferred: str = "") -> str:
-    """Pick a Python that can import ``torch``, ``cv2`` and this package.
-
-    Order: the user's preference, this process's interpreter (the bpy module case),
-    then a ``.venv`` next to the extension (made by ``make venv``).
-    """
-    found = _FOUND_WORKER.get(preferred)
-    if found is not None and Path(found).is_file():
-        return found  # checking starts a Python that imports torch: seconds, so once
-    candidates = [preferred] if preferred else []
-    candidates.append(sys.executable)
-    for sub in ("bin/python", "Scripts/python.exe"):
-        candidates.append(str(EXTENSION_ROOT / ".venv" / sub))
-    for candidate in candidates:
-        if candidate and Path(candidate).is_file() and _can_run_worker(candidate):
-            _FOUND_WORKER[preferred] = candidate
-            return candidate
-    raise RuntimeError(
-        "no Python with torch, OpenCV and the bpy module found for background jobs: run `make venv` in the "
-        f"extension folder ({EXTENSION_ROOT}) or set 'Worker Python' in the FPC preferences"
-    )
-
-
-def _can_run_worker(python: str) -> bool:
-    try:
-        result = subprocess.run(
-            [python, "-c", "import torch, cv2, numpy, bpy, fpc.core"],
-            capture_output=True,
-            timeout=60,
-            env=_worker_env(),
-        )
-    except (OSError, subprocess.TimeoutExpired):
-        return False
-    return result.returncode == 0
-
-
-def _worker_env() -> dict[str, str]:
-    env = dict(os.environ)
-    env[PROGRESS_ENV] = "1"
-    env["PYTHONUNBUFFERED"] = "1"
-    env["PYTHONPATH"] = os.pathsep.join(
-        p for p in (str(_package_shim()), env.get("PYTHONPATH", "")) if p
-    )
-    return env
-
-
-def _package_shim() -> Path:
-    """A folder holding a link ``fpc`` -> this extension, so ``import fpc`` works in the
-    worker even where the extension was installed by Blender rather than by pip."""
-    import tempfile
-
-    shim = (
-        Path(tempfile.gettempdir())
-        / f"fpc-worker-path-{os.getuid() if hasattr(os, 'getuid') else 0}"
-    )
-    link = shim / "fpc"
-    shim.mkdir(exist_ok=True)
-    if not (link.exists() and link.resolve() == EXTENSION_ROOT):
-        if link.is_symlink() or link.exists():
-            link.unlink()
-        link.symlink_to(EXTENSION_ROOT, target_is_directory=True)
-    return shim
 
 
 def run_command(argv: list[str], preferred: str = "", timeout: float = 600.0) -> str:

@@ -59,9 +59,20 @@ def assert_not_loaded():
 '''
 
 
+# bpy 4.2/4.5 as a module crash or hang in their own exit handlers (conftest.py:
+# bpy_module_exits_badly); a script that got to its end leaves before them.
+CLEAN_EXIT = """
+import os as _os
+if "bpy" in sys.modules and sys.modules["bpy"].app.version < (5, 0, 0):
+    sys.stdout.flush()
+    sys.stderr.flush()
+    _os._exit(0)
+"""
+
+
 def _run(script: str, tmp_path: Path) -> str:
     path = tmp_path / "script.py"
-    path.write_text(BLOCK_HEAVY + textwrap.dedent(script))
+    path.write_text(BLOCK_HEAVY + textwrap.dedent(script) + CLEAN_EXIT)
     pythonpath = os.pathsep.join([str(REPO.parent), str(REPO / "tests")])  # strict_layout
     env = dict(os.environ, OMP_NUM_THREADS="1", PYTHONPATH=pythonpath)
     result = subprocess.run(

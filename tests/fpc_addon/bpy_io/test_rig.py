@@ -38,18 +38,16 @@ def make_rig(name: str, keys: list[str] | None = None) -> bpy.types.Object:
 
 
 def key_action(obj: bpy.types.Object, name: str, curves: dict[str, list[tuple[float, float]]]):
-    """A layered Action on ``obj``'s Key with one F-curve per shape key."""
-    from bpy_extras import anim_utils
+    """An Action on ``obj``'s Key with one F-curve per shape key (layered on 4.4+)."""
+    from fpc.fpc_addon.bpy_io.fcurves import curve_factory
 
     key = obj.data.shape_keys
     action = bpy.data.actions.new(name)
-    key.animation_data_create()
-    key.animation_data.action = action
-    slot = key.animation_data.action_slot or action.slots.new(id_type="KEY", name=key.name)
-    key.animation_data.action_slot = slot
-    channelbag = anim_utils.action_ensure_channelbag_for_slot(action, slot)
+    anim = key.animation_data_create()
+    anim.action = action
+    new_curve = curve_factory(action, anim, key, "Test")
     for key_name, points in curves.items():
-        fcurve = channelbag.fcurves.new(f'key_blocks["{key_name}"].value')
+        fcurve = new_curve(f'key_blocks["{key_name}"].value')
         fcurve.keyframe_points.add(len(points))
         fcurve.keyframe_points.foreach_set("co", np.array(points, dtype=np.float32).ravel())
         fcurve.update()
@@ -118,12 +116,13 @@ def test_bad_overrides_are_refused(clean_scene):
 def test_set_and_get_pose(clean_scene):
     obj = make_rig("Head", KEYS)
     subset = ["jawOpen", "eyeBlink_R"]
-    rig_io.set_pose(obj, np.array([0.25, 0.75]), subset)
     blocks = obj.data.shape_keys.key_blocks
+    basis = blocks["Basis"].value  # 1.0 on Blender 5, 0.0 on 4.x: either way untouched
+    rig_io.set_pose(obj, np.array([0.25, 0.75]), subset)
     assert blocks["jawOpen"].value == pytest.approx(0.25)
     assert blocks["eyeBlink_R"].value == pytest.approx(0.75)
     assert blocks["eyeBlink_L"].value == 0.0
-    assert blocks["Basis"].value == 1.0
+    assert blocks["Basis"].value == basis
     np.testing.assert_allclose(rig_io.get_pose(obj, subset), [0.25, 0.75])
     full = np.linspace(0, 1, len(KEYS), dtype=np.float32)
     rig_io.set_pose(obj, full, KEYS)
