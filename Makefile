@@ -13,8 +13,12 @@ REQUIREMENTS := requirements.txt requirements-dev.txt worker-requirements.txt \
 BLENDER_TESTS := tests/extension tests/fpc_addon tests/operators tests/test_strict_layout.py
 BPY ?= 4.2.0
 BPY_VENV = .venv-bpy-$(BPY)
+# The LTS releases `make test` runs the Blender-facing tests on, besides 5.0.
+BLENDER_LTS := 4.2.0 4.5.17
+# Blender's own extension builder, inside the bpy wheel.
+BLENDER_EXT = $(firstword $(wildcard $(VENV)/lib/python3.11/site-packages/bpy/*/scripts/addons_core/bl_pkg/cli/blender_ext.py))
 
-.PHONY: venv test test-blender demo bench lint clean
+.PHONY: venv test test-blender test-worker wheels extension demo bench lint clean
 
 venv: $(STAMP)
 
@@ -39,8 +43,23 @@ $(STAMP): $(REQUIREMENTS)
 test-blender: $(BPY_VENV)/.fpc-installed
 	OMP_NUM_THREADS=2 $(BPY_VENV)/bin/python -m pytest -q $(BLENDER_TESTS)
 
-test: $(STAMP)
+# A zip install with Install Worker running a take, an encoder and a solve end to end
+# (builds a worker environment from pip's cache: minutes, so not part of `make test`).
+test-worker: $(STAMP)
+	OMP_NUM_THREADS=2 $(PY) -m pytest -q -m worker tests/extension/test_worker.py
+
+# The OpenCV wheels the manifest lists, for Blender's own Python (pip download).
+wheels: $(STAMP)
+	$(PY) tools/extension_wheels.py
+
+# One zip per platform in dist/, built by Blender's own builder.
+extension: wheels
+	mkdir -p dist
+	$(PY) $(BLENDER_EXT) build --split-platforms --source-dir . --output-dir dist
+
+test: $(STAMP) $(foreach v,$(BLENDER_LTS),.venv-bpy-$(v)/.fpc-installed)
 	OMP_NUM_THREADS=2 $(PY) -m pytest -q tests
+	for v in $(BLENDER_LTS); do $(MAKE) --no-print-directory test-blender BPY=$$v || exit 1; done
 
 demo: $(STAMP)
 	$(VENV)/bin/fpc demo --out $(DEMO_OUT)
@@ -58,4 +77,4 @@ lint: $(STAMP)
 	$(VENV)/bin/ruff format --check .
 
 clean:
-	rm -rf $(VENV) .venv-bpy-* $(DEMO_OUT) $(BENCH_OUT) *.egg-info
+	rm -rf $(VENV) .venv-bpy-* dist wheels $(DEMO_OUT) $(BENCH_OUT) *.egg-info

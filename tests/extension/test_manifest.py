@@ -10,44 +10,34 @@ import pytest
 REPO = Path(__file__).resolve().parents[2]
 
 
-def _blender_ext() -> Path:
-    """Blender's own extension tool, shipped inside the ``bpy`` wheel."""
-    import sysconfig
-
-    pytest.importorskip("bpy")
-    site = Path(sysconfig.get_paths()["purelib"])  # where pip put the bpy wheel
-    found = sorted(site.glob("bpy/*/scripts/addons_core/bl_pkg/cli/blender_ext.py"))
-    if not found:
-        pytest.skip("this bpy wheel carries no blender_ext.py")
-    return found[-1]
-
-
-def test_blenders_own_builder_accepts_the_manifest_and_builds_a_clean_zip(tmp_path):
-    """`blender --command extension validate` / `build`, as a user runs them: the manifest
-    passes Blender's checks (e.g. 64-character tagline and permission reasons), and the
-    zip holds the extension without tests, benchmarks, caches or backups."""
+def test_blenders_own_builder_accepts_the_manifest_and_builds_clean_zips(
+    extension_zips, blender_ext
+):
+    """`blender --command extension validate` / `build --split-platforms`, as `make
+    extension` runs them: the manifest passes Blender's checks (e.g. 64-character tagline
+    and permission reasons), each platform's zip holds the extension and that platform's
+    OpenCV wheel, without tests, benchmarks, caches, environments or backups."""
     import subprocess
     import sys
     import zipfile
 
-    tool = [sys.executable, str(_blender_ext())]
+    tool = [sys.executable, str(blender_ext)]
     check = subprocess.run([*tool, "validate", str(REPO)], capture_output=True, text=True)
     assert check.returncode == 0 and "Success" in check.stdout, check.stdout + check.stderr
-    (REPO / ".pytest_cache").mkdir(exist_ok=True)  # present in a developer's checkout
-    built = subprocess.run(
-        [*tool, "build", "--source-dir", str(REPO), "--output-dir", str(tmp_path)],
-        capture_output=True,
-        text=True,
-    )
-    assert built.returncode == 0, built.stdout + built.stderr
-    (archive,) = tmp_path.glob("*.zip")
-    names = zipfile.ZipFile(archive).namelist()
-    assert "blender_manifest.toml" in names and "__init__.py" in names
-    assert any(n.startswith("core/take/") for n in names)
-    for unwanted in ("tests/", "bench/", ".pytest_cache/", ".ruff_cache/", ".venv/"):
-        assert not any(n.startswith(unwanted) for n in names), unwanted
-    assert not any(n.endswith(".blend1") for n in names)
     manifest = tomllib.loads((REPO / "blender_manifest.toml").read_text())
+    assert set(extension_zips) == {p.replace("-", "_") for p in manifest["platforms"]}
+    for name, archive in extension_zips.items():
+        names = zipfile.ZipFile(archive).namelist()
+        assert "blender_manifest.toml" in names and "__init__.py" in names
+        assert "worker-requirements.txt" in names  # what Install Worker installs
+        assert any(n.startswith("core/take/") for n in names)
+        wheels = [n for n in names if n.endswith(".whl")]
+        assert len(wheels) == 1 and "opencv_contrib_python_headless" in wheels[0], wheels
+        tag = {"linux_x64": "manylinux", "windows_x64": "win_amd64", "macos_arm64": "arm64"}
+        assert tag.get(name, "x86_64") in wheels[0], (name, wheels)
+        for unwanted in ("tests/", "bench/", ".pytest_cache/", ".ruff_cache/", ".venv", ".git"):
+            assert not any(n.startswith(unwanted) for n in names), unwanted
+        assert not any(n.endswith((".blend1", ".pyc")) for n in names)
     assert "network" not in manifest.get("permissions", {})  # nothing is fetched at run time
 
 

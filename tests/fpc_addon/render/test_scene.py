@@ -18,6 +18,8 @@ from fpc.core.rig.spec import RigError  # noqa: E402
 
 KEYS = ["jawOpen", "eyeBlink_L", "eyeBlink_R"]
 SIZE = 64
+# A black world's pixel: 0, or 2/255 from Blender 4.2's Workbench.
+BLACK = 2 if bpy.app.version < (4, 3, 0) else 0
 
 
 def _make_identity(
@@ -112,7 +114,7 @@ def test_render_poses_images_follow_poses_and_scene_is_restored(two_heads, tmp_p
     for i in range(2):
         im = [read_png(tmp_path / f"{i:02d}" / f"{t:05d}.png") for t in range(4)]
         assert im[0].shape == (SIZE, SIZE, 3)
-        assert tuple(im[0][0, 0]) == (0, 0, 0)  # black background
+        assert im[0][0, 0].max() <= BLACK  # black background
         np.testing.assert_array_equal(im[0], im[2])  # identical poses, identical pixels
         np.testing.assert_array_equal(lm[i, 0], lm[i, 2])
         assert np.abs(im[1].astype(int) - im[0]).sum() > 1000  # jaw open
@@ -400,7 +402,7 @@ def test_cycles_and_a_rig_without_landmarks(clean_scene, tmp_path):
     lm = render_poses([obj], weights, KEYS, tmp_path, size=SIZE, name_pattern="{:05d}.png")
     assert lm.shape == (1, 1, 68, 2) and np.isnan(lm).all()
     wb = read_png(tmp_path / "00000.png")
-    assert wb[SIZE // 2, SIZE // 2].max() > 20 and tuple(wb[0, 0]) == (0, 0, 0)  # bbox framing
+    assert wb[SIZE // 2, SIZE // 2].max() > 20 and wb[0, 0].max() <= BLACK  # bbox framing
     render_poses(
         [obj],
         weights,
