@@ -12,6 +12,7 @@ from ..common.fileio import atomic_save_npz, atomic_write_json, read_json
 from ..common.regions import HALVES
 from .proposals import neutral_index
 
+THUMBNAIL_SIZE = 96  # px, the library thumbnails the solve inputs carry
 SOLVE_INPUTS_FORMAT = "fpc-solve-inputs"
 SOLVE_INPUTS_VERSION = 1
 

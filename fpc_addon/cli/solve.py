@@ -22,7 +22,7 @@ from ...core.common.progress import Cancelled, cancel_on_signals, cli_progress
 from ...core.expression import features as ft
 from ...core.pipeline import solving
 from ...core.pipeline.errors import PipelineError
-from ..render.library import THUMBNAIL_SIZE
+from ...core.solve.inputs import THUMBNAIL_SIZE
 from .main import CommandError
 
 

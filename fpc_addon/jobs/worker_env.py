@@ -296,8 +296,8 @@ def check(found: list[tuple[str, str]], env: dict[str, str], in_blender: bool) -
             status = _judge(python, answer, in_blender)
             if status.state == READY or kind in ("preference", "installed"):
                 return status
-        elif kind in ("preference", "installed") and not failure:
-            failure = answer  # a worker someone set up that fails says why
+        elif kind in ("preference", "installed"):
+            return WorkerStatus(BROKEN, python, reason=answer)  # one set up says why it fails
     return WorkerStatus(BROKEN, reason=failure) if failure else WorkerStatus(MISSING)
 
 
@@ -392,14 +392,18 @@ class WorkerInstall:
         self._env = _worker_env()
 
     def steps(self) -> list[tuple[str, list[str]]]:
-        """``(message, command)`` of the venv and pip steps."""
+        """``(message, command)`` of the venv and pip steps. Blender's own pip (it ships
+        one) installs into the new venv with ``--python``: one pip, one cache; without
+        it, the venv's bundled pip."""
         vpy = str(venv_python(self.partial))
-        pip = [vpy, "-m", "pip", "install", "--no-input", "--disable-pip-version-check"]
-        pip += ["--progress-bar", "off"]
+        host_pip = importlib.util.find_spec("pip") is not None
+        venv = [self.python, "-m", "venv", *(["--without-pip"] if host_pip else [])]
+        pip = [self.python, "-m", "pip", "--python", vpy] if host_pip else [vpy, "-m", "pip"]
+        pip += ["install", "--no-input", "--disable-pip-version-check", "--progress-bar", "off"]
         if WHEELS.is_dir():
             pip += ["--find-links", str(WHEELS)]
         return [
-            ("creating the environment", [self.python, "-m", "venv", str(self.partial)]),
+            ("creating the environment", [*venv, str(self.partial)]),
             ("installing torch, OpenCV and numpy", [*pip, "-r", str(REQUIREMENTS)]),
             ("installing MediaPipe", [*pip, "--no-deps", "-r", str(REQUIREMENTS_NO_DEPS)]),
         ]
@@ -475,7 +479,5 @@ class WorkerInstall:
         if self.cancelled:
             self.error = "cancelled"
         elif code != 0:
-            self.error = (
-                f"`{Path(command[0]).name} {command[2]}` failed ({code}); see {self.log_path}"
-            )
+            self.error = f"{self.message} failed (exit code {code}); see {self.log_path}"
         return not self.error

@@ -20,7 +20,7 @@ from ...core.pipeline.feature_sets import image_features, landmark_features, loa
 from ...core.pipeline.takes import keypoint_offsets, take_codes, take_features, take_motion
 from ...core.rig.poses import augment
 from ...core.solve.gaze import weights_for_rig
-from ...core.solve.inputs import SolveInputs
+from ...core.solve.inputs import THUMBNAIL_SIZE, SolveInputs
 from .scene import (
     SceneRenderer,
     _key_deltas,
@@ -30,7 +30,6 @@ from .scene import (
     rig_landmarks,
 )
 
-THUMBNAIL_SIZE = 96
 DENSE_EXAMPLES = 1000  # augmented poses encoded for the dense solve (projection only)
 
 

@@ -8,72 +8,12 @@ bpy this environment has: 5.0 in ``make test``, 4.2 / 4.5 in ``make test-blender
 
 from __future__ import annotations
 
-import os
-import subprocess
-import sys
-import textwrap
-from pathlib import Path
-
 import pytest
 
 pytest.importorskip("bpy")
 
-REPO_MODULE = "fpc_test"  # the test's user repository
-EXTENSION = f"bl_ext.{REPO_MODULE}.fpc"
 
-# Fresh user folders: the repository, its enabled extension and the installed wheels.
-INSTALL = """
-import sys
-from pathlib import Path
-
-import bpy
-
-zip_path, repo_dir = sys.argv[1], Path(sys.argv[2])
-EXTENSION = "{extension}"
-prefs = bpy.context.preferences
-prefs.extensions.repos.new(
-    name="FPC Test", module="{repo}", custom_directory=str(repo_dir), source="USER"
-)
-result = bpy.ops.extensions.package_install_files(
-    filepath=zip_path, repo="{repo}", enable_on_install=True
-)
-assert result == {{"FINISHED"}}, result
-assert "{extension}" in prefs.addons, sorted(prefs.addons.keys())
-assert (repo_dir / "fpc" / "blender_manifest.toml").is_file()
-fpc = sys.modules["{extension}"]
-"""
-
-
-def run_installed(body: str, archive: Path, tmp_path: Path, timeout: float = 600) -> str:
-    """Install ``archive`` in a fresh Blender user folder, then run ``body`` (``fpc`` is
-    the enabled extension's module); returns the output, asserting exit code 0."""
-    script = tmp_path / "install.py"
-    install = INSTALL.format(repo=REPO_MODULE, extension=EXTENSION)
-    exit_early = (
-        "\nif bpy.app.version < (5, 0, 0):  # bpy 4.x module exit handlers: conftest.py\n"
-        "    import os\n    sys.stdout.flush()\n    sys.stderr.flush()\n    os._exit(0)\n"
-    )
-    script.write_text(install + textwrap.dedent(body) + exit_early)
-    home = tmp_path / "home"
-    home.mkdir()
-    env = dict(os.environ, HOME=str(home), XDG_CONFIG_HOME=str(home / ".config"))
-    env.setdefault("PIP_CACHE_DIR", str(Path.home() / ".cache" / "pip"))  # the real cache
-    env["OMP_NUM_THREADS"] = "1"
-    env.pop("PYTHONPATH", None)
-    result = subprocess.run(
-        [sys.executable, str(script), str(archive), str(tmp_path / "repo")],
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-        cwd=tmp_path,
-        env=env,
-    )
-    output = result.stdout + result.stderr
-    assert result.returncode == 0, output[-6000:]
-    return output
-
-
-def test_zip_installs_enables_and_animates(extension_zips, this_platform, tmp_path):
+def test_zip_installs_enables_and_animates(run_installed, extension_zips, this_platform, tmp_path):
     out = run_installed(
         """
         import numpy as np

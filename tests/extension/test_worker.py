@@ -1,0 +1,113 @@
+"""A fresh zip install, Install Worker, then a take, an encoder and a solve end to end.
+
+In one background session of the bpy module whose own Python cannot import torch or
+OpenCV (an import blocker, as in a stock Blender): Install Worker builds the worker venv
+from pip's cache (torch from the local wheel, no network when cached); Preprocess Take
+and Train Expression Encoder run their buttons' commands in that worker; Encode Take
+(``solve-prepare``, which reads the .blend) runs in the worker, which hands it back to
+"Blender" (here: the bpy module's Python) with the worker's packages; Solve and Apply
+Animation run through ``bpy.ops``. Minutes (the install), so behind the ``worker`` marker:
+``make test-worker``.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+pytest.importorskip("bpy")
+
+pytestmark = pytest.mark.worker
+
+SESSION = """
+import importlib.abc
+import types
+
+import numpy as np
+
+
+class _Blocker(importlib.abc.MetaPathFinder):
+    # Blender's own Python: numpy, but no torch, OpenCV or MediaPipe.
+    def find_spec(self, name, path=None, target=None):
+        if name.split(".")[0] in ("torch", "cv2", "mediapipe"):
+            raise ModuleNotFoundError(f"No module named {name!r} (blocked: Blender's Python)")
+        return None
+
+
+sys.meta_path.insert(0, _Blocker())
+tmp = repo_dir.parent
+mods = lambda name: sys.modules[EXTENSION + name]
+worker_env, runner = mods(".fpc_addon.jobs.worker_env"), mods(".fpc_addon.jobs.runner")
+
+# Install Worker: a venv under the extension's user folder, found and checked.
+# (before the install, a stock Blender says "not installed"; this test's Python has torch)
+(first, kind), *_ = worker_env.candidates()
+assert kind == "installed" and not Path(first).exists(), (first, kind)
+assert bpy.ops.fpc.install_worker() == {"FINISHED"}
+status = worker_env.worker_status(wait=True)
+user = bpy.utils.extension_path_user(EXTENSION, path="worker")
+assert status.state == "ready" and status.python.startswith(user), status.line()
+assert status.torch.startswith("2.13"), status.line()
+answer = worker_env.probe(status.python, worker_env._worker_env())
+assert answer["bpy"] is False  # .blend commands go back to Blender
+assert (Path(user) / "install.log").read_text().count("Successfully installed") >= 2
+
+# The rig, a small dataset and the take's frames, made in this session.
+scene = bpy.context.scene
+assert bpy.ops.fpc.add_sample_rig(identities=3) == {"FINISHED"}
+target = scene.fpc_rig.target
+ds = scene.fpc_dataset
+ds.output_dir, ds.samples, ds.size, ds.engine = str(tmp / "data"), 40, 32, "workbench"
+assert bpy.ops.fpc.render_dataset() == {"FINISHED"}
+keys = mods(".fpc_addon.bpy_io.rig").shape_key_names(target)
+weights = np.zeros((12, len(keys)), np.float32)
+weights[:, keys.index("jawOpen")] = np.linspace(0.0, 0.8, 12)
+render = mods(".fpc_addon.render.scene")
+frames = tmp / "take_frames"
+render.render_poses(
+    [target], weights, keys, frames, size=256, camera=render.frame_camera(target),
+    name_pattern="{:05d}.png",
+)
+
+# Preprocess Take: the button's command in the worker (MediaPipe, OpenCV).
+take = scene.fpc_take
+take.video = str(frames)
+argv = mods(".operators.take").FPC_OT_preprocess_take.job_argv(None, bpy.context)
+print(runner.run_command(argv, timeout=900)[-300:])
+take_path = take.resolved_take()
+assert (take_path / "take.json").is_file(), take_path
+
+# Train Expression Encoder (torch), with the take's actor; a short schedule.
+solve = scene.fpc_solve
+solve.encoder_path = str(tmp / "encoder.pt")
+solve.take_path = str(take_path)
+argv = mods(".operators.encoder").train_expression_argv(scene)
+assert "--actor-takes" in argv
+print(runner.run_command(argv + ["--schedule-scale", "0.01"], timeout=900)[-300:])
+assert (tmp / "encoder.pt").is_file()
+
+# Encode Take reads the saved .blend: the worker runs it in Blender.
+bpy.ops.wm.save_as_mainfile(filepath=str(tmp / "rig.blend"))
+argv = mods(".operators.keyframes").FPC_OT_prepare_solve.job_argv(None, bpy.context)
+print(runner.run_command(argv, timeout=900)[-300:])
+assert bpy.ops.fpc.load_solve_inputs() == {"FINISHED"}
+
+# Solve and Apply Animation in Blender: the jaw follows the take.
+solve.method = "DENSE"
+assert bpy.ops.fpc.solve_take() == {"FINISHED"}
+assert bpy.ops.fpc.apply_solve() == {"FINISHED"}
+key = target.data.shape_keys
+jaw = []
+for frame in (scene.frame_start, scene.frame_end):
+    scene.frame_set(frame)
+    jaw.append(key.key_blocks["jawOpen"].value)
+assert jaw[1] > jaw[0] + 0.1, jaw
+assert not [m for m in sys.modules if m.split(".")[0] in ("torch", "cv2")]
+print("WORKER END TO END", status.line(), jaw)
+"""
+
+
+def test_install_worker_then_take_encoder_and_solve(
+    run_installed, extension_zips, this_platform, tmp_path
+):
+    out = run_installed(SESSION, extension_zips[this_platform], tmp_path, timeout=1800)
+    assert "WORKER END TO END" in out
