@@ -32,6 +32,7 @@ $(STAMP): $(REQUIREMENTS)
 	touch $(STAMP)
 
 # The same pins with another bpy (4.2 LTS, 4.5 LTS).
+.PRECIOUS: .venv-bpy-%/.fpc-installed
 .venv-bpy-%/.fpc-installed: $(REQUIREMENTS)
 	$(PYTHON) -m venv .venv-bpy-$*
 	.venv-bpy-$*/bin/python -m pip install --upgrade pip setuptools wheel

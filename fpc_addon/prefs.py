@@ -52,24 +52,28 @@ class FPC_AP_preferences(bpy.types.AddonPreferences):
     )
 
     def draw(self, context):
-        layout = self.layout
-        status = worker_env.worker_status(self.worker_python)  # cached; never waits
-        box = layout.box()
-        box.label(text=status.line(), icon=STATUS_ICONS[status.state])
-        install = INSTALL.get("worker")
-        if install is not None and install.running():
-            box.label(text=f"Installing ({install.done}/{install.total}): {install.message}")
-            box.operator("fpc.cancel_worker_install", icon="CANCEL")
-        else:
-            row = box.row()
-            label = "Reinstall Worker" if status.state == worker_env.READY else "Install Worker"
-            row.operator("fpc.install_worker", text=label, icon="IMPORT")
-            row.operator("fpc.check_worker", icon="FILE_REFRESH")
-            if install is not None and install.error:
-                box.label(text=f"Install failed: {install.error}", icon="ERROR")
-        if install is not None:
-            box.label(text=f"Log: {install.log_path}")
-        layout.prop(self, "worker_python")
+        draw_preferences(self.layout, self)
+
+
+def draw_preferences(layout, prefs) -> None:
+    """The worker's status line, Install Worker / Cancel, the log and Worker Python."""
+    status = worker_env.worker_status(prefs.worker_python)  # cached; never waits
+    box = layout.box()
+    box.label(text=status.line(), icon=STATUS_ICONS[status.state])
+    install = INSTALL.get("worker")
+    if install is not None and install.running():
+        box.label(text=f"Installing ({install.done}/{install.total}): {install.message}")
+        box.operator("fpc.cancel_worker_install", icon="CANCEL")
+    else:
+        row = box.row()
+        label = "Reinstall Worker" if status.state == worker_env.READY else "Install Worker"
+        row.operator("fpc.install_worker", text=label, icon="IMPORT")
+        row.operator("fpc.check_worker", icon="FILE_REFRESH")
+        if install is not None and install.error:
+            box.label(text=f"Install failed: {install.error}", icon="ERROR")
+    if install is not None:
+        box.label(text=f"Log: {install.log_path}")
+    layout.prop(prefs, "worker_python")
 
 
 class _DefaultPrefs:

@@ -8,13 +8,17 @@ bpy this environment has: 5.0 in ``make test``, 4.2 / 4.5 in ``make test-blender
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
 pytest.importorskip("bpy")
 
 
 def test_zip_installs_enables_and_animates(run_installed, extension_zips, this_platform, tmp_path):
+    tests = Path(__file__).resolve().parents[1]  # strict_layout
     out = run_installed(
+        f"\n        TESTS = {str(tests)!r}"
         """
         import numpy as np
 
@@ -28,6 +32,18 @@ def test_zip_installs_enables_and_animates(run_installed, extension_zips, this_p
         for op in ("add_sample_rig", "apply_solve", "preprocess_take", "install_worker"):
             assert hasattr(bpy.ops.fpc, op), op
         assert prefs.addons[EXTENSION].preferences.worker_python == ""
+
+        # The preferences draw the worker's status line and Install Worker (checked
+        # against UILayout's RNA); drawing never waits for the check.
+        sys.path.insert(0, TESTS)
+        from strict_layout import StrictLayout
+
+        layout = StrictLayout()
+        sys.modules[EXTENSION + ".fpc_addon.prefs"].draw_preferences(
+            layout, prefs.addons[EXTENSION].preferences
+        )
+        assert any(t.startswith("Worker: ") for t in layout.labels()), layout.calls
+        assert "fpc.install_worker" in layout.operators()
 
         # The manifest's OpenCV wheel went into Blender's extension site-packages.
         local = Path(bpy.utils.user_resource("EXTENSIONS", path=".local"))

@@ -76,18 +76,31 @@ print(runner.run_command(argv, timeout=900)[-300:])
 take_path = take.resolved_take()
 assert (take_path / "take.json").is_file(), take_path
 
-# Train Expression Encoder (torch), with the take's actor; a short schedule.
+# Train Expression Encoder (torch) on exact landmarks; a short schedule.
 solve = scene.fpc_solve
 solve.encoder_path = str(tmp / "encoder.pt")
 solve.take_path = str(take_path)
 argv = mods(".operators.encoder").train_expression_argv(scene)
-assert "--actor-takes" in argv
 print(runner.run_command(argv + ["--schedule-scale", "0.01"], timeout=900)[-300:])
 assert (tmp / "encoder.pt").is_file()
 
 # Encode Take reads the saved .blend: the worker runs it in Blender.
 bpy.ops.wm.save_as_mainfile(filepath=str(tmp / "rig.blend"))
-argv = mods(".operators.keyframes").FPC_OT_prepare_solve.job_argv(None, bpy.context)
+keyframes = mods(".operators.keyframes")
+
+
+class _Saved:  # the bpy module keeps is_dirty True after a save (no window manager)
+    def __getattr__(self, name):
+        return False if name == "is_dirty" else getattr(bpy.data, name)
+
+
+module_dict = dict(vars(bpy))
+module_dict["data"] = _Saved()
+keyframes.bpy = types.SimpleNamespace(**module_dict)
+try:
+    argv = keyframes.FPC_OT_prepare_solve.job_argv(None, bpy.context)
+finally:
+    keyframes.bpy = bpy
 print(runner.run_command(argv, timeout=900)[-300:])
 assert bpy.ops.fpc.load_solve_inputs() == {"FINISHED"}
 
