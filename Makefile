@@ -45,7 +45,7 @@ test-blender: $(BPY_VENV)/.fpc-installed
 	OMP_NUM_THREADS=2 $(BPY_VENV)/bin/python -m pytest -q $(BLENDER_TESTS)
 
 # A zip install with Install Worker running a take, an encoder and a solve end to end
-# (builds a worker environment from pip's cache: minutes, so not part of `make test`).
+# (builds a worker environment with pip: about a minute; its own pytest marker).
 test-worker: $(STAMP)
 	OMP_NUM_THREADS=2 $(PY) -m pytest -q -m worker tests/extension/test_worker.py
 
@@ -60,6 +60,7 @@ extension: wheels
 
 test: $(STAMP) $(foreach v,$(BLENDER_LTS),.venv-bpy-$(v)/.fpc-installed)
 	OMP_NUM_THREADS=2 $(PY) -m pytest -q tests
+	$(MAKE) --no-print-directory test-worker
 	for v in $(BLENDER_LTS); do $(MAKE) --no-print-directory test-blender BPY=$$v || exit 1; done
 
 demo: $(STAMP)

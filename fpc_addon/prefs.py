@@ -198,8 +198,10 @@ CLASSES = (
 
 
 def register_properties() -> None:
-    """Start the worker check on its thread, so the first job or the preferences find the
-    answer ready (not in background sessions, which check when a job asks)."""
+    """Find the extension's user folder (bpy, main thread) and start the worker check on
+    its thread, so the first job or the preferences find the answer ready (not in
+    background sessions, which check when a job asks)."""
+    worker_env.user_folder("worker")
     if not bpy.app.background:
         worker_env.worker_status(get_prefs().worker_python)
 

@@ -70,14 +70,23 @@ def is_extension() -> bool:
     return PACKAGE.startswith("bl_ext.")
 
 
+_USER_ROOT: list[Path] = []  # the extension's user folder, asked of bpy once
+
+
 def user_folder(name: str) -> Path | None:
     """``<extension user folder>/name``, made if missing (kept across updates of the
-    extension); None when this package was not loaded as a Blender extension."""
+    extension); None when this package was not loaded as a Blender extension. The first
+    call asks bpy (do it on the main thread: ``prefs`` does at register); later calls
+    from any thread only use the path."""
     if not is_extension():
         return None
-    import bpy
+    if not _USER_ROOT:
+        import bpy
 
-    return Path(bpy.utils.extension_path_user(PACKAGE, path=name, create=True))
+        _USER_ROOT.append(Path(bpy.utils.extension_path_user(PACKAGE, create=True)))
+    folder = _USER_ROOT[0] / name
+    folder.mkdir(parents=True, exist_ok=True)
+    return folder
 
 
 def venv_python(venv: Path) -> Path:
@@ -307,7 +316,10 @@ _CHECKS: dict[str, threading.Thread] = {}
 
 
 def _may_block() -> bool:
-    """Whether a caller may wait for the check: not in Blender's interactive UI."""
+    """Whether a caller may wait for the check: a job's own thread, a background session,
+    the CLI; not Blender's UI thread."""
+    if threading.current_thread() is not threading.main_thread():
+        return True
     bpy = sys.modules.get("bpy")
     return bpy is None or bool(bpy.app.background)
 
@@ -373,6 +385,16 @@ def _can_run_worker(python: str) -> bool:
 # ---------------------------------------------------------------- Install Worker
 
 
+def _host_pip_version() -> tuple[int, ...]:
+    """The version of the pip this Python has, ``()`` without one."""
+    from importlib import metadata
+
+    try:
+        return tuple(int(p) for p in metadata.version("pip").split(".")[:2] if p.isdigit())
+    except metadata.PackageNotFoundError:
+        return ()
+
+
 class WorkerInstall:
     """Build the worker venv: Blender's Python ``-m venv``, then pip installs the pinned
     worker requirements (pip's cache and the extension's ``wheels/`` are used first), then
@@ -396,7 +418,7 @@ class WorkerInstall:
         one) installs into the new venv with ``--python``: one pip, one cache; without
         it, the venv's bundled pip."""
         vpy = str(venv_python(self.partial))
-        host_pip = importlib.util.find_spec("pip") is not None
+        host_pip = _host_pip_version() >= (22, 3)  # pip's --python option
         venv = [self.python, "-m", "venv", *(["--without-pip"] if host_pip else [])]
         pip = [self.python, "-m", "pip", "--python", vpy] if host_pip else [vpy, "-m", "pip"]
         pip += ["install", "--no-input", "--disable-pip-version-check", "--progress-bar", "off"]

@@ -6,8 +6,8 @@ from pip's cache (torch from the local wheel, no network when cached); Preproces
 and Train Expression Encoder run their buttons' commands in that worker; Encode Take
 (``solve-prepare``, which reads the .blend) runs in the worker, which hands it back to
 "Blender" (here: the bpy module's Python) with the worker's packages; Solve and Apply
-Animation run through ``bpy.ops``. Minutes (the install), so behind the ``worker`` marker:
-``make test-worker``.
+Animation run through ``bpy.ops``. About a minute (the install), so it has its own
+marker, ``worker``: ``make test-worker``, which ``make test`` runs after the suite.
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ pytestmark = pytest.mark.worker
 
 SESSION = """
 import importlib.abc
+import subprocess
 import types
 
 import numpy as np
@@ -36,7 +37,18 @@ class _Blocker(importlib.abc.MetaPathFinder):
 sys.meta_path.insert(0, _Blocker())
 tmp = repo_dir.parent
 mods = lambda name: sys.modules[EXTENSION + name]
-worker_env, runner = mods(".fpc_addon.jobs.worker_env"), mods(".fpc_addon.jobs.runner")
+worker_env = mods(".fpc_addon.jobs.worker_env")
+
+
+def run_worker(argv):
+    # A job's command line, as the job runner starts it: the worker, its environment.
+    command = [worker_env.find_worker_python(), "-m", "fpc.fpc_addon.cli", *argv]
+    done = subprocess.run(
+        command, capture_output=True, text=True, timeout=900, env=worker_env._worker_env()
+    )
+    assert done.returncode == 0, (done.stdout + done.stderr)[-3000:]
+    return done.stdout[-300:]
+
 
 # Install Worker: a venv under the extension's user folder, found and checked.
 # (before the install, a stock Blender says "not installed"; this test's Python has torch)
@@ -46,6 +58,7 @@ assert bpy.ops.fpc.install_worker() == {"FINISHED"}
 status = worker_env.worker_status(wait=True)
 user = bpy.utils.extension_path_user(EXTENSION, path="worker")
 assert status.state == "ready" and status.python.startswith(user), status.line()
+assert worker_env.find_worker_python() == status.python
 assert status.torch.startswith("2.13"), status.line()
 answer = worker_env.probe(status.python, worker_env._worker_env())
 assert answer["bpy"] is False  # .blend commands go back to Blender
@@ -72,7 +85,7 @@ render.render_poses(
 take = scene.fpc_take
 take.video = str(frames)
 argv = mods(".operators.take").FPC_OT_preprocess_take.job_argv(None, bpy.context)
-print(runner.run_command(argv, timeout=900)[-300:])
+print(run_worker(argv))
 take_path = take.resolved_take()
 assert (take_path / "take.json").is_file(), take_path
 
@@ -81,7 +94,7 @@ solve = scene.fpc_solve
 solve.encoder_path = str(tmp / "encoder.pt")
 solve.take_path = str(take_path)
 argv = mods(".operators.encoder").train_expression_argv(scene)
-print(runner.run_command(argv + ["--schedule-scale", "0.01"], timeout=900)[-300:])
+print(run_worker(argv + ["--schedule-scale", "0.01"]))
 assert (tmp / "encoder.pt").is_file()
 
 # Encode Take reads the saved .blend: the worker runs it in Blender.
@@ -101,7 +114,7 @@ try:
     argv = keyframes.FPC_OT_prepare_solve.job_argv(None, bpy.context)
 finally:
     keyframes.bpy = bpy
-print(runner.run_command(argv, timeout=900)[-300:])
+print(run_worker(argv))
 assert bpy.ops.fpc.load_solve_inputs() == {"FINISHED"}
 
 # Solve and Apply Animation in Blender: the jaw follows the take.
