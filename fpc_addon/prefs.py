@@ -8,9 +8,12 @@ progress, a log file and Cancel.
 
 from __future__ import annotations
 
+import os
+
 import bpy
 
 from .jobs import worker_env
+from .jobs.worker_install import WorkerInstall
 
 STATUS_ICONS = {
     worker_env.READY: "CHECKMARK",
@@ -19,7 +22,7 @@ STATUS_ICONS = {
     worker_env.CHECKING: "TIME",
 }
 # The install in progress or last finished (one at a time), read by draw().
-INSTALL: dict[str, worker_env.WorkerInstall] = {}
+INSTALL: dict[str, WorkerInstall] = {}
 
 
 def _package_name() -> str:
@@ -115,11 +118,18 @@ class FPC_OT_install_worker(bpy.types.Operator):
         if install_running():
             cls.poll_message_set("The worker is being installed")
             return False
+        if not (bpy.app.online_access or os.environ.get("PIP_NO_INDEX")):
+            cls.poll_message_set(
+                "Install Worker downloads with pip: turn on Allow Online Access "
+                "(Preferences > System > Network), or start Blender with PIP_NO_INDEX=1 "
+                "and PIP_FIND_LINKS=<folder of wheels>"
+            )
+            return False
         return True
 
     def execute(self, context):
         folder = worker_env.user_folder("worker")
-        install = worker_env.WorkerInstall(folder / "venv", folder / "install.log")
+        install = WorkerInstall(folder / "venv", folder / "install.log")
         INSTALL["worker"] = install
         if bpy.app.background:  # no event loop to poll from: install now
             install.run()

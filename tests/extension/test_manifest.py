@@ -38,7 +38,8 @@ def test_blenders_own_builder_accepts_the_manifest_and_builds_clean_zips(
         for unwanted in ("tests/", "bench/", ".pytest_cache/", ".ruff_cache/", ".venv", ".git"):
             assert not any(n.startswith(unwanted) for n in names), unwanted
         assert not any(n.endswith((".blend1", ".pyc")) for n in names)
-    assert "network" not in manifest.get("permissions", {})  # nothing is fetched at run time
+    # The one download is the user's Install Worker (pip, with Blender's online access).
+    assert manifest["permissions"]["network"].startswith("Install Worker ")
 
 
 def test_core_never_imports_bpy():

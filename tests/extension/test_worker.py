@@ -54,6 +54,8 @@ def run_worker(argv):
 # (before the install, a stock Blender says "not installed"; this test's Python has torch)
 (first, kind), *_ = worker_env.candidates()
 assert kind == "installed" and not Path(first).exists(), (first, kind)
+assert not bpy.ops.fpc.install_worker.poll()  # Blender's online access is off
+prefs.system.use_online_access = True
 assert bpy.ops.fpc.install_worker() == {"FINISHED"}
 status = worker_env.worker_status(wait=True)
 user = bpy.utils.extension_path_user(EXTENSION, path="worker")

@@ -13,6 +13,7 @@ from pathlib import Path
 import pytest
 
 from fpc.fpc_addon.jobs import worker_env as we
+from fpc.fpc_addon.jobs.worker_install import WorkerInstall
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -126,7 +127,7 @@ def test_a_failed_or_cancelled_install_keeps_the_old_worker(tmp_path):
     venv.mkdir(parents=True)
     (venv / "marker").write_text("old")
     broken = fake_python(tmp_path / "py", stderr="Error: no venv module", code=1)
-    install = we.WorkerInstall(venv, tmp_path / "worker" / "install.log", python=broken)
+    install = WorkerInstall(venv, tmp_path / "worker" / "install.log", python=broken)
     install.start()
     install.wait()
     log = (tmp_path / "worker" / "install.log").read_text()
@@ -136,7 +137,7 @@ def test_a_failed_or_cancelled_install_keeps_the_old_worker(tmp_path):
     )
     assert "Error: no venv module" in log and "FAILED" in log
     assert (venv / "marker").read_text() == "old" and not install.partial.exists()
-    cancelled = we.WorkerInstall(venv, tmp_path / "worker" / "install.log", python=broken)
+    cancelled = WorkerInstall(venv, tmp_path / "worker" / "install.log", python=broken)
     cancelled.cancel()
     cancelled.run()
     assert cancelled.error == "cancelled" and (venv / "marker").exists()
