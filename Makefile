@@ -8,8 +8,9 @@ DEMO_OUT ?= demo_out
 BENCH_OUT ?= bench_out
 REQUIREMENTS := requirements.txt requirements-dev.txt worker-requirements.txt \
 	worker-requirements-nodeps.txt pyproject.toml
-# The Blender-facing tests (they import bpy); `make test-blender BPY=4.2.0` runs them on
-# another bpy release, in its own environment .venv-bpy-<release>.
+# The Blender-facing tests (they import bpy), the worker's end to end included;
+# `make test-blender BPY=4.2.0` runs them on another bpy release, in its own environment
+# .venv-bpy-<release>.
 BLENDER_TESTS := tests/extension tests/fpc_addon tests/operators tests/test_strict_layout.py
 BPY ?= 4.2.0
 BPY_VENV = .venv-bpy-$(BPY)
@@ -42,7 +43,7 @@ $(STAMP): $(REQUIREMENTS)
 	touch $@
 
 test-blender: $(BPY_VENV)/.fpc-installed
-	OMP_NUM_THREADS=2 $(BPY_VENV)/bin/python -m pytest -q $(BLENDER_TESTS)
+	OMP_NUM_THREADS=2 $(BPY_VENV)/bin/python -m pytest -q -m "worker or not worker" $(BLENDER_TESTS)
 
 # A zip install with Install Worker running a take, an encoder and a solve end to end
 # (builds a worker environment with pip: about a minute; its own pytest marker).
