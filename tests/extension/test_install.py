@@ -56,11 +56,15 @@ def test_zip_installs_enables_and_animates(run_installed, extension_zips, this_p
         keys = [k.name for k in target.data.shape_keys.key_blocks[1:4]]
         import types
 
-        state = sys.modules[EXTENSION + ".fpc_addon.props.solve"].STATE
-        state.inputs = types.SimpleNamespace(
+        props_solve = sys.modules[EXTENSION + ".fpc_addon.props.solve"]
+        inputs = types.SimpleNamespace(
             key_names=keys, frame_start=3, take_name="take", fps=24.0, frame_count=3
         )
-        state.weights = np.array([[0, 0.5, 1], [0.2, 0.4, 0.6], [1, 0, 0.3]], np.float32)
+        weights = np.array([[0, 0.5, 1], [0.2, 0.4, 0.6], [1, 0, 0.3]], np.float32)
+        if hasattr(props_solve, "set_solution"):  # the per-file solve state (issue 12)
+            props_solve.set_solution(scene, inputs, weights)
+        else:
+            props_solve.STATE.inputs, props_solve.STATE.weights = inputs, weights
         assert bpy.ops.fpc.apply_solve() == {"FINISHED"}
         anim = target.data.shape_keys.animation_data
         if bpy.app.version >= (4, 4, 0):
