@@ -166,3 +166,34 @@ def test_the_cli_parser_builds_without_bpy(tmp_path):
     env = dict(os.environ, PYTHONPATH=str(tmp_path))
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
     assert result.returncode == 0, result.stderr[-2000:]
+
+
+def test_the_package_alias_is_private_and_follows_the_extension(monkeypatch, tmp_path):
+    """``import fpc`` in the worker goes through a link in the extension's user folder,
+    not a shared temporary path; a stale link (a moved extension) is replaced."""
+    monkeypatch.setattr(we, "PACKAGE", "bl_ext.user_default.fpc")
+    monkeypatch.setattr(we, "_USER_ROOT", [tmp_path / "user"])
+    folder = we.package_alias()
+    assert folder == tmp_path / "user" / "worker-path"
+    assert (folder / "fpc").resolve() == REPO
+    (folder / "fpc").unlink()
+    (folder / "fpc").symlink_to(tmp_path, target_is_directory=True)  # an old location
+    assert (we.package_alias() / "fpc").resolve() == REPO
+    env = we._worker_env()
+    assert env["PYTHONPATH"].split(os.pathsep)[0] == str(folder)
+    assert "fpc-worker-path" not in env["PYTHONPATH"]
+    assert we.installed_worker() == tmp_path / "user" / "worker" / "venv"
+
+
+def test_blender_runs_the_cli_in_the_background_with_the_worker_path(monkeypatch, tmp_path):
+    import types
+
+    app = types.SimpleNamespace(binary_path="", version=(5, 0, 1))
+    monkeypatch.setitem(sys.modules, "bpy", types.SimpleNamespace(app=app))
+    assert we.blender_command() == [sys.executable, str(we.CLI_MAIN), "--"]  # bpy module
+    blender = fake_python(tmp_path / "blender")
+    app.binary_path = blender
+    command = we.blender_command()
+    assert command[0] == blender and command[-3:] == ["--python", str(we.CLI_MAIN), "--"]
+    # Blender ignores PYTHONPATH unless told; a user's startup file stays out of the job.
+    assert {"--background", "--factory-startup", "--python-use-system-env"} <= set(command)
