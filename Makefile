@@ -6,23 +6,63 @@ STAMP := $(VENV)/.fpc-installed
 BENCH_STAMP := $(VENV)/.fpc-bench-installed
 DEMO_OUT ?= demo_out
 BENCH_OUT ?= bench_out
-# The face-mesh landmark model; --no-deps: it asks for the non-headless OpenCV.
-MEDIAPIPE := mediapipe==0.10.14
+REQUIREMENTS := requirements.txt requirements-dev.txt worker-requirements.txt \
+	worker-requirements-nodeps.txt pyproject.toml
+# The Blender-facing tests (they import bpy), the worker's end to end included;
+# `make test-blender BPY=4.2.0` runs them on another bpy release, in its own environment
+# .venv-bpy-<release>.
+BLENDER_TESTS := tests/extension tests/fpc_addon tests/operators tests/test_strict_layout.py
+BPY ?= 4.2.0
+BPY_VENV = .venv-bpy-$(BPY)
+# The LTS releases `make test` runs the Blender-facing tests on, besides 5.0.
+BLENDER_LTS := 4.2.0 4.5.17
+# Blender's own extension builder, inside the bpy wheel.
+BLENDER_EXT = $(firstword $(wildcard $(VENV)/lib/python3.11/site-packages/bpy/*/scripts/addons_core/bl_pkg/cli/blender_ext.py))
 
-.PHONY: venv test demo bench lint clean
+.PHONY: venv test test-blender test-worker wheels extension demo bench lint clean
 
 venv: $(STAMP)
 
-$(STAMP): requirements.txt requirements-dev.txt pyproject.toml
+# mediapipe goes in with --no-deps (worker-requirements-nodeps.txt says why).
+$(STAMP): $(REQUIREMENTS)
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --upgrade pip setuptools wheel
 	$(PY) -m pip install -r requirements.txt -r requirements-dev.txt
-	$(PY) -m pip install --no-deps $(MEDIAPIPE)
+	$(PY) -m pip install --no-deps -r worker-requirements-nodeps.txt
 	$(PY) -m pip install --no-deps --no-build-isolation -e .
 	touch $(STAMP)
 
-test: $(STAMP)
+# The same pins with another bpy (4.2 LTS, 4.5 LTS).
+.PRECIOUS: .venv-bpy-%/.fpc-installed
+.venv-bpy-%/.fpc-installed: $(REQUIREMENTS)
+	$(PYTHON) -m venv .venv-bpy-$*
+	.venv-bpy-$*/bin/python -m pip install --upgrade pip setuptools wheel
+	.venv-bpy-$*/bin/python -m pip install bpy==$* -r worker-requirements.txt -r requirements-dev.txt
+	.venv-bpy-$*/bin/python -m pip install --no-deps -r worker-requirements-nodeps.txt
+	.venv-bpy-$*/bin/python -m pip install --no-deps --no-build-isolation -e .
+	touch $@
+
+test-blender: $(BPY_VENV)/.fpc-installed
+	OMP_NUM_THREADS=2 $(BPY_VENV)/bin/python -m pytest -q -m "worker or not worker" $(BLENDER_TESTS)
+
+# A zip install with Install Worker running a take, an encoder and a solve end to end
+# (builds a worker environment with pip: about a minute; its own pytest marker).
+test-worker: $(STAMP)
+	OMP_NUM_THREADS=2 $(PY) -m pytest -q -m worker tests/extension/test_worker.py
+
+# The OpenCV wheels the manifest lists, for Blender's own Python (pip download).
+wheels: $(STAMP)
+	$(PY) tools/extension_wheels.py
+
+# One zip per platform in dist/, built by Blender's own builder.
+extension: wheels
+	mkdir -p dist
+	$(PY) $(BLENDER_EXT) build --split-platforms --source-dir . --output-dir dist
+
+test: $(STAMP) $(foreach v,$(BLENDER_LTS),.venv-bpy-$(v)/.fpc-installed)
 	OMP_NUM_THREADS=2 $(PY) -m pytest -q tests
+	$(MAKE) --no-print-directory test-worker
+	for v in $(BLENDER_LTS); do $(MAKE) --no-print-directory test-blender BPY=$$v || exit 1; done
 
 demo: $(STAMP)
 	$(VENV)/bin/fpc demo --out $(DEMO_OUT)
@@ -40,4 +80,4 @@ lint: $(STAMP)
 	$(VENV)/bin/ruff format --check .
 
 clean:
-	rm -rf $(VENV) $(DEMO_OUT) $(BENCH_OUT) *.egg-info
+	rm -rf $(VENV) .venv-bpy-* dist wheels $(DEMO_OUT) $(BENCH_OUT) *.egg-info

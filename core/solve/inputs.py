@@ -12,6 +12,7 @@ from ..common.fileio import check_arrays, load_npz, read_json, save_npz, write_j
 from ..common.regions import HALVES
 from .proposals import neutral_index
 
+THUMBNAIL_SIZE = 96  # px, the library thumbnails the solve inputs carry
 SOLVE_INPUTS_FORMAT = "fpc-solve-inputs"
 SOLVE_INPUTS_ARRAYS_FORMAT = "fpc-solve-inputs-arrays"
 SOLVE_INPUTS_VERSION = 2  # 2: checksums of the JSON and of arrays.npz

@@ -20,12 +20,11 @@ from ...core.pipeline.feature_sets import image_features, landmark_features, loa
 from ...core.pipeline.takes import keypoint_offsets, take_codes, take_features, take_motion
 from ...core.rig.poses import augment
 from ...core.solve.gaze import weights_for_rig
-from ...core.solve.inputs import SolveInputs
+from ...core.solve.inputs import THUMBNAIL_SIZE, SolveInputs
 from .framing import framings_for, project_points
 from .landmark_positions import landmark_world_positions
 from .scene import SceneRenderer, render_poses
 
-THUMBNAIL_SIZE = 96
 DENSE_EXAMPLES = 1000  # augmented poses encoded for the dense solve (projection only)
 
 
