@@ -2,8 +2,8 @@
 
 The status line tells whether a worker was found (checked once on a thread, cached:
 :mod:`.jobs.worker_env`). *Install Worker* builds one with Blender's own Python under the
-extension's user folder, which updates of the extension keep: a background install with
-progress, a log file and Cancel.
+extension's user folder, which updates of the extension keep: a background job of the
+one registry (:mod:`.jobs.registry`), with progress, a log file and Cancel.
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ import os
 
 import bpy
 
-from .jobs import worker_env
+from .jobs import registry, worker_env
 from .jobs.worker_install import WorkerInstall
 
 STATUS_ICONS = {
@@ -21,8 +21,9 @@ STATUS_ICONS = {
     worker_env.BROKEN: "ERROR",
     worker_env.CHECKING: "TIME",
 }
-# The install in progress or last finished (one at a time), read by draw().
-INSTALL: dict[str, WorkerInstall] = {}
+INSTALL_JOB = "worker_install"  # its kind in the job registry
+# The last install started, for its log path and error in draw() (the registry runs it).
+LAST_INSTALL: dict[str, WorkerInstall] = {}
 
 
 def _package_name() -> str:
@@ -35,8 +36,7 @@ def _worker_python_changed(self, context) -> None:
 
 
 def install_running() -> bool:
-    install = INSTALL.get("worker")
-    return install is not None and install.running()
+    return registry.is_running(INSTALL_JOB)
 
 
 class FPC_AP_preferences(bpy.types.AddonPreferences):
@@ -63,10 +63,10 @@ def draw_preferences(layout, prefs) -> None:
     status = worker_env.worker_status(prefs.worker_python)  # cached; never waits
     box = layout.box()
     box.label(text=status.line(), icon=STATUS_ICONS[status.state])
-    install = INSTALL.get("worker")
-    if install is not None and install.running():
+    install = LAST_INSTALL.get("worker")
+    if install is not None and install_running():
         box.label(text=f"Installing ({install.done}/{install.total}): {install.message}")
-        box.operator("fpc.cancel_worker_install", icon="CANCEL")
+        box.operator("fpc.cancel_job", text="Cancel Install", icon="CANCEL").kind = INSTALL_JOB
     else:
         row = box.row()
         label = "Reinstall Worker" if status.state == worker_env.READY else "Install Worker"
@@ -90,13 +90,6 @@ def get_prefs(context=None):
     return addon.preferences if addon is not None else _DefaultPrefs()
 
 
-def _redraw_preferences(context) -> None:
-    for window in context.window_manager.windows:
-        for area in window.screen.areas:
-            if area.type == "PREFERENCES":
-                area.tag_redraw()
-
-
 class FPC_OT_install_worker(bpy.types.Operator):
     """Make the worker environment for FPC's background jobs: a Python environment of this
     Blender's Python with the pinned torch, OpenCV and MediaPipe, in the extension's user
@@ -105,8 +98,6 @@ class FPC_OT_install_worker(bpy.types.Operator):
     bl_idname = "fpc.install_worker"
     bl_label = "Install Worker"
     bl_options = {"REGISTER"}
-
-    _timer = None
 
     @classmethod
     def poll(cls, context):
@@ -130,58 +121,18 @@ class FPC_OT_install_worker(bpy.types.Operator):
     def execute(self, context):
         folder = worker_env.user_folder("worker")
         install = WorkerInstall(folder / "venv", folder / "install.log")
-        INSTALL["worker"] = install
+        LAST_INSTALL["worker"] = install
         if bpy.app.background:  # no event loop to poll from: install now
             install.run()
-            return self._finish(install)
+            worker_env.forget_worker()
+            if install.result is None:
+                self.report({"ERROR"}, f"Worker: {install.error}")
+                return {"CANCELLED"}
+            self.report({"INFO"}, install.result.line())
+            return {"FINISHED"}
         install.start()
-        wm = context.window_manager
-        self._timer = wm.event_timer_add(0.5, window=context.window)
-        wm.progress_begin(0, install.total)
-        wm.modal_handler_add(self)
+        registry.start(INSTALL_JOB, install, context.scene)
         self.report({"INFO"}, f"Installing the worker; log: {install.log_path}")
-        return {"RUNNING_MODAL"}
-
-    def modal(self, context, event):
-        if event.type != "TIMER":
-            return {"PASS_THROUGH"}
-        install = INSTALL.get("worker")
-        wm = context.window_manager
-        if install is not None:
-            wm.progress_update(install.done)
-        _redraw_preferences(context)
-        if install is not None and install.running():
-            return {"PASS_THROUGH"}
-        wm.event_timer_remove(self._timer)
-        wm.progress_end()
-        return self._finish(install)
-
-    def _finish(self, install):
-        worker_env.forget_worker()
-        if install is None or install.result is None:
-            error = install.error if install is not None else "stopped"
-            self.report({"WARNING" if error == "cancelled" else "ERROR"}, f"Worker: {error}")
-            return {"CANCELLED"}
-        self.report({"INFO"}, install.result.line())
-        return {"FINISHED"}
-
-
-class FPC_OT_cancel_worker_install(bpy.types.Operator):
-    """Stop installing the worker (the previous worker, if any, is kept)"""
-
-    bl_idname = "fpc.cancel_worker_install"
-    bl_label = "Cancel Install"
-    bl_options = {"REGISTER"}
-
-    @classmethod
-    def poll(cls, context):
-        if not install_running():
-            cls.poll_message_set("No worker install is running")
-            return False
-        return True
-
-    def execute(self, context):
-        INSTALL["worker"].cancel()
         return {"FINISHED"}
 
 
@@ -202,7 +153,6 @@ class FPC_OT_check_worker(bpy.types.Operator):
 CLASSES = (
     FPC_AP_preferences,
     FPC_OT_install_worker,
-    FPC_OT_cancel_worker_install,
     FPC_OT_check_worker,
 )
 
@@ -214,10 +164,3 @@ def register_properties() -> None:
     worker_env.user_folder("worker")
     if not bpy.app.background:
         worker_env.worker_status(get_prefs().worker_python)
-
-
-def unregister_properties() -> None:
-    """Stop an install in progress (its partial environment is removed)."""
-    install = INSTALL.get("worker")
-    if install is not None and install.running():
-        install.cancel()

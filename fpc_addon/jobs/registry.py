@@ -220,5 +220,5 @@ def _redraw_panels() -> None:
     for window in getattr(wm, "windows", ()):
         screen = window.screen
         for area in screen.areas if screen is not None else ():
-            if area.type == "VIEW_3D":
+            if area.type in {"VIEW_3D", "PREFERENCES"}:  # the panels; Install Worker's line
                 area.tag_redraw()

@@ -3,7 +3,8 @@
 A venv of this Python under the extension's user folder (kept across updates), the
 pinned ``worker-requirements.txt`` installed by pip (its cache, its settings and the
 extension's ``wheels/`` first), then the worker's import check. It runs on a thread,
-with progress, a log file and Cancel; see :mod:`.worker_env` for how the worker is found.
+as a job of the one registry (:mod:`.registry`: progress, a log file and Cancel in the
+preferences); see :mod:`.worker_env` for how the worker is found.
 """
 
 from __future__ import annotations
@@ -43,7 +44,13 @@ class WorkerInstall:
     worker requirements (pip's cache and the extension's ``wheels/`` are used first), then
     the import check. Runs on a thread; ``done``/``total``/``message`` are its progress,
     every line goes to ``log_path``. The venv is built beside the old one and swapped in
-    at the end, so a failed or cancelled install leaves the previous worker as it was."""
+    at the end, so a failed or cancelled install leaves the previous worker as it was.
+
+    It is a :class:`.registry.Task`: the registry's timer polls it like a worker job."""
+
+    label = "Install Worker"
+    interval = 0.5  # seconds between polls
+    in_process = False  # holds no file's data: it outlives a file load
 
     def __init__(self, venv: Path, log_path: Path, python: str = sys.executable) -> None:
         self.venv, self.log_path, self.python = Path(venv), Path(log_path), python
@@ -84,6 +91,28 @@ class WorkerInstall:
     def wait(self) -> None:
         if self._thread is not None:
             self._thread.join()
+
+    def poll(self) -> int | None:
+        """None while installing, then 0 (installed), -1 (cancelled) or 1 (failed)."""
+        if self.running():
+            return None
+        if self.result is not None:
+            return 0
+        return -1 if self.error == "cancelled" else 1
+
+    def stop(self, timeout: float = 10.0) -> None:
+        """Cancel and wait up to ``timeout`` seconds for the thread to end."""
+        self.cancel()
+        if self._thread is not None:
+            self._thread.join(timeout)
+
+    def status_text(self) -> str:
+        """``Install Worker: done/total  step`` for the preferences."""
+        return f"{self.label}: {self.done}/{self.total}  {self.message}"
+
+    def last_error(self) -> str:
+        """Why the install failed (the log has the details)."""
+        return self.error or f"see {self.log_path}"
 
     def cancel(self) -> None:
         """Stop the running step; the old worker, if any, stays."""

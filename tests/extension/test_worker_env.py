@@ -197,3 +197,40 @@ def test_blender_runs_the_cli_in_the_background_with_the_worker_path(monkeypatch
     assert command[0] == blender and command[-3:] == ["--python", str(we.CLI_MAIN), "--"]
     # Blender ignores PYTHONPATH unless told; a user's startup file stays out of the job.
     assert {"--background", "--factory-startup", "--python-use-system-env"} <= set(command)
+
+
+def test_install_worker_is_a_job_of_the_one_registry(registered, tmp_path):
+    """The install runs under the registry's timer like every job: its failure is the
+    panel's message, and the one Cancel (``fpc.cancel_job``) stops it."""
+    import bpy
+
+    from fpc.fpc_addon import prefs
+    from fpc.fpc_addon.jobs import registry
+
+    runtime = bpy.context.window_manager.fpc_runtime
+    slow = tmp_path / "slow"
+    slow.write_text("#!/bin/sh\nsleep 30\n")
+    slow.chmod(0o755)
+    venv = tmp_path / "worker" / "venv"
+    install = WorkerInstall(venv, tmp_path / "worker" / "install.log", python=str(slow))
+    install.start()
+    registry.start(prefs.INSTALL_JOB, install, bpy.context.scene)
+    try:
+        assert prefs.install_running() and registry.poll_jobs() == pytest.approx(0.5)
+        assert bpy.ops.fpc.cancel_job(kind=prefs.INSTALL_JOB) == {"FINISHED"}
+        install.wait()
+        assert registry.poll_jobs() is None and not prefs.install_running()
+        assert runtime.job_message.startswith("Install Worker cancelled")
+        broken = fake_python(tmp_path / "py", stderr="Error: no venv module", code=1)
+        failing = WorkerInstall(venv, tmp_path / "worker" / "install.log", python=broken)
+        failing.start()
+        registry.start(prefs.INSTALL_JOB, failing, bpy.context.scene)
+        failing.wait()
+        assert registry.poll_jobs() is None
+        assert runtime.job_message == (
+            f"Install Worker failed: creating the environment failed (exit code 1); see "
+            f"{tmp_path / 'worker' / 'install.log'}"
+        )
+        assert runtime.job_level == "ERROR"
+    finally:
+        registry.stop_all()
