@@ -227,41 +227,9 @@ def iter_take_frames(take, batch: int = 32, frames=None):
     may store one set for all frames (helmet mode: the union over the take, so the mouth
     mask of a closed mouth covered every jaw position). Yields ``(frames (B,), images (B,
     256, 256, 3) uint8, masks region -> (B, 256, 256) bool)`` for frames with a face."""
-    from ..take import face_masks, store
-    from ..take.video import open_video
+    from ..take import store
 
-    wanted = np.flatnonzero(take.face_found)
-    if frames is not None:
-        wanted = np.intersect1d(wanted, np.asarray(frames, np.int64))
-    if not len(wanted):
-        return
-    idx, images, masks = [], [], {r: [] for r in R.REGIONS}
-
-    def flush():
-        out = (
-            np.asarray(idx, np.int64),
-            np.stack(images),
-            {r: np.stack(v) for r, v in masks.items()},
-        )
-        idx.clear()
-        images.clear()
-        for v in masks.values():
-            v.clear()
-        return out
-
-    source = open_video(take.video_path, fps=take.fps)
-    for index, frame in source.iter_frames(wanted.tolist()):
-        own = take_frame_masks(take, index)
-        image = face_masks.crop_image(frame, take.crop_boxes[index], store.SIZE)
-        image[~own[R.FACE]] = 0
-        idx.append(index)
-        images.append(image)
-        for r in R.REGIONS:
-            masks[r].append(own[r])
-        if len(idx) >= batch:
-            yield flush()
-    if idx:
-        yield flush()
+    return store.iter_faces(take, batch, frames, lambda index: take_frame_masks(take, index))
 
 
 def take_training_frames(take) -> np.ndarray:

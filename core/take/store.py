@@ -13,7 +13,7 @@ detections), ``MISSING`` (no detection near enough: the frame is skipped by
 
 from __future__ import annotations
 
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -193,14 +193,20 @@ class Take:
 
 
 def iter_faces(
-    take: Take, batch: int = 32, frames: Sequence[int] | None = None
+    take: Take,
+    batch: int = 32,
+    frames: Sequence[int] | None = None,
+    masks_at: Callable[[int], dict[str, np.ndarray]] | None = None,
 ) -> Iterator[tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]]:
     """Stream the take's model inputs, re-reading the video.
 
     Yields ``(frame_indices (B,) int64, images (B, 256, 256, 3) uint8 RGB with black
     background, masks dict region -> (B, 256, 256) bool)`` for the frames with a face
     (``take.face_found``), optionally restricted to ``frames``; B <= ``batch``.
+    ``masks_at(frame)``: the region masks of a frame (default ``take.masks_at``, the
+    stored ones); the background outside its face mask is black.
     """
+    masks_at = masks_at or take.masks_at
     wanted = np.flatnonzero(take.face_found)
     if frames is not None:
         wanted = np.intersect1d(wanted, np.asarray(frames, np.int64))
@@ -224,7 +230,7 @@ def iter_faces(
         return out
 
     for index, frame in source.iter_frames(wanted.tolist()):
-        m = take.masks_at(index)
+        m = masks_at(index)
         image = face_masks.crop_image(frame, take.crop_boxes[index], SIZE)
         image[~m[regions.FACE]] = 0
         idx.append(index)
