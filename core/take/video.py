@@ -107,16 +107,74 @@ def fingerprint(path: str | Path) -> str:
     return h.hexdigest()
 
 
-def short_read_note(info: VideoInfo, frames_read: int) -> str | None:
-    """A note when a video decoded to fewer frames than its container claims (truncated
-    or damaged), else None."""
-    if info.kind != "video" or frames_read >= info.frame_count:
+_PS_PACK = b"\x00\x00\x01\xba"  # MPEG program stream: pack start code
+_PS_END = 0xB9  # MPEG program end code
+_PS_TAIL = 1 << 18  # bytes read from the end of a file to check its last packets
+
+
+def mpeg_ps_cut_short(path: str | Path) -> bool | None:
+    """Whether an MPEG program stream (.mpg/.vob) ends inside a packet: the last pack or
+    PES packet declares more bytes than the file holds, which is what cutting the file
+    at any byte leaves. None where ``path`` is not a program stream or its tail does not
+    parse. An MPEG-PS container stores no frame count (OpenCV estimates one from the
+    file's size), so a cut file cannot be told from a short one by counting frames."""
+    try:
+        with open(path, "rb") as handle:
+            if handle.read(4) != _PS_PACK:
+                return None
+            size = handle.seek(0, 2)
+            handle.seek(max(size - _PS_TAIL, 0))
+            tail = handle.read()
+    except OSError:
         return None
-    return (
-        f"{info.path}: the container claims {info.frame_count} frames but only {frames_read} "
-        f"could be read (the file is truncated or damaged after frame {frames_read - 1}); "
-        "the take has the frames read. Re-export or re-encode the video for the whole take"
-    )
+    pos = tail.rfind(_PS_PACK)  # start codes of the system layer never occur in payloads
+    if pos < 0:
+        return None
+    n = len(tail)
+    while pos < n:
+        if tail[pos : pos + 4] == b"\x00\x00\x01" + bytes([_PS_END]):
+            return False
+        if n - pos < 6:
+            return True  # a packet header cut off
+        if tail[pos : pos + 3] != b"\x00\x00\x01":
+            return None  # lost sync: not a stream this check understands
+        code = tail[pos + 3]
+        if code == 0xBA:
+            if tail[pos + 4] & 0xC0 == 0x40:  # MPEG-2 pack header, then its stuffing
+                if n - pos < 14:
+                    return True
+                length = 14 + (tail[pos + 13] & 0x07)
+            elif tail[pos + 4] & 0xF0 == 0x20:  # MPEG-1 pack header
+                length = 12
+            else:
+                return None
+        elif code >= 0xBB:  # system header or a PES packet: 16-bit length after the code
+            length = 6 + int.from_bytes(tail[pos + 4 : pos + 6], "big")
+        else:
+            return None
+        pos += length
+    return pos > n
+
+
+def short_read_note(info: VideoInfo, frames_read: int) -> str | None:
+    """A note when a video decoded to fewer frames than its container claims, or ends
+    inside an MPEG packet (truncated or damaged), else None."""
+    if info.kind != "video":
+        return None
+    if frames_read < info.frame_count:
+        return (
+            f"{info.path}: the container claims {info.frame_count} frames but only "
+            f"{frames_read} could be read (the file is truncated or damaged after frame "
+            f"{frames_read - 1}); the take has the frames read. Re-export or re-encode the "
+            "video for the whole take"
+        )
+    if mpeg_ps_cut_short(info.path):
+        return (
+            f"{info.path}: the file ends inside an MPEG packet (it was cut short, e.g. an "
+            f"interrupted copy or download); the take has the {frames_read} frames read. "
+            "Copy or export the video again for the whole take"
+        )
+    return None
 
 
 class FrameSource:

@@ -64,6 +64,46 @@ def test_short_read_note_only_for_videos_that_lose_frames():
     assert video.short_read_note(images, 9) is None
 
 
+def _program_stream(packets: int, end_code: bool) -> bytes:
+    """A minimal MPEG-1 program stream: pack headers and video PES packets of 100 bytes."""
+    pack = b"\x00\x00\x01\xba" + bytes([0x21, 0, 1, 0, 1, 0x80, 0, 1])  # MPEG-1: 12 bytes
+    pes = b"\x00\x00\x01\xe0" + (100).to_bytes(2, "big") + bytes(range(100))
+    return (pack + pes) * packets + (b"\x00\x00\x01\xb9" if end_code else b"")
+
+
+def test_a_program_stream_cut_inside_a_packet_is_noticed(tmp_path):
+    path = tmp_path / "v.mpg"
+    for end_code in (False, True):
+        whole = _program_stream(5, end_code)
+        path.write_bytes(whole)
+        assert video.mpeg_ps_cut_short(path) is False
+        for cut in (len(whole) - 1 - 4 * end_code, 12 + 50, 3 * 118 + 5, 3 * 118 + 3):
+            path.write_bytes(whole[:cut])
+            assert video.mpeg_ps_cut_short(path) is True, cut
+    path.write_bytes(_program_stream(5, False)[: 3 * 118])  # cut exactly between packs
+    assert video.mpeg_ps_cut_short(path) is False  # a short stream, indistinguishable
+    path.write_bytes(b"\x00\x00\x00\x18ftypmp42" + bytes(100))
+    assert video.mpeg_ps_cut_short(path) is None  # not a program stream
+    assert video.mpeg_ps_cut_short(tmp_path / "missing.mpg") is None
+    path.write_bytes(_program_stream(5, False)[:400])
+    info = video.VideoInfo(str(path), "video", 25.0, 3, 64, 64)
+    note = video.short_read_note(info, 3)
+    assert note.startswith(f"{path}: the file ends inside an MPEG packet (it was cut short")
+    assert "the take has the 3 frames read" in note
+
+
+def test_a_cut_recording_is_noted_in_its_take(shared_data, tmp_path):
+    from synthetic_media import preprocess_haar
+
+    whole = (shared_data / "videos" / "grid_bbaf2n.mpg").read_bytes()
+    cut = tmp_path / "cut.mpg"
+    cut.write_bytes(whole[: len(whole) // 10 + 7])  # as an interrupted copy leaves it
+    take = preprocess_haar(cut, tmp_path / "cut.fpctake")
+    assert take.frame_count < 12
+    meta = (tmp_path / "cut.fpctake" / "take.json").read_text()
+    assert "ends inside an MPEG packet" in meta
+
+
 def test_unfinished_and_foreign_takes(tmp_path):
     folder = tmp_path / "t.fpctake"
     folder.mkdir()
