@@ -26,8 +26,8 @@ import importlib.util
 import sys
 import traceback
 
-from .arguments import FpcArgumentParser
-
+# No relative import at module level: Blender runs this file as a script too (then it is
+# no package until :func:`_load_as_package`).
 COMMAND_MODULES: tuple[str, ...] = (
     ".dataset",
     ".take",
@@ -90,6 +90,8 @@ def _loaded_error(module: str, name: str) -> tuple[type[Exception], ...]:
 
 def build_parser() -> argparse.ArgumentParser:
     """The full argument parser with every registered command."""
+    from .arguments import FpcArgumentParser
+
     parser = FpcArgumentParser(
         prog="fpc", description="FPC facial performance capture (Blender extension CLI)"
     )

@@ -90,3 +90,22 @@ def test_usage_errors_are_one_line_with_status_2(capsys):
     assert capsys.readouterr().err.startswith("fpc: error: argument COMMAND: invalid choice")
     assert cli.main(["sample-rig", "--help"]) == 0
     assert "[an integer in [1, 64]]" in " ".join(capsys.readouterr().out.split())
+
+
+def test_main_runs_as_a_script(tmp_path):
+    """``blender --python fpc_addon/cli/main.py -- COMMAND`` runs the file as a script, not
+    as a module of a package: nothing may import relatively before it loads the package."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    main_py = Path(cli.__file__)
+    done = subprocess.run(
+        [sys.executable, str(main_py), "sample-rig", "--help"],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        timeout=120,
+    )
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.startswith("usage: fpc sample-rig")
