@@ -3,7 +3,8 @@
 In one background session of the bpy module whose own Python cannot import torch or
 OpenCV (an import blocker, as in a stock Blender): Install Worker builds the worker venv
 from pip's cache (torch from the local wheel, no network when cached); Preprocess Take
-and Train Expression Encoder run their buttons' commands in that worker; Encode Take
+runs as its button does (a job of the registry, in that worker); Train Expression
+Encoder runs its button's command there with a short schedule; Encode Take
 (``solve-prepare``, which reads the .blend) runs in the worker, which hands it back to
 "Blender" (here: the bpy module's Python) with the worker's packages; Solve and Apply
 Animation run through ``bpy.ops``. About a minute (the install), so it has its own
@@ -21,6 +22,7 @@ pytestmark = pytest.mark.worker
 SESSION = """
 import importlib.abc
 import subprocess
+import time
 import types
 
 import numpy as np
@@ -83,11 +85,19 @@ render.render_poses(
     name_pattern="{:05d}.png",
 )
 
-# Preprocess Take: the button's command in the worker (MediaPipe, OpenCV).
+# Preprocess Take: the button, a job of the registry running in the worker (MediaPipe,
+# OpenCV). The bpy module runs no timers: the registry's timer is called here.
 take = scene.fpc_take
 take.video = str(frames)
-argv = mods(".operators.take").FPC_OT_preprocess_take.job_argv(None, bpy.context)
-print(run_worker(argv))
+registry = mods(".fpc_addon.jobs.registry")
+assert bpy.ops.fpc.preprocess_take() == {"FINISHED"}  # returns at once
+assert registry.is_running("take")
+waited = 0.0
+while registry.poll_jobs() is not None and waited < 600:
+    time.sleep(0.2)
+    waited += 0.2
+message = bpy.context.window_manager.fpc_runtime.job_message
+assert message.startswith("Preprocess take finished"), message
 take_path = take.resolved_take()
 assert (take_path / "take.json").is_file(), take_path
 
