@@ -16,7 +16,7 @@ from pathlib import Path
 from ...core.common import outputs
 from ...core.common.fileio import atomic_write_json
 from ...core.common.progress import cli_progress
-from .arguments import SEED, int_range, positive_int
+from .arguments import SEED, add_overwrite, int_range, positive_int
 from .main import CommandError
 
 
@@ -41,7 +41,7 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
         help="training samples per identity",
     )
     parser.add_argument(
-        "--size", type=int_range(16, 1024), default=128, help="image size in pixels"
+        "--size", type=int_range(32, 1024), default=128, help="image size in pixels"
     )
     parser.add_argument("--seed", type=SEED, default=0, help="random seed (default 0)")
     parser.add_argument(
@@ -49,6 +49,10 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
         choices=("1", "all"),
         default="all",
         help="1: stop after the training data and contact sheet",
+    )
+    add_overwrite(
+        parser,
+        "an earlier demo's training data that this FPC cannot resume (other settings, an older FPC)",
     )
     parser.set_defaults(func=run_demo)
 
@@ -127,11 +131,17 @@ def _render_training_data(out: Path, args: argparse.Namespace, train) -> dict:
         seed=args.seed,
         identities=[o.name for o in train],
         target=train[0].name,
+        overwrite=args.overwrite,
     )
     try:
         job = DatasetRender(bpy.context.scene, settings)
     except ValueError as exc:
-        raise CommandError(str(exc)) from exc
+        if args.overwrite or not (out / "dataset" / "manifest.json").exists():
+            raise CommandError(str(exc)) from exc
+        raise CommandError(
+            f"{out / 'dataset'}: an earlier demo's training data that this run cannot resume "
+            f"({exc}); run `fpc demo --out {out} --overwrite` to render it again"
+        ) from exc
     started = time.monotonic()
     rendered = job.run(cli_progress("demo: rendering training data"))
     seconds = time.monotonic() - started
