@@ -163,7 +163,7 @@ class FPC_OT_preprocess_take(JobOperatorMixin, bpy.types.Operator):
         return cls.job_poll()
 
     def invoke(self, context, event):
-        from ..core.take.preprocess import take_of_another_video
+        from ..core.take.take_folder import take_of_another_video
 
         props = context.scene.fpc_take
         video, out = props.resolved_video(), props.resolved_take()

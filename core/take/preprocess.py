@@ -3,7 +3,7 @@
 ``preprocess_take(video, out)`` finds the face in the frames, fixes square crops and
 region masks (Sec. 4.2-4.3) and caches them in a folder ``<name>.fpctake/``:
 
-* ``take.json`` -- format ``"fpc-take"`` version 1: video path, fps, frame count, mode
+* ``take.json`` -- format ``"fpc-take"`` version 2: video path, fps, frame count, mode
   (``"helmet"``: the face is fixed to the camera, one crop and one set of masks for
   the whole take; ``"free"``: per-frame crops, temporally smoothed), detector,
   ``landmark_source`` ("mesh", "lbf", "dlib" or "estimated"; ``landmark_note`` says why
@@ -20,7 +20,7 @@ needed (:func:`iter_faces`), so a long take never sits in memory. The user's ove
 (a fixed crop box, region polygons) live in take.json; :func:`set_overrides` applies
 them without re-detecting, and re-running preprocessing keeps them. A take folder of
 *another* video is refused unless ``overwrite``, and then starts clean (no overrides of
-the old video).
+the old video): :mod:`.take_folder`.
 
 Per-frame status: ``DETECTED`` (the detector found the face in this frame),
 ``FILLED`` (not examined, or no face here: landmarks interpolated from the nearest
@@ -60,18 +60,18 @@ from .store import (
     MISSING,
     SIZE,
     TAKE_ARRAYS_FORMAT,
-    TAKE_FIX,
     TAKE_FORMAT,
     TAKE_VERSION,
     Take,
     TakeError,
     take_dir,
 )
+from .take_folder import PARTIAL_NAME as _PARTIAL
+from .take_folder import existing_overrides
 from .video import VideoError, fingerprint, open_video, short_read_note
 
 DETECTORS = ("auto", "mesh", "haar")
 HELMET_SAMPLES = 48  # frames examined in helmet mode when --every is not given
-_PARTIAL = "detect.partial.npz"
 _PARTIAL_FORMAT = "fpc-take-detections"
 _PARTIAL_VERSION = 1
 _SAVE_EVERY_S = 2.0
@@ -330,81 +330,6 @@ def _write(folder: Path, meta: dict, arrays: dict[str, np.ndarray]) -> None:
     fileio.write_json(folder / "take.json", {**meta, "arrays": checksum})
 
 
-def _read_meta(folder: Path) -> dict | None:
-    """The take.json of an earlier run in ``folder`` (None: there is none); an older
-    version's is read as it is, for its video and overrides. DamagedFileError for a damaged
-    one, FormatError for another kind of file or a newer FPC's take."""
-    meta_path = folder / "take.json"
-    if not meta_path.is_file():
-        return None
-    try:
-        return fileio.read_json(meta_path, TAKE_FORMAT, TAKE_VERSION, TAKE_FIX)
-    except fileio.DamagedFileError:
-        raise
-    except fileio.FormatError:
-        meta = json.loads(meta_path.read_text(encoding="utf-8"))
-        old = isinstance(meta, dict) and meta.get("format") == TAKE_FORMAT
-        if not (old and isinstance(meta.get("version"), int) and meta["version"] < TAKE_VERSION):
-            raise
-        return meta
-
-
-def same_video(meta: dict, video: Path, video_fingerprint: str) -> bool:
-    """True where the take ``meta`` was made from ``video``: the same path, the same
-    fingerprint (a moved or renamed copy), or a take without a fingerprint whose video is
-    gone from its stored path (the user moved it and points at the new place)."""
-    stored = Path(meta.get("video", ""))
-    if stored == video.resolve():
-        return True
-    if meta.get("video_fingerprint"):
-        return meta["video_fingerprint"] == video_fingerprint
-    return not stored.exists()
-
-
-def take_of_another_video(folder: str | Path, video: str | Path) -> bool:
-    """True where ``folder`` holds a take made from another video than ``video`` (which
-    preprocessing replaces only with ``overwrite``)."""
-    try:
-        meta = _read_meta(Path(folder))
-        return meta is not None and not same_video(meta, Path(video), fingerprint(video))
-    except (OSError, ValueError):
-        return False
-
-
-def is_unfinished_take(folder: str | Path) -> bool:
-    """True for a folder that an interrupted first run of :func:`preprocess_take` left
-    (detections so far, no take.json yet): its own output, resumed by the next run."""
-    folder = Path(folder)
-    return (folder / _PARTIAL).is_file() and not (folder / "take.json").exists()
-
-
-def _existing_overrides(folder: Path, video: Path, video_fingerprint: str, overwrite: bool) -> dict:
-    """The overrides to keep from a take already in ``folder``: its own when it is of
-    ``video``; none when it is of another video and ``overwrite`` (else refused)."""
-    try:
-        meta = _read_meta(folder)
-    except fileio.DamagedFileError as exc:  # kept as take.json.damaged; the take is made again
-        integrity.set_aside(folder / "take.json", f"{fileio.problem(exc)}; its overrides are lost")
-        return {}
-    except fileio.FormatError as exc:
-        if overwrite:  # another kind of take.json: made again from the video
-            (folder / _PARTIAL).unlink(missing_ok=True)
-            return {}
-        raise TakeError(f"{exc}; pass --overwrite to make the take again from the video") from exc
-    if meta is None:
-        return {}
-    if same_video(meta, video, video_fingerprint):
-        return dict(meta.get("overrides") or {})
-    if not overwrite:
-        raise TakeError(
-            f"{folder}: is a take of another video ({meta.get('video')}), not of {video}; "
-            "pass --overwrite to replace it (its crop and mask overrides are dropped) or "
-            "choose another --out"
-        )
-    (folder / _PARTIAL).unlink(missing_ok=True)  # nothing of the other video is resumed
-    return {}
-
-
 def preprocess_take(
     video: str | Path,
     out: str | Path,
@@ -446,7 +371,7 @@ def preprocess_take(
         video_fingerprint = fingerprint(video)
     except VideoError as exc:
         raise TakeError(str(exc)) from exc
-    overrides = _existing_overrides(folder, video, video_fingerprint, overwrite)
+    overrides = existing_overrides(folder, video, video_fingerprint, overwrite)
     if detector not in DETECTORS:
         raise TakeError(f"detector {detector!r}: use one of {', '.join(DETECTORS)}")
     mode = HELMET if helmet else FREE

@@ -121,7 +121,7 @@ def run_capture(args: argparse.Namespace) -> int:
     from ...core.rig.poses import augment
     from ...core.solve import dense
     from ...core.solve import export as wx
-    from ...core.take.preprocess import is_unfinished_take, take_of_another_video
+    from ...core.take.take_folder import is_unfinished_take, take_of_another_video
     from ..bpy_io.poses import resolve_pose_library
     from ..bpy_io.rig import find_identities, rig_spec_from_object
     from ..bpy_io.scene_time import apply_solve

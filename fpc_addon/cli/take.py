@@ -142,8 +142,9 @@ def print_video_notes(paths: list[str], prefix: str) -> None:
 def run_preprocess(args: argparse.Namespace) -> int:
     """Handler of ``fpc preprocess``; prints a one-line summary with ``faces N/M``."""
     from ...core.take import face_masks
-    from ...core.take.preprocess import is_unfinished_take, preprocess_take
+    from ...core.take.preprocess import preprocess_take
     from ...core.take.store import contact_sheet, take_dir
+    from ...core.take.take_folder import is_unfinished_take
 
     margin = face_masks.DEFAULT_MARGIN if args.margin is None else args.margin
     outputs.check_output(take_dir(args.out), outputs.TAKE, resume=True, is_own=is_unfinished_take)

@@ -6,7 +6,7 @@ import shutil
 
 from synthetic_media import write_take_video
 
-from fpc.core.take import preprocess, video
+from fpc.core.take import take_folder, video
 
 
 def test_frame_patterns_need_exactly_one_printf_number():
@@ -45,13 +45,13 @@ def test_same_video_by_path_fingerprint_or_a_moved_old_take(tmp_path):
     write_take_video(tmp_path / "b.avi", frames=5, blank=())
     a, b = tmp_path / "a.avi", tmp_path / "b.avi"
     meta = {"video": str(a.resolve()), "video_fingerprint": video.fingerprint(a)}
-    assert preprocess.same_video(meta, a, video.fingerprint(a))
-    assert not preprocess.same_video(meta, b, video.fingerprint(b))
+    assert take_folder.same_video(meta, a, video.fingerprint(a))
+    assert not take_folder.same_video(meta, b, video.fingerprint(b))
     shutil.copy(a, tmp_path / "copy.avi")
-    assert preprocess.same_video(meta, tmp_path / "copy.avi", video.fingerprint(a))
+    assert take_folder.same_video(meta, tmp_path / "copy.avi", video.fingerprint(a))
     old = {"video": str(tmp_path / "gone.avi")}  # an older take, its video moved away
-    assert preprocess.same_video(old, b, video.fingerprint(b))
-    assert not preprocess.same_video({"video": str(a)}, b, video.fingerprint(b))
+    assert take_folder.same_video(old, b, video.fingerprint(b))
+    assert not take_folder.same_video({"video": str(a)}, b, video.fingerprint(b))
 
 
 def test_short_read_note_only_for_videos_that_lose_frames():
@@ -107,8 +107,8 @@ def test_a_cut_recording_is_noted_in_its_take(shared_data, tmp_path):
 def test_unfinished_and_foreign_takes(tmp_path):
     folder = tmp_path / "t.fpctake"
     folder.mkdir()
-    assert not preprocess.is_unfinished_take(folder)
+    assert not take_folder.is_unfinished_take(folder)
     (folder / "detect.partial.npz").write_bytes(b"x")
-    assert preprocess.is_unfinished_take(folder)
+    assert take_folder.is_unfinished_take(folder)
     write_take_video(tmp_path / "a.avi", frames=4, blank=())
-    assert not preprocess.take_of_another_video(folder, tmp_path / "a.avi")  # no take.json
+    assert not take_folder.take_of_another_video(folder, tmp_path / "a.avi")  # no take.json
