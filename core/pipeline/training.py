@@ -28,8 +28,8 @@ from .feature_sets import (
 class EncoderTraining:
     """What to train: dataset folder, feature kind, options (the CLI's flags, as values).
 
-    ``jitter``: "auto" (on: Sec. 5.3's input jitter, for exact landmarks and motion
-    features alike), "on" or "off".
+    ``jitter``: "auto" (Sec. 5.3's input jitter on for exact landmarks, off for motion
+    features: measured better there, docs/motion_model.md), "on" or "off".
     """
 
     data: str | Path
@@ -98,7 +98,7 @@ def train_encoder(
             actors.append(actor_take_features(dataset, model, take_path, job.actor_frames, notify))
         except ft.FeatureError as exc:
             raise PipelineError(f"{take_path}: {exc}") from exc
-    jitter = job.jitter != "off"
+    jitter = job.jitter == "on" or (job.jitter == "auto" and job.features == ft.EXACT)
     schedule = Schedule(jitter=jitter, seed=job.seed)
     if job.schedule_scale != 1.0:
         schedule = schedule.scaled(job.schedule_scale)

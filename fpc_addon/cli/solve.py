@@ -72,7 +72,7 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
         default="auto",
         help=(
             "the paper's input jitter (Sec. 5.3) on keypoints and Jacobians: auto = on "
-            "for exact landmarks and motion features alike"
+            "for exact landmarks, off for motion features (measured better there)"
         ),
     )
     p.add_argument("--no-jitter", action="store_true", help="same as --jitter off")

@@ -208,12 +208,13 @@ def test_train_expression_on_motion_model_features(workspace, tmp_path, monkeypa
     assert bundle.config.features == "motion"
     assert bundle.config.input_dims == {"full": 24 * 6, "upper": 24 * 6, "lower": 24 * 6}
     assert bundle.config.identities == 3
-    # Jitter "auto": on (Sec. 5.3) for motion features and exact landmarks; --jitter off.
-    assert bundle.extra["schedule"]["jitter"] is True
+    # Jitter "auto": off for motion features (measured), on for exact landmarks (Sec. 5.3);
+    # --jitter on overrides.
+    assert bundle.extra["schedule"]["jitter"] is False
     assert EncoderBundle.load(workspace[3]).extra["schedule"]["jitter"] is True
-    again = [*args, "--out", str(out), "--schedule-scale", "0.005", "--jitter", "off"]
+    again = [*args, "--out", str(out), "--schedule-scale", "0.005", "--jitter", "on"]
     assert cli.main([*again, "--overwrite"]) == 0
-    assert EncoderBundle.load(out).extra["schedule"]["jitter"] is False
+    assert EncoderBundle.load(out).extra["schedule"]["jitter"] is True
     # A motion encoder of an earlier FPC (absolute Jacobians) is refused with the fix.
     import torch
 
