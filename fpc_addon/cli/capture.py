@@ -16,7 +16,14 @@ from pathlib import Path
 from ...core.common import outputs
 from ...core.common.progress import Cancelled, cancel_on_signals, cli_progress
 from ...core.pipeline import capture as cap
-from .arguments import BLEND_OVERWRITE, add_overwrite, nonneg_int, positive_float, positive_int
+from .arguments import (
+    BLEND_OVERWRITE,
+    SEED,
+    add_overwrite,
+    nonneg_int,
+    positive_float,
+    positive_int,
+)
 from .main import CommandError
 
 
@@ -64,6 +71,13 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
         default=cap.SCHEDULE_SCALE,
         help="fraction of the paper's encoder schedule when the rig's encoder is trained "
         f"(default {cap.SCHEDULE_SCALE}: about 20 s on 2 cores for 8 identities)",
+    )
+    p.add_argument(
+        "--seed",
+        type=SEED,
+        default=0,
+        help="seed of the rig's encoder training (default 0; another seed trains, and caches, "
+        "another encoder: for measuring how much a result depends on it)",
     )
     add_overwrite(
         p,
@@ -178,6 +192,7 @@ def run_capture(args: argparse.Namespace) -> int:
             neutral,
             library.weights,
             schedule_scale=args.schedule_scale,
+            seed=args.seed,
         )
         cache_dir = (
             Path(args.cache) if args.cache else blend_path.with_name(blend_path.stem + "_fpc")
@@ -198,6 +213,7 @@ def run_capture(args: argparse.Namespace) -> int:
                         list(rig.key_names),
                         [o.name for o in identities],
                         schedule_scale=args.schedule_scale,
+                        seed=args.seed,
                         progress=cli_progress("capture: encoder"),
                         should_cancel=should_cancel,
                         notify=lambda m: print(f"capture: {m}"),

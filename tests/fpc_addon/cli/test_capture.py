@@ -74,6 +74,9 @@ def test_capture_follows_the_performance_and_caches_the_encoder(performance, cap
     assert "the rig's expression encoder" in out and "training" not in out
     np.testing.assert_allclose(wx.read_weights_json(root / "w.json")[3], solved, atol=1e-6)
     assert (root / "out.blend1").read_bytes() == before  # Blender's backup of the old file
+    assert cli.main([*args, "--seed", "1"]) == 0  # another seed: another encoder, cached too
+    assert "training the expression encoder" in capsys.readouterr().out
+    assert len(list((root / "rig_fpc").glob("encoder-*.pt"))) == 2
 
 
 def test_capture_refuses_bad_requests(performance, capsys):
