@@ -10,6 +10,8 @@ FOMM.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
+
 import numpy as np
 
 LANDMARK_COUNT = 68  # points of the iBUG-68 layout every landmark array in FPC uses
@@ -50,6 +52,18 @@ HALF_REGIONS: dict[str, tuple[str, ...]] = {
     UPPER: (LEFT_EYE, RIGHT_EYE),
     LOWER: (MOUTH,),
 }
+
+
+def half_regions(available: Iterable[str]) -> dict[str, tuple[str, ...]]:
+    """The regions each half's encoder reads from features with regions ``available``:
+    :data:`HALF_REGIONS` where they are all there; a half whose regions a model lacks (a
+    single-region landmark model: the No Seg and First Order ablations of Table 1) reads
+    the face's keypoints."""
+    have = set(available)
+    return {
+        half: regions if have.issuperset(regions) else (FACE,)
+        for half, regions in HALF_REGIONS.items()
+    }
 
 
 def pixels_to_normalised(points: np.ndarray, size: int) -> np.ndarray:

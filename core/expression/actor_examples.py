@@ -50,7 +50,7 @@ def _batches(images: np.ndarray, size: int):
         yield images[start : start + size]
 
 
-def actor_features(
+def actor_wearing(
     model,
     actor_images: np.ndarray,
     actor_masks: dict[str, np.ndarray],
@@ -58,18 +58,16 @@ def actor_features(
     render_neutral: int,
     batch: int = 16,
     progress: Callable[[str], None] | None = None,
-) -> Features:
-    """Encoder features of an actor wearing each rendered expression (Sec. 5.3).
+) -> np.ndarray:
+    """The actor wearing each rendered expression (Sec. 5.3): ``(N, s, s, 3)`` uint8 images
+    at the model's size, image i the actor's source frame moved by render i's motion.
 
     Args:
         model: a loaded ``core.motion.inference.MotionModel``.
         actor_images: (T, S, S, 3) uint8 face crops of the actor (a take's frames, black
             background), ``actor_masks`` region -> (T, S, S) bool their region masks.
-        render_images: (N, S', S', 3) uint8 crops of the dataset's N samples on the target
+        render_images: (N, S', S', 3) uint8 crops of the dataset's N samples on one
             identity, ``render_neutral`` the index of its most neutral sample.
-    Returns:
-        region -> (kp (N, k, 2), jac (N, k, 2, 2)), relative to their median as every
-        other identity's features, sample i wearing render i's expression.
     """
     actor_images = np.asarray(actor_images)
     if actor_images.ndim != 4 or not len(actor_images):
@@ -83,7 +81,30 @@ def actor_features(
     from ..motion.inference import style_transfer_expressions  # torch only when used
 
     masks = {r: np.asarray(m)[frame] for r, m in actor_masks.items()}
-    worn = style_transfer_expressions(
+    return style_transfer_expressions(
         model, actor_images[frame], render_images, render_images[render_neutral], masks, batch
     )
+
+
+def actor_features(
+    model,
+    actor_images: np.ndarray,
+    actor_masks: dict[str, np.ndarray],
+    render_images: np.ndarray,
+    render_neutral: int,
+    batch: int = 16,
+    progress: Callable[[str], None] | None = None,
+) -> Features:
+    """Encoder features of the actor wearing each rendered expression (:func:`actor_wearing`,
+    same arguments): region -> (kp (N, k, 2), jac (N, k, 2, 2)), relative to their median
+    as every other identity's features, sample i wearing render i's expression."""
+    worn = actor_wearing(
+        model, actor_images, actor_masks, render_images, render_neutral, batch, progress
+    )
+    return wearing_features(model, worn, batch)
+
+
+def wearing_features(model, worn: np.ndarray, batch: int = 16) -> Features:
+    """Features of transferred images ``worn (N, s, s, 3)`` (:func:`actor_wearing`),
+    relative to their median: one more encoder identity."""
     return relative_to_median(features_from_motion_model(model, _batches(worn, batch)))

@@ -32,7 +32,7 @@ import torch
 from ..common import integrity
 from ..common.fileio import FormatError, load_torch, problem, save_torch
 from ..common.progress import Cancelled
-from ..common.regions import HALF_REGIONS
+from ..common.regions import half_regions
 from .encoder import MODEL_NAMES, EncoderBundle, EncoderConfig, ExpressionEncoder, feature_stats
 from .features import FeatureError, Features, flatten_features, keypoint_count, split_flat
 
@@ -200,7 +200,8 @@ def train_expression_encoders(
 
     Args:
         features: one feature set per identity (index = identity), each with the same S
-            samples (the same poses, in order); regions as in ``HALF_REGIONS``.
+            samples (the same poses, in order); regions as in ``HALF_REGIONS`` (a single-region
+            model: every half reads the face, ``core.common.regions.half_regions``).
         schedule: stages, batch, jitter; default the paper's 60k-iteration schedule.
         partial_path: where to keep the resumable training state (deleted when done).
         config_extra: fields for :class:`EncoderConfig` (``features``, ``image_size``...).
@@ -236,7 +237,7 @@ def _train(
             "pairs an expression on one identity with the same expression on another"
         )
     torch.manual_seed(schedule.seed)
-    regions = {n: list(HALF_REGIONS[n]) for n in names}
+    regions = {n: list(half_regions(features[0])[n]) for n in names}
     data = {n: _stack_identities(features, regions[n]) for n in names}  # (I, S, D)
     kcount = {n: keypoint_count(features[0], regions[n]) for n in names}
     stats = {n: feature_stats(data[n].reshape(-1, data[n].shape[-1]), kcount[n]) for n in names}

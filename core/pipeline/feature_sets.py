@@ -67,14 +67,22 @@ def dataset_features(dataset, kind: str, model=None) -> list[ft.Features]:
     return out
 
 
-def actor_take_features(
-    dataset, model, take_path: str | Path, max_frames: int = 200, notify: Notify = _silent
-) -> ft.Features:
-    """Sec. 5.3: the dataset's expressions (its target identity's renders) carried onto a
-    recorded take's actor by the motion model, as one more encoder identity."""
-    from ..expression.actor_examples import actor_features, neutral_sample
+def actor_take_images(
+    dataset,
+    model,
+    take_path: str | Path,
+    max_frames: int = 200,
+    notify: Notify = _silent,
+    identity: int = 0,
+) -> np.ndarray:
+    """Sec. 5.3: a recorded take's actor wearing the dataset's expressions (the renders of
+    its identity ``identity``, by default the target), transferred by the motion model:
+    ``(S, s, s, 3)`` uint8 at the model's size, one per dataset sample. The actor's frames
+    are the landmark model's view of the take (each frame's own face hull and region
+    masks, as in training); ``max_frames`` evenly spaced ones are searched for the source."""
+    from ..expression.actor_examples import actor_wearing, neutral_sample
+    from ..motion.data import iter_take_frames
     from ..take.face_masks import prepare_sequence
-    from ..take.store import iter_faces
     from .takes import LandmarkTake, open_take
 
     take = open_take(take_path, fps=0.0)
@@ -87,19 +95,36 @@ def actor_take_features(
         np.unique(np.linspace(0, len(found) - 1, max(1, max_frames)).round().astype(int))
     ]
     images, masks = [], []
-    for _idx, imgs, msk in iter_faces(take, batch=32, frames=frames):
+    for _idx, imgs, msk in iter_take_frames(take, batch=32, frames=frames):
         images.append(np.asarray(imgs))
         masks.append(msk)
     actor_masks = {r: np.concatenate([m[r] for m in masks]) for r in masks[0]}
-    lms = dataset.landmarks()[0]
-    renders = np.stack([dataset.load_image(0, s) for s in range(dataset.num_samples)])
+    lms = dataset.landmarks()[identity]
+    renders = np.stack([dataset.load_image(identity, s) for s in range(dataset.num_samples)])
     crops, _ = prepare_sequence(renders, lms)
     name = Path(take_path).name
-    return actor_features(
+    return actor_wearing(
         model,
         np.concatenate(images),
         actor_masks,
         crops,
         neutral_sample(dataset.poses),
         progress=lambda msg: notify(f"{name}: {msg}"),
+    )
+
+
+def actor_take_features(
+    dataset,
+    model,
+    take_path: str | Path,
+    max_frames: int = 200,
+    notify: Notify = _silent,
+    identity: int = 0,
+) -> ft.Features:
+    """Encoder features of :func:`actor_take_images` (same arguments), relative to their
+    median: the actor as one more encoder identity (Sec. 5.3)."""
+    from ..expression.actor_examples import wearing_features
+
+    return wearing_features(
+        model, actor_take_images(dataset, model, take_path, max_frames, notify, identity)
     )

@@ -25,6 +25,7 @@ from .arguments import (
     positive_int,
 )
 from .main import CommandError
+from .solve import add_direct_keypoints_argument
 
 
 def add_commands(subparsers: argparse._SubParsersAction) -> None:
@@ -56,6 +57,7 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
         help="also key the head rotation on this object or armature bone (OBJECT or ARM:BONE)",
     )
     p.add_argument("--no-gaze", action="store_true", help="leave eyeLook keys to the solve")
+    add_direct_keypoints_argument(p)
     p.add_argument(
         "--neighbours",
         type=positive_int(1000),
@@ -233,6 +235,7 @@ def run_capture(args: argparse.Namespace) -> int:
         bundle,
         args.rest_frame,
         notify=lambda m: print(f"capture: {m}"),
+        shifted=not args.direct_keypoints,
     )
     if args.no_gaze:
         inputs.direct_names, inputs.direct_weights = [], None

@@ -181,6 +181,18 @@ def _solve_inputs_args(p: argparse.ArgumentParser) -> None:
         default=THUMBNAIL_SIZE,
         help=f"library thumbnail size in px, 0 for none (default {THUMBNAIL_SIZE})",
     )
+    add_direct_keypoints_argument(p)
+
+
+def add_direct_keypoints_argument(p: argparse.ArgumentParser) -> None:
+    """``--direct-keypoints``: the Sec. 5.4 shifted detector off (``solve_inputs(shifted=)``)."""
+    p.add_argument(
+        "--direct-keypoints",
+        action="store_true",
+        help="landmark-model encoders: detect the take's keypoints on its frames as they "
+        "are, without the shifted detector of Sec. 5.4 (frames first re-made by the model); "
+        "for measuring what the shifted detector does",
+    )
 
 
 def _say(message: str) -> None:
@@ -225,6 +237,7 @@ def prepare(args: argparse.Namespace, cache_dir: Path | None):
         args.thumbnails,
         progress=cli_progress("thumbnails"),
         notify=_say,
+        shifted=not args.direct_keypoints,
     )
     return inputs, target
 

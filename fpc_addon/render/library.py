@@ -149,9 +149,12 @@ def solve_inputs(
     thumbnail_size: int = THUMBNAIL_SIZE,
     progress: ProgressCallback | None = None,
     notify: Callable[[str], None] = lambda _m: None,
+    shifted: bool = True,
 ) -> SolveInputs:
     """Everything the solve needs for ``take`` on ``target`` (rig spec ``rig``, pose
-    ``library``, encoder ``bundle``): take codes, library codes and thumbnails."""
+    ``library``, encoder ``bundle``): take codes, library codes and thumbnails.
+    ``shifted``: a landmark-model encoder reads the take through the shifted detector
+    (Sec. 5.4; :func:`core.pipeline.takes.take_codes`)."""
     exact = bundle.config.features == ft.EXACT
     motion = take_motion(take, rest_frame) if exact else None
     offsets = None
@@ -161,7 +164,7 @@ def solve_inputs(
             codes = {h: bundle.encode(feats[h], h) for h in HALVES}
             offsets = keypoint_offsets(feats)
         else:
-            codes, filled = take_codes(take, bundle, rest_frame, notify)
+            codes, filled = take_codes(take, bundle, rest_frame, notify, shifted=shifted)
         lib_codes, thumbs, examples = library_codes(
             target, library, bundle, cache_dir, thumbnail_size, progress, rig
         )

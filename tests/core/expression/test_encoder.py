@@ -262,3 +262,23 @@ def test_training_needs_two_identities():
     _, lms = toy_rig(identities=1, samples=10)
     with pytest.raises(ValueError, match="at least 2 identities"):
         train_expression_encoders([features_from_landmarks(lms[0], 64)], Schedule().scaled(0.001))
+
+
+def test_half_regions_of_single_region_models_read_the_face():
+    """No Seg / First Order models have one region: every half's encoder reads the face."""
+    from fpc.core.common.regions import FACE, half_regions
+
+    assert half_regions(REGION_LANDMARKS) == HALF_REGIONS
+    assert half_regions([FACE]) == {half: (FACE,) for half in HALF_REGIONS}
+
+
+def test_encoders_train_on_single_region_features():
+    """An encoder of a single-region model (features with only the face) trains, stores
+    the regions it read, and encodes every half from the face's keypoints."""
+    _poses, lms = toy_rig(3, 40)
+    feats = [{"face": features_from_landmarks(lm, 64)["face"]} for lm in lms]
+    bundle = train_expression_encoders(feats, Schedule(stages=((50, 1e-3),)))
+    assert bundle.config.regions == {half: ["face"] for half in HALF_REGIONS}
+    codes = {half: bundle.encode(feats[0], half) for half in HALF_REGIONS}
+    assert all(c.shape == (40, enc.CODE_DIM) for c in codes.values())
+    assert not np.allclose(codes["upper"], codes["lower"])  # separate models

@@ -239,3 +239,58 @@ def test_sample_faces_are_rendered_once_and_join_training(tmp_path, dataset, cap
     assert (folder / "renders" / "manifest.json").stat().st_mtime_ns == stamp  # not redone
     assert cli.main([*args, "--sample-faces", "-1"]) == 2
     assert "argument --sample-faces: -1 is out of range" in capsys.readouterr().err
+
+
+def test_actor_take_images_wear_the_chosen_identity(tmp_path, shared_data, dataset):
+    """Sec. 5.3's transfer of one dataset identity's renders onto a real take's actor:
+    one image per sample at the model's size; another identity's renders move it
+    differently; the features of the images are the actor identity of training."""
+    from fpc.core.motion.inference import MotionModel
+    from fpc.core.pipeline.feature_sets import actor_take_features, actor_take_images
+    from fpc.core.rig.dataset import Dataset
+
+    take = _grid_take(tmp_path, shared_data, 4)
+    model_path = tmp_path / "m.pt"
+    args = ["train-motion", "--data", str(dataset), "--out", str(model_path)]
+    assert cli.main([*args, "--iterations", "1", *TINY_SET]) == 0
+    model = MotionModel.load(model_path, device="cpu")
+    ds = Dataset.open(dataset)
+    first = actor_take_images(ds, model, take.folder, max_frames=3, identity=0)
+    second = actor_take_images(ds, model, take.folder, max_frames=3, identity=1)
+    assert first.shape == (ds.num_samples, 32, 32, 3) and first.dtype == np.uint8
+    assert not np.array_equal(first, second)
+    feats = actor_take_features(ds, model, take.folder, max_frames=3)
+    kp, jac = feats["face"]
+    assert kp.shape == (ds.num_samples, 24, 2) and jac.shape == (ds.num_samples, 24, 2, 2)
+    assert np.allclose(np.median(kp, axis=0), 0.0, atol=1e-6)  # relative to the median
+
+
+@pytest.mark.parametrize("command", ["capture", "solve"])
+def test_direct_keypoints_turns_the_shifted_detector_off(command, monkeypatch):
+    """``--direct-keypoints`` reaches the take's keypoints as ``shifted=False`` (Sec. 5.4
+    off); without it a landmark-model encoder reads the take through the shifted detector."""
+    from types import SimpleNamespace
+
+    from fpc.core.expression import features as ft
+    from fpc.fpc_addon.render import library
+
+    seen = []
+
+    class Stop(Exception):
+        pass
+
+    def fake_take_codes(take, bundle, rest_frame=None, notify=None, shifted=True):
+        seen.append(shifted)
+        raise Stop
+
+    monkeypatch.setattr(library, "take_codes", fake_take_codes)
+    bundle = SimpleNamespace(config=SimpleNamespace(features=ft.MOTION))
+    solve = ["--encoder", "e.pt", "--take", "t.fpctake", "--out", "o.blend"]
+    base = solve if command == "solve" else ["--video", "v"]
+    for flag, expected in (([], True), (["--direct-keypoints"], False)):
+        args = cli.build_parser().parse_args([command, *base, "--json", "w.json", *flag])
+        with pytest.raises(Stop):
+            library.solve_inputs(
+                None, None, None, None, None, bundle, shifted=not args.direct_keypoints
+            )
+        assert seen[-1] is expected

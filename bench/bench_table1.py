@@ -1,0 +1,415 @@
+"""Table 1 of the paper on the ICT-FaceKit rig and the shared recordings.
+
+Rows: ``Ours`` (the paper's landmark model: four regions, L_bg and L_dist, eq. 1-3),
+``No Seg`` (one model, the same keypoint total), ``No Extra Loss`` (four regions, no L_bg
+or L_dist), ``First Order`` (FOMM's 10 keypoints, no extras) -- each trained here with
+``fpc train-motion --ablation`` on the same data and budget -- and ``Supervised`` (FPC's
+face-mesh 68 landmarks, the real-capture path). Columns:
+
+1. range of motion: eq. 11 (0 perfect, 0.5 chance) of the 2 held-out ICT identities'
+   renders against the target identity, full / upper / lower face;
+2. transfer: the held-out identities' renders carried by the row's model onto each
+   held-out recorded actor (Sec. 5.3's transfer), keypoints detected on the result,
+   eq. 11 against the target (Supervised: the face mesh on Ours's transfers);
+3. recordings: the automatic solve (``fpc capture --encoder``) of each held-out
+   recording, Pearson r with what an independent detector (dlib, :mod:`judge`) measures:
+   jaw / blink / brow / smile (the real-capture measure); the talking GRID clips apart.
+
+The 16 shared clips are split alternately (sorted by name) into 8 training and 8
+held-out recordings. Motion models train on renders of 6 ICT identities, the 8 training
+takes and 15 sample faces (the ``cpu`` preset, ``--iterations`` steps each); encoders on
+the 6 identities plus the 8 training takes as Sec. 5.3 actors (``fpc train-expression
+--features motion M --actor-takes``). Ours is also solved through the shifted detector
+(Sec. 5.4, the default) and without it (``--direct-keypoints``), and on the 8 training
+recordings (the user's flow: the actor's own footage in training).
+
+Everything is kept in ``--out``; a re-run reuses it (models resume).
+
+Usage: ``python bench/bench_table1.py [--out DIR] [--data SHARED] [--iterations 1500]
+[--rows ours,no-seg,no-extra,fomm] [--samples 200] [--schedule-scale 0.2] [--threads 2]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+
+from bench_motion_matching import eq11, fmt, fpc  # noqa: E402
+from judge import REPORT_NAMES, Judge, JudgeUnavailable, score  # noqa: E402
+from run_all import machine_line  # noqa: E402
+
+from fpc.core.common.regions import HALF_REGIONS  # noqa: E402
+from fpc.core.expression import features as ft  # noqa: E402
+from fpc.core.expression.encoder import EncoderBundle  # noqa: E402
+from fpc.core.expression.training import Schedule, train_expression_encoders  # noqa: E402
+from fpc.core.motion.inference import MotionModel  # noqa: E402
+from fpc.core.motion.status import read_status  # noqa: E402
+from fpc.core.pipeline.feature_sets import (  # noqa: E402
+    actor_take_images,
+    dataset_features,
+    landmark_features,
+)
+from fpc.core.rig.dataset import Dataset  # noqa: E402
+
+ROWS = {"ours": "Ours", "no-seg": "No Seg", "no-extra": "No Extra Loss", "fomm": "First Order"}
+NAMES = {**ROWS, "supervised": "Supervised"}
+ABLATION = {"ours": "none", "no-seg": "no-seg", "no-extra": "no-extra", "fomm": "fomm"}
+TRAIN_IDS, HELD_IDS = 6, 2
+VIDEO_SUFFIXES = (".mp4", ".mpg", ".flv", ".avi", ".mov", ".mkv", ".webm")
+HALVES = tuple(HALF_REGIONS)
+SIGNALS = tuple(REPORT_NAMES.values())
+
+
+def split_clips(videos: list[Path]) -> tuple[list[Path], list[Path]]:
+    """Sorted clips alternately into (training, held out): every source in both halves."""
+    videos = sorted(videos)
+    return videos[0::2], videos[1::2]
+
+
+def make_rig(out: Path) -> Path:
+    """A .blend with 8 ICT-FaceKit identities (the target ICT_00 is the generic face)."""
+    blend = out / "rig_ict8.blend"
+    if blend.is_file():
+        return blend
+    import bpy
+    from ict_rig import build_ict_identities, find_npz
+
+    npz = find_npz()
+    if npz is None:
+        raise SystemExit("bench_table1 needs the shared ICT-FaceKit npz (FPC_BENCH_DATA)")
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    build_ict_identities(npz, TRAIN_IDS + HELD_IDS)
+    bpy.ops.wm.save_as_mainfile(filepath=str(blend))
+    return blend
+
+
+def render_sets(out: Path, blend: Path, samples: int) -> tuple[Path, Path]:
+    """Datasets A (the 6 training identities) and B (the 2 held out): same poses, 128 px."""
+    names = [f"ICT_{i:02d}" for i in range(TRAIN_IDS + HELD_IDS)]
+    paths = []
+    for label, ids in (("A", names[:TRAIN_IDS]), ("B", names[TRAIN_IDS:])):
+        path = out / f"dataset_{label}"
+        if not _dataset_complete(path, samples):
+            fpc(
+                "render-dataset", "--blend", str(blend), "--out", str(path), "--samples",
+                str(samples), "--size", "128", "--identities", ",".join(ids),
+                "--target", names[0],
+            )  # fmt: skip
+        paths.append(path)
+    return paths[0], paths[1]
+
+
+def _dataset_complete(path: Path, samples: int) -> bool:
+    if not (path / "manifest.json").is_file():
+        return False
+    ds = Dataset.open(path)
+    return ds.num_samples == samples and ds.is_complete()
+
+
+def make_takes(out: Path, videos: list[Path]) -> dict[str, Path]:
+    """``fpc preprocess`` of every clip (kept in out/takes)."""
+    takes = {}
+    for video in videos:
+        take = out / "takes" / f"{video.stem}.fpctake"
+        if not (take / "take.json").is_file():
+            fpc("preprocess", "--video", str(video), "--out", str(take))
+        takes[video.stem] = take
+    return takes
+
+
+def train_motion(out: Path, row: str, data: Path, takes: list[Path], args) -> Path:
+    """``fpc train-motion`` for one row (resumes an unfinished model)."""
+    path = out / "models" / f"{row}.pt"
+    status = path.with_name(path.name + ".json")
+    if status.is_file() and json.loads(status.read_text()).get("iteration") == args.iterations:
+        return path
+    path.parent.mkdir(parents=True, exist_ok=True)
+    t0 = time.monotonic()
+    fpc(
+        "train-motion", "--data", str(data), "--takes", *map(str, takes),
+        "--sample-faces", "15", "--out", str(path), "--ablation", ABLATION[row],
+        "--iterations", str(args.iterations), "--threads", str(args.threads),
+    )  # fmt: skip
+    print(f"  {ROWS[row]}: trained in {(time.monotonic() - t0) / 60:.1f} min", flush=True)
+    return path
+
+
+def train_encoder(out: Path, row: str, model: Path, data: Path, takes: list[Path], args) -> Path:
+    """``fpc train-expression --features motion`` with the training takes as actors."""
+    path = out / "models" / f"{row}_encoder.pt"
+    if not path.is_file():
+        fpc(
+            "train-expression", "--data", str(data), "--features", "motion", str(model),
+            "--actor-takes", *map(str, takes), "--schedule-scale", str(args.schedule_scale),
+            "--out", str(path),
+        )  # fmt: skip
+    return path
+
+
+def transfer_eq11(model, ds_b: Dataset, takes: list[Path], encode, target, keep=None) -> dict:
+    """Column 2: each held-out identity's renders worn by each held-out actor, eq. 11
+    against ``target``; ``keep`` collects the transferred images (for the supervised row)."""
+    from fpc.core.expression.actor_examples import wearing_features
+
+    rows = []
+    for take in takes:
+        for i in range(len(ds_b.identities)):
+            worn = actor_take_images(ds_b, model, take, max_frames=100, identity=i)
+            if keep is not None:
+                keep.append(worn)
+            rows.append(eq11([wearing_features(model, worn)], target, encode))
+    return {h: float(np.mean([r[h] for r in rows])) for h in HALVES}
+
+
+def detected_landmarks(images: np.ndarray, size: int) -> np.ndarray:
+    """FPC's face mesh -> 68 points on each image, scaled to a ``size`` px image;
+    NaN where no face is found."""
+    import cv2
+
+    from fpc.core.take.face_mesh import FaceMeshDetector
+
+    out = np.full((len(images), 68, 2), np.nan, np.float32)
+    with FaceMeshDetector(video_mode=False, max_faces=1) as mesh:
+        for j, image in enumerate(images):
+            scale = size / image.shape[0]
+            if image.shape[0] < 256:  # the detector wants a face of a few hundred px
+                image = cv2.resize(image, (256, 256), interpolation=cv2.INTER_CUBIC)
+                scale = size / 256
+            found = mesh.detect_rgb(np.ascontiguousarray(image))
+            if found is not None:
+                out[j] = found.ibug68() * scale
+    return out
+
+
+def supervised_rows(ds_a: Dataset, ds_b: Dataset, worn: list[np.ndarray], schedule) -> dict:
+    """Columns 1 and 2 for the face-mesh landmarks: an exact-landmark encoder trained on
+    the 6 identities' projected landmarks; queries detected on the held-out renders (and
+    on Ours's transfers), the target as projected (as ``fpc capture`` does)."""
+    exact_a = dataset_features(ds_a, ft.EXACT)
+    bundle = train_expression_encoders(exact_a, schedule)
+    target_lm = ds_a.landmarks()[0]
+    out, found = {}, {}
+    for column, image_sets in (
+        ("range", [np.stack([ds_b.load_image(i, s) for s in range(ds_b.num_samples)])
+                   for i in range(len(ds_b.identities))]),
+        ("transfer", worn),
+    ):  # fmt: skip
+        rows, rates = [], []
+        for images in image_sets:
+            lms = detected_landmarks(images, ds_b.image_size)
+            ok = np.isfinite(lms).all(axis=(1, 2))
+            rates.append(ok.mean())
+            if ok.sum() < 10:
+                continue
+            query = landmark_features(lms[ok])
+            target = landmark_features(target_lm[ok])
+            rows.append(eq11([query], target, bundle.encode))
+        found[column] = float(np.mean(rates)) if rates else 0.0
+        out[column] = {h: float(np.mean([r[h] for r in rows])) for h in HALVES} if rows else None
+    out["found"] = found
+    return out
+
+
+def capture_scores(out: Path, name: str, blend: Path, clips: list[Path], takes, judge, extra):
+    """Column 3: ``fpc capture`` of each clip, scored against the judge: clip -> r."""
+    from fpc.core.solve.export import read_weights_json
+    from fpc.fpc_addon.cli import main as cli
+
+    folder = out / "solves" / name
+    folder.mkdir(parents=True, exist_ok=True)
+    scores = {}
+    for video in clips:
+        weights_path = folder / f"{video.stem}.json"
+        if not weights_path.is_file():
+            code = cli.main(
+                ["capture", "--blend", str(blend), "--video", str(video)]
+                + ["--take", str(takes[video.stem]), "--json", str(weights_path)]
+                + ["--cache", str(out / "cache"), "--overwrite", *extra]
+            )
+            if code != 0:
+                scores[video.stem] = None
+                continue
+        names, _start, _fps, weights = read_weights_json(weights_path)
+        scores[video.stem] = score(weights, names, judge_landmarks(out, video, judge))
+    return scores
+
+
+def judge_landmarks(out: Path, video: Path, judge) -> np.ndarray:
+    cached = out / "judge" / f"{video.stem}.npy"
+    if cached.is_file():
+        return np.load(cached)
+    cached.parent.mkdir(parents=True, exist_ok=True)
+    lm = judge.video_landmarks(video)
+    np.save(cached, lm)
+    return lm
+
+
+def mean_scores(scores: dict, clips=None) -> dict:
+    rows = [r for c, r in scores.items() if r is not None and (clips is None or c in clips)]
+    return {s: float(np.nanmean([r[s] for r in rows])) if rows else float("nan") for s in SIGNALS}
+
+
+def fmt_r(row: dict) -> str:
+    return " ".join(f"{row[s]:5.2f}" for s in SIGNALS)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=Path, default=Path("bench_out/table1"))
+    parser.add_argument("--data", type=Path, default=None, help="shared data (FPC_BENCH_DATA)")
+    parser.add_argument("--iterations", type=int, default=1500, help="motion steps (cpu 1500)")
+    parser.add_argument(
+        "--rows",
+        default="ours,supervised,no-seg,no-extra,fomm",
+        help="rows, comma-separated (supervised needs ours)",
+    )
+    parser.add_argument("--samples", type=int, default=200, help="rendered poses per identity")
+    parser.add_argument("--schedule-scale", type=float, default=0.2, help="encoder schedule")
+    parser.add_argument("--threads", type=int, default=2, help="torch threads")
+    args = parser.parse_args(argv)
+    data = args.data or Path(os.environ.get("FPC_BENCH_DATA", HERE.parent.parent / "shared/data"))
+    if not (data / "videos").is_dir():
+        print("bench_table1: no shared data (give --data or set FPC_BENCH_DATA); skipped")
+        return 0
+    try:
+        judge = Judge()
+    except JudgeUnavailable as exc:
+        print(f"bench_table1: {exc}; skipped")
+        return 0
+    os.environ.setdefault("FPC_BENCH_DATA", str(data))
+    torch.set_num_threads(args.threads)
+    out = args.out.resolve()
+    out.mkdir(parents=True, exist_ok=True)
+    print(f"machine: {machine_line()}; torch {torch.__version__}", flush=True)
+
+    videos = [p for p in (data / "videos").iterdir() if p.suffix.lower() in VIDEO_SUFFIXES]
+    training, held = split_clips(videos)
+    blend = make_rig(out)
+    path_a, path_b = render_sets(out, blend, args.samples)
+    ds_a, ds_b = Dataset.open(path_a), Dataset.open(path_b)
+    takes = make_takes(out, sorted(videos))
+    train_takes = [takes[v.stem] for v in training]
+    held_takes = [takes[v.stem] for v in held]
+    clips = {"A": ds_a, "B": ds_b, "training": training, "held": held}
+    talking = {v.stem for v in held if v.stem.startswith("grid_")}
+    print(f"training recordings: {', '.join(v.stem for v in training)}")
+    print(f"held-out recordings: {', '.join(v.stem for v in held)}", flush=True)
+
+    def ours_transfers() -> list[np.ndarray]:
+        worn: list[np.ndarray] = []
+        model = MotionModel.load(out / "models" / "ours.pt", device="cpu")
+        bundle = EncoderBundle.load(out / "models" / "ours_encoder.pt")
+        target = dataset_features(ds_a, ft.MOTION, model)[0]
+        transfer_eq11(model, ds_b, held_takes[::2], bundle.encode, target, worn)
+        return worn
+
+    results: dict[str, dict] = {}
+    worn_ours: list[np.ndarray] = []
+    for row in args.rows.split(","):
+        t0 = time.monotonic()
+        if row == "supervised":
+            key = "exact"
+        else:
+            model_path = train_motion(out, row, path_a, train_takes, args)
+            encoder = train_encoder(out, row, model_path, path_a, train_takes, args)
+            key = read_status(model_path)["checksum"] + f" {encoder.stat().st_mtime_ns}"
+        cached = out / "rows" / f"{row}.json"
+        if cached.is_file() and json.loads(cached.read_text()).get("key") == key:
+            results[row] = json.loads(cached.read_text())
+            continue
+        if row == "supervised":
+            schedule = Schedule().scaled(args.schedule_scale)
+            res = supervised_rows(ds_a, ds_b, worn_ours or ours_transfers(), schedule)
+            res["recordings"] = capture_scores(out, row, blend, held, takes, judge, [])
+            res["seen"] = capture_scores(out, row, blend, training, takes, judge, [])
+        else:
+            res = motion_row(out, row, model_path, encoder, blend, clips, takes, judge, worn_ours)
+        res["key"] = key
+        results[row] = res
+        cached.parent.mkdir(exist_ok=True)
+        cached.write_text(json.dumps(res, indent=1))
+        print(f"  {NAMES[row]}: done in {time.monotonic() - t0:.0f} s", flush=True)
+    (out / "table1.json").write_text(json.dumps(results, indent=1))
+    _print(results, talking, args)
+    return 0
+
+
+def motion_row(out, row, model_path, encoder, blend, clips, takes, judge, worn_ours) -> dict:
+    """Columns 1-3 of one motion-model row (and Ours's extra solves)."""
+    ds_a, ds_b, training, held = clips["A"], clips["B"], clips["training"], clips["held"]
+    model = MotionModel.load(model_path, device="cpu")
+    bundle = EncoderBundle.load(encoder)
+    feats_a = dataset_features(ds_a, ft.MOTION, model)
+    feats_b = dataset_features(ds_b, ft.MOTION, model)
+    actors = [takes[v.stem] for v in held[::2]]  # every other held-out actor
+    keep = worn_ours if row == "ours" else None
+    with_encoder = ["--encoder", str(encoder)]
+    res = {
+        "iterations": model.iteration,
+        "range": eq11(feats_b, feats_a[0], bundle.encode),
+        "transfer": transfer_eq11(model, ds_b, actors, bundle.encode, feats_a[0], keep),
+        "recordings": capture_scores(out, row, blend, held, takes, judge, with_encoder),
+    }
+    if row == "ours":
+        res["direct"] = capture_scores(
+            out, "ours_direct", blend, held, takes, judge, [*with_encoder, "--direct-keypoints"]
+        )
+        res["seen"] = capture_scores(out, row, blend, training, takes, judge, with_encoder)
+    return res
+
+
+def _print(results: dict, talking: set[str], args) -> None:
+    print(
+        f"\nTable 1 (ICT rig; motion models {args.iterations} steps, cpu preset; encoders "
+        f"at {args.schedule_scale} of the paper's schedule)"
+    )
+    signals = " ".join(f"{s:>5s}" for s in SIGNALS)
+    print(
+        f"{'':16s} {'range of motion':^22s} | {'transfer onto actors':^22s} | "
+        f"{'held-out recordings r':^23s} | {'talking (GRID) r':^23s}"
+    )
+    print(
+        f"{'row':16s} {'full  upper  lower':^22s} | {'full  upper  lower':^22s} | {signals} | {signals}"
+    )
+    for row, res in results.items():
+        rng = fmt(res["range"]) if res.get("range") else f"{'n/a':^22s}"
+        tra = fmt(res["transfer"]) if res.get("transfer") else f"{'n/a':^22s}"
+        rec = mean_scores(res["recordings"])
+        talk = mean_scores(res["recordings"], talking)
+        print(f"{NAMES[row]:16s} {rng:22s} | {tra:22s} | {fmt_r(rec)} | {fmt_r(talk)}")
+    sup = results.get("supervised", {})
+    if "found" in sup:
+        found = sup["found"]
+        print(
+            f"(Supervised: the face mesh found a face on {found['range']:.0%} of the held-out "
+            f"renders and {found['transfer']:.0%} of the transfers; eq. 11 on those)"
+        )
+    ours = results.get("ours")
+    if ours and sup:
+        print("\nOurs on real recordings, mean r " + " ".join(f"{s:>5s}" for s in SIGNALS))
+        print(f"{'  held out, shifted detector':44s} {fmt_r(mean_scores(ours['recordings']))}")
+        print(f"{'  held out, direct keypoints':44s} {fmt_r(mean_scores(ours['direct']))}")
+        print(f"{'  training recordings, shifted':44s} {fmt_r(mean_scores(ours['seen']))}")
+        print(f"{'  Supervised, held out':44s} {fmt_r(mean_scores(sup['recordings']))}")
+        print(f"{'  Supervised, training recordings':44s} {fmt_r(mean_scores(sup['seen']))}")
+        print("\nper clip (Ours shifted | Supervised)")
+        for clip in sorted(ours["recordings"]) + sorted(ours["seen"]):
+            a = ours["recordings"].get(clip) or ours["seen"].get(clip)
+            b = sup["recordings"].get(clip) or sup["seen"].get(clip)
+            held = "held out" if clip in ours["recordings"] else "training"
+            if a and b:
+                print(f"  {clip:30s} {held:9s} {fmt_r(a)} | {fmt_r(b)}")
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
