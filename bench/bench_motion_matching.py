@@ -43,6 +43,7 @@ from fpc.core.expression import features as ft  # noqa: E402
 from fpc.core.expression.actor_examples import actor_features, neutral_sample  # noqa: E402
 from fpc.core.expression.matching import matching_accuracy  # noqa: E402
 from fpc.core.expression.training import Schedule, train_expression_encoders  # noqa: E402
+from fpc.core.motion.config import CPU_ITERATIONS  # noqa: E402
 from fpc.core.motion.inference import MotionModel  # noqa: E402
 from fpc.core.pipeline.feature_sets import dataset_features  # noqa: E402
 from fpc.core.rig.dataset import Dataset  # noqa: E402
@@ -154,7 +155,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=Path("bench_out/motion_matching"))
     parser.add_argument("--data", type=Path, default=None, help="shared data (FPC_BENCH_DATA)")
     parser.add_argument("--model", type=Path, default=None, help="a trained motion model")
-    parser.add_argument("--iterations", type=int, default=1500, help="training steps (cpu 1500)")
+    parser.add_argument(
+        "--iterations", type=int, default=CPU_ITERATIONS, help="training steps (cpu preset)"
+    )
     parser.add_argument("--samples", type=int, default=100, help="rendered poses per identity")
     parser.add_argument("--schedule-scale", type=float, default=0.2, help="encoder schedule")
     parser.add_argument("--threads", type=int, default=2, help="torch threads for training")

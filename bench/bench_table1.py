@@ -25,7 +25,7 @@ recordings (the user's flow: the actor's own footage in training).
 
 Everything is kept in ``--out``; a re-run reuses it (models resume).
 
-Usage: ``python bench/bench_table1.py [--out DIR] [--data SHARED] [--iterations 1500]
+Usage: ``python bench/bench_table1.py [--out DIR] [--data SHARED] [--iterations 3000]
 [--rows ours,no-seg,no-extra,fomm] [--samples 200] [--schedule-scale 0.2] [--threads 2]``
 """
 
@@ -52,6 +52,7 @@ from fpc.core.common.regions import HALF_REGIONS  # noqa: E402
 from fpc.core.expression import features as ft  # noqa: E402
 from fpc.core.expression.encoder import EncoderBundle  # noqa: E402
 from fpc.core.expression.training import Schedule, train_expression_encoders  # noqa: E402
+from fpc.core.motion.config import CPU_ITERATIONS  # noqa: E402
 from fpc.core.motion.inference import MotionModel  # noqa: E402
 from fpc.core.motion.status import read_status  # noqa: E402
 from fpc.core.pipeline.feature_sets import (  # noqa: E402
@@ -267,7 +268,9 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path("bench_out/table1"))
     parser.add_argument("--data", type=Path, default=None, help="shared data (FPC_BENCH_DATA)")
-    parser.add_argument("--iterations", type=int, default=1500, help="motion steps (cpu 1500)")
+    parser.add_argument(
+        "--iterations", type=int, default=CPU_ITERATIONS, help="motion steps (cpu preset)"
+    )
     parser.add_argument(
         "--rows",
         default="ours,supervised,no-seg,no-extra,fomm",

@@ -12,6 +12,10 @@ from dataclasses import dataclass, field
 from ..common import regions as R
 
 PRESETS = ("cpu", "paper")
+# The cpu preset's steps (constant learning rate): 3,000 steps at 64 px are about 28
+# minutes on two free Xeon cores and beat 1,500 on actors and recordings
+# (bench/bench_table1.py, docs/benchmarks.md).
+CPU_ITERATIONS = 3000
 ABLATIONS = ("none", "no-seg", "no-extra", "fomm")
 REGION_CHOICES = ("all", "full")
 PERCEPTUAL = ("pyramid", "random-vgg", "vgg19")

@@ -9,11 +9,12 @@ from pathlib import Path
 
 from ...core.common import outputs
 from ...core.common.progress import Cancelled, Progress, cli_progress, sigterm_as_interrupt
+from ...core.motion.config import CPU_ITERATIONS
 from .arguments import THREADS, add_overwrite, device, nonneg_int, positive_int
 from .main import CommandError
 from .take import print_video_notes
 
-DEFAULT_ITERATIONS = {"cpu": 1500}
+DEFAULT_ITERATIONS = {"cpu": CPU_ITERATIONS}
 KEYPOINTS_FORMAT = "fpc-motion-keypoints"
 KEYPOINTS_VERSION = 1
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".webp")
@@ -65,7 +66,7 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
         "--iterations",
         type=positive_int(100_000_000),
         default=None,
-        help="total steps (cpu 1500; paper: FOMM's 100 epochs of 75 repeats of the groups)",
+        help=f"total steps (cpu {CPU_ITERATIONS}; paper: FOMM's 100 epochs of 75 repeats of the groups)",
     )
     t.add_argument("--perceptual", choices=("pyramid", "random-vgg", "vgg19"), default=None)
     t.add_argument(
@@ -424,7 +425,7 @@ def run_train_motion(args: argparse.Namespace) -> int:
 
 
 def default_iterations(cfg, groups: int) -> int:
-    """Steps when ``--iterations`` is not given: the cpu preset's 1500; with FOMM's
+    """Steps when ``--iterations`` is not given: the cpu preset's :data:`CPU_ITERATIONS`; with FOMM's
     learning-rate milestones (the paper preset), ``epochs`` of its epoch length."""
     if cfg.epoch_milestones:
         return cfg.epochs * cfg.steps_per_epoch(groups)

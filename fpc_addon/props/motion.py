@@ -9,6 +9,7 @@ from pathlib import Path
 
 import bpy
 
+from ...core.motion.config import CPU_ITERATIONS
 from ...core.motion.status import read_status
 from . import ui_cache
 
@@ -75,7 +76,7 @@ class FPC_PG_motion(bpy.types.PropertyGroup):
     iterations: bpy.props.IntProperty(
         name="Iterations",
         description="Total training steps (resuming continues up to this number)",
-        default=1500,
+        default=CPU_ITERATIONS,
         min=1,
         soft_max=200000,
     )
