@@ -31,6 +31,10 @@ def machine_line() -> str:
     return f"{platform.system()} {platform.machine()}, {os.cpu_count()} cores, {cpu}, Python {platform.python_version()}"
 
 
+# Benches left out of a plain run for their length (run with --only NAME).
+LONG = {"table1": "about three hours on two cores: five landmark models trained"}
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path("bench_out"))
@@ -47,6 +51,10 @@ def main(argv: list[str] | None = None) -> int:
     scripts = sorted(HERE.glob("bench_*.py"))
     if args.only:
         scripts = [s for s in scripts if s.stem.removeprefix("bench_") in args.only]
+    else:
+        for name, duration in LONG.items():
+            print(f"{name}: skipped ({duration}); run it with `--only {name}`")
+        scripts = [s for s in scripts if s.stem.removeprefix("bench_") not in LONG]
     failed = []
     for script in scripts:
         name = script.stem.removeprefix("bench_")
