@@ -123,12 +123,7 @@ def main(argv: list[str] | None = None) -> int:
             rows[clip] = {"error": code}
             continue
         names, _start, _fps, weights = read_weights_json(weights_path)
-        cached = args.out / f"{clip}.judge.npy"  # the judge's landmarks, kept between runs
-        if cached.is_file():
-            judge_lm = np.load(cached)
-        else:
-            judge_lm = judge.video_landmarks(video)
-            np.save(cached, judge_lm)
+        judge_lm = judge.cached_video_landmarks(video, args.out / f"{clip}.judge.npy")
         rows[clip] = {
             "frames": int(len(weights)),
             "judge_faces": int(np.isfinite(judge_lm[:, 0, 0]).sum()),

@@ -241,18 +241,10 @@ def capture_scores(out: Path, name: str, blend: Path, clips: list[Path], takes, 
                 scores[video.stem] = None
                 continue
         names, _start, _fps, weights = read_weights_json(weights_path)
-        scores[video.stem] = score(weights, names, judge_landmarks(out, video, judge))
+        scores[video.stem] = score(
+            weights, names, judge.cached_video_landmarks(video, out / "judge" / f"{video.stem}.npy")
+        )
     return scores
-
-
-def judge_landmarks(out: Path, video: Path, judge) -> np.ndarray:
-    cached = out / "judge" / f"{video.stem}.npy"
-    if cached.is_file():
-        return np.load(cached)
-    cached.parent.mkdir(parents=True, exist_ok=True)
-    lm = judge.video_landmarks(video)
-    np.save(cached, lm)
-    return lm
 
 
 def mean_scores(scores: dict, clips=None) -> dict:

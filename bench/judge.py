@@ -82,6 +82,16 @@ class Judge:
         cap.release()
         return np.stack(out) if out else np.zeros((0, 68, 2), np.float32)
 
+    def cached_video_landmarks(self, path: str | Path, cache: str | Path) -> np.ndarray:
+        """:meth:`video_landmarks`, kept in the .npy file ``cache`` between bench runs."""
+        cache = Path(cache)
+        if cache.is_file():
+            return np.load(cache)
+        landmarks = self.video_landmarks(path)
+        cache.parent.mkdir(parents=True, exist_ok=True)
+        np.save(cache, landmarks)
+        return landmarks
+
 
 def signals(landmarks: np.ndarray) -> dict[str, np.ndarray]:
     """Per-frame geometric signals ``name -> (T,)`` from ``landmarks (T, 68, 2)``."""
