@@ -40,7 +40,11 @@ from run_all import machine_line  # noqa: E402
 
 from fpc.core.common.regions import HALF_REGIONS  # noqa: E402
 from fpc.core.expression import features as ft  # noqa: E402
-from fpc.core.expression.actor_examples import actor_features, neutral_sample  # noqa: E402
+from fpc.core.expression.actor_examples import (  # noqa: E402
+    actor_wearing,
+    neutral_sample,
+    wearing_features,
+)
 from fpc.core.expression.matching import matching_accuracy  # noqa: E402
 from fpc.core.expression.training import Schedule, train_expression_encoders  # noqa: E402
 from fpc.core.motion.config import CPU_ITERATIONS  # noqa: E402
@@ -128,7 +132,8 @@ def held_out_actors(model: MotionModel, ds_a: Dataset, ds_b: Dataset) -> list[ft
     for i in range(len(ds_b.identities)):
         images = np.stack([ds_b.load_image(i, s) for s in range(ds_b.num_samples)])
         crops, masks = prepare_sequence(images, landmarks[i])
-        out.append(actor_features(model, crops, masks, target_crops, neutral))
+        worn = actor_wearing(model, crops, masks, target_crops, neutral)
+        out.append(wearing_features(model, worn))
     return out
 
 

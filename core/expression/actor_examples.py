@@ -86,24 +86,6 @@ def actor_wearing(
     )
 
 
-def actor_features(
-    model,
-    actor_images: np.ndarray,
-    actor_masks: dict[str, np.ndarray],
-    render_images: np.ndarray,
-    render_neutral: int,
-    batch: int = 16,
-    progress: Callable[[str], None] | None = None,
-) -> Features:
-    """Encoder features of the actor wearing each rendered expression (:func:`actor_wearing`,
-    same arguments): region -> (kp (N, k, 2), jac (N, k, 2, 2)), relative to their median
-    as every other identity's features, sample i wearing render i's expression."""
-    worn = actor_wearing(
-        model, actor_images, actor_masks, render_images, render_neutral, batch, progress
-    )
-    return wearing_features(model, worn, batch)
-
-
 def wearing_features(model, worn: np.ndarray, batch: int = 16) -> Features:
     """Features of transferred images ``worn (N, s, s, 3)`` (:func:`actor_wearing`),
     relative to their median: one more encoder identity."""

@@ -54,7 +54,7 @@ def test_prepare_sequence_uses_one_box_for_every_frame():
         prepare_sequence(group.images, landmarks[:2])
 
 
-def test_actor_features_wear_every_rendered_expression():
+def test_actor_wears_every_rendered_expression():
     torch = pytest.importorskip("torch")
     from fpc.core.motion.config import TINY_OVERRIDES, make_config
     from fpc.core.motion.inference import MotionModel
@@ -65,15 +65,16 @@ def test_actor_features_wear_every_rendered_expression():
     model = MotionModel(MotionNetwork(cfg).eval())
     actor, renders = synthetic_groups(2, 5, 32)
     messages = []
-    feats = ax.actor_features(
+    worn = ax.actor_wearing(
         model, actor.images, actor.masks, renders.images, 0, batch=2, progress=messages.append
     )
+    feats = ax.wearing_features(model, worn, batch=2)
     for region, k in cfg.num_keypoints.items():
         kp, jac = feats[region]
         assert kp.shape == (5, k, 2) and jac.shape == (5, k, 2, 2)
         np.testing.assert_allclose(np.median(kp, axis=0), 0.0, atol=1e-6)  # relative
     assert messages and messages[0].startswith("actor frame ")
     with pytest.raises(ValueError, match="neutral sample 9 outside"):
-        ax.actor_features(model, actor.images, actor.masks, renders.images, 9)
+        ax.actor_wearing(model, actor.images, actor.masks, renders.images, 9)
     with pytest.raises(ValueError, match=r"\(T, S, S, 3\)"):
-        ax.actor_features(model, actor.images[0], actor.masks, renders.images, 0)
+        ax.actor_wearing(model, actor.images[0], actor.masks, renders.images, 0)
