@@ -61,12 +61,39 @@ def solve(
 METHODS = ("dense", "gp")
 
 
-# Share of the landmark fit in the dense solve (the rest is latent-space matching).
-# Measured with bench/bench_real.py (16 real clips, an independent detector, mean r of
-# jaw / blink / brow / smile), ICT-FaceKit rig: matching alone 0.93 / 0.70 / 0.53 / 0.51,
-# fit alone 0.90 / 0.77 / 0.52 / 0.70, half and half 0.92 / 0.73 / 0.51 / 0.69; the
-# sample head: 0.88 / 0.66 / 0.47 / 0.28, 0.94 / 0.78 / 0.50 / 0.61, 0.94 / 0.74 / 0.49 / 0.63.
+# Share of the landmark fit in the dense solve (the rest is latent-space matching),
+# measured in docs/solve.md ("Choosing the dense solve's settings").
 FIT_SHARE = 0.5
+
+
+def fit_landmark_motion(
+    inputs: SolveInputs,
+    ridge: float = landmark_fit.DEFAULT_RIDGE,
+    sparsity: float = landmark_fit.DEFAULT_SPARSITY,
+    choose_rest: bool = True,
+    prior: np.ndarray | None = None,
+) -> np.ndarray:
+    """Weights ``(T, m)`` of the direct landmark fit (:mod:`core.solve.landmark_fit`) of
+    each half. The keys measured directly on the take (gaze) are held at their values:
+    their motion (the lids follow the eyes) is taken out before the other keys are fitted.
+    ``choose_rest``: each half's motion is measured from the frame that serves best as
+    the actor's neutral (:func:`core.solve.landmark_fit.best_rest_frame`)."""
+    shape = (inputs.frame_count, len(inputs.key_names))
+    out = np.zeros(shape, np.float32) if prior is None else np.array(prior, np.float32)
+    direct = [inputs.key_names.index(n) for n in inputs.direct_names]
+    for half in HALVES:
+        basis = np.array(inputs.fit_basis[half], np.float64)
+        offsets = np.array(inputs.fit_offsets[half], np.float64)
+        if direct and inputs.direct_weights is not None:
+            offsets -= inputs.direct_weights.astype(np.float64) @ basis[direct]
+            basis[direct] = 0.0
+        if choose_rest and len(offsets):
+            offsets -= offsets[landmark_fit.best_rest_frame(offsets, basis, ridge, sparsity)]
+        keys = np.any(basis != 0, axis=1)
+        pulled = None if prior is None else np.where(keys, prior, 0.0)
+        fitted = landmark_fit.fit_weights(offsets, basis, ridge, sparsity=sparsity, prior=pulled)
+        out[:, keys] = fitted[:, keys]
+    return out
 
 
 def solve_dense(
@@ -77,6 +104,7 @@ def solve_dense(
     radius_s: float = 0.5,
     fit_share: float = FIT_SHARE,
     ridge: float = landmark_fit.DEFAULT_RIDGE,
+    sparsity: float = landmark_fit.DEFAULT_SPARSITY,
 ) -> gp.SolveResult:
     """Weights of every frame from the nearest examples in latent space
     (:func:`core.solve.dense.dense_solve`, ``k`` neighbours per half), blended with the
@@ -89,10 +117,7 @@ def solve_dense(
     try:
         out = dense.dense_solve(inputs.take_codes, codes, weights, inputs.halves, k=k)
         if inputs.fit_basis is not None and inputs.fit_offsets is not None and fit_share > 0:
-            fit = np.zeros_like(out)
-            for half in HALVES:
-                basis = inputs.fit_basis[half]
-                fit += landmark_fit.fit_weights(inputs.fit_offsets[half], basis, ridge)
+            fit = fit_landmark_motion(inputs, ridge, sparsity)
             out = (1.0 - fit_share) * out + fit_share * fit
         if temporal_filter and inputs.frame_count > 2:
             out = dense.filter_weights(out, inputs.fps)

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from ..common.fileio import FormatError
-from ..common.regions import HALF_REGIONS, HALVES, LANDMARK_COUNT, LOWER, UPPER
+from ..common.regions import HALVES, LANDMARK_COUNT, LOWER, UPPER
 from ..expression import features as ft
 from ..solve.dense import DenseSolveError, filter_weights
 from ..take.landmark_geometry import LandmarkGeometryError, align_to_reference, auto_rest_frames
@@ -169,17 +169,15 @@ def take_features(
     return {h: ft.relative_to_rest(feats, rest[h]) for h in HALVES}, filled
 
 
-def keypoint_offsets(features: dict[str, ft.Features] | ft.Features) -> dict[str, np.ndarray]:
-    """Half -> flat keypoint offsets ``(N, 2K)`` of the half's regions (no Jacobians: for
-    landmarks they carry nothing), the input of :mod:`core.solve.landmark_fit`. Takes
-    per-half features (from :func:`take_features`) or one feature set for both halves."""
-    out = {}
-    for half in HALVES:
-        feats = features[half] if half in features else features
-        regions = HALF_REGIONS[half]
-        flat = ft.flatten_features(feats, regions)
-        out[half] = flat[:, : 2 * ft.keypoint_count(feats, regions)]
-    return out
+def fit_offsets(motion: TakeMotion, rest_frame: int | None = None) -> dict[str, np.ndarray]:
+    """Half -> ``(T, D)`` the take's landmark motion from that half's rest frame
+    (:func:`core.solve.landmark_motion.motion_offsets`, frames without a face
+    interpolated), the input of :mod:`core.solve.landmark_fit`."""
+    from ..solve.landmark_motion import motion_offsets
+
+    landmarks, _ = ft.fill_missing(motion.landmarks)
+    rest = rest_frames(landmarks, rest_frame)
+    return {h: motion_offsets(landmarks, landmarks[rest[h]])[h] for h in HALVES}
 
 
 def take_codes(

@@ -17,8 +17,9 @@ from ...core.common.regions import HALVES, LANDMARK_COUNT
 from ...core.expression import features as ft
 from ...core.pipeline.errors import PipelineError
 from ...core.pipeline.feature_sets import image_features, landmark_features, load_motion_model
-from ...core.pipeline.takes import keypoint_offsets, take_codes, take_features, take_motion
+from ...core.pipeline.takes import fit_offsets, take_codes, take_features, take_motion
 from ...core.rig.poses import augment
+from ...core.solve import landmark_motion
 from ...core.solve.gaze import weights_for_rig
 from ...core.solve.inputs import THUMBNAIL_SIZE, SolveInputs
 from .framing import framings_for, project_points
@@ -67,13 +68,12 @@ def _project_evaluated(objects, weights, key_names, size, framing) -> np.ndarray
 
 
 def key_basis(target, rig, key_names: list[str], framing=None) -> dict[str, np.ndarray]:
-    """Half -> ``(m, D)``: each key's keypoint offset at weight 1 on ``target`` from its
-    neutral (projected, no render); rows of the other half's keys are zero."""
+    """Half -> ``(m, D)``: each key's landmark motion at weight 1 on ``target`` from its
+    neutral (projected, no render; :func:`core.solve.landmark_motion.key_basis`); rows of
+    the other half's keys are zero."""
     single = np.vstack([np.zeros((1, len(key_names)), np.float32), np.eye(len(key_names))])
     lms = project_landmarks([target], single, key_names, 256, framing)[0]
-    offsets = keypoint_offsets(landmark_features(lms, rest_frame=0))
-    halves = np.asarray(rig.halves)
-    return {h: np.where((halves == h)[:, None], offsets[h][1:], 0.0) for h in HALVES}
+    return landmark_motion.key_basis(lms, list(rig.halves))
 
 
 def library_codes(
@@ -162,7 +162,7 @@ def solve_inputs(
         if exact:  # one set of features for the encoder and the landmark fit
             feats, filled = take_features(take, rest_frame, motion, notify)
             codes = {h: bundle.encode(feats[h], h) for h in HALVES}
-            offsets = keypoint_offsets(feats)
+            offsets = fit_offsets(motion, rest_frame)
         else:
             codes, filled = take_codes(take, bundle, rest_frame, notify, shifted=shifted)
         lib_codes, thumbs, examples = library_codes(

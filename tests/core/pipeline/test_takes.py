@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 
 from fpc.core.common.fileio import FormatError
-from fpc.core.expression import features as ft
 from fpc.core.pipeline import takes
 from fpc.core.pipeline.errors import PipelineError
 from fpc.core.pipeline.takes import LandmarkTake
@@ -185,30 +184,29 @@ def test_take_motion_frame_without_face(real_mesh):
     assert np.isfinite(np.delete(motion.landmarks, 5, 0)).all()
 
 
-# ----------------------------------------------------------------- keypoint offsets
+# ----------------------------------------------------------------- fit offsets
 
 
-def test_keypoint_offsets_shapes_and_values_per_half():
+def test_fit_offsets_per_half_from_each_half_rest_frame():
+    from fpc.core.solve.landmark_motion import FIT_POINTS
+
     lm, expected = _expressive_take()
-    feats = ft.relative_to_rest(ft.features_from_landmarks(lm, 256), 0)
-    off = takes.keypoint_offsets(feats)
-    assert set(off) == {"upper", "lower"}
-    assert off["upper"].shape == (10, 2 * 22)  # both eyes with their brows: 11 + 11 points
-    assert off["lower"].shape == (10, 2 * 20)  # the mouth: outer and inner lips
-    np.testing.assert_array_equal(off["lower"], feats["mouth"][0].reshape(10, -1))
-    upper = np.concatenate([feats["left_eye"][0], feats["right_eye"][0]], 1).reshape(10, -1)
-    np.testing.assert_array_equal(off["upper"], upper)
-    np.testing.assert_array_equal(off["lower"][0], 0.0)
-    # per-half features from take_features: each half relative to its own rest frame
-    per_half, filled = takes.take_features(_stand_in(lm))
-    assert filled == 0
-    off = takes.keypoint_offsets(per_half)
-    assert off["upper"].shape == (10, 44) and off["lower"].shape == (10, 40)
+    off = takes.fit_offsets(takes.TakeMotion(lm))
+    assert off["upper"].shape == (10, 2 * len(FIT_POINTS["upper"]))
+    assert off["lower"].shape == (10, 2 * len(FIT_POINTS["lower"]))
     np.testing.assert_allclose(off["lower"][expected["lower"]], 0.0, atol=1e-6)
     np.testing.assert_allclose(off["upper"][expected["upper"]], 0.0, atol=1e-6)
-    # an open jaw moves the lower-lip keypoints down (+y) relative to the closed rest
-    lip = [j for j in range(20) if 48 + j in _LOWER_LIP]
-    assert (off["lower"][0].reshape(20, 2)[lip, 1] > 0).all()
+    # an open jaw moves the lower lip down (+y) from the closed rest, in inter-ocular units:
+    # frame 0 opens by 10 px on a face whose outer eye corners are 120 * (45 - 36) apart
+    iod = float(np.linalg.norm(lm[2, 45] - lm[2, 36]))
+    lower = off["lower"][0].reshape(-1, 2)
+    lip = [FIT_POINTS["lower"].index(i) for i in _LOWER_LIP]
+    np.testing.assert_allclose(lower[lip, 1], 10.0 / iod, rtol=1e-4)
+    np.testing.assert_allclose(np.delete(lower, lip, 0), 0.0, atol=1e-6)
+    # a given rest frame is used for both halves
+    off = takes.fit_offsets(takes.TakeMotion(lm), rest_frame=5)
+    np.testing.assert_allclose(off["upper"][5], 0.0, atol=1e-6)
+    np.testing.assert_allclose(off["lower"][5], 0.0, atol=1e-6)
 
 
 def test_a_damaged_landmarks_npy_is_a_clean_refusal(tmp_path):

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fpc.core.solve.landmark_fit import LandmarkFitError, fit_weights
+from fpc.core.solve.landmark_fit import LandmarkFitError, best_rest_frame, fit_weights
 
 
 def _basis(m: int = 4, d: int = 30, seed: int = 0) -> np.ndarray:
@@ -19,17 +19,17 @@ def test_recovers_known_weights_without_ridge():
     w = np.random.default_rng(1).uniform(0.05, 0.95, (6, 4))
     w[0] = 0.0  # the neutral
     w[1, 2] = 1.0  # on the upper bound
-    got = fit_weights(w @ b, b, ridge=0.0, iterations=2000)
+    got = fit_weights(w @ b, b, ridge=0.0, sparsity=0.0, iterations=2000)
     assert got.shape == (6, 4) and got.dtype == np.float32
     np.testing.assert_allclose(got, w, atol=1e-4)
     # the default iteration count is enough on a well-conditioned basis
-    np.testing.assert_allclose(fit_weights(w @ b, b, ridge=0.0), w, atol=1e-3)
+    np.testing.assert_allclose(fit_weights(w @ b, b, ridge=0.0, sparsity=0.0), w, atol=1e-3)
 
 
 def test_weights_are_clamped_to_unit_interval():
     b = np.eye(3, 5)  # orthonormal: the bounded problem separates per key
     y = np.array([[2.0, -1.0, 0.5, 0.0, 0.0]])
-    got = fit_weights(y, b, ridge=0.0, iterations=500)
+    got = fit_weights(y, b, ridge=0.0, sparsity=0.0, iterations=500)
     np.testing.assert_allclose(got, [[1.0, 0.0, 0.5]], atol=1e-6)
     # any target, however large: the weights never leave [0, 1]
     rng = np.random.default_rng(2)
@@ -48,7 +48,7 @@ def test_ridge_matches_closed_form_where_bounds_are_inactive():
     np.testing.assert_allclose(got, closed, atol=1e-4)
     # the ridge shrinks towards 0: smaller than the exact weights, more so with a larger lam
     assert (got < w).all()
-    assert (fit_weights(y, b, ridge=5.0, iterations=2000) < got).all()
+    assert (fit_weights(y, b, ridge=5.0, sparsity=0.0, iterations=2000) < got).all()
 
 
 def test_ridge_on_orthonormal_basis_hand_value():
@@ -56,7 +56,7 @@ def test_ridge_on_orthonormal_basis_hand_value():
     b = np.array([[0.6, 0.8]])
     y = np.array([[0.6, 0.8]]) * 0.8
     np.testing.assert_allclose(
-        fit_weights(y, b, ridge=0.5, iterations=200), [[0.8 / 1.5]], atol=1e-6
+        fit_weights(y, b, ridge=0.5, sparsity=0.0, iterations=200), [[0.8 / 1.5]], atol=1e-6
     )
 
 
@@ -65,7 +65,7 @@ def test_zero_basis_rows_get_weight_zero():
     b = np.vstack([b[:1], np.zeros((1, 30)), b[1:]])  # key 1 moves nothing
     w = np.array([[0.2, 0.9, 0.5, 0.7]])
     y = w @ b
-    got = fit_weights(y, b, ridge=0.0, iterations=2000)
+    got = fit_weights(y, b, ridge=0.0, sparsity=0.0, iterations=2000)
     assert got[0, 1] == 0.0
     np.testing.assert_allclose(got[0, [0, 2, 3]], [0.2, 0.5, 0.7], atol=1e-4)
 
@@ -101,3 +101,60 @@ def test_nan_and_ridge_errors():
         with pytest.raises(LandmarkFitError, match="ridge must be zero or positive"):
             fit_weights(np.zeros((2, 30)), b, ridge=ridge)
     assert issubclass(LandmarkFitError, ValueError)
+
+
+def test_sparsity_hand_value_and_zero_for_a_key_that_barely_helps():
+    # one key, |b| = 1, no ridge: w = (y.b - mu) / |b|^2 = 0.8 - 0.05
+    b = np.array([[0.6, 0.8]])
+    y = np.array([[0.6, 0.8]]) * 0.8
+    np.testing.assert_allclose(
+        fit_weights(y, b, ridge=0.0, sparsity=0.05, iterations=200), [[0.75]], atol=1e-6
+    )
+    # a motion smaller than the key's cost leaves the key at exactly 0
+    assert fit_weights(y * 0.05, b, ridge=0.0, sparsity=0.05)[0, 0] == 0.0
+    with pytest.raises(LandmarkFitError, match="sparsity must be zero or positive"):
+        fit_weights(y, b, sparsity=-1.0)
+
+
+def test_antagonists_are_not_traded():
+    # a raise, and a lower that undoes it plus a small side motion e: a raise with a trace
+    # of e is explained exactly as more raise and some lower (0.62 and 0.02); the
+    # sparsity cost keeps the lower key at 0 and leaves the trace unexplained
+    raise_ = np.array([0.0, -1.0, 0.0, -0.8])
+    e = np.array([0.5, 0.0, 0.5, 0.0])
+    b = np.stack([raise_, -raise_ + e])
+    y = (0.6 * raise_ + 0.02 * e)[None]
+    exact = fit_weights(y, b, ridge=0.0, sparsity=0.0, iterations=5000)
+    np.testing.assert_allclose(exact, [[0.62, 0.02]], atol=1e-3)
+    sparse = fit_weights(y, b, ridge=0.0, sparsity=0.02, iterations=5000)
+    assert sparse[0, 1] == 0.0 and 0.55 < sparse[0, 0] < 0.6
+
+
+def test_prior_fills_what_the_landmarks_do_not_see():
+    # key 1 is nearly invisible: with a prior its weight follows the prior, key 0 the data
+    b = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1e-3]])
+    y = np.array([[0.4, 0.0, 0.0]])
+    prior = np.array([[0.9, 0.7]])
+    got = fit_weights(y, b, ridge=0.01, sparsity=0.0, prior=prior, iterations=3000)
+    np.testing.assert_allclose(got[0, 1], 0.7, atol=1e-3)
+    np.testing.assert_allclose(got[0, 0], (0.4 + 0.01 * 0.9) / 1.01, atol=1e-4)
+    with pytest.raises(LandmarkFitError, match="prior must be finite"):
+        fit_weights(y, b, prior=np.zeros((2, 2)))
+
+
+def test_best_rest_frame_finds_the_neutral_when_the_rest_frame_was_not():
+    # weights of a take whose frame 3 (the current rest) has key 0 at 0.4: its motion is
+    # measured from there, and frame 7 is the real neutral
+    b = _basis(m=4, d=30, seed=5)
+    rng = np.random.default_rng(6)
+    w = rng.uniform(0.0, 1.0, (40, 4)) * (rng.random((40, 4)) < 0.4)
+    w[3] = [0.4, 0.0, 0.0, 0.0]
+    w[7] = 0.0
+    offsets = (w - w[3]) @ b
+    rest = best_rest_frame(offsets, b, ridge=0.001, sparsity=0.0001)
+    assert np.allclose(w[rest], 0.0)
+    np.testing.assert_allclose(
+        fit_weights(offsets - offsets[rest], b, ridge=0.0, sparsity=0.0, iterations=3000),
+        w,
+        atol=2e-3,
+    )

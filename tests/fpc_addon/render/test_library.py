@@ -100,22 +100,27 @@ def test_object_without_landmarks_projects_to_nan(rig):
 
 
 def test_key_basis_halves_and_jaw_direction(rig):
+    from fpc.core.solve.landmark_motion import FIT_POINTS
+
     objects, keys = rig
     spec = rig_spec_from_object(objects[0])
     basis = library.key_basis(objects[0], spec, keys)
-    assert basis[UPPER].shape == (len(keys), 44) and basis[LOWER].shape == (len(keys), 40)
+    up, low = FIT_POINTS[UPPER], FIT_POINTS[LOWER]
+    assert basis[UPPER].shape == (len(keys), 2 * len(up))
+    assert basis[LOWER].shape == (len(keys), 2 * len(low))
     halves = np.asarray(spec.halves)
     for half in (UPPER, LOWER):
         np.testing.assert_array_equal(basis[half][halves != half], 0.0)
         assert (np.abs(basis[half][halves == half]).sum(1) > 0).mean() > 0.7
-    jaw = basis[LOWER][keys.index("jawOpen")].reshape(20, 2)  # mouth points 48..67
-    lower_lip = [i - 48 for i in (55, 56, 57, 58, 59, 65, 66, 67)]
-    mouth_corners = [0, 6]
-    assert (jaw[lower_lip, 1] > 0.05).all()  # down, in crop units ([-1, 1] over 256 px)
+    jaw = basis[LOWER][keys.index("jawOpen")].reshape(-1, 2)
+    lower_lip = [low.index(i) for i in (55, 56, 57, 58, 59, 65, 66, 67)]
+    mouth_corners = [low.index(48), low.index(54)]
+    # down, in inter-ocular units, the chin too
+    assert (jaw[lower_lip, 1] > 0.02).all() and jaw[low.index(8), 1] > 0.02
     assert (np.abs(jaw[mouth_corners]) < 0.5 * jaw[lower_lip, 1].min()).all()
-    blink = basis[UPPER][keys.index("eyeBlink_L")].reshape(22, 2)  # left eye region first
-    assert (blink[[6, 7], 1] > 0).all()  # the left upper lid (43, 44) comes down
-    np.testing.assert_array_equal(blink[11:], 0.0)  # the right eye does not move
+    blink = basis[UPPER][keys.index("eyeBlink_L")].reshape(-1, 2)
+    assert (blink[[up.index(43), up.index(44)], 1] > 0).all()  # the left upper lid comes down
+    np.testing.assert_allclose(blink[[up.index(i) for i in range(36, 42)]], 0.0, atol=1e-6)
 
 
 def _jaw_and_blink(keys: list[str]) -> np.ndarray:

@@ -1,0 +1,75 @@
+"""The dense solve's landmark fit: gaze keys held, the rest frame chosen, the blend."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from fpc.core.pipeline import solving
+from fpc.core.solve.inputs import SolveInputs
+
+KEYS = ["browInnerUp", "eyeLookUpLeft", "jawOpen", "mouthSmileLeft"]
+HALVES = ["upper", "upper", "lower", "lower"]
+
+
+def _inputs(truth: np.ndarray, direct: bool, rest: int = 0) -> SolveInputs:
+    """Inputs whose landmark motion is exactly ``truth @ basis`` measured from frame
+    ``rest``; the gaze key (eyeLookUp) moves the brow points a little, as lids do."""
+    rng = np.random.default_rng(0)
+    basis = {
+        "upper": np.vstack([rng.normal(0, 0.05, (2, 12)), np.zeros((2, 12))]),
+        "lower": np.vstack([np.zeros((2, 10)), rng.normal(0, 0.05, (2, 10))]),
+    }
+    basis["upper"][1] = 0.6 * basis["upper"][0] + rng.normal(0, 0.01, 12)
+    t = len(truth)
+    codes = {h: np.zeros((t, 2), np.float32) for h in ("upper", "lower")}
+    return SolveInputs(
+        key_names=KEYS,
+        halves=HALVES,
+        take_codes=codes,
+        library_codes={h: np.zeros((1, 2), np.float32) for h in codes},
+        library_weights=np.zeros((1, 4), np.float32),
+        library_names=["neutral"],
+        fps=25.0,
+        fit_offsets={h: ((truth - truth[rest]) @ b).astype(np.float32) for h, b in basis.items()},
+        fit_basis={h: b.astype(np.float32) for h, b in basis.items()},
+        direct_names=["eyeLookUpLeft"] if direct else [],
+        direct_weights=truth[:, [1]].astype(np.float32) if direct else None,
+    )
+
+
+def _truth() -> np.ndarray:
+    rng = np.random.default_rng(1)
+    w = rng.uniform(0.0, 0.9, (60, 4)) * (rng.random((60, 4)) < 0.5)
+    w[0] = 0.0
+    return w
+
+
+def test_measured_gaze_is_held_and_its_motion_taken_out():
+    truth = _truth()
+    held = solving.fit_landmark_motion(_inputs(truth, True), ridge=1e-4, sparsity=0.0)
+    np.testing.assert_allclose(held[:, 0], truth[:, 0], atol=0.02)
+    # without the measured gaze, the brow key absorbs the eyes' motion
+    free = solving.fit_landmark_motion(_inputs(truth, False), ridge=1e-4, sparsity=0.0)
+    err_held = np.abs(held[:, 0] - truth[:, 0]).mean()
+    err_free = np.abs(free[:, 0] - truth[:, 0]).mean()
+    assert err_free > 3 * err_held
+
+
+def test_rest_frame_that_is_not_neutral_is_replaced():
+    truth = _truth()
+    truth[10] = [0.0, 0.0, 0.5, 0.0]  # the given rest has the jaw half open
+    inputs = _inputs(truth, True, rest=10)
+    chosen = solving.fit_landmark_motion(inputs, ridge=1e-4, sparsity=0.0)
+    kept = solving.fit_landmark_motion(inputs, ridge=1e-4, sparsity=0.0, choose_rest=False)
+    np.testing.assert_allclose(chosen[:, 2], truth[:, 2], atol=0.02)
+    assert np.abs(kept[:, 2] - truth[:, 2]).mean() > 0.1
+
+
+def test_dense_solve_blends_fit_and_matching_and_puts_the_gaze_in():
+    truth = _truth()
+    inputs = _inputs(truth, True)
+    fit = solving.fit_landmark_motion(inputs)
+    out = solving.solve_dense(inputs, temporal_filter=False).weights
+    # the matching has one all-neutral example: the blend is the fit times its share
+    np.testing.assert_allclose(out[:, [0, 2, 3]], solving.FIT_SHARE * fit[:, [0, 2, 3]], atol=1e-6)
+    np.testing.assert_allclose(out[:, 1], truth[:, 1], atol=1e-6)

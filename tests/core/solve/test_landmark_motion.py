@@ -1,0 +1,83 @@
+"""Landmark motion measured the same way on a take and on a rig."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fpc.core.solve.landmark_motion import (
+    ANCHORS,
+    FIT_POINTS,
+    LandmarkMotionError,
+    interocular,
+    key_basis,
+    motion_offsets,
+)
+from fpc.core.take.face_detect import TEMPLATE
+
+
+def _face(scale: float = 120.0) -> np.ndarray:
+    return (TEMPLATE * [scale, scale * 1.1] + [40.0, 30.0]).astype(np.float64)
+
+
+def _similar(points: np.ndarray, scale: float, angle: float, shift) -> np.ndarray:
+    c, s = np.cos(angle), np.sin(angle)
+    return scale * points @ np.array([[c, -s], [s, c]]).T + np.asarray(shift)
+
+
+def test_offsets_in_interocular_units_and_blind_to_pose_and_size():
+    rest = _face()
+    frame = rest.copy()
+    frame[57, 1] += 6.0  # the lower lip drops 6 px
+    frame[19, 1] -= 3.0  # a brow rises 3 px
+    iod = interocular(rest)
+    off = motion_offsets(frame[None], rest)
+    lower = off["lower"][0].reshape(-1, 2)
+    upper = off["upper"][0].reshape(-1, 2)
+    np.testing.assert_allclose(lower[FIT_POINTS["lower"].index(57)], [0.0, 6.0 / iod], atol=1e-9)
+    np.testing.assert_allclose(upper[FIT_POINTS["upper"].index(19)], [0.0, -3.0 / iod], atol=1e-9)
+    assert np.abs(np.delete(lower, FIT_POINTS["lower"].index(57), 0)).max() < 1e-9
+    # the same face, turned, scaled and moved in the image: the same motion
+    moved = _similar(frame, 0.7, 0.3, [12.0, -5.0])
+    np.testing.assert_allclose(motion_offsets(moved[None], rest)["lower"], off["lower"], atol=1e-9)
+    # a face twice the size making the same expression in proportion: the same offsets
+    big_rest = _similar(rest, 2.0, 0.0, [0.0, 0.0])
+    big = _similar(frame, 2.0, 0.0, [0.0, 0.0])
+    np.testing.assert_allclose(
+        motion_offsets(big[None], big_rest)["upper"], off["upper"], atol=1e-9
+    )
+
+
+def test_fit_points_cover_brows_eyes_nose_mouth_and_chin_but_not_anchors_twice():
+    assert set(range(17, 27)) <= set(FIT_POINTS["upper"])
+    assert set(range(36, 48)) <= set(FIT_POINTS["upper"])
+    assert set(range(48, 68)) <= set(FIT_POINTS["lower"])
+    assert 8 in FIT_POINTS["lower"]  # the chin: jawOpen moves it more than the lips
+    assert not set(FIT_POINTS["upper"]) & set(FIT_POINTS["lower"])
+    assert all(a in range(27, 48) for a in ANCHORS)
+
+
+def test_key_basis_rows_per_half():
+    neutral = _face()
+    jaw, brow = neutral.copy(), neutral.copy()
+    jaw[[8, 57, 66], 1] += 8.0
+    brow[17:22, 1] -= 4.0
+    basis = key_basis(np.stack([neutral, jaw, brow]), ["lower", "upper"])
+    np.testing.assert_array_equal(basis["upper"][0], 0.0)  # the jaw key is a lower key
+    np.testing.assert_array_equal(basis["lower"][1], 0.0)
+    np.testing.assert_allclose(basis["lower"][0], motion_offsets(jaw[None], neutral)["lower"][0])
+    assert basis["upper"][1].reshape(-1, 2)[:5, 1].max() < 0  # the brow rises (-y)
+
+
+def test_errors():
+    rest = _face()
+    with pytest.raises(LandmarkMotionError, match=r"landmarks must be \(T, 68, 2\)"):
+        motion_offsets(rest, rest)
+    with pytest.raises(LandmarkMotionError, match=r"rest must be \(68, 2\)"):
+        motion_offsets(rest[None], rest[None])
+    flat = rest.copy()
+    flat[45] = flat[36]
+    with pytest.raises(LandmarkMotionError, match="outer eye corners coincide"):
+        motion_offsets(rest[None], flat)
+    with pytest.raises(LandmarkMotionError, match="2 single-key poses but 1 key halves"):
+        key_basis(np.stack([rest, rest, rest]), ["upper"])
