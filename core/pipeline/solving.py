@@ -62,7 +62,9 @@ METHODS = ("dense", "gp")
 
 
 # Share of the landmark fit in the dense solve (the rest is latent-space matching),
-# measured in docs/solve.md ("Choosing the dense solve's settings").
+# measured in docs/benchmarks.md ("The dense solve's landmark fit, before and after"):
+# the fit alone was best on exact landmarks of unseen identities but lost the jaw on real
+# recordings (r 0.73 against 0.93 with FPC's own lip gap); half and half served both.
 FIT_SHARE = 0.5
 
 

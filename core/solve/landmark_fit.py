@@ -18,8 +18,8 @@ from __future__ import annotations
 
 import numpy as np
 
-DEFAULT_RIDGE = 0.01  # lam, in squared motion units (inter-ocular distances): docs/solve.md
-DEFAULT_SPARSITY = 0.0003  # mu: the cost of a key's weight, in squared motion units
+DEFAULT_RIDGE = 0.01  # lam, in squared motion units (inter-ocular distances)
+DEFAULT_SPARSITY = 0.0003  # mu, the same units; both chosen in docs/benchmarks.md
 ITERATIONS = 300
 REST_CANDIDATES = 32  # frames tried as the actor's neutral by :func:`best_rest_frame`
 REST_SAMPLE = 150  # frames the candidates are scored on
