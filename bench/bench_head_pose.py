@@ -47,6 +47,7 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
+from performance import gaze_key_weights  # noqa: E402
 from run_all import machine_line  # noqa: E402
 
 AXES = ("yaw", "pitch", "roll")
@@ -149,20 +150,6 @@ def pose_specs(quick: bool, seed: int = 0) -> list[Spec]:
             euler = (float(e[0]), float(e[1]), float(e[2]))
             specs.append(Spec(euler, EXPRESSIONS[name], expression=name))
     return specs
-
-
-def gaze_key_weights(h: float, v: float) -> dict[str, float]:
-    """Sample-head keys for gaze ``h`` (+ towards the subject's left), ``v`` (+ up) in [-1, 1]."""
-    w: dict[str, float] = {}
-    if h > 0:
-        w.update({"eyeLookOut_L": h, "eyeLookIn_R": h})
-    elif h < 0:
-        w.update({"eyeLookIn_L": -h, "eyeLookOut_R": -h})
-    if v > 0:
-        w.update({"eyeLookUp_L": v, "eyeLookUp_R": v})
-    elif v < 0:
-        w.update({"eyeLookDown_L": -v, "eyeLookDown_R": -v})
-    return w
 
 
 def gaze_specs(quick: bool) -> list[Spec]:

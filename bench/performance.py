@@ -174,7 +174,8 @@ def plateau(length: int, ramp: int = 3) -> np.ndarray:
 
 
 def gaze_key_weights(h: float, v: float) -> dict[str, float]:
-    """ARKit eyeLook keys for gaze ``h`` (+ towards the subject's left), ``v`` (+ up)."""
+    """ARKit eyeLook keys for gaze ``h`` (+ towards the subject's left), ``v`` (+ up), in
+    [-1, 1]; also the gaze set of ``bench_head_pose.py``."""
     w: dict[str, float] = {}
     if h > 0:
         w.update({"eyeLookOut_L": h, "eyeLookIn_R": h})
