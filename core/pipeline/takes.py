@@ -173,11 +173,14 @@ def fit_offsets(motion: TakeMotion, rest_frame: int | None = None) -> dict[str, 
     """Half -> ``(T, D)`` the take's landmark motion from that half's rest frame
     (:func:`core.solve.landmark_motion.motion_offsets`, frames without a face
     interpolated), the input of :mod:`core.solve.landmark_fit`."""
-    from ..solve.landmark_motion import motion_offsets
+    from ..solve.landmark_motion import LandmarkMotionError, motion_offsets
 
     landmarks, _ = ft.fill_missing(motion.landmarks)
     rest = rest_frames(landmarks, rest_frame)
-    return {h: motion_offsets(landmarks, landmarks[rest[h]])[h] for h in HALVES}
+    try:
+        return {h: motion_offsets(landmarks, landmarks[rest[h]])[h] for h in HALVES}
+    except LandmarkMotionError as exc:
+        raise PipelineError(f"rest frame {rest}: {exc}; give another --rest-frame") from exc
 
 
 def take_codes(

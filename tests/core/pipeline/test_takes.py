@@ -207,6 +207,10 @@ def test_fit_offsets_per_half_from_each_half_rest_frame():
     off = takes.fit_offsets(takes.TakeMotion(lm), rest_frame=5)
     np.testing.assert_allclose(off["upper"][5], 0.0, atol=1e-6)
     np.testing.assert_allclose(off["lower"][5], 0.0, atol=1e-6)
+    # a rest face whose outer eye corners coincide is refused with the fix
+    lm[5, 45] = lm[5, 36]
+    with pytest.raises(PipelineError, match="outer eye corners coincide.*--rest-frame"):
+        takes.fit_offsets(takes.TakeMotion(lm), rest_frame=5)
 
 
 def test_a_damaged_landmarks_npy_is_a_clean_refusal(tmp_path):
