@@ -183,9 +183,9 @@ def start_render_job(context, report: Report) -> set[str]:
     def finished(scene) -> str:
         return f"rendered {job.rendered} images; dataset complete in {job.out_dir}"
 
-    registry.start(KIND, task, context.scene, on_finished=finished)
-    report({"INFO"}, f"rendering {len(job.pending)} images (Cancel in the panel)")
-    return {"FINISHED"}
+    entry = registry.start(KIND, task, context.scene, on_finished=finished)
+    started = f"rendering {len(job.pending)} images (Cancel in the panel)"
+    return registry.operator_result(entry, report, started)
 
 
 CLASSES = (FPC_OT_render_dataset,)

@@ -32,7 +32,8 @@ OVERRIDE_KIND = "take_override"
 def _set_overrides(context, done_text, crop=None, clear_crop: bool = False, clear_masks=()):
     """Edit the take's overrides (recomputing its masks needs OpenCV): here when this
     Python has it (returns the message ``done_text(take)``), else as a job running
-    ``fpc take-override`` in the worker Python (returns None; the job reports)."""
+    ``fpc take-override`` in the worker Python (returns None; the job reports; without a UI
+the job runs to its end and its message is returned)."""
     folder = context.scene.fpc_take.resolved_take()
 
     def finished(scene) -> str:
@@ -57,8 +58,13 @@ def _set_overrides(context, done_text, crop=None, clear_crop: bool = False, clea
         argv += ["--clear-mask", region]
     job = jobs.Job("Edit take overrides", argv, preferred=get_prefs(context).worker_python)
     job.start()
-    registry.start(OVERRIDE_KIND, job, context.scene, on_finished=finished)
-    return None
+    entry = registry.start(OVERRIDE_KIND, job, context.scene, on_finished=finished)
+    if entry.outcome is None:
+        return None
+    level, text = entry.outcome  # ran in place (no UI)
+    if level != "INFO":
+        raise RuntimeError(text)
+    return text
 
 
 def _overrides_poll(cls) -> bool:

@@ -88,9 +88,14 @@ def clean_scene():
 
 @pytest.fixture
 def registered(clean_scene):
-    """The extension registered for the duration of a test."""
+    """The extension registered for the duration of a test. Jobs follow Blender's timer path
+    (the tests call ``registry.poll_jobs`` themselves), not the in-place run that the bpy
+    module would otherwise get (tests/operators/test_jobs.py tests that one)."""
     import fpc
+    from fpc.fpc_addon.jobs import registry
 
     fpc.register()
+    registry.IN_PLACE = False
     yield clean_scene
+    registry.IN_PLACE = None
     fpc.unregister()

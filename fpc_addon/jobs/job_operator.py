@@ -5,7 +5,8 @@ A subclass sets ``job_kind`` / ``job_label``, implements ``job_argv(context)`` (
 CLI arguments) and optionally the classmethod ``job_finished(scene, job)``, which loads
 the results into ``scene`` once the worker succeeded and returns the message shown. The
 operator itself ends at once (no modal handler, so no key press cancels a job); the
-registry's timer follows the job.
+registry's timer follows the job. Without a UI (``blender --background``) the operator
+runs the job to its end before it returns (:func:`.registry.runs_in_place`).
 """
 
 from __future__ import annotations
@@ -64,15 +65,15 @@ class JobOperatorMixin:
         )
         job.start()
         cls = type(self)  # the operator itself is gone by the time the job ends
-        registry.start(
+        entry = registry.start(
             self.job_kind,
             job,
             context.scene,
             on_finished=lambda scene: cls.job_finished(scene, job),
             undo="UNDO" in self.bl_options,
         )
-        self.report({"INFO"}, f"{self.job_label} started (Cancel in the FPC panel)")
-        return {"FINISHED"}
+        started = f"{self.job_label} started (Cancel in the FPC panel)"
+        return registry.operator_result(entry, self.report, started)
 
 
 class FPC_OT_cancel_job(bpy.types.Operator):

@@ -8,11 +8,17 @@ file load (its results are then not loaded into the new file; the message says w
 they are), a task bound to the old file's data is stopped before the load
 (:func:`stop_file_bound_jobs`) with a message. The outcome of each job is shown in the
 panels (``WindowManager.fpc_runtime``); :func:`stop_all` ends every job at unregister.
+
+Where no timer would ever fire (``blender --background``, and the ``bpy`` module, which
+runs timers only when told to), :func:`start` instead drives the job to its end in place,
+printing its progress, so a script that calls an operator gets its result when the
+operator returns (:func:`runs_in_place`).
 """
 
 from __future__ import annotations
 
 import atexit
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol
@@ -22,6 +28,10 @@ import bpy
 from ..props import ui_cache
 
 FINISHED_ERRORS = (RuntimeError, ValueError, OSError, ReferenceError)
+# None: jobs run in place exactly when Blender runs without its UI (``bpy.app.background``);
+# tests of the timer path set False.
+IN_PLACE: bool | None = None
+PROGRESS_EVERY_S = 2.0  # seconds between the progress lines of a job run in place
 
 
 class Task(Protocol):
@@ -60,6 +70,7 @@ class Entry:
     on_finished: Callable[[bpy.types.Scene], str] | None = None
     undo: bool = False  # push an undo step after on_finished changed the file
     cancelled_by_user: bool = False
+    outcome: tuple[str, str] | None = None  # (level, message) once the job has ended
 
 
 JOBS: dict[str, Entry] = {}
@@ -85,6 +96,12 @@ def is_running(kind: str) -> bool:
     return kind in JOBS
 
 
+def runs_in_place() -> bool:
+    """Whether :func:`start` drives a job to its end itself: where Blender has no UI (no
+    timer would fire), unless :data:`IN_PLACE` says otherwise."""
+    return bool(bpy.app.background) if IN_PLACE is None else IN_PLACE
+
+
 def start(
     kind: str,
     task: Task,
@@ -95,15 +112,52 @@ def start(
     """Register ``task`` (already started) as the job ``kind`` of ``scene`` and make sure
     the timer runs. ``on_finished(scene)`` runs once after success, only while the same
     file is open, and returns the message shown; it may raise one of
-    :data:`FINISHED_ERRORS`. ValueError if a job of ``kind`` is already running."""
+    :data:`FINISHED_ERRORS`. ValueError if a job of ``kind`` is already running.
+
+    Where :func:`runs_in_place`, the job is run to its end before this returns (progress
+    printed every :data:`PROGRESS_EVERY_S` s; Ctrl-C cancels it, and it resumes when run
+    again) and :attr:`Entry.outcome` holds how it ended."""
     if kind in JOBS:
         raise ValueError(f"{JOBS[kind].task.label} is already running")
     entry = Entry(kind, task, scene.session_uid, file_generation(), on_finished, undo)
     JOBS[kind] = entry
     set_message("INFO", f"{task.label} started")
-    if not bpy.app.timers.is_registered(poll_jobs):
+    if runs_in_place():
+        _run_in_place(entry)
+    elif not bpy.app.timers.is_registered(poll_jobs):
         bpy.app.timers.register(poll_jobs, first_interval=task.interval, persistent=True)
     return entry
+
+
+def _run_in_place(entry: Entry) -> None:
+    """Poll ``entry``'s task until it ends, printing its status line as it changes."""
+    task, shown, last_print = entry.task, "", 0.0
+    try:
+        while True:
+            try:
+                code = task.poll()
+            except FINISHED_ERRORS as exc:
+                task.stop()
+                JOBS.pop(entry.kind, None)
+                _end(entry, "ERROR", f"{task.label} failed: {exc}")
+                return
+            if code is not None:
+                JOBS.pop(entry.kind, None)
+                ui_cache.clear()
+                _report_end(entry, code)
+                return
+            text = task.status_text()
+            now = time.monotonic()
+            if text != shown and now - last_print >= PROGRESS_EVERY_S:
+                print(f"FPC: {text}", flush=True)
+                shown, last_print = text, now
+            time.sleep(task.interval)
+    except KeyboardInterrupt:
+        entry.cancelled_by_user = True
+        task.stop()
+        JOBS.pop(entry.kind, None)
+        _report_end(entry, -1)
+        raise
 
 
 def cancel(kind: str) -> Entry | None:
@@ -126,7 +180,7 @@ def poll_jobs() -> float | None:
         except FINISHED_ERRORS as exc:
             entry.task.stop()
             JOBS.pop(kind, None)
-            set_message("ERROR", f"{entry.task.label} failed: {exc}")
+            _end(entry, "ERROR", f"{entry.task.label} failed: {exc}")
             continue
         if code is not None:
             JOBS.pop(kind, None)
@@ -144,17 +198,18 @@ def _report_end(entry: Entry, code: int) -> None:
         if entry.cancelled_by_user or code < 0:
             task = entry.task
             at = f" at {task.done}/{task.total}" if task.total else ""
-            set_message(
-                "WARNING", f"{label} cancelled{at}; run it again to resume where it stopped"
+            _end(
+                entry, "WARNING", f"{label} cancelled{at}; run it again to resume where it stopped"
             )
         else:
-            set_message("ERROR", f"{label} failed: {entry.task.last_error()}")
+            _end(entry, "ERROR", f"{label} failed: {entry.task.last_error()}")
         return
     if entry.on_finished is None:
-        set_message("INFO", f"{label} finished")
+        _end(entry, "INFO", f"{label} finished")
         return
     if entry.file_generation != file_generation():
-        set_message(
+        _end(
+            entry,
             "WARNING",
             f"{label} finished after its file was closed: its results are on disk but not "
             "loaded into this file (open that file and run it again to load them; it resumes)",
@@ -162,19 +217,19 @@ def _report_end(entry: Entry, code: int) -> None:
         return
     scene = next((s for s in bpy.data.scenes if s.session_uid == entry.scene_uid), None)
     if scene is None:
-        set_message("WARNING", f"{label} finished, but the scene it was started from is gone")
+        _end(entry, "WARNING", f"{label} finished, but the scene it was started from is gone")
         return
     try:
         text = entry.on_finished(scene)
     except FINISHED_ERRORS as exc:
-        set_message("ERROR", f"{label} finished but loading its results failed: {exc}")
+        _end(entry, "ERROR", f"{label} finished but loading its results failed: {exc}")
         return
     except Exception as exc:  # a bug in one loader must not stop the timer following the rest
-        set_message("ERROR", f"{label} finished but loading its results failed: {exc!r}")
+        _end(entry, "ERROR", f"{label} finished but loading its results failed: {exc!r}")
         return
     if entry.undo and bpy.ops.ed.undo_push.poll():
         bpy.ops.ed.undo_push(message=label)
-    set_message("INFO", f"{label} finished: {text}" if text else f"{label} finished")
+    _end(entry, "INFO", f"{label} finished: {text}" if text else f"{label} finished")
 
 
 def stop_file_bound_jobs() -> None:
@@ -206,6 +261,24 @@ def _stop_at_exit() -> None:
     """Blender quitting does not unregister extensions: end the workers with it."""
     for entry in list(JOBS.values()):
         entry.task.cancel()
+
+
+def _end(entry: Entry, level: str, text: str) -> None:
+    """Record how ``entry`` ended and show it."""
+    entry.outcome = (level, text)
+    set_message(level, text)
+
+
+def operator_result(entry: Entry, report: Callable, started: str) -> set[str]:
+    """What an operator that started ``entry`` reports and returns: ``started`` while the
+    job runs (the panels follow it), or how it ended where it ran in place
+    (``{'FINISHED'}`` only for a success)."""
+    if entry.outcome is None:
+        report({"INFO"}, started)
+        return {"FINISHED"}
+    level, text = entry.outcome
+    report({level}, text)
+    return {"FINISHED"} if level == "INFO" else {"CANCELLED"}
 
 
 def set_message(level: str, text: str) -> None:

@@ -256,6 +256,8 @@ def test_take_step_without_opencv(tmp_path):
 
         from fpc.fpc_addon.jobs import registry
 
+        registry.IN_PLACE = False  # the timer path, as with Blender's UI
+
         def wait_for_jobs():  # the bpy module runs no timers: call the jobs' timer here
             deadline = time.monotonic() + 120
             while registry.JOBS and time.monotonic() < deadline:

@@ -22,7 +22,6 @@ pytestmark = pytest.mark.worker
 SESSION = """
 import importlib.abc
 import subprocess
-import time
 import types
 
 import numpy as np
@@ -86,16 +85,14 @@ render.render_poses(
 )
 
 # Preprocess Take: the button, a job of the registry running in the worker (MediaPipe,
-# OpenCV). The bpy module runs no timers: the registry's timer is called here.
+# OpenCV). Without a UI (the bpy module, blender --background) no timer runs: the
+# operator runs the job to its end before it returns.
 take = scene.fpc_take
 take.video = str(frames)
 registry = mods(".fpc_addon.jobs.registry")
-assert bpy.ops.fpc.preprocess_take() == {"FINISHED"}  # returns at once
-assert registry.is_running("take")
-waited = 0.0
-while registry.poll_jobs() is not None and waited < 600:
-    time.sleep(0.2)
-    waited += 0.2
+assert registry.runs_in_place()
+assert bpy.ops.fpc.preprocess_take() == {"FINISHED"}
+assert not registry.is_running("take")
 message = bpy.context.window_manager.fpc_runtime.job_message
 assert message.startswith("Preprocess take finished"), message
 take_path = take.resolved_take()

@@ -4,7 +4,8 @@
 does ``N`` units of work, one FPC-PROGRESS line each, keeping the count of finished units
 in ``--state`` (so a rerun resumes, like every FPC job). ``--stop-at K`` waits after
 unit ``K`` until it is terminated (SIGTERM, the UI's Cancel) or ``--gate`` appears;
-``--fail`` ends with an ``fpc: error:`` line and exit code 2 after the first unit.
+``--fail`` ends with an ``fpc: error:`` line and exit code 2 after the first unit;
+``--delay S`` takes ``S`` seconds a unit.
 """
 
 from __future__ import annotations
@@ -34,6 +35,7 @@ def main() -> int:
     parser.add_argument("--stop-at", type=int, default=-1)
     parser.add_argument("--gate", type=Path)
     parser.add_argument("--fail", default="")
+    parser.add_argument("--delay", type=float, default=0.0)
     args = parser.parse_args()
 
     done = start = int(args.state.read_text()) if args.state.is_file() else 0
@@ -46,6 +48,7 @@ def main() -> int:
     print(f"resuming at {start}" if start else "starting", flush=True)
     progress(done, args.total, start)
     while done < args.total:
+        time.sleep(args.delay)
         done += 1
         tmp = args.state.with_suffix(".tmp")
         tmp.write_text(str(done))

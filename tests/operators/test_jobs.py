@@ -180,6 +180,32 @@ def test_failures_say_why(fake_job):
     assert _message() == ("ERROR", f"Fake job failed: {no_worker}")
 
 
+def test_without_a_ui_the_operator_runs_the_job_to_its_end_with_progress(
+    fake_job, monkeypatch, capsys
+):
+    """``blender --background`` runs no timers: the operator returns with the job done."""
+    from fpc.fpc_addon.jobs import registry
+
+    monkeypatch.setattr(registry, "IN_PLACE", None)  # decided by bpy.app.background
+    monkeypatch.setattr(registry, "PROGRESS_EVERY_S", 0.0)
+    assert bpy.app.background and registry.runs_in_place()
+    fake_job.args = ["--total", "3", "--delay", "0.3"]
+    assert bpy.ops.fpc.fake_job() == {"FINISHED"}
+    assert not registry.is_running(KIND) and not bpy.app.timers.is_registered(registry.poll_jobs)
+    assert bpy.context.scene["fake_units"] == 3  # the result is loaded when it returns
+    assert _message() == ("INFO", "Fake job finished: 3 units")
+    printed = capsys.readouterr().out
+    assert "FPC: Fake job: 1/3 (33%), ETA " in printed, printed  # progress as it goes
+    assert "Fake job finished: 3 units" in printed  # the operator's report
+
+    fake_job.args = ["--total", "3", "--fail", "take.mp4: unreadable; re-export it"]
+    Path(fake_job.state).unlink()
+    with pytest.raises(RuntimeError, match="Fake job failed: take.mp4: unreadable"):
+        bpy.ops.fpc.fake_job()  # a script sees the failure: an ERROR report raises
+    assert _message() == ("ERROR", "Fake job failed: take.mp4: unreadable; re-export it")
+    assert not registry.is_running(KIND)
+
+
 def test_a_worker_outlives_a_file_load_but_is_not_loaded_into_the_new_file(fake_job):
     from fpc.fpc_addon.jobs import registry
 

@@ -293,6 +293,8 @@ def test_render_job_renders_one_image_per_tick_and_cancel_stops_it(
         from fpc.fpc_addon.jobs import registry
         from fpc.operators.dataset import start_render_job
 
+        registry.IN_PLACE = False  # the timer path, as with Blender's UI
+
         said = []
 
         def report(kind, text):
@@ -332,6 +334,7 @@ def test_render_job_renders_one_image_per_tick_and_cancel_stops_it(
         )
         assert (tmp_path / "ds" / "landmarks.npz").is_file()
     finally:
+        registry.IN_PLACE = None
         fpc.unregister()
 
 
