@@ -31,9 +31,9 @@ OVERRIDE_KIND = "take_override"
 
 def _set_overrides(context, done_text, crop=None, clear_crop: bool = False, clear_masks=()):
     """Edit the take's overrides (recomputing its masks needs OpenCV): here when this
-    Python has it (returns the message ``done_text(take)``), else as a job running
-    ``fpc take-override`` in the worker Python (returns None; the job reports; without a UI
-the job runs to its end and its message is returned)."""
+        Python has it (returns the message ``done_text(take)``), else as a job running
+        ``fpc take-override`` in the worker Python (returns None; the job reports; without a UI
+    the job runs to its end and its message is returned)."""
     folder = context.scene.fpc_take.resolved_take()
 
     def finished(scene) -> str:

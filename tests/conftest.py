@@ -99,3 +99,38 @@ def registered(clean_scene):
     yield clean_scene
     registry.IN_PLACE = None
     fpc.unregister()
+
+
+PERFORMANCE_FRAMES = 24
+
+
+@pytest.fixture(scope="module")
+def rendered_performance(tmp_path_factory):
+    """A 3-identity sample-rig .blend and 24 rendered frames of identity 2 opening its jaw
+    twice and blinking: ``(root, blend, frames folder, key names, true weights)``."""
+    import numpy as np
+
+    bpy = pytest.importorskip("bpy")
+    pytest.importorskip("mediapipe")
+    from fpc.fpc_addon.bpy_io.rig import shape_key_names
+    from fpc.fpc_addon.bpy_io.sample_rig import save_sample_rig
+    from fpc.fpc_addon.render.scene import frame_camera, render_poses
+
+    root = tmp_path_factory.mktemp("capture")
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    blend = root / "rig.blend"
+    objects = save_sample_rig(blend, identities=3, seed=2)
+    keys = shape_key_names(objects[0])
+    n = PERFORMANCE_FRAMES
+    jaw = (0.5 - 0.5 * np.cos(np.linspace(0, 4 * np.pi, n))).astype(np.float32)
+    weights = np.zeros((n, len(keys)), np.float32)
+    weights[:, keys.index("jawOpen")] = 0.8 * jaw
+    weights[n // 2 : n // 2 + 3, keys.index("eyeBlink_L")] = 1.0
+    weights[n // 2 : n // 2 + 3, keys.index("eyeBlink_R")] = 1.0
+    frames = root / "frames"
+    render_poses(
+        [objects[2]], weights, keys, frames, size=256, camera=frame_camera(objects[2]),
+        name_pattern="{:05d}.png",
+    )  # fmt: skip
+    yield root, blend, frames, keys, weights
+    bpy.ops.wm.read_factory_settings(use_empty=True)

@@ -4,7 +4,7 @@ Preprocess the video (face-mesh landmarks, head pose, irises), the rig's express
 encoder (trained once per rig from its landmarks projected in augmented poses, no
 render, then cached beside the .blend), the dense automatic solve with gaze from the
 irises, and a new action on the rig (optionally the head rotation on an object or bone).
-A thin adapter over :mod:`core.pipeline` and :mod:`fpc_addon.render.library`.
+Argument parsing and printing over :func:`fpc.api.capture`, which does the work.
 """
 
 from __future__ import annotations
@@ -16,6 +16,7 @@ from pathlib import Path
 from ...core.common import outputs
 from ...core.common.progress import Cancelled, cancel_on_signals, cli_progress
 from ...core.pipeline import capture as cap
+from ...core.solve import dense
 from .arguments import (
     BLEND_OVERWRITE,
     SEED,
@@ -88,39 +89,6 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run_capture)
 
 
-def _take(args, out_dir: Path):
-    """The preprocessed take of ``args.video``: reused when it is of the same video and
-    made with the face mesh, else made (resumes an interrupted run)."""
-    from ...core.common.progress import sigterm_as_interrupt
-    from ...core.take.preprocess import preprocess_take
-    from ...core.take.store import Take, TakeError
-
-    video = Path(args.video)
-    folder = take_folder(args, out_dir)
-    if (folder / "take.json").is_file():
-        try:
-            take = Take.open(folder)
-            same = Path(take.meta["video"]) == video.resolve()
-            if (
-                same
-                and take.mesh_points is not None
-                and take.mode == ("helmet" if args.helmet else "free")
-            ):
-                return take, 0.0
-        except (TakeError, ValueError):
-            pass  # remade below
-    started = time.monotonic()
-    with sigterm_as_interrupt():
-        take = preprocess_take(
-            video,
-            folder,
-            helmet=args.helmet,
-            on_update=cli_progress("capture: preprocess"),
-            overwrite=args.overwrite,
-        )
-    return take, time.monotonic() - started
-
-
 def take_folder(args, out_dir: Path) -> Path:
     """The take folder of a capture: ``--take`` or ``<video name>.fpctake`` in ``out_dir``."""
     from ...core.take.store import default_take_path
@@ -129,24 +97,10 @@ def take_folder(args, out_dir: Path) -> Path:
 
 
 def run_capture(args: argparse.Namespace) -> int:
-    """Handler of ``fpc capture``."""
-    import bpy
-
-    from ...core.expression.encoder import EncoderBundle
-    from ...core.pipeline import solving
-    from ...core.rig.poses import augment
-    from ...core.solve import dense
-    from ...core.solve import export as wx
+    """Handler of ``fpc capture``: checks the outputs, then :func:`fpc.api.capture`."""
+    from ... import api
     from ...core.take.take_folder import is_unfinished_take, take_of_another_video
-    from ..bpy_io.poses import resolve_pose_library
-    from ..bpy_io.rig import find_identities, rig_spec_from_object
-    from ..bpy_io.scene_time import apply_solve
-    from ..render.dataset import find_target
-    from ..render.library import project_landmarks, solve_inputs
-    from ..render.scene import frame_camera
-    from .dataset import open_blend
     from .solve import check_weight_outputs, save_blend
-    from .take import print_take_notes
 
     if not (args.out or args.json or args.csv):
         raise CommandError("give --out (a .blend) and/or --json / --csv for the weights")
@@ -166,111 +120,71 @@ def run_capture(args: argparse.Namespace) -> int:
             "(its crop and mask overrides are dropped) or choose another --take"
         )
     started = time.monotonic()
-    timings: dict[str, float] = {}
-    open_blend(args.blend)
-    scene = bpy.context.scene
-    target = find_target(scene, args.target)
-    rig = rig_spec_from_object(target)
-    identities = find_identities(scene, target)
-    library, unknown = resolve_pose_library(args.poses, rig.key_names)
-    if unknown:
-        print(f"capture: note: the pose library sets keys the rig lacks: {', '.join(unknown)}")
-    blend_path = Path(args.blend or bpy.data.filepath or Path(args.out or args.json).resolve())
-    out_dir = Path(args.out or args.json or args.csv).resolve().parent
-
-    take, timings["preprocess_s"] = _take(args, out_dir)
-    print(f"capture: take {take.folder.name}: {take.describe()}")
-    print_take_notes(take, "capture:")
-
-    t0 = time.monotonic()
-    if args.encoder:
-        bundle = EncoderBundle.load(args.encoder)
-    else:
-        framing = frame_camera(target)
-        neutral = project_landmarks(identities, [[0.0] * rig.size], rig.key_names, 256, framing)
-        key = cap.cache_key(
-            list(rig.key_names),
-            [o.name for o in identities],
-            neutral,
-            library.weights,
-            schedule_scale=args.schedule_scale,
-            seed=args.seed,
+    api.open_blend(args.blend)
+    cache = args.cache
+    if cache is None and not _saved_file():  # no file to keep the encoder beside
+        cache = (
+            Path(args.out or args.json or args.csv).resolve().with_suffix("").as_posix() + "_fpc"
         )
-        cache_dir = (
-            Path(args.cache) if args.cache else blend_path.with_name(blend_path.stem + "_fpc")
-        )
-        path = cache_dir / f"encoder-{key}.pt"
-        if path.is_file():
-            bundle = EncoderBundle.load(path)
-            print(f"capture: the rig's expression encoder {path}")
-        else:
-            extra, _ = augment(library.weights, rig, cap.TRAINING_POSES, seed=0)
-            poses = [[0.0] * rig.size, *library.weights, *extra]
-            landmarks = project_landmarks(identities, poses, rig.key_names, 256, framing)
-            try:
-                with cancel_on_signals() as should_cancel:
-                    bundle = cap.train_landmark_encoder(
-                        landmarks,
-                        path,
-                        list(rig.key_names),
-                        [o.name for o in identities],
-                        schedule_scale=args.schedule_scale,
-                        seed=args.seed,
-                        progress=cli_progress("capture: encoder"),
-                        should_cancel=should_cancel,
-                        notify=lambda m: print(f"capture: {m}"),
-                    )
-            except Cancelled:
-                print("capture: cancelled; re-run the same command to resume the encoder")
-                return 130
-    timings["encoder_s"] = time.monotonic() - t0
-
-    t0 = time.monotonic()
-    inputs = solve_inputs(
-        scene,
-        target,
-        rig,
-        library,
-        take,
-        bundle,
-        args.rest_frame,
-        notify=lambda m: print(f"capture: {m}"),
-        shifted=not args.direct_keypoints,
-    )
-    if args.no_gaze:
-        inputs.direct_names, inputs.direct_weights = [], None
-    result = solving.solve_dense(
-        inputs, k=args.neighbours or dense.DEFAULT_K, temporal_filter=not args.no_filter
-    )
-    timings["solve_s"] = time.monotonic() - t0
-    action = apply_solve(scene, target, inputs, result.weights)
-    if args.head_target and inputs.head_euler is not None:
-        from ..bpy_io.head import write_head_rotation
-
-        write_head_rotation(
-            args.head_target, inputs.head_euler, inputs.frame_start, f"{take.folder.stem} head"
-        )
-    if args.csv:
-        wx.write_weights_csv(
-            args.csv, inputs.key_names, result.weights, inputs.frame_start, inputs.fps
-        )
-    if args.json:
-        wx.write_weights_json(
-            args.json,
-            inputs.key_names,
-            result.weights,
-            inputs.frame_start,
-            inputs.fps,
-            head_euler=inputs.head_euler,
-        )
+    try:
+        with cancel_on_signals() as should_cancel:
+            result = api.capture(
+                args.video,
+                args.target,
+                take=take_path,
+                cache=cache,
+                poses=args.poses,
+                encoder=args.encoder,
+                helmet=args.helmet,
+                rest_frame=args.rest_frame,
+                gaze=not args.no_gaze,
+                shifted=not args.direct_keypoints,
+                neighbours=args.neighbours or dense.DEFAULT_K,
+                temporal_filter=not args.no_filter,
+                schedule_scale=args.schedule_scale,
+                seed=args.seed,
+                head_target=args.head_target,
+                overwrite=args.overwrite,
+                progress=staged_progress("capture"),
+                should_cancel=should_cancel,
+                notify=lambda m: print(f"capture: {m}"),
+            )
+    except (Cancelled, KeyboardInterrupt):
+        print("capture: cancelled; re-run the same command to resume")
+        return 130
+    for path in (args.csv, args.json):
+        if path:
+            api.export_weights(result, path)
     if args.out:
         save_blend(args.out)
-    gaze = f", gaze on {len(inputs.direct_names)} keys" if inputs.direct_names else ""
+    gaze = f", gaze on {len(result.inputs.direct_names)} keys" if result.inputs.direct_names else ""
     print(
-        f"capture: {inputs.frame_count} frames{gaze}; action {action.name!r} on {target.name}"
+        f"capture: {result.frame_count} frames{gaze}; action {result.action.name!r} on "
+        f"{result.target.name}"
         + (f" -> {Path(args.out).resolve()}" if args.out else "")
         + f" ({time.monotonic() - started:.1f} s: "
-        + ", ".join(f"{k[:-2]} {v:.1f} s" for k, v in timings.items())
+        + ", ".join(f"{k[:-2]} {v:.1f} s" for k, v in result.timings.items())
         + ")"
     )
     return 0
+
+
+def _saved_file() -> bool:
+    import bpy
+
+    return bool(bpy.data.filepath)
+
+
+def staged_progress(label: str):
+    """A progress callback for :func:`fpc.api.capture`'s messages (``step: text``): one
+    :func:`cli_progress` line per step, ``label: step``."""
+    current: dict = {}
+
+    def update(done: int, total: int, message: str) -> None:
+        stage, _, text = message.partition(": ")
+        if stage not in current:
+            current.clear()
+            current[stage] = cli_progress(f"{label}: {stage}")
+        current[stage](done, total, text)
+
+    return update

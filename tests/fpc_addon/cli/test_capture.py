@@ -9,43 +9,15 @@ import pytest
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
-FRAMES = 24
+FRAMES = 24  # tests/conftest.py: rendered_performance
 
 
-@pytest.fixture(scope="module")
-def performance(tmp_path_factory):
-    """A 3-identity rig .blend and 24 rendered frames of identity 2 opening its jaw."""
-    bpy = pytest.importorskip("bpy")
-    pytest.importorskip("mediapipe")
-    from fpc.fpc_addon.bpy_io.rig import shape_key_names
-    from fpc.fpc_addon.bpy_io.sample_rig import save_sample_rig
-    from fpc.fpc_addon.render.scene import frame_camera, render_poses
-
-    root = tmp_path_factory.mktemp("capture")
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    blend = root / "rig.blend"
-    objects = save_sample_rig(blend, identities=3, seed=2)
-    keys = shape_key_names(objects[0])
-    jaw = (0.5 - 0.5 * np.cos(np.linspace(0, 4 * np.pi, FRAMES))).astype(np.float32)
-    weights = np.zeros((FRAMES, len(keys)), np.float32)
-    weights[:, keys.index("jawOpen")] = 0.8 * jaw
-    weights[FRAMES // 2 : FRAMES // 2 + 3, keys.index("eyeBlink_L")] = 1.0
-    weights[FRAMES // 2 : FRAMES // 2 + 3, keys.index("eyeBlink_R")] = 1.0
-    frames = root / "frames"
-    render_poses(
-        [objects[2]], weights, keys, frames, size=256, camera=frame_camera(objects[2]),
-        name_pattern="{:05d}.png",
-    )  # fmt: skip
-    yield root, blend, frames, keys, weights
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-
-
-def test_capture_follows_the_performance_and_caches_the_encoder(performance, capsys):
+def test_capture_follows_the_performance_and_caches_the_encoder(rendered_performance, capsys):
     from fpc.core.solve import export as wx
     from fpc.core.take.store import Take
     from fpc.fpc_addon.cli import main as cli
 
-    root, blend, frames, keys, truth = performance
+    root, blend, frames, keys, truth = rendered_performance
     args = ["capture", "--blend", str(blend), "--video", str(frames), "--schedule-scale", "0.02"]
     args += ["--json", str(root / "w.json"), "--out", str(root / "out.blend")]
     args += ["--take", str(root / "perf.fpctake"), "--head-target", "FPC_Head_00"]
@@ -79,10 +51,10 @@ def test_capture_follows_the_performance_and_caches_the_encoder(performance, cap
     assert len(list((root / "rig_fpc").glob("encoder-*.pt"))) == 2
 
 
-def test_capture_refuses_bad_requests(performance, capsys):
+def test_capture_refuses_bad_requests(rendered_performance, capsys):
     from fpc.fpc_addon.cli import main as cli
 
-    root, blend, frames, _keys, _truth = performance
+    root, blend, frames, _keys, _truth = rendered_performance
     base = ["capture", "--blend", str(blend), "--video", str(frames)]
     assert cli.main(base) == 2
     assert "give --out (a .blend) and/or --json" in capsys.readouterr().err

@@ -1,0 +1,555 @@
+"""FPC's Python API: the capture workflow for scripts, in Blender or with the ``bpy`` module.
+
+Every function works on the open Blender file (``blend=`` opens one first), takes
+objects or paths, reports through ``progress(done, total, message)`` and ``notify(text)``
+callbacks, stops when ``should_cancel()`` turns True (raising
+:class:`core.common.progress.Cancelled`; finished work is kept and a rerun resumes) and
+raises :class:`FPCError` with a message for the user when an input is wrong. The
+``fpc`` command line, the panel's operators and the demo are thin adapters over it.
+
+From the ``bpy`` module (``pip install bpy``, FPC installed)::
+
+    from fpc import api
+    result = api.capture("actor.mp4", blend="rig.blend", cache="rig_fpc")
+    api.export_weights(result, "actor.csv")
+
+Inside Blender, where the extension is ``bl_ext.<repository>.fpc``::
+
+    import importlib
+    api = importlib.import_module(api_module_name())  # or: from bl_ext.user_default.fpc import api
+
+``docs/scripting.md`` has three complete scripts.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .core.common.progress import Cancelled, ProgressCallback
+from .core.pipeline import capture as _capture
+from .core.pipeline import solving as _solving
+from .core.pipeline.errors import PipelineError as FPCError
+from .core.solve import dense as _dense
+from .core.solve import export as _export
+from .core.solve import keyframes as _keyframes
+from .core.solve.inputs import SolveInputs
+from .core.take.store import Take
+
+__all__ = [
+    "FPCError",
+    "Cancelled",
+    "CaptureResult",
+    "SolveInputs",
+    "Take",
+    "open_blend",
+    "preprocess",
+    "rig_encoder",
+    "prepare",
+    "solve",
+    "apply",
+    "capture",
+    "export_weights",
+    "proposals",
+    "keyframe",
+    "load_keyframes",
+    "api_module_name",
+]
+
+Notify = Callable[[str], None]
+
+
+def _silent(_message: str) -> None:
+    pass
+
+
+def api_module_name() -> str:
+    """This module's import name (``fpc.api``, or ``bl_ext.<repository>.fpc.api`` inside
+    Blender)."""
+    return __name__
+
+
+@dataclass
+class CaptureResult:
+    """What :func:`capture` (or :func:`solve` + :func:`apply`) made of a take.
+
+    ``weights``: ``(T, m)`` shape-key weights in ``key_names`` order, one row per take
+    frame; ``head_euler``: ``(T, 3)`` head rotation in degrees (X pitch, Y yaw, Z roll) or
+    None; ``action``: the new shape-key action on ``target`` (None when not applied);
+    ``timings``: seconds per step; ``notes``: what the steps said."""
+
+    take: Take | None
+    inputs: SolveInputs
+    weights: np.ndarray
+    target: object | None = None
+    action: object | None = None
+    notes: list[str] = field(default_factory=list)
+    timings: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def key_names(self) -> list[str]:
+        return list(self.inputs.key_names)
+
+    @property
+    def head_euler(self) -> np.ndarray | None:
+        return self.inputs.head_euler
+
+    @property
+    def fps(self) -> float:
+        return float(self.inputs.fps)
+
+    @property
+    def frame_start(self) -> int:
+        return int(self.inputs.frame_start)
+
+    @property
+    def frame_count(self) -> int:
+        return int(self.inputs.frame_count)
+
+
+def open_blend(path: str | Path | None) -> None:
+    """Open ``path`` (a .blend) in Blender; None keeps the open file. FPCError names a
+    missing or unreadable file."""
+    import bpy
+
+    from .core.common import outputs
+
+    if path is None:
+        return
+    blend = Path(path)
+    if not blend.is_file():
+        raise FPCError(f"{blend}: .blend file not found; check the path")
+    if outputs.identify(blend) != "blend":  # Blender would keep its empty scene and go on
+        raise FPCError(f"{blend}: not a .blend file ({outputs.describe(blend)}); check the path")
+    try:
+        bpy.ops.wm.open_mainfile(filepath=str(blend.resolve()))
+    except RuntimeError as exc:
+        raise FPCError(f"{blend}: Blender could not open it ({exc})") from exc
+
+
+def _target(rig):
+    """The target rig object: ``rig`` (an object or its name) or the scene's target."""
+    import bpy
+
+    from .core.rig.spec import RigError
+    from .fpc_addon.render.dataset import find_target
+
+    name = getattr(rig, "name", rig)
+    try:
+        return find_target(bpy.context.scene, name)
+    except (RigError, ValueError) as exc:
+        raise FPCError(str(exc)) from exc
+
+
+def preprocess(
+    video: str | Path,
+    take: str | Path | None = None,
+    *,
+    helmet: bool = False,
+    overwrite: bool = False,
+    progress: ProgressCallback | None = None,
+    should_cancel: Callable[[], bool] | None = None,
+) -> Take:
+    """The take of ``video`` (a file, an image folder or a ``%d`` pattern): face-mesh
+    landmarks, head pose and irises of every frame, in the take folder ``take`` (default
+    ``<video name>.fpctake`` beside the video). A take of the same video made with the face
+    mesh is reused; an interrupted one resumes; a take of another video is replaced only
+    with ``overwrite``."""
+    from .core.common import outputs
+    from .core.take.preprocess import preprocess_take
+    from .core.take.store import TakeError, default_take_path
+    from .core.take.take_folder import is_unfinished_take, take_of_another_video
+
+    video = Path(video)
+    folder = Path(take) if take else default_take_path(video, video.resolve().parent)
+    try:
+        folder = outputs.check_output(folder, outputs.TAKE, resume=True, is_own=is_unfinished_take)
+    except outputs.OutputError as exc:
+        raise FPCError(str(exc)) from exc
+    if not overwrite and take_of_another_video(folder, video):
+        raise FPCError(
+            f"{folder}: is a take of another video; pass overwrite=True to replace it (its "
+            "crop and mask overrides are dropped) or choose another take folder"
+        )
+    if (folder / "take.json").is_file():
+        try:
+            made = Take.open(folder)
+            if (
+                Path(made.meta["video"]) == video.resolve()
+                and made.mesh_points is not None
+                and made.mode == ("helmet" if helmet else "free")
+            ):
+                return made
+        except (TakeError, ValueError):
+            pass  # made again below
+    return preprocess_take(
+        video,
+        folder,
+        helmet=helmet,
+        on_update=progress,
+        should_cancel=should_cancel,
+        overwrite=overwrite,
+    )
+
+
+def rig_encoder(
+    rig=None,
+    cache: str | Path | None = None,
+    *,
+    poses: str = "builtin",
+    schedule_scale: float = _capture.SCHEDULE_SCALE,
+    seed: int = 0,
+    progress: ProgressCallback | None = None,
+    should_cancel: Callable[[], bool] | None = None,
+    notify: Notify = _silent,
+):
+    """The expression encoder of ``rig`` (object, name or None: the scene's target) and its
+    identities, from the cache folder ``cache`` (default ``<blend name>_fpc`` beside the
+    saved file), trained there first when missing (about 20 s on 2 cores; resumable).
+    Returns the :class:`core.expression.encoder.EncoderBundle`."""
+    import bpy
+
+    from .core.expression.encoder import EncoderBundle
+    from .core.rig.poses import augment
+    from .fpc_addon.bpy_io.rig import find_identities, rig_spec_from_object
+    from .fpc_addon.render.library import project_landmarks
+    from .fpc_addon.render.scene import frame_camera
+
+    target = _target(rig)
+    spec = rig_spec_from_object(target)
+    library = _library(poses, spec.key_names, notify)
+    identities = find_identities(bpy.context.scene, target)
+    framing = frame_camera(target)
+    neutral = project_landmarks(identities, [[0.0] * spec.size], spec.key_names, 256, framing)
+    names = [o.name for o in identities]
+    key = _capture.cache_key(
+        list(spec.key_names),
+        names,
+        neutral,
+        library.weights,
+        schedule_scale=schedule_scale,
+        seed=seed,
+    )
+    path = _cache_dir(cache) / f"encoder-{key}.pt"
+    if path.is_file():
+        notify(f"the rig's expression encoder {path}")
+        return EncoderBundle.load(path)
+    extra, _ = augment(library.weights, spec, _capture.TRAINING_POSES, seed=0)
+    landmarks = project_landmarks(
+        identities, [[0.0] * spec.size, *library.weights, *extra], spec.key_names, 256, framing
+    )
+    return _capture.train_landmark_encoder(
+        landmarks,
+        path,
+        list(spec.key_names),
+        names,
+        schedule_scale=schedule_scale,
+        seed=seed,
+        progress=progress,
+        should_cancel=should_cancel,
+        notify=notify,
+    )
+
+
+def _cache_dir(cache: str | Path | None) -> Path:
+    import bpy
+
+    if cache is not None:
+        return Path(cache)
+    if not bpy.data.filepath:
+        raise FPCError(
+            "the open file is not saved, so the rig's encoder has no folder beside it: save "
+            "the .blend or pass cache=FOLDER"
+        )
+    blend = Path(bpy.data.filepath)
+    return blend.with_name(blend.stem + "_fpc")
+
+
+def _library(poses: str, key_names: Sequence[str], notify: Notify):
+    from .core.rig.poses import PoseLibraryError
+    from .fpc_addon.bpy_io.poses import resolve_pose_library
+
+    try:
+        library, unknown = resolve_pose_library(poses, list(key_names))
+    except PoseLibraryError as exc:
+        raise FPCError(f"pose library {poses}: {exc}") from exc
+    if unknown:
+        notify(f"note: the pose library sets keys the rig lacks: {', '.join(unknown)}")
+    return library
+
+
+def prepare(
+    take: Take | str | Path,
+    rig=None,
+    encoder=None,
+    *,
+    poses: str = "builtin",
+    rest_frame: int | None = None,
+    gaze: bool = True,
+    shifted: bool = True,
+    thumbnails: str | Path | None = None,
+    fps: float = 24.0,
+    progress: ProgressCallback | None = None,
+    notify: Notify = _silent,
+) -> SolveInputs:
+    """Everything the solve needs for ``take`` (a :class:`Take` or its folder) on ``rig``:
+    take and library codes from ``encoder`` (an EncoderBundle, a path, or None: the rig's
+    cached encoder, :func:`rig_encoder`). ``thumbnails``: a folder for the library's
+    thumbnails (for picking keyframes; None renders none). ``gaze``: the eyeLook keys come
+    from the irises; ``fps``: the rate of a ``.npy`` landmark take (a take folder has its
+    own). Save the result with ``inputs.save(folder)``."""
+    import bpy
+
+    from .core.expression.encoder import EncoderBundle
+    from .core.pipeline.takes import open_take
+    from .fpc_addon.bpy_io.rig import rig_spec_from_object
+    from .fpc_addon.render.library import solve_inputs
+
+    if not isinstance(take, Take):
+        take = open_take(take, fps)
+    target = _target(rig)
+    if encoder is None:
+        encoder = rig_encoder(target, poses=poses, progress=progress, notify=notify)
+    elif not hasattr(encoder, "encode"):
+        encoder = EncoderBundle.load(encoder)
+    spec = rig_spec_from_object(target)
+    inputs = solve_inputs(
+        bpy.context.scene,
+        target,
+        spec,
+        _library(poses, spec.key_names, notify),
+        take,
+        encoder,
+        rest_frame,
+        Path(thumbnails) if thumbnails else None,
+        thumbnail_size=64 if thumbnails else 0,
+        progress=progress,
+        notify=notify,
+        shifted=shifted,
+    )
+    if not gaze:
+        inputs.direct_names, inputs.direct_weights = [], None
+    return inputs
+
+
+def solve(
+    inputs: SolveInputs | str | Path,
+    keyframes: Sequence[_keyframes.Keyframe] | str | Path | None = None,
+    *,
+    method: str = "dense",
+    neighbours: int = _dense.DEFAULT_K,
+    temporal_filter: bool = True,
+) -> CaptureResult:
+    """Weights of every frame of ``inputs`` (a :class:`SolveInputs` or its folder):
+    ``"dense"`` solves every frame and the user's ``keyframes`` (picks, or a keyframes
+    JSON file) override it near each; ``"gp"`` interpolates the keyframes by a Gaussian
+    process (Sec. 6). Pure numpy; nothing in Blender changes (:func:`apply` does that)."""
+    if not isinstance(inputs, SolveInputs):
+        inputs = SolveInputs.load(inputs)
+    if isinstance(keyframes, str | Path):
+        keyframes = load_keyframes(keyframes, inputs)
+    picks = list(keyframes or [])
+    started = time.monotonic()
+    if method == "dense":
+        result = _solving.solve_dense(inputs, picks, k=neighbours, temporal_filter=temporal_filter)
+    elif method == "gp":
+        if not picks:
+            raise FPCError("the GP solve needs keyframes: pick some or use method='dense'")
+        result = _solving.solve(inputs, picks)
+    else:
+        raise FPCError(f"method must be one of {', '.join(_solving.METHODS)}, not {method!r}")
+    timings = {"solve_s": time.monotonic() - started}
+    return CaptureResult(None, inputs, result.weights, timings=timings)
+
+
+def proposals(inputs: SolveInputs, frame: int, count: int = 6) -> dict[str, list[str]]:
+    """Half (``upper``, ``lower``) -> up to ``count`` library pose names for take frame
+    ``frame`` (0-based), nearest in latent space first and diverse (the Keyframes
+    panel's proposals, Sec. 6)."""
+    if not 0 <= frame < inputs.frame_count:
+        raise FPCError(f"frame {frame} is outside the take (0-{inputs.frame_count - 1})")
+    found = _keyframes.proposals_for(
+        frame,
+        inputs.take_codes,
+        inputs.library_codes,
+        inputs.library_weights,
+        inputs.library_frames,
+        inputs.half_masks(),
+        count,
+    )
+    return {half: [inputs.library_names[i] for i in idx] for half, idx in found.items()}
+
+
+def keyframe(inputs: SolveInputs, frame: int, picks: dict[str, str]) -> _keyframes.Keyframe:
+    """A keyframe at take frame ``frame`` (0-based) with the library pose named in
+    ``picks`` for each half (``{"upper": "browsUp", "lower": "smile"}``; a half left out
+    is not set), for :func:`solve`."""
+    if not 0 <= frame < inputs.frame_count:
+        raise FPCError(f"frame {frame} is outside the take (0-{inputs.frame_count - 1})")
+    chosen = {}
+    for half, name in picks.items():
+        if half not in inputs.take_codes:
+            raise FPCError(f"{half!r} is not a half ({', '.join(inputs.take_codes)})")
+        if name not in inputs.library_names:
+            raise FPCError(f"{name!r} is not a pose of the library; see api.proposals()")
+        index = inputs.library_names.index(name)
+        chosen[half] = _keyframes.Pick(
+            name, np.asarray(inputs.library_weights[index], np.float32), index
+        )
+    return _keyframes.Keyframe(int(frame), chosen)
+
+
+def load_keyframes(path: str | Path, inputs: SolveInputs) -> list[_keyframes.Keyframe]:
+    """The keyframes saved in ``path`` (Keyframes panel, ``fpc solve --save-keyframes``),
+    checked against the keys of ``inputs``."""
+    from .core.common.fileio import FormatError
+
+    try:
+        return _keyframes.load_keyframes(path, list(inputs.key_names))
+    except (FormatError, ValueError, OSError) as exc:
+        raise FPCError(f"{path}: {exc}") from exc
+
+
+def apply(result: CaptureResult, rig=None, head_target: str | None = None):
+    """Write ``result``'s weights onto ``rig`` (default: the scene's target) as a new
+    shape-key action named after the take (the rig's existing actions are kept) and fit
+    the scene's frame range and rate to the take; with ``head_target`` (an object, or
+    ``ARMATURE:BONE``) also key the head rotation. Returns the action (also set on
+    ``result``)."""
+    import bpy
+
+    from .core.rig.spec import RigError
+    from .fpc_addon.bpy_io.scene_time import apply_solve
+
+    target = _target(rig)
+    try:
+        action = apply_solve(bpy.context.scene, target, result.inputs, result.weights)
+    except RigError as exc:
+        raise FPCError(str(exc)) from exc
+    if head_target and result.inputs.head_euler is not None:
+        from .fpc_addon.bpy_io.head import write_head_rotation
+
+        write_head_rotation(
+            head_target,
+            result.inputs.head_euler,
+            result.inputs.frame_start,
+            f"{result.inputs.take_name} head",
+        )
+    result.target, result.action = target, action
+    return action
+
+
+def capture(
+    video: str | Path,
+    rig=None,
+    *,
+    blend: str | Path | None = None,
+    take: str | Path | None = None,
+    cache: str | Path | None = None,
+    poses: str = "builtin",
+    encoder=None,
+    helmet: bool = False,
+    rest_frame: int | None = None,
+    gaze: bool = True,
+    shifted: bool = True,
+    neighbours: int = _dense.DEFAULT_K,
+    temporal_filter: bool = True,
+    schedule_scale: float = _capture.SCHEDULE_SCALE,
+    seed: int = 0,
+    head_target: str | None = None,
+    apply_to_rig: bool = True,
+    overwrite: bool = False,
+    progress: ProgressCallback | None = None,
+    should_cancel: Callable[[], bool] | None = None,
+    notify: Notify = _silent,
+) -> CaptureResult:
+    """``video`` to shape-key animation on ``rig`` in one step: :func:`preprocess`, the
+    rig's encoder (:func:`rig_encoder`, trained once per rig and cached in ``cache``), the
+    dense automatic solve with gaze from the irises (:func:`solve`) and, with
+    ``apply_to_rig``, a new action on the rig (:func:`apply`). ``blend``: open this .blend
+    first. ``progress(done, total, message)`` hears the take's frames, then the encoder's
+    iterations when it is trained; ``message`` starts with the step (``preprocess``,
+    ``encoder``)."""
+    open_blend(blend)
+    target = _target(rig)
+    timings: dict[str, float] = {}
+    notes: list[str] = []
+
+    def say(message: str) -> None:
+        notes.append(message)
+        notify(message)
+
+    t0 = time.monotonic()
+    made = preprocess(
+        video,
+        take,
+        helmet=helmet,
+        overwrite=overwrite,
+        progress=_stage(progress, "preprocess"),
+        should_cancel=should_cancel,
+    )
+    timings["preprocess_s"] = time.monotonic() - t0
+    say(f"take {made.folder.name}: {made.describe()}")
+    for note in ("landmark_note", "video_note"):
+        if made.meta.get(note):
+            say(f"note: {made.meta[note]}")
+    t0 = time.monotonic()
+    if encoder is None:
+        encoder = rig_encoder(
+            target,
+            cache,
+            poses=poses,
+            schedule_scale=schedule_scale,
+            seed=seed,
+            progress=_stage(progress, "encoder"),
+            should_cancel=should_cancel,
+            notify=say,
+        )
+    timings["encoder_s"] = time.monotonic() - t0
+    t0 = time.monotonic()
+    inputs = prepare(
+        made,
+        target,
+        encoder,
+        poses=poses,
+        rest_frame=rest_frame,
+        gaze=gaze,
+        shifted=shifted,
+        notify=say,
+    )
+    result = solve(inputs, method="dense", neighbours=neighbours, temporal_filter=temporal_filter)
+    timings["solve_s"] = time.monotonic() - t0
+    result.take, result.notes, result.timings = made, notes, timings
+    result.target = target
+    if apply_to_rig:
+        apply(result, target, head_target)
+    return result
+
+
+def _stage(progress: ProgressCallback | None, stage: str) -> ProgressCallback | None:
+    """``progress`` with ``stage`` (and ": ") before every message."""
+    if progress is None:
+        return None
+    return lambda done, total, message: progress(
+        done, total, f"{stage}: {message}" if message else stage
+    )
+
+
+def export_weights(result: CaptureResult, path: str | Path) -> Path:
+    """Write ``result``'s weights to ``path``: ``.csv`` (one row per frame, one column per
+    key) or ``.json`` (with the head rotation); written to a temp file, then renamed."""
+    path = Path(path)
+    r = result.inputs
+    if path.suffix.lower() == ".csv":
+        _export.write_weights_csv(path, r.key_names, result.weights, r.frame_start, r.fps)
+    elif path.suffix.lower() == ".json":
+        _export.write_weights_json(
+            path, r.key_names, result.weights, r.frame_start, r.fps, head_euler=r.head_euler
+        )
+    else:
+        raise FPCError(f"{path}: weights are written as .csv or .json; change the extension")
+    return path

@@ -1,0 +1,135 @@
+"""``fpc.api``: capture, solve with picked keyframes, apply, export, errors and cancel, on
+a rendered performance of a held-out sample-head identity (tests/conftest.py)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
+
+
+@pytest.fixture(scope="module")
+def captured(rendered_performance):
+    """One :func:`fpc.api.capture` of the performance, with what its callbacks heard."""
+    from fpc import api
+
+    root, blend, frames, keys, truth = rendered_performance
+    heard, notes = [], []
+    result = api.capture(
+        frames,
+        blend=blend,
+        take=root / "api.fpctake",
+        cache=root / "api_cache",
+        schedule_scale=0.02,
+        progress=lambda done, total, message: heard.append((done, total, message)),
+        notify=notes.append,
+    )
+    return result, heard, notes
+
+
+def test_capture_returns_weights_head_action_notes_and_timings(rendered_performance, captured):
+    import bpy
+
+    _root, _blend, _frames, keys, truth = rendered_performance
+    result, heard, notes = captured
+    assert result.key_names == keys and result.weights.shape == truth.shape
+    jaw = keys.index("jawOpen")
+    assert np.corrcoef(result.weights[:, jaw], truth[:, jaw])[0, 1] > 0.8
+    assert result.head_euler.shape == (len(truth), 3) and np.abs(result.head_euler).max() < 5
+    assert result.frame_count == len(truth) and result.fps > 0
+    assert set(result.timings) == {"preprocess_s", "encoder_s", "solve_s"}
+    assert {m.split(":")[0] for _, _, m in heard} == {"preprocess", "encoder"}
+    assert heard[-1][0] == heard[-1][1]  # the last step ran to its end
+    assert any("training the expression encoder: 3 identities" in n for n in notes)
+    assert result.notes == notes
+    shape_keys = result.target.data.shape_keys
+    assert shape_keys.animation_data.action == result.action
+    assert result.action.name in bpy.data.actions
+
+
+def test_apply_again_makes_a_new_action_and_keeps_the_first(captured):
+    import bpy
+
+    from fpc import api
+
+    result, _, _ = captured
+    first = result.action.name
+    second = api.apply(result)
+    assert second.name != first and first in bpy.data.actions
+    assert result.action == second
+
+
+def test_solve_with_a_picked_keyframe_follows_the_pick(captured):
+    from fpc import api
+
+    result, _, _ = captured
+    inputs = result.inputs
+    proposed = api.proposals(inputs, 6)
+    assert set(proposed) == {"upper", "lower"} and all(len(v) >= 1 for v in proposed.values())
+    assert all(name in inputs.library_names for v in proposed.values() for name in v)
+    # A pick far from what the automatic solve found at frame 6.
+    lower = inputs.half_masks()["lower"]
+    auto = result.weights[6]
+    far = max(
+        range(len(inputs.library_names)),
+        key=lambda j: np.abs(inputs.library_weights[j][lower] - auto[lower]).sum(),
+    )
+    pick = api.keyframe(inputs, 6, {"lower": inputs.library_names[far]})
+    picked = api.solve(inputs, [pick])
+    before = np.abs(auto[lower] - inputs.library_weights[far][lower]).sum()
+    after = np.abs(picked.weights[6][lower] - inputs.library_weights[far][lower]).sum()
+    assert after < 0.25 * before
+    gp = api.solve(inputs, [pick, api.keyframe(inputs, 20, {"lower": proposed["lower"][0]})],
+                   method="gp")  # fmt: skip
+    assert gp.weights.shape == result.weights.shape
+
+
+def test_export_weights_round_trips(captured, tmp_path):
+    from fpc import api
+    from fpc.core.solve import export as wx
+
+    result, _, _ = captured
+    names, start, fps, weights = wx.read_weights_json(
+        api.export_weights(result, tmp_path / "w.json")
+    )
+    assert names == result.key_names and start == result.frame_start and fps == result.fps
+    np.testing.assert_allclose(weights, result.weights, atol=1e-6)
+    csv = api.export_weights(result, tmp_path / "w.csv").read_text().splitlines()
+    assert len(csv) == 1 + result.frame_count and "jawOpen" in csv[0]
+
+
+def test_bad_requests_name_the_problem_and_the_fix(captured, rendered_performance, tmp_path):
+    from fpc import api
+
+    result, _, _ = captured
+    root, blend, frames, _keys, _truth = rendered_performance
+    with pytest.raises(api.FPCError, match=r"nope\.blend: \.blend file not found"):
+        api.open_blend(tmp_path / "nope.blend")
+    with pytest.raises(api.FPCError, match="frame 99 is outside the take"):
+        api.keyframe(result.inputs, 99, {"lower": result.inputs.library_names[0]})
+    with pytest.raises(api.FPCError, match="'noSuchPose' is not a pose of the library"):
+        api.keyframe(result.inputs, 0, {"lower": "noSuchPose"})
+    with pytest.raises(api.FPCError, match="the GP solve needs keyframes"):
+        api.solve(result.inputs, method="gp")
+    with pytest.raises(api.FPCError, match=r"w\.txt: weights are written as \.csv or \.json"):
+        api.export_weights(result, tmp_path / "w.txt")
+    with pytest.raises(api.FPCError, match="is a take of another video; pass overwrite=True"):
+        api.preprocess(tmp_path, root / "api.fpctake")
+
+
+def test_cancel_stops_and_a_rerun_resumes(rendered_performance, tmp_path):
+    from fpc import api
+
+    _root, blend, frames, keys, _truth = rendered_performance
+    api.open_blend(blend)
+    asked = []
+
+    def should_cancel() -> bool:
+        asked.append(1)
+        return len(asked) > 3
+
+    with pytest.raises(api.Cancelled):
+        api.preprocess(frames, tmp_path / "t.fpctake", should_cancel=should_cancel)
+    take = api.preprocess(frames, tmp_path / "t.fpctake")
+    assert take.frame_count == 24 and take.mesh_points.shape[0] == 24
