@@ -54,6 +54,7 @@ __all__ = [
     "apply",
     "capture",
     "export_weights",
+    "read_weights",
     "proposals",
     "keyframe",
     "load_keyframes",
@@ -75,40 +76,45 @@ def api_module_name() -> str:
 
 @dataclass
 class CaptureResult:
-    """What :func:`capture` (or :func:`solve` + :func:`apply`) made of a take.
+    """Shape-key weights of a take, from :func:`capture`, :func:`solve` or
+    :func:`read_weights`.
 
-    ``weights``: ``(T, m)`` shape-key weights in ``key_names`` order, one row per take
-    frame; ``head_euler``: ``(T, 3)`` head rotation in degrees (X pitch, Y yaw, Z roll) or
-    None; ``action``: the new shape-key action on ``target`` (None when not applied);
+    ``weights``: ``(T, m)`` in ``key_names`` order, one row per take frame, shown from
+    scene frame ``frame_start`` at ``fps``; ``head_euler``: ``(T, 3)`` head rotation in
+    degrees (X pitch, Y yaw, Z roll) or None; ``inputs``: the solve's inputs (for
+    re-solving with keyframes; None for weights read from a file or captured in the
+    worker); ``action``: the new shape-key action on ``target`` once applied;
     ``timings``: seconds per step; ``notes``: what the steps said."""
 
-    take: Take | None
-    inputs: SolveInputs
+    key_names: list[str]
     weights: np.ndarray
+    fps: float
+    frame_start: int = 1
+    head_euler: np.ndarray | None = None
+    take_name: str = "take"
+    inputs: SolveInputs | None = None
+    take: Take | None = None
     target: object | None = None
     action: object | None = None
     notes: list[str] = field(default_factory=list)
     timings: dict[str, float] = field(default_factory=dict)
 
     @property
-    def key_names(self) -> list[str]:
-        return list(self.inputs.key_names)
-
-    @property
-    def head_euler(self) -> np.ndarray | None:
-        return self.inputs.head_euler
-
-    @property
-    def fps(self) -> float:
-        return float(self.inputs.fps)
-
-    @property
-    def frame_start(self) -> int:
-        return int(self.inputs.frame_start)
-
-    @property
     def frame_count(self) -> int:
-        return int(self.inputs.frame_count)
+        return int(len(self.weights))
+
+    @classmethod
+    def of_solve(cls, inputs: SolveInputs, weights: np.ndarray) -> CaptureResult:
+        """The result of solving ``inputs``: its keys, timing and head rotation."""
+        return cls(
+            list(inputs.key_names),
+            np.asarray(weights, np.float32),
+            float(inputs.fps),
+            int(inputs.frame_start),
+            inputs.head_euler,
+            inputs.take_name,
+            inputs,
+        )
 
 
 def open_blend(path: str | Path | None) -> None:
@@ -362,8 +368,9 @@ def solve(
         result = _solving.solve(inputs, picks)
     else:
         raise FPCError(f"method must be one of {', '.join(_solving.METHODS)}, not {method!r}")
-    timings = {"solve_s": time.monotonic() - started}
-    return CaptureResult(None, inputs, result.weights, timings=timings)
+    out = CaptureResult.of_solve(inputs, result.weights)
+    out.timings = {"solve_s": time.monotonic() - started}
+    return out
 
 
 def proposals(inputs: SolveInputs, frame: int, count: int = 6) -> dict[str, list[str]]:
@@ -427,18 +434,15 @@ def apply(result: CaptureResult, rig=None, head_target: str | None = None):
 
     target = _target(rig)
     try:
-        action = apply_solve(bpy.context.scene, target, result.inputs, result.weights)
+        action = apply_solve(bpy.context.scene, target, result, result.weights)
+        if head_target and result.head_euler is not None:
+            from .fpc_addon.bpy_io.head import write_head_rotation
+
+            write_head_rotation(
+                head_target, result.head_euler, result.frame_start, f"{result.take_name} head"
+            )
     except RigError as exc:
         raise FPCError(str(exc)) from exc
-    if head_target and result.inputs.head_euler is not None:
-        from .fpc_addon.bpy_io.head import write_head_rotation
-
-        write_head_rotation(
-            head_target,
-            result.inputs.head_euler,
-            result.inputs.frame_start,
-            f"{result.inputs.take_name} head",
-        )
     result.target, result.action = target, action
     return action
 
@@ -473,7 +477,11 @@ def capture(
     ``apply_to_rig``, a new action on the rig (:func:`apply`). ``blend``: open this .blend
     first. ``progress(done, total, message)`` hears the take's frames, then the encoder's
     iterations when it is trained; ``message`` starts with the step (``preprocess``,
-    ``encoder``)."""
+    ``encoder``).
+
+    In a Python without torch, OpenCV and MediaPipe (Blender's own), the steps before
+    :func:`apply` run as ``fpc capture`` in the worker Python (FPC's preferences) on the
+    saved .blend, and the result comes back without ``inputs``."""
     open_blend(blend)
     target = _target(rig)
     timings: dict[str, float] = {}
@@ -482,6 +490,16 @@ def capture(
     def say(message: str) -> None:
         notes.append(message)
         notify(message)
+
+    if not _worker_packages_here():
+        argv = _capture_argv(
+            video, target, take, cache, poses, encoder, helmet, rest_frame, gaze, shifted,
+            neighbours, temporal_filter, schedule_scale, seed, overwrite,
+        )  # fmt: skip
+        result = _capture_in_worker(argv, Path(video).stem, progress, should_cancel, say)
+        if apply_to_rig:
+            apply(result, target, head_target)
+        return result
 
     t0 = time.monotonic()
     made = preprocess(
@@ -530,6 +548,82 @@ def capture(
     return result
 
 
+WORKER_PACKAGES = ("torch", "cv2", "mediapipe")
+
+
+def _worker_packages_here() -> bool:
+    """Whether this Python can run the capture itself (else the worker Python does)."""
+    from .core.common.optional import available
+
+    return all(available(name) for name in WORKER_PACKAGES)
+
+
+def _capture_argv(
+    video, target, take, cache, poses, encoder, helmet, rest_frame, gaze, shifted,
+    neighbours, temporal_filter, schedule_scale, seed, overwrite,
+) -> list[str]:  # fmt: skip
+    """The ``fpc capture`` command of :func:`capture`'s arguments, on the saved file."""
+    import bpy
+
+    if not bpy.data.filepath:
+        raise FPCError(
+            "this Python has no torch/OpenCV, so the worker Python captures, and it reads the "
+            "saved .blend: save the file first (bpy.ops.wm.save_as_mainfile)"
+        )
+    argv = ["capture", "--blend", bpy.data.filepath, "--video", str(Path(video).resolve())]
+    argv += ["--target", target.name, "--poses", poses, "--seed", str(seed)]
+    argv += ["--schedule-scale", repr(float(schedule_scale)), "--neighbours", str(neighbours)]
+    for option, value in (("--take", take), ("--cache", cache), ("--encoder", encoder)):
+        if value is not None:
+            argv += [option, str(Path(value).resolve())]
+    if rest_frame is not None:
+        argv += ["--rest-frame", str(rest_frame)]
+    flags = {
+        "--helmet": helmet,
+        "--no-gaze": not gaze,
+        "--direct-keypoints": not shifted,
+        "--no-filter": not temporal_filter,
+        "--overwrite": overwrite,
+    }
+    return argv + [flag for flag, on in flags.items() if on]
+
+
+def _capture_in_worker(argv, take_name, progress, should_cancel, say) -> CaptureResult:
+    """Run ``fpc capture`` ``argv`` in the worker Python to its end; its weights."""
+    import tempfile
+
+    from .fpc_addon.jobs import runner
+
+    started = time.monotonic()
+    with tempfile.TemporaryDirectory(prefix="fpc-capture-") as tmp:
+        weights = Path(tmp) / f"{take_name}.json"
+        job = runner.Job("Capture video", [*argv, "--json", str(weights)])
+        job.start()
+        seen = [0]
+
+        def relay() -> None:  # the worker's own notes (its log keeps its last 200 lines)
+            for line in job.log[seen[0] :]:
+                if line.startswith("capture: ") and not line.startswith("capture: cancelled"):
+                    say(line[len("capture: ") :])
+            seen[0] = len(job.log)
+
+        while (code := job.poll()) is None:
+            if progress is not None and job.total:
+                progress(job.done, job.total, job.message)
+            relay()
+            if should_cancel is not None and should_cancel():
+                job.cancel()
+            time.sleep(job.interval)
+        relay()
+        if code != 0:
+            if should_cancel is not None and should_cancel():
+                raise Cancelled("capture cancelled; run it again to resume")
+            raise FPCError(f"capture in the worker Python failed: {job.last_error()}")
+        result = read_weights(weights, take_name)
+    result.timings = {"worker_s": time.monotonic() - started}
+    return result
+
+
 def _stage(progress: ProgressCallback | None, stage: str) -> ProgressCallback | None:
     """``progress`` with ``stage`` (and ": ") before every message."""
     if progress is None:
@@ -543,13 +637,26 @@ def export_weights(result: CaptureResult, path: str | Path) -> Path:
     """Write ``result``'s weights to ``path``: ``.csv`` (one row per frame, one column per
     key) or ``.json`` (with the head rotation); written to a temp file, then renamed."""
     path = Path(path)
-    r = result.inputs
+    r = result
     if path.suffix.lower() == ".csv":
-        _export.write_weights_csv(path, r.key_names, result.weights, r.frame_start, r.fps)
+        _export.write_weights_csv(path, r.key_names, r.weights, r.frame_start, r.fps)
     elif path.suffix.lower() == ".json":
         _export.write_weights_json(
-            path, r.key_names, result.weights, r.frame_start, r.fps, head_euler=r.head_euler
+            path, r.key_names, r.weights, r.frame_start, r.fps, head_euler=r.head_euler
         )
     else:
         raise FPCError(f"{path}: weights are written as .csv or .json; change the extension")
     return path
+
+
+def read_weights(path: str | Path, take_name: str | None = None) -> CaptureResult:
+    """Weights written by :func:`export_weights` (``.json``), ``fpc capture --json`` or
+    ``fpc solve --json``, for :func:`apply`."""
+    from .core.common.fileio import FormatError
+
+    try:
+        names, frame_start, fps, weights = _export.read_weights_json(path)
+        head = _export.read_head_euler(path)
+    except (FormatError, ValueError, OSError) as exc:
+        raise FPCError(f"{path}: {exc}") from exc
+    return CaptureResult(names, weights, fps, frame_start, head, take_name or Path(path).stem)

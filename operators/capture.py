@@ -4,13 +4,10 @@ head rotation) applied to the rig as new actions in this file, with undo."""
 from __future__ import annotations
 
 from pathlib import Path
-from types import SimpleNamespace
 
 import bpy
 
-from ..core.rig.spec import RigError
-from ..core.solve import export as wx
-from ..fpc_addon.bpy_io.scene_time import apply_solve
+from .. import api
 from ..fpc_addon.jobs.job_operator import JobOperatorMixin
 from ..fpc_addon.props import capture as props_capture
 
@@ -75,27 +72,10 @@ class FPC_OT_capture_video(JobOperatorMixin, bpy.types.Operator):
     def job_finished(cls, scene, job) -> str:
         s = scene.fpc_capture
         path = _weights_path(scene, bpy.path.abspath(s.video))
-        names, frame_start, fps, weights = wx.read_weights_json(path)
-        take = SimpleNamespace(
-            key_names=names,
-            frame_start=frame_start,
-            fps=fps,
-            frame_count=len(weights),
-            take_name=Path(s.video).stem,
-        )
+        result = api.read_weights(path, Path(s.video).stem)
         target = scene.fpc_rig.target
-        try:
-            action = apply_solve(scene, target, take, weights)
-            head = props_capture.head_target_name(s)
-            if head:
-                from ..fpc_addon.bpy_io.head import write_head_rotation
-
-                euler = wx.read_head_euler(path)
-                if euler is not None:
-                    write_head_rotation(head, euler, frame_start, f"{take.take_name} head")
-        except RigError as exc:
-            raise ValueError(str(exc)) from exc
-        return f"action {action.name!r} on {target.name}: {len(weights)} frames"
+        action = api.apply(result, target, props_capture.head_target_name(s) or None)
+        return f"action {action.name!r} on {target.name}: {result.frame_count} frames"
 
 
 CLASSES = (FPC_OT_capture_video,)

@@ -133,3 +133,45 @@ def test_cancel_stops_and_a_rerun_resumes(rendered_performance, tmp_path):
         api.preprocess(frames, tmp_path / "t.fpctake", should_cancel=should_cancel)
     take = api.preprocess(frames, tmp_path / "t.fpctake")
     assert take.frame_count == 24 and take.mesh_points.shape[0] == 24
+
+
+def test_without_torch_here_the_capture_runs_in_the_worker_python(
+    rendered_performance, captured, monkeypatch
+):
+    """Blender's own Python has no torch/OpenCV: the worker Python captures the saved file
+    and the weights come back to be applied here."""
+    import sys
+
+    from fpc import api
+    from fpc.fpc_addon.jobs import runner
+
+    root, blend, frames, keys, _truth = rendered_performance
+    result, _, _ = captured
+    monkeypatch.setattr(api, "_worker_packages_here", lambda: False)
+    monkeypatch.setattr(runner, "find_worker_python", lambda preferred="": sys.executable)
+    heard, notes = [], []
+    worker = api.capture(
+        frames,
+        blend=blend,
+        take=root / "api.fpctake",  # the take and the encoder are cached: seconds
+        cache=root / "api_cache",
+        schedule_scale=0.02,
+        progress=lambda *a: heard.append(a),
+        notify=notes.append,
+    )
+    assert worker.inputs is None and worker.key_names == keys
+    np.testing.assert_allclose(worker.weights, result.weights, atol=1e-5)
+    np.testing.assert_allclose(worker.head_euler, result.head_euler, atol=1e-3)  # JSON: 3 places
+    assert any("the rig's expression encoder" in n for n in notes), notes
+    shape_keys = worker.target.data.shape_keys
+    assert shape_keys.animation_data.action == worker.action
+    import bpy
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    with pytest.raises(api.FPCError, match="the scene has no mesh with shape keys"):
+        api.capture(frames)
+    bpy.ops.mesh.primitive_cube_add()
+    bpy.context.object.shape_key_add(name="Basis")
+    bpy.context.object.shape_key_add(name="jawOpen")
+    with pytest.raises(api.FPCError, match="reads the saved .blend: save the file first"):
+        api.capture(frames)  # an unsaved file: nothing for the worker to read
