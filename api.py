@@ -37,7 +37,7 @@ from .core.pipeline.errors import PipelineError as FPCError
 from .core.solve import dense as _dense
 from .core.solve import export as _export
 from .core.solve import keyframes as _keyframes
-from .core.solve.inputs import SolveInputs
+from .core.solve.inputs import THUMBNAIL_SIZE, SolveInputs
 from .core.take.store import Take
 
 __all__ = [
@@ -47,6 +47,7 @@ __all__ = [
     "SolveInputs",
     "Take",
     "open_blend",
+    "target_rig",
     "preprocess",
     "rig_encoder",
     "prepare",
@@ -98,6 +99,8 @@ class CaptureResult:
     action: object | None = None
     notes: list[str] = field(default_factory=list)
     timings: dict[str, float] = field(default_factory=dict)
+    keyframes: list = field(default_factory=list)  # the keyframes the solve used
+    sigma: dict[str, float] = field(default_factory=dict)  # the GP's sigma per half
 
     @property
     def frame_count(self) -> int:
@@ -137,8 +140,9 @@ def open_blend(path: str | Path | None) -> None:
         raise FPCError(f"{blend}: Blender could not open it ({exc})") from exc
 
 
-def _target(rig):
-    """The target rig object: ``rig`` (an object or its name) or the scene's target."""
+def target_rig(rig=None):
+    """The target rig object: ``rig`` (an object or its name), else the scene's target (the
+    mesh with ``fpc_identity == 0``, else the first mesh with shape keys)."""
     import bpy
 
     from .core.rig.spec import RigError
@@ -148,7 +152,7 @@ def _target(rig):
     try:
         return find_target(bpy.context.scene, name)
     except (RigError, ValueError) as exc:
-        raise FPCError(str(exc)) from exc
+        raise FPCError(f"{bpy.data.filepath or 'the open scene'}: {exc}") from exc
 
 
 def preprocess(
@@ -225,7 +229,7 @@ def rig_encoder(
     from .fpc_addon.render.library import project_landmarks
     from .fpc_addon.render.scene import frame_camera
 
-    target = _target(rig)
+    target = target_rig(rig)
     spec = rig_spec_from_object(target)
     library = _library(poses, spec.key_names, notify)
     identities = find_identities(bpy.context.scene, target)
@@ -298,6 +302,7 @@ def prepare(
     gaze: bool = True,
     shifted: bool = True,
     thumbnails: str | Path | None = None,
+    thumbnail_size: int = THUMBNAIL_SIZE,
     fps: float = 24.0,
     progress: ProgressCallback | None = None,
     notify: Notify = _silent,
@@ -305,7 +310,7 @@ def prepare(
     """Everything the solve needs for ``take`` (a :class:`Take` or its folder) on ``rig``:
     take and library codes from ``encoder`` (an EncoderBundle, a path, or None: the rig's
     cached encoder, :func:`rig_encoder`). ``thumbnails``: a folder for the library's
-    thumbnails (for picking keyframes; None renders none). ``gaze``: the eyeLook keys come
+    ``thumbnail_size`` px thumbnails (for picking keyframes; None renders none). ``gaze``: the eyeLook keys come
     from the irises; ``fps``: the rate of a ``.npy`` landmark take (a take folder has its
     own). Save the result with ``inputs.save(folder)``."""
     import bpy
@@ -317,7 +322,7 @@ def prepare(
 
     if not isinstance(take, Take):
         take = open_take(take, fps)
-    target = _target(rig)
+    target = target_rig(rig)
     if encoder is None:
         encoder = rig_encoder(target, poses=poses, progress=progress, notify=notify)
     elif not hasattr(encoder, "encode"):
@@ -332,7 +337,7 @@ def prepare(
         encoder,
         rest_frame,
         Path(thumbnails) if thumbnails else None,
-        thumbnail_size=64 if thumbnails else 0,
+        thumbnail_size=thumbnail_size if thumbnails else 0,
         progress=progress,
         notify=notify,
         shifted=shifted,
@@ -349,14 +354,22 @@ def solve(
     method: str = "dense",
     neighbours: int = _dense.DEFAULT_K,
     temporal_filter: bool = True,
+    sigma_upper: float = 0.0,
+    sigma_lower: float = 0.0,
+    smoothing: float = 0.0,
 ) -> CaptureResult:
     """Weights of every frame of ``inputs`` (a :class:`SolveInputs` or its folder):
     ``"dense"`` solves every frame and the user's ``keyframes`` (picks, or a keyframes
     JSON file) override it near each; ``"gp"`` interpolates the keyframes by a Gaussian
-    process (Sec. 6). Pure numpy; nothing in Blender changes (:func:`apply` does that)."""
+    process (Sec. 6; ``sigma_*`` 0: the paper's heuristic, ``smoothing``: a temporal sigma
+    in frames). Pure numpy; nothing in Blender changes (:func:`apply` does that).
+    ``keyframes`` may also be ``"auto"`` (about one a second, each with its nearest pose)
+    or ``"spread"`` (latent farthest-point)."""
     if not isinstance(inputs, SolveInputs):
         inputs = SolveInputs.load(inputs)
-    if isinstance(keyframes, str | Path):
+    if keyframes in _solving.KEYFRAME_SPECS:
+        keyframes = _solving.choose_keyframes(inputs, str(keyframes))
+    elif isinstance(keyframes, str | Path):
         keyframes = load_keyframes(keyframes, inputs)
     picks = list(keyframes or [])
     started = time.monotonic()
@@ -365,11 +378,12 @@ def solve(
     elif method == "gp":
         if not picks:
             raise FPCError("the GP solve needs keyframes: pick some or use method='dense'")
-        result = _solving.solve(inputs, picks)
+        result = _solving.solve(inputs, picks, sigma_upper, sigma_lower, smoothing)
     else:
         raise FPCError(f"method must be one of {', '.join(_solving.METHODS)}, not {method!r}")
     out = CaptureResult.of_solve(inputs, result.weights)
     out.timings = {"solve_s": time.monotonic() - started}
+    out.keyframes, out.sigma = picks, dict(result.sigma)
     return out
 
 
@@ -432,7 +446,7 @@ def apply(result: CaptureResult, rig=None, head_target: str | None = None):
     from .core.rig.spec import RigError
     from .fpc_addon.bpy_io.scene_time import apply_solve
 
-    target = _target(rig)
+    target = target_rig(rig)
     try:
         action = apply_solve(bpy.context.scene, target, result, result.weights)
         if head_target and result.head_euler is not None:
@@ -483,7 +497,7 @@ def capture(
     :func:`apply` run as ``fpc capture`` in the worker Python (FPC's preferences) on the
     saved .blend, and the result comes back without ``inputs``."""
     open_blend(blend)
-    target = _target(rig)
+    target = target_rig(rig)
     timings: dict[str, float] = {}
     notes: list[str] = []
 

@@ -200,44 +200,26 @@ def _say(message: str) -> None:
 
 
 def prepare(args: argparse.Namespace, cache_dir: Path | None):
-    """Shared part of solve-prepare and solve: returns ``(SolveInputs, target object)``."""
-    import bpy
-
+    """Shared part of solve-prepare and solve: returns ``(SolveInputs, target object)``
+    (:func:`fpc.api.prepare`)."""
+    from ... import api
     from ...core.expression.encoder import EncoderBundle
-    from ...core.pipeline.takes import open_take
-    from ...core.rig.poses import PoseLibraryError
-    from ...core.rig.spec import RigError
-    from ..bpy_io.poses import resolve_pose_library
-    from ..bpy_io.rig import rig_spec_from_object
-    from ..render.dataset import find_target
-    from ..render.library import solve_inputs
-    from .dataset import open_blend
 
     bundle = EncoderBundle.load(args.encoder)
-    take = open_take(args.take, args.fps)
-    open_blend(args.blend)
-    source = args.blend or bpy.data.filepath or "the open scene"
-    try:
-        target = find_target(bpy.context.scene, args.target)
-        rig = rig_spec_from_object(target)
-        library, unknown = resolve_pose_library(args.poses, rig.key_names)
-    except (RigError, PoseLibraryError) as exc:
-        raise CommandError(f"{source}: {exc}") from exc
-    if unknown:
-        _say(f"note: the pose library sets keys the rig lacks: {', '.join(unknown)}")
-    inputs = solve_inputs(
-        bpy.context.scene,
+    api.open_blend(args.blend)
+    target = api.target_rig(args.target)
+    inputs = api.prepare(
+        args.take,
         target,
-        rig,
-        library,
-        take,
         bundle,
-        args.rest_frame,
-        cache_dir,
-        args.thumbnails,
+        poses=args.poses,
+        rest_frame=args.rest_frame,
+        shifted=not args.direct_keypoints,
+        thumbnails=cache_dir,
+        thumbnail_size=args.thumbnails,
+        fps=args.fps,
         progress=cli_progress("thumbnails"),
         notify=_say,
-        shifted=not args.direct_keypoints,
     )
     return inputs, target
 
@@ -286,12 +268,10 @@ def run_solve_prepare(args: argparse.Namespace) -> int:
 
 
 def run_solve(args: argparse.Namespace) -> int:
-    """Handler of ``fpc solve``."""
-    import bpy
-
-    from ...core.solve import export as wx
+    """Handler of ``fpc solve``: :func:`fpc.api.prepare`, :func:`~fpc.api.solve` and
+    :func:`~fpc.api.apply`, then the .blend and the weights written."""
+    from ... import api
     from ...core.solve import keyframes as kf
-    from ..bpy_io.scene_time import apply_solve
 
     started = time.monotonic()
     blend_size = Path(args.blend).stat().st_size if args.blend and Path(args.blend).is_file() else 0
@@ -301,30 +281,30 @@ def run_solve(args: argparse.Namespace) -> int:
     if args.thumbnails > 0:
         outputs.check_writable(cache, "the thumbnail cache", folder=True)
     inputs, target = prepare(args, cache if args.thumbnails > 0 else None)
-    if args.method == "dense" and args.keyframes in solving.KEYFRAME_SPECS:
-        keyframes = []
-    else:
-        keyframes = solving.choose_keyframes(inputs, args.keyframes, args.per_second)
-    if args.method == "dense":
-        result = solving.solve_dense(inputs, keyframes)
-    else:
-        result = solving.solve(
-            inputs, keyframes, args.sigma_upper, args.sigma_lower, args.smoothing
-        )
-    action = apply_solve(bpy.context.scene, target, inputs, result.weights)
+    keyframes = args.keyframes
+    if args.method == "dense" and keyframes in solving.KEYFRAME_SPECS:
+        keyframes = None  # the dense solve needs no keyframes
+    elif keyframes in solving.KEYFRAME_SPECS or not Path(keyframes).is_file():
+        keyframes = solving.choose_keyframes(inputs, keyframes, args.per_second)
+    result = api.solve(
+        inputs,
+        keyframes,
+        method=args.method,
+        sigma_upper=args.sigma_upper,
+        sigma_lower=args.sigma_lower,
+        smoothing=args.smoothing,
+    )
+    action = api.apply(result, target)
     out = save_blend(args.out)
     if args.save_keyframes:
-        kf.save_keyframes(args.save_keyframes, inputs.key_names, keyframes)
-    for path, writer in ((args.csv, wx.write_weights_csv), (args.json, wx.write_weights_json)):
+        kf.save_keyframes(args.save_keyframes, inputs.key_names, result.keyframes)
+    for path in (args.csv, args.json):
         if path:
-            writer(path, inputs.key_names, result.weights, inputs.frame_start, inputs.fps)
+            api.export_weights(result, path)
+    sigma = result.sigma
     print(
-        f"solve ({args.method}): {inputs.frame_count} frames, {len(keyframes)} keyframes"
-        + (
-            f", sigma upper {result.sigma['upper']:.3g} lower {result.sigma['lower']:.3g}"
-            if result.sigma
-            else ""
-        )
+        f"solve ({args.method}): {inputs.frame_count} frames, {len(result.keyframes)} keyframes"
+        + (f", sigma upper {sigma['upper']:.3g} lower {sigma['lower']:.3g}" if sigma else "")
         + f"; action "
         f"{action.name!r} on {target.name} -> {out} ({time.monotonic() - started:.1f} s)"
     )
