@@ -54,6 +54,9 @@ __all__ = [
     "solve",
     "apply",
     "capture",
+    "render_dataset",
+    "train_expression",
+    "train_motion",
     "export_weights",
     "read_weights",
     "proposals",
@@ -674,3 +677,216 @@ def read_weights(path: str | Path, take_name: str | None = None) -> CaptureResul
     except (FormatError, ValueError, OSError) as exc:
         raise FPCError(f"{path}: {exc}") from exc
     return CaptureResult(names, weights, fps, frame_start, head, take_name or Path(path).stem)
+
+
+def render_dataset(
+    out: str | Path,
+    *,
+    blend: str | Path | None = None,
+    samples: int = 2000,
+    size: int = 256,
+    engine: str = "workbench",
+    seed: int = 0,
+    noise: float = 0.15,
+    mirror_probability: float = 0.5,
+    poses: str = "builtin",
+    identities: Sequence[str] | None = None,
+    target: str | None = None,
+    overwrite: bool = False,
+    cycles_samples: int = 16,
+    shard: tuple[int, int] | None = None,
+    progress: ProgressCallback | None = None,
+    should_cancel: Callable[[], bool] | None = None,
+    notify: Notify = _silent,
+) -> Path:
+    """Render the training dataset (Sec. 4.3): ``samples`` poses of the pose library
+    (upper/lower mixing, mirroring, ``noise``) on every identity (``identities``: names,
+    default all) at ``size`` px, images and landmarks in ``out``. Resumes a partial
+    dataset; ``overwrite`` replaces one made with other settings; ``shard`` ``(I, N)``
+    renders only part I of N (for a farm). Returns the dataset folder."""
+    import bpy
+
+    from .core.common import outputs
+    from .core.common.fileio import FormatError
+    from .core.rig.dataset import DatasetError
+    from .core.rig.poses import PoseLibraryError
+    from .core.rig.spec import RigError
+    from .fpc_addon.render.dataset import DatasetRender, DatasetSettings
+
+    open_blend(blend)
+    settings = DatasetSettings(
+        out_dir=str(out),
+        samples=samples,
+        size=size,
+        engine=engine,
+        seed=seed,
+        noise=noise,
+        mirror_probability=mirror_probability,
+        poses=poses,
+        identities=list(identities) if identities else None,
+        target=target,
+        overwrite=overwrite,
+        cycles_samples=cycles_samples,
+        shard=shard,
+    )
+    source = bpy.data.filepath or "the open scene"
+    try:
+        job = DatasetRender(bpy.context.scene, settings)
+    except (RigError, PoseLibraryError) as exc:
+        raise FPCError(f"{source}: {exc}") from exc
+    except (DatasetError, FormatError, ValueError) as exc:
+        raise FPCError(str(exc)) from exc
+    # About one byte a pixel for a rendered PNG face: a full disk is met before rendering.
+    left = (job.total - job.done) * size * size
+    try:
+        outputs.check_writable(job.out_dir, f"{job.out_dir}", size_bytes=left, folder=True)
+    except outputs.OutputError as exc:
+        raise FPCError(str(exc)) from exc
+    if job.unknown_keys:
+        notify(f"note: the pose library sets keys the rig lacks: {', '.join(job.unknown_keys)}")
+    notify(
+        f"{len(job.objects)} identities ({', '.join(o.name for o in job.objects)}) x "
+        f"{samples} samples, {size} px, {engine}; {job.done} already done -> {job.out_dir}"
+    )
+    rendered = job.run(progress, should_cancel)
+    notify(f"rendered {rendered} images; complete in {job.out_dir}")
+    return Path(job.out_dir)
+
+
+def train_expression(
+    data: str | Path,
+    out: str | Path,
+    *,
+    features: str = "exact",
+    motion_model: str | Path | None = None,
+    jitter: str = "auto",
+    schedule_scale: float = 1.0,
+    seed: int = 0,
+    hold_out: int = 0,
+    actor_takes: Sequence[str | Path] = (),
+    actor_frames: int = 200,
+    progress: ProgressCallback | None = None,
+    should_cancel: Callable[[], bool] | None = None,
+    notify: Notify = _silent,
+):
+    """Train the full/upper/lower expression encoders (Sec. 5, eq. 5 and 9) on the rendered
+    dataset ``data`` from its exact landmarks (``features="exact"``) or from the keypoints
+    of ``motion_model`` (``"motion"``), saved to ``out`` (resumable through
+    ``<out>.partial``); ``hold_out`` identities are kept back for eq. 11. Returns the
+    :class:`core.expression.encoder.EncoderBundle`."""
+    from .core.pipeline.training import EncoderTraining, train_encoder
+
+    job = EncoderTraining(
+        data=data,
+        features=features,
+        motion_model=motion_model,
+        jitter=jitter,
+        schedule_scale=schedule_scale,
+        seed=seed,
+        hold_out=hold_out,
+        actor_takes=[str(t) for t in actor_takes],
+        actor_frames=actor_frames,
+    )
+    return train_encoder(job, out, progress=progress, should_cancel=should_cancel, notify=notify)
+
+
+def train_motion(
+    out: str | Path,
+    *,
+    data: Sequence[str | Path] = (),
+    takes: Sequence[str | Path] = (),
+    preset: str = "cpu",
+    regions: str = "all",
+    ablation: str = "none",
+    settings: dict | None = None,
+    iterations: int | None = None,
+    device: str = "auto",
+    checkpoint_every: int = 100,
+    workers: int = 0,
+    amp: str = "off",
+    channels_last: bool = False,
+    overwrite: bool = False,
+    world=None,
+    progress: ProgressCallback | None = None,
+    should_cancel: Callable[[], bool] | None = None,
+    notify: Notify = _silent,
+) -> dict:
+    """Train (or resume) the motion model (Sec. 4) at ``out`` on rendered datasets
+    ``data`` and actor takes ``takes``: ``preset`` ``cpu`` (64 px, minutes) or ``paper``,
+    the four facial ``regions`` (or ``full``), an ``ablation`` of Table 1, ``settings``
+    overriding single config fields; ``iterations`` (default: the preset's for the data).
+    ``overwrite`` starts a new model instead of resuming. Returns the training summary
+    (iterations, device, the last losses)."""
+    from .core.common import outputs
+    from .core.common.fileio import FormatError
+    from .core.motion.checkpoint import MotionModelError
+    from .core.motion.config import default_iterations, make_config
+    from .core.motion.data import TrainingData, group_from_take, groups_from_dataset
+    from .core.motion.train import check_resumable
+    from .core.motion.train import train_motion as train
+
+    if not data and not takes:
+        raise FPCError("no training frames: give rendered datasets and/or actor takes")
+    try:
+        cfg = make_config(preset, regions, ablation, **(settings or {}))
+    except (ValueError, TypeError) as exc:
+        raise FPCError(str(exc)) from exc
+    try:
+        done = 0 if overwrite else check_resumable(cfg, out)
+    except (MotionModelError, FormatError) as exc:
+        raise FPCError(
+            f"{exc} (or overwrite it, --overwrite or overwrite=True, to start anew)"
+        ) from exc
+    summary = {"iterations": done, "out": str(out)}
+    if iterations and done >= iterations:
+        notify(f"model {out}: already trained for {done} iterations; nothing to do")
+        return summary
+    groups = []
+    try:
+        for path in data:
+            groups += groups_from_dataset(path, cfg.image_size, cfg.max_frames_per_group)
+        for path in takes:
+            groups.append(
+                group_from_take(path, cfg.image_size, cfg.max_frames_per_group, notify=notify)
+            )
+        frames = TrainingData(groups, cfg.p_render, cfg.flip_probability, cfg.colour_jitter)
+    except (ValueError, FormatError, FileNotFoundError) as exc:
+        raise FPCError(str(exc)) from exc
+    if overwrite and Path(out).exists():  # the old model goes only now, with its summary
+        Path(out).unlink()
+        outputs.remove_sidecars(out, outputs.MOTION_MODEL)
+    iterations = iterations or default_iterations(cfg, frames.num_groups())
+    if done >= iterations:
+        notify(f"model {out}: already trained for {done} iterations; nothing to do")
+        return summary
+    size = 1 if world is None else world.size
+    notify(
+        f"{cfg.preset} preset, regions {', '.join(cfg.regions)}, ablation {cfg.ablation}; "
+        f"{frames.num_frames('render')} rendered and {frames.num_frames('recording')} "
+        f"recorded frames at {cfg.image_size} px; {iterations} iterations, batch "
+        f"{cfg.batch_size} over {size} process(es)"
+    )
+    try:
+        trainer = train(
+            cfg,
+            frames,
+            out,
+            iterations,
+            on_update=progress,
+            should_cancel=should_cancel,
+            device=device,
+            checkpoint_every=max(1, checkpoint_every),
+            num_workers=workers,
+            amp=amp,
+            channels_last=channels_last,
+            world=world,
+        )
+    except (MotionModelError, FormatError, FileNotFoundError, FloatingPointError) as exc:
+        raise FPCError(str(exc)) from exc
+    last = trainer.summary(iterations)
+    last.update(iterations=trainer.iteration, device=str(trainer.device), out=str(out))
+    notify(
+        f"model {out}: {trainer.iteration} iterations on {trainer.device}; "
+        + ", ".join(f"{k} {v:.4f}" for k, v in last["losses"].items())
+    )
+    return last

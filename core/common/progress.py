@@ -102,22 +102,27 @@ def eta_seconds(elapsed: float, done: int, total: int, start: int = 0) -> float 
     return elapsed / work * (total - done) if work > 0 else None
 
 
-def console_progress(label: str, stream=None, start: int = 0) -> Callable[[int, int, str], None]:
+def console_progress(
+    label: str, stream=None, start: int | None = None
+) -> Callable[[int, int, str], None]:
     """A progress callback that prints ``label  done/total  pct  ETA`` lines.
 
     ``start`` is how many units were already done when this run began (e.g. images a
-    resumed render finds on disk): the ETA uses only this run's rate, i.e. the time since
-    the callback was made over ``done - start``. On a terminal the line is rewritten in
-    place; in logs one line per ~5 % is printed.
+    resumed render finds on disk; None: the first update's ``done``): the ETA uses only
+    this run's rate, i.e. the time since the callback was made over ``done - start``. On a
+    terminal the line is rewritten in place; in logs one line per ~5 % is printed.
     """
     stream = stream or sys.stderr
     started = time.monotonic()
     last_pct = [-100.0]
     tty = hasattr(stream, "isatty") and stream.isatty()
+    first = [start]
 
     def update(done: int, total: int, message: str) -> None:
+        if first[0] is None:
+            first[0] = done
         pct = 100.0 * done / max(total, 1)
-        eta = eta_seconds(time.monotonic() - started, done, total, start)
+        eta = eta_seconds(time.monotonic() - started, done, total, first[0])
         line = f"{label} {done}/{total} {pct:5.1f}% ETA {format_seconds(eta)}"
         if message:
             line += f"  {message}"
@@ -137,14 +142,14 @@ PROGRESS_ENV = "FPC_PROGRESS_JSON"
 PROGRESS_PREFIX = "FPC-PROGRESS "
 
 
-def cli_progress(label: str, start: int = 0) -> Callable[[int, int, str], None]:
+def cli_progress(label: str, start: int | None = None) -> Callable[[int, int, str], None]:
     """Progress callback for CLI commands.
 
     Prints human lines (:func:`console_progress`), or, when the environment variable
     ``FPC_PROGRESS_JSON=1`` is set (the Blender job runner sets it), one machine-readable
     line per update: ``FPC-PROGRESS {"label":..., "done":..., "total":..., "message":...,
-    "start":...}``. ``start``: units already done when this run began (a resume), so
-    rates and ETAs count only ``done - start``.
+    "start":...}``. ``start``: units already done when this run began (a resume; None:
+    the first update's ``done``), so rates and ETAs count only ``done - start``.
     """
     import json
     import os
@@ -152,13 +157,17 @@ def cli_progress(label: str, start: int = 0) -> Callable[[int, int, str], None]:
     if os.environ.get(PROGRESS_ENV) != "1":
         return console_progress(label, start=start)
 
+    first = [start]
+
     def update(done: int, total: int, message: str) -> None:
+        if first[0] is None:
+            first[0] = done
         payload = {
             "label": label,
             "done": done,
             "total": total,
             "message": message,
-            "start": start,
+            "start": first[0],
         }
         sys.stdout.write(PROGRESS_PREFIX + json.dumps(payload) + "\n")
         sys.stdout.flush()

@@ -217,3 +217,12 @@ def make_config(
     if cfg.perceptual not in PERCEPTUAL:
         raise ValueError(f"unknown perceptual loss {cfg.perceptual!r}; choose one of {PERCEPTUAL}")
     return cfg
+
+
+def default_iterations(cfg: MotionConfig, groups: int) -> int:
+    """Training steps when none are asked: :data:`CPU_ITERATIONS` for the cpu preset; with
+    FOMM's learning-rate milestones (the paper preset), ``epochs`` of its epoch length over
+    ``groups`` frame groups."""
+    if cfg.epoch_milestones:
+        return cfg.epochs * cfg.steps_per_epoch(groups)
+    return CPU_ITERATIONS

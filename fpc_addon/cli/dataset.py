@@ -7,7 +7,7 @@ import argparse
 from pathlib import Path
 
 from ...core.common import outputs
-from ...core.common.progress import Cancelled, cli_progress
+from ...core.common.progress import Cancelled, cancel_on_signals, cli_progress
 from .arguments import FRACTION, SEED, add_overwrite, int_range, positive_int
 from .main import CommandError
 
@@ -143,14 +143,9 @@ def open_blend(path: str | None) -> None:
 
 
 def run_render_dataset(args: argparse.Namespace) -> int:
-    """Handler of ``fpc render-dataset``."""
-    import bpy
-
-    from ...core.common.fileio import FormatError
-    from ...core.rig.dataset import DatasetError
-    from ...core.rig.poses import PoseLibraryError
-    from ...core.rig.spec import RigError
-    from ..render.dataset import DatasetRender, DatasetSettings
+    """Handler of ``fpc render-dataset``: the options checked, then
+    :func:`fpc.api.render_dataset`."""
+    from ... import api
 
     # A plain folder of other files is written into only with --overwrite, which replaces
     # the dataset's own files and never the others (core.rig.dataset.Dataset.create); a
@@ -167,53 +162,37 @@ def run_render_dataset(args: argparse.Namespace) -> int:
     )
     shard = None
     if args.shard is not None:
-        from ...core.rig.shards import parse_shard, sample_block
+        from ...core.rig.shards import parse_shard
 
         try:
             shard = parse_shard(args.shard)
         except ValueError as exc:
             raise CommandError(str(exc)) from exc
-    settings = DatasetSettings(
-        out_dir=args.out,
-        samples=args.samples,
-        size=args.size,
-        engine=args.engine,
-        seed=args.seed,
-        noise=args.noise,
-        mirror_probability=args.mirror_probability,
-        poses=args.poses,
-        identities=names,
-        target=args.target,
-        overwrite=args.overwrite,
-        cycles_samples=args.cycles_samples,
-        shard=shard,
-    )
-    source = args.blend or bpy.data.filepath or "the open scene"
+    part = f" (shard {shard[0]}/{shard[1]})" if shard is not None else ""
     try:
-        job = DatasetRender(bpy.context.scene, settings)
-    except (RigError, PoseLibraryError) as exc:
-        raise CommandError(f"{source}: {exc}") from exc
-    except (DatasetError, FormatError, ValueError) as exc:
-        raise CommandError(str(exc)) from exc
-    # About one byte a pixel for a rendered PNG face: a full disk is met before rendering.
-    left = (job.total - job.done) * settings.size * settings.size
-    outputs.check_writable(job.out_dir, f"--out {job.out_dir}", size_bytes=left, folder=True)
-    if job.unknown_keys:
-        print(f"fpc: note: the pose library sets keys the rig lacks: {', '.join(job.unknown_keys)}")
-    names = ", ".join(o.name for o in job.objects)
-    part = ""
-    if shard is not None:
-        block = sample_block(job.dataset.manifest)
-        part = f" (shard {shard[0]}/{shard[1]}: samples {block.start}..{block.stop - 1})"
-    print(
-        f"render-dataset: {len(job.objects)} identities ({names}) x {settings.samples} samples"
-        f"{part}, {settings.size} px, {settings.engine}; {job.done} already done -> {job.out_dir}"
-    )
-    try:
-        rendered = job.run(cli_progress("render-dataset", start=job.done))
+        with cancel_on_signals() as should_cancel:
+            out = api.render_dataset(
+                args.out,
+                samples=args.samples,
+                size=args.size,
+                engine=args.engine,
+                seed=args.seed,
+                noise=args.noise,
+                mirror_probability=args.mirror_probability,
+                poses=args.poses,
+                identities=names,
+                target=args.target,
+                overwrite=args.overwrite,
+                cycles_samples=args.cycles_samples,
+                shard=shard,
+                progress=cli_progress("render-dataset"),
+                should_cancel=should_cancel,
+                notify=lambda m: print(
+                    f"fpc: {m}" if m.startswith("note:") else f"render-dataset: {m}{part}"
+                ),
+            )
     except Cancelled:
         print("render-dataset: cancelled; re-run the same command to resume")
         return 130
-    what = f"shard {shard[0]}/{shard[1]}" if shard is not None else "dataset"
-    print(f"render-dataset: rendered {rendered} images; {what} complete in {job.out_dir}")
+    print(f"render-dataset: done -> {out}")
     return 0

@@ -14,7 +14,6 @@ from .arguments import THREADS, add_overwrite, device, nonneg_int, positive_int
 from .main import CommandError
 from .take import print_video_notes
 
-DEFAULT_ITERATIONS = {"cpu": CPU_ITERATIONS}
 KEYPOINTS_FORMAT = "fpc-motion-keypoints"
 KEYPOINTS_VERSION = 1
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".webp")
@@ -330,13 +329,9 @@ def _shared_sample_faces(model_path: str, count: int, world, device: str) -> str
 
 
 def run_train_motion(args: argparse.Namespace) -> int:
-    """Handler of ``fpc train-motion``."""
-    from ...core.common.fileio import FormatError
-    from ...core.motion.checkpoint import MotionModelError
-    from ...core.motion.config import make_config
-    from ...core.motion.data import TrainingData, group_from_take, groups_from_dataset
+    """Handler of ``fpc train-motion``: the options checked, then :func:`fpc.api.train_motion`."""
+    from ... import api
     from ...core.motion.distributed import world_from_env
-    from ...core.motion.train import check_resumable, train_motion
 
     _set_threads(args.threads)
     if not args.data and not args.takes:
@@ -353,83 +348,43 @@ def run_train_motion(args: argparse.Namespace) -> int:
     elif args.perceptual:
         overrides["perceptual"] = args.perceptual
     try:
+        from ...core.motion.config import make_config
+
         cfg = make_config(args.preset, args.regions, args.ablation, **overrides)
     except (ValueError, TypeError) as exc:
         raise CommandError(f"train-motion: {exc}") from exc
     _check_vgg_weights(cfg.perceptual, cfg.vgg_weights)
     world = world_from_env()
     say = print if world.main else (lambda *_a, **_k: None)
-    try:
-        done = 0 if args.overwrite else check_resumable(cfg, args.out)
-    except (MotionModelError, FormatError) as exc:
-        raise CommandError(f"{exc} (or pass --overwrite to start a new model there)") from exc
-    if args.iterations and done >= args.iterations:
-        say(
-            f"model {args.out}: already trained for {done} iterations (asked {args.iterations}); nothing to do"
-        )
-        return 0
     print_video_notes(args.takes, "train-motion:")
     datasets = list(args.data)
     if args.sample_faces:
         datasets.append(_shared_sample_faces(args.out, args.sample_faces, world, args.device))
-    groups = []
-    try:
-        for path in datasets:
-            groups += groups_from_dataset(path, cfg.image_size, cfg.max_frames_per_group)
-        for path in args.takes:
-            groups.append(
-                group_from_take(path, cfg.image_size, cfg.max_frames_per_group, notify=say)
-            )
-        data = TrainingData(groups, cfg.p_render, cfg.flip_probability, cfg.colour_jitter)
-    except (ValueError, FormatError, FileNotFoundError) as exc:
-        raise CommandError(str(exc)) from exc
-    if args.overwrite and Path(args.out).exists():  # the old model goes only now, with its summary
-        Path(args.out).unlink()
-        outputs.remove_sidecars(args.out, outputs.MOTION_MODEL)
-    renders, recordings = data.num_frames("render"), data.num_frames("recording")
-    iterations = args.iterations or default_iterations(cfg, data.num_groups())
-    if done >= iterations:
-        say(f"model {args.out}: already trained for {done} iterations; nothing to do")
-        return 0
-    say(
-        f"train-motion: {cfg.preset} preset, regions {', '.join(cfg.regions)}, ablation {cfg.ablation}; "
-        f"{renders} rendered and {recordings} recorded frames at {cfg.image_size} px; "
-        f"{iterations} iterations, batch {cfg.batch_size} over {world.size} process(es)"
-    )
     try:
         with sigterm_as_interrupt():
-            trainer = train_motion(
-                cfg,
-                data,
+            api.train_motion(
                 args.out,
-                iterations,
-                on_update=cli_progress("train-motion"),
+                data=datasets,
+                takes=args.takes,
+                preset=args.preset,
+                regions=args.regions,
+                ablation=args.ablation,
+                settings=overrides,
+                iterations=args.iterations,
                 device=args.device,
-                checkpoint_every=max(1, args.checkpoint_every),
-                num_workers=args.workers,
+                checkpoint_every=args.checkpoint_every,
+                workers=args.workers,
                 amp=args.amp,
                 channels_last=_channels_last(args.channels_last, args.device),
+                overwrite=args.overwrite,
                 world=world,
+                progress=cli_progress("train-motion"),
+                notify=lambda m: say(m if m.startswith("model ") else f"train-motion: {m}"),
             )
-    except (MotionModelError, FormatError, FileNotFoundError, FloatingPointError) as exc:
-        raise CommandError(str(exc)) from exc
     except Cancelled:
         print("fpc: train-motion cancelled; re-run the same command to resume")
         return 130
-    last = trainer.summary(iterations)["losses"]
-    say(
-        f"model {args.out}: {trainer.iteration} iterations on {trainer.device}; "
-        + ", ".join(f"{k} {v:.4f}" for k, v in last.items())
-    )
     return 0
-
-
-def default_iterations(cfg, groups: int) -> int:
-    """Steps when ``--iterations`` is not given: the cpu preset's :data:`CPU_ITERATIONS`; with FOMM's
-    learning-rate milestones (the paper preset), ``epochs`` of its epoch length."""
-    if cfg.epoch_milestones:
-        return cfg.epochs * cfg.steps_per_epoch(groups)
-    return DEFAULT_ITERATIONS.get(cfg.preset, DEFAULT_ITERATIONS["cpu"])
 
 
 def _channels_last(choice: str, device: str) -> bool:

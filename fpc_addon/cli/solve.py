@@ -8,7 +8,7 @@
   latent farthest-point, or a keyframes file), top proposals, GP solve, a new shape-key
   action on the target rig, the .blend saved to ``--out`` and optional CSV/JSON weights.
 
-A thin adapter: the steps are :mod:`core.pipeline` and :mod:`fpc_addon.render.library`.
+Argument parsing and printing over :mod:`fpc.api`, which does the work.
 """
 
 from __future__ import annotations
@@ -312,31 +312,28 @@ def run_solve(args: argparse.Namespace) -> int:
 
 
 def run_train_expression(args: argparse.Namespace) -> int:
-    """Handler of ``fpc train-expression``."""
-    from ...core.pipeline.training import EncoderTraining, train_encoder
+    """Handler of ``fpc train-expression`` (:func:`fpc.api.train_expression`)."""
+    from ... import api
 
     kind = args.features[0]
     if len(args.features) > 2 or (kind == ft.MOTION) != (len(args.features) == 2):
         raise PipelineError("--features must be 'exact' or 'motion MODEL.pt'")
     outputs.check_output(args.out, outputs.ENCODER, overwrite=args.overwrite)
     print_video_notes(args.actor_takes, "train-expression:")
-    job = EncoderTraining(
-        data=args.data,
-        features=kind,
-        motion_model=args.features[1] if len(args.features) == 2 else None,
-        jitter="off" if args.no_jitter else args.jitter,
-        schedule_scale=args.schedule_scale,
-        seed=args.seed,
-        hold_out=args.hold_out,
-        actor_takes=list(args.actor_takes),
-        actor_frames=args.actor_frames,
-    )
     started = time.monotonic()
     try:
         with cancel_on_signals() as should_cancel:
-            bundle = train_encoder(
-                job,
+            bundle = api.train_expression(
+                args.data,
                 args.out,
+                features=kind,
+                motion_model=args.features[1] if len(args.features) == 2 else None,
+                jitter="off" if args.no_jitter else args.jitter,
+                schedule_scale=args.schedule_scale,
+                seed=args.seed,
+                hold_out=args.hold_out,
+                actor_takes=list(args.actor_takes),
+                actor_frames=args.actor_frames,
                 progress=cli_progress("train-expression"),
                 should_cancel=should_cancel,
                 notify=lambda msg: print(f"train-expression: {msg}"),
