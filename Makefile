@@ -19,7 +19,7 @@ BLENDER_LTS := 4.2.0 4.5.17
 # Blender's own extension builder, inside the bpy wheel.
 BLENDER_EXT = $(firstword $(wildcard $(VENV)/lib/python3.11/site-packages/bpy/*/scripts/addons_core/bl_pkg/cli/blender_ext.py))
 
-.PHONY: venv test test-blender test-worker wheels extension demo bench lint clean
+.PHONY: venv test test-blender test-worker wheels extension demo readme-picture bench lint clean
 
 venv: $(STAMP)
 
@@ -66,6 +66,12 @@ test: $(STAMP) $(foreach v,$(BLENDER_LTS),.venv-bpy-$(v)/.fpc-installed)
 
 demo: $(STAMP)
 	$(VENV)/bin/fpc demo --out $(DEMO_OUT)
+
+# The README's picture: the demo's real recording, actor above rig (demo_out/real/strip.png).
+readme-picture: $(STAMP)
+	$(VENV)/bin/fpc demo --out $(DEMO_OUT) --stage real
+	mkdir -p docs/images
+	cp $(DEMO_OUT)/real/strip.png docs/images/demo_strip.png
 
 # The benches' own tools (the real-recording judge) go into the same .venv, only here.
 $(BENCH_STAMP): $(STAMP) requirements-bench.txt

@@ -1,6 +1,9 @@
 """``fpc demo``: the whole method on the embedded default, no files needed.
 
-Stage 1 builds the sample rig, renders a small training dataset of the training
+First the real job: a short real recording shipped with FPC (GRID corpus, CC BY 4.0) is
+captured onto the sample head (``real/``: the actor beside the rig as a video, a plot of
+the captured weights, a strip of frames; :mod:`fpc_addon.demo_real`). Then the synthetic
+known-truth check: stage 1 builds the sample rig, renders a small training dataset of the training
 identities and writes a contact sheet of identities x poses. Stage 2 renders a
 performance of an identity held out of training with a known animation, solves it
 automatically and reports eq. 11 and the weight error against the known animation
@@ -46,9 +49,10 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--seed", type=SEED, default=0, help="random seed (default 0)")
     parser.add_argument(
         "--stage",
-        choices=("1", "all"),
+        choices=("real", "1", "all"),
         default="all",
-        help="1: stop after the training data and contact sheet",
+        help="real: only the real recording; 1: only the sample rig's training data and "
+        "contact sheet; all (default): the real recording, then stages 1 and 2",
     )
     add_overwrite(
         parser,
@@ -71,8 +75,14 @@ def run_demo(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     started = time.monotonic()
     summary: dict = {"format": "fpc-demo-summary", "version": 1}
-    objects, train, held_out = _build_rig(out, args)
-    summary["stage1"] = _render_training_data(out, args, train)
+    blend = _build_rig(out, args)
+    if args.stage in ("real", "all"):
+        from ..demo_real import run_real_demo
+
+        summary["real"] = run_real_demo(blend, out / "real")
+    if args.stage != "real":
+        objects, train, held_out = _open_rig(blend, args)
+        summary["stage1"] = _render_training_data(out, args, train)
     if args.stage == "all":
         from ..demo import run_solve_demo
 
@@ -94,14 +104,20 @@ def _is_demo_folder(folder: Path) -> bool:
     return (folder / "sample_rig.blend").is_file() or (folder / "dataset").is_dir()
 
 
-def _build_rig(out: Path, args: argparse.Namespace):
-    import bpy
-
+def _build_rig(out: Path, args: argparse.Namespace) -> Path:
+    """The sample rig's .blend in ``out`` (made, or kept when it is there)."""
     from ..bpy_io.sample_rig import save_sample_rig
 
     blend = out / "sample_rig.blend"
     started = time.monotonic()
-    objects = save_sample_rig(blend, identities=args.identities, seed=args.seed)
+    save_sample_rig(blend, identities=args.identities, seed=args.seed)
+    print(f"demo: sample rig -> {blend} ({time.monotonic() - started:.1f} s)")
+    return blend
+
+
+def _open_rig(blend: Path, args: argparse.Namespace):
+    import bpy
+
     bpy.ops.wm.open_mainfile(filepath=str(blend))
     objects = sorted(
         (o for o in bpy.context.scene.objects if "fpc_identity" in o),
@@ -110,8 +126,7 @@ def _build_rig(out: Path, args: argparse.Namespace):
     n_train = args.identities - args.held_out
     print(
         f"demo: sample rig with {len(objects)} identities, "
-        f"{len(objects[0].data.shape_keys.key_blocks) - 1} shape keys -> {blend} "
-        f"({time.monotonic() - started:.1f} s); training on {n_train}, "
+        f"{len(objects[0].data.shape_keys.key_blocks) - 1} shape keys; training on {n_train}, "
         f"holding out {', '.join(o.name for o in objects[n_train:])}"
     )
     return objects, objects[:n_train], objects[n_train:]
