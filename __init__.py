@@ -9,7 +9,8 @@ This file is the one place that registers the extension: every UI/operator modul
 ``MODULE_NAMES`` exports ``CLASSES`` (registered in order) and may define
 ``register_properties()`` / ``unregister_properties()`` for the PointerProperties it hangs
 on Blender's ID types. It sits at the top because it imports every layer below.
-:func:`register` also adds the file-state handlers (``fpc_addon.file_state``);
+:func:`register` also adds the file-state handlers (``fpc_addon.file_state``) and, inside
+Blender, names the extension ``fpc`` too, so scripts import ``from fpc import api``;
 :func:`unregister` first stops every running job (workers terminated, the jobs' timer
 removed), then removes the handlers, properties and classes.
 """
@@ -17,6 +18,7 @@ removed), then removes the handlers, properties and classes.
 from __future__ import annotations
 
 import importlib
+import sys
 from types import ModuleType
 
 # Relative module names, in registration order (PropertyGroups before their users).
@@ -71,6 +73,23 @@ def register() -> None:
             module.register_properties()
             _property_modules.append(module)
     importlib.import_module(".fpc_addon.file_state", __name__).register_handlers()
+    _alias_as_fpc()
+
+
+def _alias_as_fpc() -> None:
+    """Inside Blender this package is ``bl_ext.<repo>.fpc``: also name it ``fpc`` (and its
+    API ``fpc.api``), so that ``from fpc import api`` reads the same in Blender's scripts
+    as with the bpy module. Left alone where a module named ``fpc`` is already loaded."""
+    if __name__ == "fpc" or "fpc" in sys.modules:
+        return
+    sys.modules["fpc.api"] = importlib.import_module(".api", __name__)
+    sys.modules["fpc"] = sys.modules[__name__]
+
+
+def _remove_alias() -> None:
+    if __name__ != "fpc" and sys.modules.get("fpc") is sys.modules[__name__]:
+        del sys.modules["fpc"]
+        sys.modules.pop("fpc.api", None)
 
 
 def unregister() -> None:
@@ -78,6 +97,7 @@ def unregister() -> None:
     repeated register."""
     import bpy
 
+    _remove_alias()
     importlib.import_module(".fpc_addon.jobs.registry", __name__).stop_all()
     file_state = importlib.import_module(".fpc_addon.file_state", __name__)
     file_state.unregister_handlers()

@@ -59,6 +59,7 @@ __all__ = [
     "train_motion",
     "export_weights",
     "read_weights",
+    "action_weights",
     "proposals",
     "keyframe",
     "load_keyframes",
@@ -890,3 +891,30 @@ def train_motion(
         + ", ".join(f"{k} {v:.4f}" for k, v in last["losses"].items())
     )
     return last
+
+
+def action_weights(action) -> CaptureResult | None:
+    """The shape-key weights an action (an object or its name) holds: every key it
+    animates, evaluated at every whole frame of its frame range, at the scene's frame
+    rate; None for an action without shape-key curves. Works on any action, FPC's or
+    yours, in every supported Blender."""
+    import bpy
+
+    from .fpc_addon.bpy_io.fcurves import shape_key_curves
+
+    if isinstance(action, str):
+        found = bpy.data.actions.get(action)
+        if found is None:
+            raise FPCError(f"no action {action!r} in this file ({len(bpy.data.actions)} actions)")
+        action = found
+    curves = shape_key_curves(action)
+    if not curves:
+        return None
+    first, last = (int(round(f)) for f in action.frame_range)
+    frames = np.arange(first, last + 1)
+    names = sorted(curves)
+    weights = np.array(
+        [[curves[n].evaluate(float(f)) for n in names] for f in frames], np.float32
+    ).reshape(len(frames), len(names))
+    render = bpy.context.scene.render
+    return CaptureResult(names, weights, render.fps / render.fps_base, first, None, action.name)

@@ -104,6 +104,29 @@ def action_curves(action: bpy.types.Action | None, anim) -> list:
     return list(bag.fcurves) if bag is not None else []
 
 
+def every_curve(action: bpy.types.Action) -> list:
+    """Every F-curve of ``action``, whatever it animates (all its slots from 4.4 on)."""
+    if not layered_actions():
+        return list(action.fcurves)
+    return [
+        curve
+        for layer in action.layers
+        for strip in layer.strips
+        for bag in strip.channelbags
+        for curve in bag.fcurves
+    ]
+
+
+def shape_key_curves(action: bpy.types.Action) -> dict[str, object]:
+    """Shape-key name -> its F-curve in ``action`` (``key_blocks["name"].value``)."""
+    prefix, suffix = 'key_blocks["', '"].value'
+    return {
+        c.data_path[len(prefix) : -len(suffix)]: c
+        for c in every_curve(action)
+        if c.data_path.startswith(prefix) and c.data_path.endswith(suffix)
+    }
+
+
 def _check_keys(key: bpy.types.Key, key_names: list[str]) -> None:
     missing = [n for n in key_names if n not in key.key_blocks]
     if missing:

@@ -108,6 +108,17 @@ assert (tmp / "encoder.pt").is_file()
 
 # Encode Take reads the saved .blend: the worker runs it in Blender.
 bpy.ops.wm.save_as_mainfile(filepath=str(tmp / "rig.blend"))
+
+# The Python API in Blender's own Python: the extension is `fpc` too, and a capture runs
+# in the worker on the saved file, its weights applied here as a new action.
+from fpc import api
+
+assert api.__name__ == EXTENSION + ".api", api.__name__
+captured = api.capture(
+    frames, take=tmp / "api.fpctake", cache=tmp / "api_cache", schedule_scale=0.02
+)
+assert captured.inputs is None and captured.frame_count == 12, captured
+assert captured.action.name in bpy.data.actions
 keyframes = mods(".operators.keyframes")
 
 

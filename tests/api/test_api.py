@@ -1,4 +1,4 @@
-"""``fpc.api``: capture, solve with picked keyframes, apply, export, errors and cancel, on
+"""``fpc.api`` (run on bpy 5.0 only; the CLI tests reach it on the LTS releases): capture, solve with picked keyframes, apply, export, errors and cancel, on
 a rendered performance of a held-out sample-head identity (tests/conftest.py)."""
 
 from __future__ import annotations
