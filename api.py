@@ -124,9 +124,9 @@ class CaptureResult:
         )
 
 
-def open_blend(path: str | Path | None) -> None:
+def open_blend(path: str | Path | None, what: str = "the path") -> None:
     """Open ``path`` (a .blend) in Blender; None keeps the open file. FPCError names a
-    missing or unreadable file."""
+    missing or unreadable file and says to check ``what`` (the CLI: its option)."""
     import bpy
 
     from .core.common import outputs
@@ -135,9 +135,9 @@ def open_blend(path: str | Path | None) -> None:
         return
     blend = Path(path)
     if not blend.is_file():
-        raise FPCError(f"{blend}: .blend file not found; check the path")
+        raise FPCError(f"{blend}: .blend file not found; check {what}")
     if outputs.identify(blend) != "blend":  # Blender would keep its empty scene and go on
-        raise FPCError(f"{blend}: not a .blend file ({outputs.describe(blend)}); check the path")
+        raise FPCError(f"{blend}: not a .blend file ({outputs.describe(blend)}); check {what}")
     try:
         bpy.ops.wm.open_mainfile(filepath=str(blend.resolve()))
     except RuntimeError as exc:
@@ -397,15 +397,7 @@ def proposals(inputs: SolveInputs, frame: int, count: int = 6) -> dict[str, list
     panel's proposals, Sec. 6)."""
     if not 0 <= frame < inputs.frame_count:
         raise FPCError(f"frame {frame} is outside the take (0-{inputs.frame_count - 1})")
-    found = _keyframes.proposals_for(
-        frame,
-        inputs.take_codes,
-        inputs.library_codes,
-        inputs.library_weights,
-        inputs.library_frames,
-        inputs.half_masks(),
-        count,
-    )
+    found = _keyframes.take_proposals(inputs, frame, count)
     return {half: [inputs.library_names[i] for i in idx] for half, idx in found.items()}
 
 
@@ -745,12 +737,19 @@ def render_dataset(
         raise FPCError(str(exc)) from exc
     if job.unknown_keys:
         notify(f"note: the pose library sets keys the rig lacks: {', '.join(job.unknown_keys)}")
+    part, what = "", "dataset"
+    if shard is not None:
+        from .core.rig.shards import sample_block
+
+        block = sample_block(job.dataset.manifest)
+        part = f" (shard {shard[0]}/{shard[1]}: samples {block.start}..{block.stop - 1})"
+        what = f"shard {shard[0]}/{shard[1]}"
     notify(
         f"{len(job.objects)} identities ({', '.join(o.name for o in job.objects)}) x "
-        f"{samples} samples, {size} px, {engine}; {job.done} already done -> {job.out_dir}"
+        f"{samples} samples{part}, {size} px, {engine}; {job.done} already done -> {job.out_dir}"
     )
     rendered = job.run(progress, should_cancel)
-    notify(f"rendered {rendered} images; complete in {job.out_dir}")
+    notify(f"rendered {rendered} images; {what} complete in {job.out_dir}")
     return Path(job.out_dir)
 
 

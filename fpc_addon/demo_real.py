@@ -133,8 +133,11 @@ def strip(actor: list[np.ndarray], rig: list[np.ndarray], frames: list[int], pat
     size = (STRIP_SIZE, STRIP_SIZE)
     columns = [
         np.concatenate(
-            [cv2.resize(actor[f], size, interpolation=cv2.INTER_AREA),
-             cv2.resize(rig[f], size, interpolation=cv2.INTER_AREA)], 0
+            [
+                cv2.resize(actor[f], size, interpolation=cv2.INTER_AREA),
+                cv2.resize(rig[f], size, interpolation=cv2.INTER_AREA),
+            ],
+            0,
         )  # fmt: skip
         for f in frames
     ]

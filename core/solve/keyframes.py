@@ -313,6 +313,20 @@ def proposals_for(
     }
 
 
+def take_proposals(inputs: SolveInputs, frame: int, count: int = 6) -> dict[str, list[int]]:
+    """:func:`proposals_for` take frame ``frame`` of a take's solve inputs (key halves
+    masked, library frames spread)."""
+    return proposals_for(
+        frame,
+        inputs.take_codes,
+        inputs.library_codes,
+        inputs.library_weights,
+        inputs.library_frames,
+        inputs.half_masks(),
+        count,
+    )
+
+
 def save_keyframes(path: str | Path, key_names: list[str], keyframes: list[Keyframe]) -> Path:
     """Write keyframes as versioned JSON, atomically."""
     entries = []

@@ -4,7 +4,6 @@
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
 from ...core.common import outputs
 from ...core.common.progress import Cancelled, cancel_on_signals, cli_progress
@@ -124,22 +123,11 @@ def run_merge_dataset(args: argparse.Namespace) -> int:
 
 
 def open_blend(path: str | None) -> None:
-    """Open ``path`` in the bpy module; None keeps the file Blender already has open."""
-    import bpy
+    """Open ``path`` in the bpy module; None keeps the file Blender already has open
+    (:func:`fpc.api.open_blend`)."""
+    from ... import api
 
-    if path is None:
-        return
-    blend = Path(path)
-    if not blend.is_file():
-        raise CommandError(f"{blend}: .blend file not found; check the --blend path")
-    if outputs.identify(blend) != "blend":  # Blender would keep its empty scene and go on
-        raise CommandError(
-            f"{blend}: not a .blend file ({outputs.describe(blend)}); check the --blend path"
-        )
-    try:
-        bpy.ops.wm.open_mainfile(filepath=str(blend.resolve()))
-    except RuntimeError as exc:
-        raise CommandError(f"{blend}: Blender could not open it ({exc})") from exc
+    api.open_blend(path, "the --blend path")
 
 
 def run_render_dataset(args: argparse.Namespace) -> int:
@@ -168,10 +156,9 @@ def run_render_dataset(args: argparse.Namespace) -> int:
             shard = parse_shard(args.shard)
         except ValueError as exc:
             raise CommandError(str(exc)) from exc
-    part = f" (shard {shard[0]}/{shard[1]})" if shard is not None else ""
     try:
         with cancel_on_signals() as should_cancel:
-            out = api.render_dataset(
+            api.render_dataset(
                 args.out,
                 samples=args.samples,
                 size=args.size,
@@ -188,11 +175,10 @@ def run_render_dataset(args: argparse.Namespace) -> int:
                 progress=cli_progress("render-dataset"),
                 should_cancel=should_cancel,
                 notify=lambda m: print(
-                    f"fpc: {m}" if m.startswith("note:") else f"render-dataset: {m}{part}"
+                    f"fpc: {m}" if m.startswith("note:") else f"render-dataset: {m}"
                 ),
             )
     except Cancelled:
         print("render-dataset: cancelled; re-run the same command to resume")
         return 130
-    print(f"render-dataset: done -> {out}")
     return 0

@@ -22,7 +22,7 @@ from bpy.app.handlers import persistent
 from bpy.utils import previews
 
 from ...core.solve.inputs import SolveInputs
-from ...core.solve.keyframes import Keyframe, Pick, proposals_for
+from ...core.solve.keyframes import Keyframe, Pick, take_proposals
 
 
 @dataclass
@@ -176,15 +176,7 @@ def active_proposals(settings, half: str, count: int = 6) -> list[int]:
     frame = min(int(item.frame), inputs.frame_count - 1)
     cache_key = (STATE.inputs_dir, frame, half, count)
     if STATE.proposal_key != cache_key:
-        found = proposals_for(
-            frame,
-            inputs.take_codes,
-            inputs.library_codes,
-            inputs.library_weights,
-            inputs.library_frames,
-            inputs.half_masks(),
-            count,
-        )
+        found = take_proposals(inputs, frame, count)
         STATE.proposal_key, STATE.proposals = cache_key, found[half]
     return list(STATE.proposals)
 

@@ -193,15 +193,19 @@ def test_console_progress_eta_counts_only_this_runs_work(monkeypatch):
 
     clock = [100.0]
     monkeypatch.setattr(progress.time, "monotonic", lambda: clock[0])
-    resumed, fresh = _Log(), _Log()
+    resumed, fresh, found = _Log(), _Log(), _Log()
     update = progress.console_progress("render", resumed, start=90)
-    plain = progress.console_progress("render", fresh)  # old behaviour: start=0
+    plain = progress.console_progress("render", fresh, start=0)  # counts all 95 as this run's
+    first = progress.console_progress("render", found)  # start: the first update's done
     update(90, 100, "resuming")
-    assert "ETA ?" in resumed.text  # nothing done by this run yet: no rate
+    first(90, 100, "resuming")
+    assert "ETA ?" in resumed.text and "ETA ?" in found.text  # no rate yet
     clock[0] += 5.0
     update(95, 100, "")
     plain(95, 100, "")
+    first(95, 100, "")
     assert resumed.text.splitlines()[-1] == "render 95/100  95.0% ETA 0:05"
+    assert found.text.splitlines()[-1] == "render 95/100  95.0% ETA 0:05"
     assert fresh.text.splitlines()[-1] == "render 95/100  95.0% ETA 0:00"
 
 

@@ -423,16 +423,21 @@ def test_ctrl_c_in_the_cli_keeps_finished_images(
     from fpc.core.common import progress
     from fpc.fpc_addon.cli import dataset as cmd_dataset
 
-    starts = []
+    firsts = []
 
-    def recording(label, start=0):
-        starts.append(start)
-        return progress.cli_progress(label, start=start)
+    def recording(label, start=None):
+        update = progress.cli_progress(label, start=start)
+
+        def first_done(done, total, message):
+            firsts.append(done)
+            update(done, total, message)
+
+        return first_done
 
     monkeypatch.setattr(cmd_dataset, "cli_progress", recording)
     assert cli.main(argv) == 0
     assert "rendered 2 images" in capsys.readouterr().out
-    assert starts == [2]  # the ETA of the resumed run counts only its own images
+    assert firsts[0] == 2  # the resumed run starts at 2: its ETA counts only its own images
 
 
 def test_pose_file_given_relative_or_absolute_resumes(
