@@ -223,10 +223,12 @@ def rig_encoder(
 ):
     """The expression encoder of ``rig`` (object, name or None: the scene's target) and its
     identities, from the cache folder ``cache`` (default ``<blend name>_fpc`` beside the
-    saved file), trained there first when missing (about 20 s on 2 cores; resumable).
-    Returns the :class:`core.expression.encoder.EncoderBundle`."""
+    saved file), trained there first when missing (about 20 s on 2 cores; resumable; where
+    another process is training it already, this one waits and loads it). Returns the
+    :class:`core.expression.encoder.EncoderBundle`."""
     import bpy
 
+    from .core.common.file_lock import exclusive
     from .core.expression.encoder import EncoderBundle
     from .core.rig.poses import augment
     from .fpc_addon.bpy_io.rig import find_identities, rig_spec_from_object
@@ -252,21 +254,28 @@ def rig_encoder(
     if path.is_file():
         notify(f"the rig's expression encoder {path}")
         return EncoderBundle.load(path)
-    extra, _ = augment(library.weights, spec, _capture.TRAINING_POSES, seed=0)
-    landmarks = project_landmarks(
-        identities, [[0.0] * spec.size, *library.weights, *extra], spec.key_names, 256, framing
-    )
-    return _capture.train_landmark_encoder(
-        landmarks,
-        path,
-        list(spec.key_names),
-        names,
-        schedule_scale=schedule_scale,
-        seed=seed,
-        progress=progress,
-        should_cancel=should_cancel,
-        notify=notify,
-    )
+
+    def waiting() -> None:  # two captures of the same rig at once: one trains, one waits
+        notify(f"waiting for another FPC process training {path.name}")
+
+    with exclusive(path, waiting, should_cancel):
+        if path.is_file():
+            notify(f"the rig's expression encoder {path} (trained meanwhile)")
+            return EncoderBundle.load(path)
+        extra, _ = augment(library.weights, spec, _capture.TRAINING_POSES, seed=0)
+        poses = [[0.0] * spec.size, *library.weights, *extra]
+        landmarks = project_landmarks(identities, poses, spec.key_names, 256, framing)
+        return _capture.train_landmark_encoder(
+            landmarks,
+            path,
+            list(spec.key_names),
+            names,
+            schedule_scale=schedule_scale,
+            seed=seed,
+            progress=progress,
+            should_cancel=should_cancel,
+            notify=notify,
+        )
 
 
 def _cache_dir(cache: str | Path | None) -> Path:

@@ -248,9 +248,10 @@ def check_output(
     ``overwrite``: an existing output of this kind may be replaced. ``resume``: the job
     continues in an existing output of this kind (its own), so that needs no overwrite.
     A folder output may also be an empty folder, or (with ``is_own``) a plain folder (of
-    no FPC kind) that test says is this job's own, e.g. an unfinished first run. ``size_bytes``: a rough size of what will be
-    written (at least ``kind.min_bytes``), checked against the free space. Raises
-    :class:`OutputError`.
+    no FPC kind) that test says is this job's own, e.g. an unfinished first run; never a
+    plain folder of other files. ``size_bytes``: a rough size of what will be written (at
+    least ``kind.min_bytes``, except for a folder this job resumes: only ``size_bytes``),
+    checked against the free space. Raises :class:`OutputError`.
     """
     path = Path(path).expanduser()
     label = f"{option} {path}"
@@ -268,7 +269,11 @@ def check_output(
     tag = identify(path)
     if tag != "missing":
         _check_existing(path, tag, kind, option, overwrite or resume, is_own)
-    check_writable(path, label, max(size_bytes, kind.min_bytes), folder=kind.folder)
+    # A job resuming its own folder adds only what is left (``size_bytes``), not the floor
+    # of a new one: a complete dataset re-run on a full disk is fine. A file (a model's
+    # checkpoint) is written whole again.
+    floor = 0 if resume and kind.folder and tag in kind.tags else kind.min_bytes
+    check_writable(path, label, max(size_bytes, floor), folder=kind.folder)
     return path
 
 

@@ -135,15 +135,9 @@ def run_render_dataset(args: argparse.Namespace) -> int:
     :func:`fpc.api.render_dataset`."""
     from ... import api
 
-    # A plain folder of other files is written into only with --overwrite, which replaces
-    # the dataset's own files and never the others (core.rig.dataset.Dataset.create); a
-    # folder of another FPC kind (a take...) never.
-    outputs.check_output(
-        args.out,
-        outputs.DATASET,
-        resume=True,
-        is_own=lambda _: args.overwrite,
-    )
+    # Only a new or empty folder or an FPC dataset: never a folder of other files, with
+    # --overwrite or not (the same rule as every command's), nor another FPC kind.
+    outputs.check_output(args.out, outputs.DATASET, resume=True)
     open_blend(args.blend)
     names = (
         [n.strip() for n in args.identities.split(",") if n.strip()] if args.identities else None

@@ -175,3 +175,33 @@ def test_without_torch_here_the_capture_runs_in_the_worker_python(
     bpy.context.object.shape_key_add(name="jawOpen")
     with pytest.raises(api.FPCError, match="reads the saved .blend: save the file first"):
         api.capture(frames)  # an unsaved file: nothing for the worker to read
+
+
+def test_two_processes_needing_the_rigs_encoder_train_it_once(rendered_performance, tmp_path):
+    """Two captures of one rig started together: one trains the encoder, the other waits
+    for it and loads it (no duplicated training)."""
+    import subprocess
+    import sys
+
+    _root, blend, _frames, _keys, _truth = rendered_performance
+    code = (
+        "import sys\n"
+        "from fpc import api\n"
+        "api.open_blend(sys.argv[1])\n"
+        "api.rig_encoder(cache=sys.argv[2], schedule_scale=0.05, notify=print)\n"
+    )
+    runs = [
+        subprocess.Popen(
+            [sys.executable, "-c", code, str(blend), str(tmp_path / "cache")],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )  # fmt: skip
+        for _ in range(2)
+    ]
+    said = [run.communicate(timeout=300)[0] for run in runs]
+    assert [run.returncode for run in runs] == [0, 0], said
+    assert sum(s.count("training the expression encoder") for s in said) == 1, said
+    waited = [s for s in said if "waiting for another FPC process training encoder-" in s]
+    assert len(waited) == 1 and "(trained meanwhile)" in waited[0], said
+    assert len(list((tmp_path / "cache").glob("encoder-*.pt"))) == 1

@@ -439,6 +439,16 @@ def test_ctrl_c_in_the_cli_keeps_finished_images(
     assert "rendered 2 images" in capsys.readouterr().out
     assert firsts[0] == 2  # the resumed run starts at 2: its ETA counts only its own images
 
+    from fpc.core.common import outputs
+
+    nearly_full = outputs.shutil.disk_usage(tmp_path)._replace(free=528_000)
+    monkeypatch.setattr(outputs.shutil, "disk_usage", lambda _: nearly_full)
+    assert cli.main(argv) == 0  # complete: nothing left to write, so no room needed
+    assert "rendered 0 images" in capsys.readouterr().out
+    argv[argv.index("--out") + 1] = str(tmp_path / "new")
+    assert cli.main(argv) == 2  # a new dataset needs its room
+    assert "new: needs about 1 MB but" in capsys.readouterr().err
+
 
 def test_pose_file_given_relative_or_absolute_resumes(
     two_heads, tmp_path, library_file, monkeypatch
