@@ -254,7 +254,12 @@ def read_png(path: str | Path) -> np.ndarray:
     if cv2 is None:
         return _to_rgb(decode_png_pure(path.read_bytes(), source=str(path)))
     data = np.fromfile(path, dtype=np.uint8)
-    bgr = cv2.imdecode(data, cv2.IMREAD_COLOR)
+    if not data.size:
+        raise ImageError(f"{path}: not a readable image (the file is empty)")
+    try:
+        bgr = cv2.imdecode(data, cv2.IMREAD_COLOR)
+    except cv2.error as exc:  # OpenCV's own message names no file
+        raise ImageError(f"{path}: not a readable image ({str(exc).strip()[-80:]})") from exc
     if bgr is None:
         raise ImageError(f"{path}: not a readable image (corrupt or unsupported format)")
     return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)

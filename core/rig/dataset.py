@@ -21,6 +21,7 @@ landmarks. An image counts as finished only when its PNG and its sidecar both ex
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import os
@@ -31,7 +32,7 @@ import numpy as np
 
 from ..common import fileio, integrity
 from ..common.fileio import FormatError, read_json
-from ..common.images import read_png
+from ..common.images import ImageError, read_png
 from ..common.regions import LANDMARK_COUNT
 from .spec import RigSpec
 
@@ -306,17 +307,68 @@ class Dataset:
         return self.root / sidecar_relpath(identity, sample)
 
     def load_image(self, identity: int, sample: int) -> np.ndarray:
-        """``(H, W, 3)`` uint8 RGB image of ``identity`` in ``sample``."""
-        return read_png(self.image_path(identity, sample))
+        """``(H, W, 3)`` uint8 RGB image of ``identity`` in ``sample``. An unreadable image
+        is set aside with its sidecar (so a re-run renders it again) and raises
+        :class:`DatasetError` naming it and the fix."""
+        path = self.image_path(identity, sample)
+        try:
+            return read_png(path)
+        except ImageError as exc:
+            raise self._damaged(identity, sample, str(exc).split(": ", 1)[-1]) from exc
 
     def write_sidecar(self, identity: int, sample: int, landmarks: np.ndarray) -> Path:
-        """Store the ``(68, 2)`` pixel landmarks of one finished image (atomically)."""
+        """Store the ``(68, 2)`` pixel landmarks of one finished image (atomically), with
+        the size and SHA-256 of its PNG (written first) for :meth:`check_image`."""
         landmarks = np.asarray(landmarks, dtype=np.float32)
         if landmarks.shape != (LANDMARK_COUNT, 2):
             raise ValueError(f"landmarks must be ({LANDMARK_COUNT}, 2), got {landmarks.shape}")
+        image = self.image_path(identity, sample).read_bytes()
+        arrays = {
+            "landmarks": landmarks,
+            "image_bytes": np.int64(len(image)),
+            "image_sha256": np.frombuffer(hashlib.sha256(image).digest(), np.uint8),
+        }
         path = self.sidecar_path(identity, sample)
-        fileio.save_npz(path, {"landmarks": landmarks}, LANDMARKS_FORMAT, DATASET_VERSION, False)
+        fileio.save_npz(path, arrays, LANDMARKS_FORMAT, DATASET_VERSION, False)
         return path
+
+    def check_image(self, identity: int, sample: int) -> None:
+        """Raise :class:`DatasetError` (naming the file and the fix, the image and its
+        sidecar set aside so a re-run renders it again) unless the finished image's bytes
+        match the size and SHA-256 its sidecar recorded. Sidecars of FPC before checksums
+        record none: their images are checked by decoding them."""
+        path = self.image_path(identity, sample)
+        if not path.is_file():
+            raise DatasetError(f"{path}: image missing; {RENDER_FIX} to render it again")
+        try:
+            arrays = fileio.load_npz(
+                self.sidecar_path(identity, sample), LANDMARKS_FORMAT, DATASET_VERSION, RENDER_FIX
+            )
+        except FileNotFoundError as exc:
+            raise DatasetError(f"{path}: not finished (no landmarks); {RENDER_FIX}") from exc
+        except FormatError as exc:
+            raise self._damaged(identity, sample, f"its landmarks: {fileio.problem(exc)}") from exc
+        if "image_sha256" not in arrays:
+            self.load_image(identity, sample)
+            return
+        data = path.read_bytes()
+        if len(data) != int(arrays["image_bytes"]):
+            raise self._damaged(
+                identity, sample, f"{len(data)} bytes, {int(arrays['image_bytes'])} when rendered"
+            )
+        if hashlib.sha256(data).digest() != arrays["image_sha256"].tobytes():
+            raise self._damaged(identity, sample, "its bytes changed since it was rendered")
+
+    def _damaged(self, identity: int, sample: int, reason: str) -> DatasetError:
+        """Set the image and its sidecar aside; the error that says so and how to fix it."""
+        path = self.image_path(identity, sample)
+        for part in (self.sidecar_path(identity, sample), path):
+            if part.is_file():
+                os.replace(part, integrity.damaged_path(part))
+        return DatasetError(
+            f"{path}: damaged ({reason}); set aside as {path.name}.damaged; {RENDER_FIX} to "
+            "render it again"
+        )
 
     def missing(self) -> list[tuple[int, int]]:
         """``(identity, sample)`` of every image not finished yet, identity-major order."""

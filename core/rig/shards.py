@@ -97,7 +97,9 @@ def merge_shards(
     of different renders, missing or repeated shards and unfinished ones. ``out`` is
     created like any dataset (resumed when it holds the same dataset; ``overwrite``
     replaces another one); images already merged are kept, so an interrupted merge
-    resumes. ``on_update(done, total, message)`` reports the images copied."""
+    resumes. Every image is checked against the size and SHA-256 its shard recorded
+    (:meth:`Dataset.check_image`) before it is copied. ``on_update(done, total, message)``
+    reports the images copied."""
     if not shard_dirs:
         raise DatasetError("merge: no shard folders given; list every shard folder of the render")
     out = Path(out)
@@ -147,6 +149,7 @@ def merge_shards(
         for i in range(len(ds.identities)):
             for s in range(entry["first_sample"], entry["end_sample"]):
                 if (i, s) in todo:
+                    ds.check_image(i, s)  # a damaged image is named, never merged
                     _copy(ds.image_path(i, s), merged.image_path(i, s))
                     _copy(ds.sidecar_path(i, s), merged.sidecar_path(i, s))  # second
                 done += 1

@@ -101,13 +101,21 @@ def add_merge_command(subparsers: argparse._SubParsersAction) -> None:
 
 def run_dataset_sheet(args: argparse.Namespace) -> int:
     """Handler of ``fpc dataset-sheet`` (needs no Blender)."""
-    from ...core.rig.dataset import Dataset
+    from ...core.rig.dataset import RENDER_FIX, Dataset
     from ...core.rig.dataset_sheet import write_framing_sheet
+    from ...core.rig.shards import sample_block
 
     out = outputs.check_output(args.out, outputs.PNG, overwrite=args.overwrite)
     ds = Dataset.open(args.dataset)
     write_framing_sheet(ds, out, args.columns)
     print(f"dataset-sheet: {len(ds.identities)} identities -> {out}")
+    block = sample_block(ds.manifest)
+    missing = [(i, s) for i, s in ds.missing() if s in block]
+    if missing:
+        print(
+            f"dataset-sheet: note: {len(missing)} of {len(ds.identities) * len(block)} images "
+            f"are missing, first {ds.image_path(*missing[0])} (blank on the sheet); {RENDER_FIX}"
+        )
     return 0
 
 

@@ -232,9 +232,7 @@ def test_damaged_landmark_files_are_set_aside_and_rendered_again(tmp_path):
         lm = Dataset.open(tmp_path).landmarks()
     assert lm[1, 1, 0, 0] == 11.0 and (tmp_path / "landmarks.npz.damaged").is_file()
     side = ds.sidecar_path(1, 0)
-    data = bytearray(side.read_bytes())
-    data[-200] ^= 0xFF
-    side.write_bytes(bytes(data))
+    side.write_bytes(side.read_bytes()[:-40])  # cut short
     with pytest.warns(integrity.DamagedFileWarning, match=r"00000.lm.npz: damaged"):
         with pytest.raises(DatasetError, match="render-dataset"):
             ds.landmarks()
@@ -254,3 +252,38 @@ def test_resuming_rewrites_a_damaged_poses_file_whose_content_is_known(tmp_path)
         again = Dataset.create(tmp_path, *_manifest()[:2], library)
     np.testing.assert_array_equal(Dataset.open(tmp_path).poses, poses)
     assert (0, 0) not in again.missing()  # the finished image is kept
+
+
+def test_images_are_checked_against_what_their_sidecar_recorded(tmp_path):
+    """Every finished image carries its size and SHA-256 in its sidecar; a changed, cut,
+    emptied or undecodable image is named with the fix and set aside to be rendered again."""
+    manifest, poses, library = _manifest(samples=3)
+    ds = Dataset.create(tmp_path, manifest, poses, library)
+    for i, s in ds.missing():
+        _finish(ds, i, s)
+    ds.check_image(0, 0)  # as rendered
+    cut = ds.image_path(0, 1)
+    size = cut.stat().st_size
+    cut.write_bytes(cut.read_bytes()[:50])
+    with pytest.raises(
+        DatasetError, match=rf"00001.png: damaged \(50 bytes, {size} when rendered\); set aside"
+    ):
+        ds.check_image(0, 1)
+    assert (0, 1) in ds.missing() and (tmp_path / "images/00/00001.png.damaged").is_file()
+    changed = ds.image_path(1, 0)
+    data = bytearray(changed.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    changed.write_bytes(bytes(data))
+    with pytest.raises(
+        DatasetError, match="its bytes changed since it was rendered.*render-dataset"
+    ):
+        ds.check_image(1, 0)
+    empty = ds.image_path(1, 1)
+    empty.write_bytes(b"")
+    with pytest.raises(
+        DatasetError, match=r"00001.png: damaged \(not a readable image \(the file is empty\)\)"
+    ):
+        ds.load_image(1, 1)  # a reader names the file and the fix, not OpenCV's message
+    assert (1, 1) in ds.missing()
+    with pytest.raises(DatasetError, match="image missing; re-run `fpc render-dataset`"):
+        ds.check_image(1, 1)

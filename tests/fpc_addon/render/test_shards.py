@@ -152,3 +152,32 @@ def test_sheet_and_status_of_a_shard(farm_scene, tmp_path, capsys):
     assert disk_status(str(tmp_path / "s"), max_age=0) == "6 of 6 images on disk (shard 2/2)"
     lm = Dataset.open(tmp_path / "s").landmarks()
     assert np.isnan(lm[:, :2]).all() and np.isfinite(lm[:, 2:]).all()  # samples 2..4 only
+
+
+def test_merge_names_a_damaged_image_and_the_sheet_notes_missing_ones(farm_scene, tmp_path, capsys):
+    """A shard PNG cut to 50 bytes is never merged: the merge names it and the command that
+    renders it again, which then does; a sheet of a shard with images missing says so."""
+    from fpc.fpc_addon.cli import main as cli
+
+    blend, lib = farm_scene
+    one, two = tmp_path / "s1", tmp_path / "s2"
+    assert cli.main(_argv(blend, lib, one, "--shard", "1/2")) == 0
+    assert cli.main(_argv(blend, lib, two, "--shard", "2/2")) == 0
+    cut = Dataset.open(two).image_path(1, 3)
+    cut.write_bytes(cut.read_bytes()[:50])
+    merge = ["merge-dataset", str(tmp_path / "m"), str(one), str(two)]
+    assert cli.main(merge) == 2
+    err = capsys.readouterr().err
+    assert f"{cut}: damaged (50 bytes, " in err and "re-run `fpc render-dataset`" in err, err
+    assert (1, 3) in Dataset.open(two).missing()  # set aside: the shard's re-run renders it
+    assert cli.main(_argv(blend, lib, two, "--shard", "2/2")) == 0
+    assert "rendered 1 images" in capsys.readouterr().out
+    assert cli.main(merge) == 0  # the merge resumes with the image rendered again
+    assert Dataset.open(tmp_path / "m").is_complete()
+
+    for sample in (2, 4):
+        Dataset.open(two).image_path(0, sample).unlink()
+    sheet = ["dataset-sheet", str(two), "--out", str(tmp_path / "sheet.png")]
+    assert cli.main(sheet) == 0
+    out = capsys.readouterr().out
+    assert "note: 2 of 6 images are missing, first " in out and "00002.png" in out, out
