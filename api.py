@@ -164,6 +164,7 @@ def preprocess(
     take: str | Path | None = None,
     *,
     helmet: bool = False,
+    face: str | int = "largest",
     overwrite: bool = False,
     progress: ProgressCallback | None = None,
     should_cancel: Callable[[], bool] | None = None,
@@ -172,7 +173,8 @@ def preprocess(
     landmarks, head pose and irises of every frame, in the take folder ``take`` (default
     ``<video name>.fpctake`` beside the video). A take of the same video made with the face
     mesh is reused; an interrupted one resumes; a take of another video is replaced only
-    with ``overwrite``."""
+    with ``overwrite``. ``face``: with several faces in the video, the actor (``largest``,
+    ``left``, ``right`` or the N-th from the left), followed from frame to frame."""
     from .core.common import outputs
     from .core.take.preprocess import preprocess_take
     from .core.take.store import TakeError, default_take_path
@@ -196,6 +198,7 @@ def preprocess(
                 Path(made.meta["video"]) == video.resolve()
                 and made.mesh_points is not None
                 and made.mode == ("helmet" if helmet else "free")
+                and made.meta.get("face", "largest") == str(face)
             ):
                 return made
         except (TakeError, ValueError):
@@ -207,6 +210,7 @@ def preprocess(
         on_update=progress,
         should_cancel=should_cancel,
         overwrite=overwrite,
+        face=face,
     )
 
 
@@ -476,6 +480,7 @@ def capture(
     poses: str = "builtin",
     encoder=None,
     helmet: bool = False,
+    face: str | int = "largest",
     rest_frame: int | None = None,
     gaze: bool = True,
     shifted: bool = True,
@@ -515,6 +520,7 @@ def capture(
             video, target, take, cache, poses, encoder, helmet, rest_frame, gaze, shifted,
             neighbours, temporal_filter, schedule_scale, seed, overwrite,
         )  # fmt: skip
+        argv += ["--face", str(face)]
         result = _capture_in_worker(argv, Path(video).stem, progress, should_cancel, say)
         if apply_to_rig:
             apply(result, target, head_target)
@@ -525,13 +531,14 @@ def capture(
         video,
         take,
         helmet=helmet,
+        face=face,
         overwrite=overwrite,
         progress=_stage(progress, "preprocess"),
         should_cancel=should_cancel,
     )
     timings["preprocess_s"] = time.monotonic() - t0
     say(f"take {made.folder.name}: {made.describe()}")
-    for note in ("landmark_note", "video_note"):
+    for note in ("landmark_note", "video_note", "face_note"):
         if made.meta.get(note):
             say(f"note: {made.meta[note]}")
     t0 = time.monotonic()

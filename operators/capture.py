@@ -40,6 +40,9 @@ def capture_argv(scene, blend_path: str) -> list[str]:
         "--json",
         str(_weights_path(scene, video)),
     ]
+    take = getattr(scene, "fpc_take", None)
+    if take is not None:  # the Take panel's Actor: which face, when the video shows several
+        argv += ["--face", take.face_choice()]
     argv.append("--overwrite")  # the take and weights in the work folder are this panel's own
     return argv + (["--no-gaze"] if not s.gaze else [])
 

@@ -205,6 +205,7 @@ class FPC_OT_preprocess_take(JobOperatorMixin, bpy.types.Operator):
             argv += ["--face-model", str(Path(bpy.path.abspath(props.face_model)).resolve())]
         if props.every > 0:
             argv += ["--every", str(props.every)]
+        argv += ["--face", props.face_choice()]
         return argv + (["--overwrite"] if getattr(self, "overwrite", False) else [])
 
     @classmethod

@@ -31,6 +31,10 @@ class FPC_PT_take(FPCSubPanel, bpy.types.Panel):
         col.prop(props, "face_model")
         col.prop(props, "margin")
         col.prop(props, "every")
+        row = col.row(align=True)
+        row.prop(props, "actor")
+        if props.actor == "number":
+            row.prop(props, "actor_number", text="")
         draw_job_or_start(layout, "take", "fpc.preprocess_take", "FACE_MAPS")
         self._draw_status(layout, scene, props)
 

@@ -30,6 +30,7 @@ import numpy as np
 from ..common.optional import cv2
 from ..common.regions import LANDMARK_COUNT
 from . import face_mesh
+from .face_choice import FaceChooser
 
 # Longest side of the image the box detectors see; faces in our takes are >= 60 px.
 DETECT_SIZE = 400
@@ -206,8 +207,10 @@ class FaceFinder:
         detect_size: int = DETECT_SIZE,
         mesh: bool | None = None,
         video_mode: bool = True,
+        face: str | int = "largest",
     ):
         self.detect_size = int(detect_size)
+        self.chooser = FaceChooser(face, follow=video_mode)  # the mesh has its own
         self._yunet = None
         self._lbf = None
         self._dlib = None
@@ -222,7 +225,8 @@ class FaceFinder:
                     f"are a template placed from the face box; {face_mesh.INSTALL_HINT}"
                 )
         if mesh:
-            self._mesh = face_mesh.FaceMeshDetector(video_mode=video_mode, max_faces=2)
+            self._mesh = face_mesh.FaceMeshDetector(video_mode=video_mode, max_faces=4, face=face)
+            self.chooser = self._mesh.chooser
             self._face = self._eye = self._smile = None
             return
         for model in models:
@@ -420,8 +424,8 @@ class FaceFinder:
     def find(self, rgb: np.ndarray, prior: np.ndarray | None = None) -> FaceObservation | None:
         """The face in an RGB ``(H, W, 3)`` uint8 frame, or None.
 
-        With several faces, the one overlapping ``prior`` (a previous box) most wins,
-        else the largest.
+        With several faces, :attr:`chooser` picks the actor (the ``face`` choice, then
+        the face it follows); ``prior`` (a previous box) is where Haar looks first.
         """
         if rgb.ndim != 3 or rgb.shape[2] != 3:
             raise ValueError(f"expected an RGB image (H, W, 3), got shape {rgb.shape}")
@@ -431,12 +435,9 @@ class FaceFinder:
                 return None
             return FaceObservation(found.box, found.ibug68(), 1.0, "mesh", found.points)
         boxes, fives, scores = self._boxes(rgb, prior)
-        if not boxes:
+        pick = self.chooser.pick(boxes)
+        if pick is None:
             return None
-        if prior is not None:
-            pick = int(np.argmax([_iou(b, prior) for b in boxes]))
-        else:
-            pick = int(np.argmax([(b[2] - b[0]) * (b[3] - b[1]) for b in boxes]))
         box, five, score = boxes[pick], fives[pick], scores[pick]
         gray = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
         if self._lbf is not None:
@@ -470,26 +471,20 @@ def equalize(gray: np.ndarray) -> np.ndarray:
     return cv2.equalizeHist(gray)
 
 
-def _iou(a: np.ndarray, b: np.ndarray) -> float:
-    ix = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
-    iy = max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
-    inter = ix * iy
-    union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter
-    return float(inter / union) if union > 0 else 0.0
-
-
 def load_face_finder(
     models: Sequence[str | Path] = (),
     detect_size: int = DETECT_SIZE,
     mesh: bool | None = None,
     video_mode: bool = True,
+    face: str | int = "largest",
 ) -> FaceFinder:
     """A :class:`FaceFinder`: by default MediaPipe's face mesh (real landmarks on lips,
     lids, brows and irises), model files when given (YuNet / LBF / dlib), and Haar with
     template landmarks only as a fallback where the mesh is missing (``fallback_reason``
-    says so). ``mesh``: True/False forces it; ``video_mode``: frames come in order.
+    says so). ``mesh``: True/False forces it; ``video_mode``: frames come in order;
+    ``face``: which face is the actor (:mod:`core.take.face_choice`).
 
     Raises :class:`FaceModelError` naming the file when a model is missing or of the
     wrong kind.
     """
-    return FaceFinder(models, detect_size, mesh, video_mode)
+    return FaceFinder(models, detect_size, mesh, video_mode, face)

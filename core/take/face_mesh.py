@@ -28,6 +28,7 @@ import numpy as np
 
 from ..common.optional import cv2
 from ..common.quiet import quiet_descriptor
+from .face_choice import FaceChooser
 
 NUM_MESH = 468  # surface vertices
 NUM_POINTS = 478  # with the two irises (refine_landmarks=True)
@@ -210,17 +211,6 @@ class FaceMeshResult:
         return to_ibug68(self.points)
 
 
-def _iou(a: np.ndarray, b: np.ndarray) -> float:
-    w = min(a[2], b[2]) - max(a[0], b[0])
-    h = min(a[3], b[3]) - max(a[1], b[1])
-    if w <= 0 or h <= 0:
-        return 0.0
-    inter = float(w * h)
-    area_a = float((a[2] - a[0]) * (a[3] - a[1]))
-    area_b = float((b[2] - b[0]) * (b[3] - b[1]))
-    return inter / max(area_a + area_b - inter, 1e-9)
-
-
 def _to_rgb(frame_bgr: np.ndarray) -> np.ndarray:
     img = np.asarray(frame_bgr)
     if img.dtype != np.uint8:
@@ -235,19 +225,17 @@ def _to_rgb(frame_bgr: np.ndarray) -> np.ndarray:
 
 
 class FaceMeshDetector:
-    """MediaPipe Face Mesh with irises; returns one face per frame (the largest).
+    """MediaPipe Face Mesh with irises; returns one face per frame: the actor.
 
     ``video_mode`` tracks landmarks from frame to frame (feed frames in order); off, each
-    frame is detected afresh. ``max_faces`` faces are looked for; :meth:`detect` keeps the
-    one with the largest landmark box. In video mode it stays with the face it returned
-    last while that face is still found and at least ``STICKY_AREA`` of the largest, so a
-    second face of about the same size does not make the actor flicker between the two.
+    frame is detected afresh. ``max_faces`` faces are looked for; ``face`` says which is
+    the actor (:mod:`core.take.face_choice`: ``largest``, ``left``, ``right`` or the N-th
+    from the left), and in video mode the detector then follows that actor, so a second
+    face, larger or crossing, does not take over. :attr:`chooser` counts the faces seen.
 
     Use as a context manager, or call :meth:`close`. Raises :class:`FaceMeshUnavailable`
     where MediaPipe is missing.
     """
-
-    STICKY_AREA = 0.7
 
     def __init__(
         self,
@@ -255,12 +243,14 @@ class FaceMeshDetector:
         max_faces: int = 4,
         min_detection_confidence: float = 0.5,
         min_tracking_confidence: float = 0.5,
+        face: str | int = "largest",
     ) -> None:
         if max_faces < 1:
             raise ValueError(f"max_faces must be >= 1, got {max_faces}")
         face_mesh = _load_face_mesh()
         self.video_mode = bool(video_mode)
         self.max_faces = int(max_faces)
+        self.chooser = FaceChooser(face, follow=self.video_mode)
         self._quiet_frames = 3  # MediaPipe logs its graph set-up over the first frames
         with quiet_descriptor(2):
             self._mesh = face_mesh.FaceMesh(
@@ -270,7 +260,6 @@ class FaceMeshDetector:
                 min_detection_confidence=float(min_detection_confidence),
                 min_tracking_confidence=float(min_tracking_confidence),
             )
-        self._last_box: np.ndarray | None = None
 
     def detect_all(self, frame_bgr: np.ndarray) -> list[FaceMeshResult]:
         """All faces in ``frame_bgr`` (H, W, 3) uint8 BGR, largest box first."""
@@ -310,17 +299,8 @@ class FaceMeshDetector:
         return self._pick(self.detect_all_rgb(rgb))
 
     def _pick(self, faces: list[FaceMeshResult]) -> FaceMeshResult | None:
-        if not faces:
-            self._last_box = None
-            return None
-        best = faces[0]
-        if self.video_mode and self._last_box is not None and len(faces) > 1:
-            overlaps = [_iou(f.box, self._last_box) for f in faces]
-            i = int(np.argmax(overlaps))
-            if overlaps[i] > 0.3 and faces[i].area >= self.STICKY_AREA * best.area:
-                best = faces[i]
-        self._last_box = best.box
-        return best
+        index = self.chooser.pick([f.box for f in faces])
+        return None if index is None else faces[index]
 
     def detect_many(self, frames: Iterable[np.ndarray]) -> list[FaceMeshResult | None]:
         """:meth:`detect` on each frame in order (in video mode: consecutive frames)."""
@@ -330,7 +310,7 @@ class FaceMeshDetector:
         """Forget the tracked face (call between unrelated clips in video mode)."""
         if self._mesh is not None:
             self._mesh.reset()
-        self._last_box = None
+        self.chooser = FaceChooser(self.chooser.choice, follow=self.video_mode)
 
     def close(self) -> None:
         """Release MediaPipe's graph; the detector cannot be used afterwards."""

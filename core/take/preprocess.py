@@ -50,6 +50,7 @@ from ..common.progress import Cancelled, Progress
 from ..common.regions import LANDMARK_COUNT
 from ..common.smoothing import gaussian_smooth
 from . import face_masks, face_mesh
+from .face_choice import FaceChoiceError, crowd_note, parse_face
 from .face_detect import FaceFinder, load_face_finder
 from .store import (
     DETECTED,
@@ -81,7 +82,7 @@ _SAVE_EVERY_S = 2.0
 
 
 def _signature(
-    video: Path, mode: str, every: int, finder: FaceFinder, models: Sequence[str]
+    video: Path, mode: str, every: int, finder: FaceFinder, models: Sequence[str], face
 ) -> str:
     st = video.stat() if video.is_file() else None
     key = {
@@ -93,6 +94,7 @@ def _signature(
         "models": [str(Path(m).resolve()) for m in models],
         "detect_size": finder.detect_size,
         "detector": finder.detector_name,
+        "face": str(face),
     }
     return hashlib.sha1(json.dumps(key, sort_keys=True).encode()).hexdigest()
 
@@ -110,7 +112,8 @@ def _detect(
     """Run the detector on every ``every``-th frame, resuming from a partial file.
 
     Returns (frame count, examined (T,), detected (T,), raw landmarks (T, 68, 2), face-mesh
-    points (T, 478, 3) or None when the detector gives no mesh), NaN where not detected.
+    points (T, 478, 3) or None when the detector gives no mesh, faces seen (T,)), NaN
+    where not detected.
     """
     source = open_video(video, fps=fps)
     partial = folder / _PARTIAL
@@ -119,6 +122,7 @@ def _detect(
     points: list[np.ndarray] = []
     boxes: list[np.ndarray] = []
     meshes: list[np.ndarray] = []
+    faces: list[int] = []
     with_mesh = finder.landmark_source == "mesh"
     if partial.is_file():
         saved = _read_partial(partial)
@@ -128,8 +132,10 @@ def _detect(
             points = list(saved["landmarks"])
             boxes = list(saved["boxes"])
             meshes = list(saved["mesh"]) if with_mesh else []
-            if with_mesh and len(meshes) != len(examined):
-                examined, detected, points, boxes, meshes = [], [], [], [], []
+            # saved before faces were counted: one where a face was found
+            faces = saved["faces"].tolist() if "faces" in saved else [int(d) for d in detected]
+            if (with_mesh and len(meshes) != len(examined)) or len(faces) != len(examined):
+                examined, detected, points, boxes, meshes, faces = [], [], [], [], [], []
     resumed = len(examined)
 
     def save() -> None:
@@ -140,6 +146,7 @@ def _detect(
             "landmarks": np.array(points, np.float32).reshape(-1, LANDMARK_COUNT, 2),
             "boxes": np.array(boxes, np.float32).reshape(-1, 4),
             "mesh": np.array(meshes, np.float32).reshape(-1, face_mesh.NUM_POINTS, 3),
+            "faces": np.array(faces, np.int16),
         }
         fileio.save_npz(partial, arrays, _PARTIAL_FORMAT, _PARTIAL_VERSION)
 
@@ -150,6 +157,8 @@ def _detect(
     # run finds exactly what an uninterrupted one would.
     found_boxes = [b for b, d in zip(boxes, detected, strict=True) if d]
     prior = found_boxes[-1] if found_boxes else None
+    if prior is not None:
+        finder.chooser.resume(prior)  # the same actor as before the interruption
     nan = np.full((LANDMARK_COUNT, 2), np.nan, np.float32)
     nan_mesh = np.full((face_mesh.NUM_POINTS, 3), np.nan, np.float32)
     try:
@@ -161,6 +170,7 @@ def _detect(
                 found = finder.find(frame, prior)
             examined.append(frame is not None)
             detected.append(found is not None)
+            faces.append(finder.chooser.last if frame is not None else 0)
             points.append(found.landmarks if found is not None else nan)
             boxes.append(found.box if found is not None else nan[0].repeat(2))
             if with_mesh:
@@ -183,6 +193,7 @@ def _detect(
         np.array(detected, bool),
         np.array(points, np.float32).reshape(-1, LANDMARK_COUNT, 2),
         np.array(meshes, np.float32).reshape(-1, face_mesh.NUM_POINTS, 3) if with_mesh else None,
+        np.array(faces, int),
     )
 
 
@@ -345,6 +356,7 @@ def preprocess_take(
     should_cancel: Callable[[], bool] | None = None,
     detector: str = "auto",
     overwrite: bool = False,
+    face: str | int = "largest",
 ) -> Take:
     """Detect, crop and mask a take; write ``out`` (a ``.fpctake`` folder); return it.
 
@@ -380,17 +392,20 @@ def preprocess_take(
     every = max(int(every), 1)
     mesh = {"auto": None, "mesh": True, "haar": False}[detector]
     try:
-        finder = load_face_finder([str(m) for m in face_models], mesh=mesh, video_mode=every == 1)
-    except face_mesh.FaceMeshUnavailable as exc:
+        face = parse_face(face)
+        finder = load_face_finder(
+            [str(m) for m in face_models], mesh=mesh, video_mode=every == 1, face=face
+        )
+    except (face_mesh.FaceMeshUnavailable, FaceChoiceError) as exc:
         raise TakeError(str(exc)) from exc
     # take.npz holds about 8 kB a frame with the face mesh: a full disk is met up front
     check_writable(folder, str(folder), source.info.frame_count * 8_000, folder=True)
     created = not folder.exists()
     folder.mkdir(parents=True, exist_ok=True)
-    signature = _signature(video, mode, every, finder, [str(m) for m in face_models])
+    signature = _signature(video, mode, every, finder, [str(m) for m in face_models], face)
     started = time.monotonic()
     try:
-        count, examined, detected, raw, raw_mesh = _detect(
+        count, examined, detected, raw, raw_mesh, faces = _detect(
             finder, video, fps, every, folder, signature, on_update, should_cancel
         )
     except (Cancelled, KeyboardInterrupt):
@@ -426,12 +441,17 @@ def preprocess_take(
         "face_models": [str(Path(m).resolve()) for m in face_models],
         "landmark_source": finder.landmark_source,
         "landmark_note": finder.fallback_reason,
+        "face": str(face),
+        "faces_most": int(faces.max(initial=0)),
+        "faces_crowded": int((faces > 1).sum()),
         "margin": float(margin),
         "max_gap_s": float(max_gap_s),
         "smooth_s": float(smooth_s),
         "crop_size": SIZE,
         "overrides": overrides,
     }
+    if crowd_note(faces, face):
+        meta["face_note"] = crowd_note(faces, face)
     note = short_read_note(source.info, count)
     if note:
         meta["frames_claimed"] = source.info.frame_count

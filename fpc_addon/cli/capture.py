@@ -27,6 +27,7 @@ from .arguments import (
 )
 from .main import CommandError
 from .solve import add_direct_keypoints_argument
+from .take import add_face_argument
 
 
 def add_commands(subparsers: argparse._SubParsersAction) -> None:
@@ -47,6 +48,7 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--encoder", help="an expression encoder to use instead of the rig's cache")
     p.add_argument("--cache", help="folder of the rig's cached encoder (default: beside --blend)")
     p.add_argument("--helmet", action="store_true", help="head-mounted camera")
+    add_face_argument(p)
     p.add_argument(
         "--rest-frame",
         type=nonneg_int(10_000_000),
@@ -136,6 +138,7 @@ def run_capture(args: argparse.Namespace) -> int:
                 poses=args.poses,
                 encoder=args.encoder,
                 helmet=args.helmet,
+                face=args.face,
                 rest_frame=args.rest_frame,
                 gaze=not args.no_gaze,
                 shifted=not args.direct_keypoints,

@@ -63,6 +63,7 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--fps", type=positive_float(1000.0), default=None, help="frame rate of an image sequence"
     )
+    add_face_argument(p)
     p.add_argument("--sheet", help="also write a PNG contact sheet of crops with mask outlines")
     add_overwrite(
         p,
@@ -117,9 +118,29 @@ def _parse_points(region: str, text: str) -> list[list[float]]:
     return points
 
 
+def add_face_argument(p: argparse.ArgumentParser) -> None:
+    """``--face``: which face is the actor (:mod:`core.take.face_choice`)."""
+    from ...core.take.face_choice import parse_face
+
+    def face(text: str):
+        try:
+            return parse_face(text)
+        except ValueError as exc:
+            raise argparse.ArgumentTypeError(str(exc).split(": ", 1)[-1]) from exc
+
+    p.add_argument(
+        "--face",
+        type=face,
+        default="largest",
+        help="with several faces in the video, the actor: largest (default), left, right or N "
+        "(the N-th from the left); FPC follows it from frame to frame",
+    )
+
+
 def print_take_notes(take, prefix: str = " ") -> None:
-    """The notes a take carries (estimated landmarks, a short or damaged video)."""
-    for key in ("landmark_note", "video_note"):
+    """The notes a take carries (estimated landmarks, a short or damaged video, several
+    faces)."""
+    for key in ("landmark_note", "video_note", "face_note"):
         if take.meta.get(key):
             print(f"{prefix} note: {take.meta[key]}")
 
@@ -163,6 +184,7 @@ def run_preprocess(args: argparse.Namespace) -> int:
                 on_update=cli_progress("preprocess"),
                 detector=args.detector,
                 overwrite=args.overwrite,
+                face=args.face,
             )
     except (Cancelled, KeyboardInterrupt):
         print("fpc: preprocess cancelled; re-run the same command to resume")

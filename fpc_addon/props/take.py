@@ -75,7 +75,30 @@ class FPC_PG_take(bpy.types.PropertyGroup):
         default=0,
         min=0,
     )
+    actor: bpy.props.EnumProperty(
+        name="Actor",
+        description="Which face is the actor when the video shows several: FPC starts with it "
+        "and follows it, also when actors cross",
+        items=[
+            ("largest", "Largest Face", "The largest face in the first frame with a face"),
+            ("left", "Leftmost Face", "The face furthest to the left in the image"),
+            ("right", "Rightmost Face", "The face furthest to the right in the image"),
+            ("number", "Face Number", "The N-th face counted from the left"),
+        ],
+        default="largest",
+    )
+    actor_number: bpy.props.IntProperty(
+        name="Face Number",
+        description="The actor is this face, counted from the left of the image (1: leftmost)",
+        default=1,
+        min=1,
+        max=16,
+    )
     show_preview: bpy.props.BoolProperty(name="Preview", default=True)
+
+    def face_choice(self) -> str:
+        """The ``--face`` value of :attr:`actor`."""
+        return str(self.actor_number) if self.actor == "number" else self.actor
 
     def resolved_video(self, resolve: bool = True) -> Path | None:
         """Absolute video path, or None if unset (``resolve``: with links resolved, which

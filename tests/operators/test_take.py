@@ -109,7 +109,11 @@ def test_preprocess_job_command_line(registered, video, tmp_path):
         "--helmet",
         "--every",
         "3",
+        "--face",
+        "largest",
     ]
+    props.actor, props.actor_number = "number", 2  # the second face from the left
+    assert FPC_OT_preprocess_take.job_argv(None, Ctx)[-2:] == ["--face", "2"]
     props.video = str(tmp_path / "gone.mp4")
     with pytest.raises(ValueError, match="gone.mp4: video not found"):
         FPC_OT_preprocess_take.job_argv(None, Ctx)

@@ -188,8 +188,9 @@ def test_fake_detector_video_mode_stays_with_its_actor(fake_mp):
         det._mesh.queue = [[left_big, right], [right_big, left_small], [right_big, tiny_left]]
         out = det.detect_many([frame] * 3)
         centres = [0.5 * (r.box[0] + r.box[2]) / 200 for r in out]
-        # frame 2: right face is slightly larger but we stay with the left actor;
-        # frame 3: the left face shrank below STICKY_AREA of the largest, so switch.
+        # frame 2: the right face is slightly larger but the left actor is followed;
+        # frame 3: the face in the actor's place is a quarter of its size: another face
+        # (the size change costs more than the step to the right one).
         assert centres == pytest.approx([0.3, 0.3, 0.7], abs=0.02)
 
 
