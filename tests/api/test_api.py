@@ -205,3 +205,50 @@ def test_two_processes_needing_the_rigs_encoder_train_it_once(rendered_performan
     waited = [s for s in said if "waiting for another FPC process training encoder-" in s]
     assert len(waited) == 1 and "(trained meanwhile)" in waited[0], said
     assert len(list((tmp_path / "cache").glob("encoder-*.pt"))) == 1
+
+
+def test_the_panel_the_cli_and_the_api_give_the_same_weights(
+    rendered_performance, captured, registered, monkeypatch
+):
+    """The Capture panel's button (in place, as under blender --background: the worker
+    runs ``fpc capture``, which calls the API) writes the weights the API returned."""
+    import sys
+    from types import SimpleNamespace
+
+    import bpy
+
+    from fpc import api
+    from fpc.fpc_addon.jobs import registry, runner
+    from fpc.operators import capture as op_capture
+
+    root, blend, frames, _keys, _truth = rendered_performance
+    result, _, _ = captured
+    api.open_blend(blend)
+    scene = bpy.context.scene
+    scene.fpc_rig.target = bpy.data.objects["FPC_Head_00"]
+    scene.fpc_capture.video = str(frames)
+    panel_argv = op_capture.capture_argv
+    monkeypatch.setattr(  # the API's cached encoder (a short schedule, trained above)
+        op_capture,
+        "capture_argv",
+        lambda s, b: [
+            *panel_argv(s, b),
+            "--schedule-scale",
+            "0.02",
+            "--cache",
+            str(root / "api_cache"),
+        ],
+    )
+
+    class _Saved:  # the bpy module keeps is_dirty True after a save (no window manager)
+        def __getattr__(self, name):
+            return False if name == "is_dirty" else getattr(bpy.data, name)
+
+    monkeypatch.setattr(op_capture, "bpy", SimpleNamespace(**{**vars(bpy), "data": _Saved()}))
+    monkeypatch.setattr(runner, "find_worker_python", lambda preferred="": sys.executable)
+    monkeypatch.setattr(registry, "IN_PLACE", None)  # no UI: the job runs inside the call
+    assert bpy.ops.fpc.capture_video() == {"FINISHED"}
+    action = scene.fpc_rig.target.data.shape_keys.animation_data.action
+    panel = api.action_weights(action)
+    order = [result.key_names.index(k) for k in panel.key_names]
+    np.testing.assert_allclose(panel.weights, result.weights[:, order], atol=1e-5)
