@@ -57,6 +57,7 @@ __all__ = [
     "render_dataset",
     "train_expression",
     "train_motion",
+    "keypoints",
     "export_weights",
     "read_weights",
     "action_weights",
@@ -933,3 +934,101 @@ def action_weights(action) -> CaptureResult | None:
     ).reshape(len(frames), len(names))
     render = bpy.context.scene.render
     return CaptureResult(names, weights, render.fps / render.fps_base, first, None, action.name)
+
+
+KEYPOINTS_FORMAT = "fpc-motion-keypoints"
+KEYPOINTS_VERSION = 1
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".webp")
+
+
+def keypoints(
+    model,
+    *,
+    images: str | Path | None = None,
+    take: Take | str | Path | None = None,
+    out: str | Path | None = None,
+    shifted: bool = False,
+    batch_size: int = 16,
+    device: str = "auto",
+    progress: ProgressCallback | None = None,
+    notify: Notify = _silent,
+) -> dict[str, np.ndarray]:
+    """The motion model's keypoints and Jacobians (Sec. 4) of every image of the folder
+    ``images``, or of every take frame with a face (its 256 px crops and masks).
+    ``model``: a :class:`core.motion.inference.MotionModel` or its file. ``shifted``:
+    the shifted detector (Sec. 5.4), relative to the first image or frame. Returns
+    ``{region}_kp`` ``(N, K, 2)``, ``{region}_jac`` ``(N, K, 2, 2)``, ``regions``,
+    ``shifted`` and ``names`` (image files) or ``frames`` (take frame indices); with
+    ``out``, also written there as an npz (atomically)."""
+    from .core.common.fileio import FormatError, atomic_save_npz
+    from .core.common.images import read_png
+    from .core.common.progress import Progress
+    from .core.motion.inference import MotionModel
+
+    if (images is None) == (take is None):
+        raise FPCError("keypoints: give images (a folder) or a take, one of the two")
+    if not hasattr(model, "keypoints"):
+        try:
+            model = MotionModel.load(model, device)
+        except (FormatError, FileNotFoundError, ValueError) as exc:
+            raise FPCError(str(exc)) from exc
+    chunks: list[dict] = []
+    extra: dict[str, np.ndarray] = {}
+    if images is not None:
+        folder = Path(images)
+        if not folder.is_dir():
+            raise FPCError(f"{folder}: image folder not found")
+        files = sorted(p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
+        if not files:
+            raise FPCError(f"{folder}: no images ({', '.join(IMAGE_SUFFIXES)}) in the folder")
+        counter = Progress(len(files), progress)
+        reference = read_png(files[0]) if shifted else None
+        for start in range(0, len(files), batch_size):
+            part = files[start : start + batch_size]
+            loaded = [read_png(p) for p in part]  # a damaged image is named by its own error
+            try:
+                batch = np.stack(loaded)
+            except ValueError as exc:
+                raise FPCError(f"{folder}: images must all be the same size ({exc})") from exc
+            chunks.append(model.keypoints(batch, shifted=shifted, reference=reference))
+            counter.step(len(part))
+        extra["names"] = np.array([p.name for p in files])
+    else:
+        from .core.motion.data import iter_take_frames
+        from .core.take.store import TakeError
+
+        if not isinstance(take, Take):
+            try:
+                take = Take.open(take)
+            except (TakeError, FormatError, FileNotFoundError) as exc:
+                raise FPCError(str(exc)) from exc
+        for note in ("landmark_note", "video_note", "face_note"):
+            if take.meta.get(note):
+                notify(f"note: {take.meta[note]}")
+        counter = Progress(int(np.count_nonzero(take.face_found)), progress)
+        frames, reference = [], None
+        for idx, batch, masks in iter_take_frames(take, batch_size):
+            if shifted and reference is None:
+                reference = batch[0]
+            chunks.append(model.keypoints(batch, shifted=shifted, reference=reference, masks=masks))
+            frames.append(idx)
+            counter.step(len(idx))
+        if not frames:
+            raise FPCError(f"{take.folder}: no frames with a face; check `fpc preprocess`")
+        extra["frames"] = np.concatenate(frames)
+    arrays: dict[str, np.ndarray] = {
+        "regions": np.array(model.regions),
+        "shifted": np.array(bool(shifted)),
+        **extra,
+    }
+    for region in model.regions:
+        arrays[f"{region}_kp"] = np.concatenate([c[region][0] for c in chunks])
+        arrays[f"{region}_jac"] = np.concatenate([c[region][1] for c in chunks])
+    if out is not None:
+        atomic_save_npz(
+            out,
+            format=np.array(KEYPOINTS_FORMAT),
+            version=np.array(KEYPOINTS_VERSION),
+            **arrays,
+        )
+    return arrays

@@ -8,15 +8,11 @@ import math
 from pathlib import Path
 
 from ...core.common import outputs
-from ...core.common.progress import Cancelled, Progress, cli_progress, sigterm_as_interrupt
+from ...core.common.progress import Cancelled, cli_progress, sigterm_as_interrupt
 from ...core.motion.config import CPU_ITERATIONS
 from .arguments import THREADS, add_overwrite, device, nonneg_int, positive_int
 from .main import CommandError
 from .take import print_video_notes
-
-KEYPOINTS_FORMAT = "fpc-motion-keypoints"
-KEYPOINTS_VERSION = 1
-IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".webp")
 
 
 def add_commands(subparsers: argparse._SubParsersAction) -> None:
@@ -395,88 +391,26 @@ def _channels_last(choice: str, device: str) -> bool:
     return choose_device(device).type == "cuda"
 
 
-def _read_image_folder(folder: Path):
-    from ...core.common.images import read_png
-
-    if not folder.is_dir():
-        raise CommandError(f"{folder}: image folder not found")
-    files = sorted(p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
-    if not files:
-        raise CommandError(f"{folder}: no images ({', '.join(IMAGE_SUFFIXES)}) in the folder")
-    return files, read_png
-
-
 def run_keypoints(args: argparse.Namespace) -> int:
-    """Handler of ``fpc keypoints``: writes ``{region}_kp``, ``{region}_jac`` and
-    ``names`` (image files) or ``frames`` (take frame indices)."""
-    import numpy as np
-
-    from ...core.common.fileio import FormatError, atomic_save_npz
-    from ...core.motion.inference import MotionModel
+    """Handler of ``fpc keypoints`` (:func:`fpc.api.keypoints`): writes ``{region}_kp``,
+    ``{region}_jac`` and ``names`` (image files) or ``frames`` (take frame indices)."""
+    from ... import api
 
     _set_threads(args.threads)
     outputs.check_output(args.out, outputs.KEYPOINTS, overwrite=args.overwrite)
     check_device(args.device)
-    try:
-        model = MotionModel.load(args.model, args.device)
-    except (FormatError, FileNotFoundError, ValueError) as exc:
-        raise CommandError(str(exc)) from exc
-    chunks: list[dict] = []
-    extra: dict[str, np.ndarray] = {}
-    update = cli_progress("keypoints")
-    if args.images:
-        files, read = _read_image_folder(Path(args.images))
-        progress = Progress(len(files), update)
-        reference = read(files[0]) if args.shifted else None
-        for start in range(0, len(files), args.batch_size):
-            part = files[start : start + args.batch_size]
-            loaded = [read(p) for p in part]  # a damaged image is named by its own error
-            try:
-                images = np.stack(loaded)
-            except ValueError as exc:
-                raise CommandError(
-                    f"{args.images}: images must all be the same size ({exc})"
-                ) from exc
-            chunks.append(model.keypoints(images, shifted=args.shifted, reference=reference))
-            progress.step(len(part))
-        extra["names"] = np.array([p.name for p in files])
-    else:
-        from ...core.take import store as take_module
-        from .take import print_take_notes
-
-        try:
-            take = take_module.Take.open(args.take)
-        except (take_module.TakeError, FormatError, FileNotFoundError) as exc:
-            raise CommandError(str(exc)) from exc
-        from ...core.motion.data import iter_take_frames
-
-        print_take_notes(take, "keypoints:")
-        progress = Progress(int(np.count_nonzero(take.face_found)), update)
-        frames, reference = [], None
-        for idx, images, masks in iter_take_frames(take, args.batch_size):
-            if args.shifted and reference is None:
-                reference = images[0]
-            chunks.append(
-                model.keypoints(images, shifted=args.shifted, reference=reference, masks=masks)
-            )
-            frames.append(idx)
-            progress.step(len(idx))
-        if not frames:
-            raise CommandError(f"{args.take}: no frames with a face; check `fpc preprocess`")
-        extra["frames"] = np.concatenate(frames)
-    arrays = {}
-    for region in model.regions:
-        arrays[f"{region}_kp"] = np.concatenate([c[region][0] for c in chunks])
-        arrays[f"{region}_jac"] = np.concatenate([c[region][1] for c in chunks])
-    atomic_save_npz(
-        args.out,
-        format=np.array(KEYPOINTS_FORMAT),
-        version=np.array(KEYPOINTS_VERSION),
-        regions=np.array(model.regions),
-        shifted=np.array(bool(args.shifted)),
-        **extra,
-        **arrays,
+    arrays = api.keypoints(
+        args.model,
+        images=args.images,
+        take=None if args.images else args.take,
+        out=args.out,
+        shifted=args.shifted,
+        batch_size=args.batch_size,
+        device=args.device,
+        progress=cli_progress("keypoints"),
+        notify=lambda m: print(f"keypoints: {m}"),
     )
-    count = len(next(iter(arrays.values())))
-    print(f"keypoints {args.out}: {count} frames, regions {', '.join(model.regions)}")
+    regions = [str(r) for r in arrays["regions"]]
+    count = len(arrays[f"{regions[0]}_kp"])
+    print(f"keypoints {args.out}: {count} frames, regions {', '.join(regions)}")
     return 0
