@@ -87,6 +87,11 @@ LEVEL_BOTTOM_INDICES: tuple[int, ...] = (2,)  # subnasale, under the nose
 # self-consistent, and expression distances and iris offsets came out better that way.
 ANGLE_DEPTH_SCALE = 0.8
 
+# Memory for long takes: the median face is taken over at most this many frames spread
+# over the take, and frames are frontalised this many at a time, so the float64
+# temporaries do not grow with the take (the output does: one (478, 3) array a frame).
+MAX_REFERENCE_FRAMES = 600
+CHUNK_FRAMES = 512
 _ROBUST_ITERATIONS = 4
 _CAUCHY_C = 2.5  # residual (in robust sigmas) at which an anchor's weight halves
 
@@ -262,8 +267,9 @@ def _robust_similarity(
 # references
 
 
-def _check_points(points: np.ndarray) -> np.ndarray:
-    p = np.asarray(points, dtype=np.float64)
+def _check_points(points: np.ndarray, dtype=np.float64) -> np.ndarray:
+    """``points`` as an array of ``dtype`` (None: as given, no copy), shape checked."""
+    p = np.asarray(points, dtype=dtype)
     if p.ndim == 2:
         raise HeadPoseError(f"points must be (T, {N_POINTS}, 3); for one frame pass points[None]")
     if p.ndim != 3 or p.shape[2] != 3 or p.shape[1] < N_MESH_POINTS:
@@ -307,13 +313,17 @@ def median_reference(
     median of the aligned frames; it is then turned to the median of the frames'
     rotations and scaled to their median size, so a relative pose is 0 for a typical
     frame of the take. Medians keep blinks, open mouths and odd frames out of the shape.
+    A take of more than :data:`MAX_REFERENCE_FRAMES` faces is measured on that many,
+    spread over it.
     """
-    p = _check_points(points)
+    p = _check_points(points, dtype=None)
     idx = _check_anchors(anchors, p.shape[1])
-    valid = np.isfinite(p[:, idx]).all(axis=(1, 2))
-    if not valid.any():
+    valid = np.flatnonzero(np.isfinite(p[:, idx]).all(axis=(1, 2)))
+    if not len(valid):
         raise HeadPoseError("no frame has all anchor points finite (no face found in the take)")
-    pv = p[valid]
+    if len(valid) > MAX_REFERENCE_FRAMES:  # a median needs no more, however long the take
+        valid = valid[np.linspace(0, len(valid) - 1, MAX_REFERENCE_FRAMES).round().astype(int)]
+    pv = np.asarray(p[valid], np.float64)
     # Start: frames centred on their anchor centroid and brought to a common size.
     cen = pv[:, idx].mean(axis=1, keepdims=True)
     size = np.sqrt(((pv[:, idx] - cen) ** 2).sum(axis=-1).mean(axis=-1))[:, None, None]
@@ -391,14 +401,17 @@ def estimate_head_pose(
     Returns:
         A :class:`HeadPose`; ``euler`` in degrees (yaw, pitch, roll).
     """
-    p = _check_points(points)
+    p = _check_points(points, dtype=None)  # only the anchors are copied below
     idx = _check_anchors(anchors, p.shape[1])
     if not (np.isfinite(depth_scale) and depth_scale > 0):
         raise HeadPoseError(f"depth_scale must be a positive number, got {depth_scale}")
     depth = np.array([1.0, 1.0, float(depth_scale)])
-    p = p * depth
+    anchor_points = np.asarray(p[:, idx], np.float64) * depth
     if reference is None:
-        ref = median_reference(p, idx)
+        found = np.flatnonzero(np.isfinite(anchor_points).all(axis=(1, 2)))
+        if len(found) > MAX_REFERENCE_FRAMES:
+            found = found[np.linspace(0, len(found) - 1, MAX_REFERENCE_FRAMES).round().astype(int)]
+        ref = median_reference(np.asarray(p[found], np.float64) * depth, idx)
     else:
         ref = np.asarray(reference, dtype=np.float64)
         if ref.shape != p.shape[1:]:
@@ -410,13 +423,13 @@ def estimate_head_pose(
         ref = level_reference(ref)
     centre = ref[idx].mean(axis=0)
     n = len(p)
-    valid = np.isfinite(p[:, idx]).all(axis=(1, 2))
+    valid = np.isfinite(anchor_points).all(axis=(1, 2))
     rot = np.full((n, 3, 3), np.nan)
     trans = np.full((n, 3), np.nan)
     scale = np.full(n, np.nan)
     residual = np.full(n, np.nan)
     if valid.any():
-        r, t, s, rms = _robust_similarity(ref[idx] - centre, p[valid][:, idx])
+        r, t, s, rms = _robust_similarity(ref[idx] - centre, anchor_points[valid])
         rot[valid], trans[valid], scale[valid], residual[valid] = r, t, s, rms
     return HeadPose(
         rotation=rot,
@@ -440,14 +453,19 @@ def frontalise(points: np.ndarray, pose: HeadPose) -> np.ndarray:
     so every frame is seen as the reference is (orthographically: drop z, see
     :func:`landmarks_2d`). Frames without a pose come back NaN.
     """
-    p = _check_points(points)
+    p = _check_points(points, dtype=None)
     if len(p) != len(pose):
         raise HeadPoseError(f"{len(p)} frames of points for a pose of {len(pose)} frames")
     depth = np.array([1.0, 1.0, pose.depth_scale])
-    out = _frontalise_with(
-        p * depth, pose.rotation, pose.translation * depth, pose.scale, pose.centre * depth
-    )
-    return out / depth
+    out = np.empty(p.shape, np.float64)
+    for a in range(0, len(p), CHUNK_FRAMES):  # :data:`CHUNK_FRAMES` at a time
+        b = a + CHUNK_FRAMES
+        part = np.asarray(p[a:b], np.float64) * depth
+        out[a:b] = _frontalise_with(
+            part, pose.rotation[a:b], pose.translation[a:b] * depth, pose.scale[a:b],
+            pose.centre * depth,
+        ) / depth  # fmt: skip
+    return out
 
 
 def apply_pose(reference_points: np.ndarray, pose: HeadPose) -> np.ndarray:

@@ -204,3 +204,31 @@ def test_stable_indices_are_sane() -> None:
     assert len(np.unique(idx)) == len(idx) and idx.max() < hp.N_MESH_POINTS
     lips_lids = {0, 13, 14, 17, 61, 291, 159, 145, 386, 374, 152}
     assert not lips_lids & set(hp.STABLE_INDICES)
+
+
+def test_a_long_take_is_measured_on_a_spread_sample_and_frontalised_in_chunks(
+    monkeypatch,
+) -> None:
+    """Past MAX_REFERENCE_FRAMES faces the median face comes from that many frames spread
+    over the take (the pose barely moves), and frontalising holds only a chunk of float64
+    temporaries beside its output, however long the take."""
+    import tracemalloc
+
+    _ref, pts, _euler, _ = take(n=1500, noise=0.3)
+    pts = pts.astype(np.float32)  # as a take stores its mesh
+    sampled = hp.estimate_head_pose(pts)
+    monkeypatch.setattr(hp, "MAX_REFERENCE_FRAMES", 10**9)
+    every = hp.estimate_head_pose(pts)
+    # The take's median orientation (the zero) moves by a fraction of a degree on these
+    # uniformly spread poses; how the head moves from frame to frame does not.
+    shift = sampled.euler - every.euler
+    assert np.abs(shift).max() < 1.0 and shift.std(axis=0).max() < 0.1  # degrees
+    monkeypatch.setattr(hp, "CHUNK_FRAMES", 100)
+    tracemalloc.start()
+    front = hp.frontalise(pts, every)
+    _current, peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    chunk = 100 * hp.N_POINTS * 3 * 8
+    assert peak < front.nbytes + 6 * chunk  # the output and a few chunks, not copies of it
+    monkeypatch.setattr(hp, "CHUNK_FRAMES", 10**9)
+    np.testing.assert_array_equal(front, hp.frontalise(pts, every))  # the same numbers
