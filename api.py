@@ -34,6 +34,7 @@ from .core.common.progress import Cancelled, ProgressCallback
 from .core.pipeline import capture as _capture
 from .core.pipeline import solving as _solving
 from .core.pipeline.errors import PipelineError as FPCError
+from .core.rig.poses import PoseLibrary
 from .core.solve import dense as _dense
 from .core.solve import export as _export
 from .core.solve import keyframes as _keyframes
@@ -219,7 +220,7 @@ def rig_encoder(
     rig=None,
     cache: str | Path | None = None,
     *,
-    poses: str = "builtin",
+    poses: str | PoseLibrary = "builtin",
     schedule_scale: float = _capture.SCHEDULE_SCALE,
     seed: int = 0,
     progress: ProgressCallback | None = None,
@@ -297,10 +298,15 @@ def _cache_dir(cache: str | Path | None) -> Path:
     return blend.with_name(blend.stem + "_fpc")
 
 
-def _library(poses: str, key_names: Sequence[str], notify: Notify):
+def _library(poses, key_names: Sequence[str], notify: Notify):
+    """The pose library ``poses`` names (``builtin``, an Action, a .json file) in the rig's
+    key order, the keys it sets that the rig lacks noted; a library already resolved is
+    returned as it is."""
     from .core.rig.poses import PoseLibraryError
     from .fpc_addon.bpy_io.poses import resolve_pose_library
 
+    if hasattr(poses, "weights"):
+        return poses
     try:
         library, unknown = resolve_pose_library(poses, list(key_names))
     except PoseLibraryError as exc:
@@ -315,7 +321,7 @@ def prepare(
     rig=None,
     encoder=None,
     *,
-    poses: str = "builtin",
+    poses: str | PoseLibrary = "builtin",
     rest_frame: int | None = None,
     gaze: bool = True,
     shifted: bool = True,
@@ -328,9 +334,10 @@ def prepare(
     """Everything the solve needs for ``take`` (a :class:`Take` or its folder) on ``rig``:
     take and library codes from ``encoder`` (an EncoderBundle, a path, or None: the rig's
     cached encoder, :func:`rig_encoder`). ``thumbnails``: a folder for the library's
-    ``thumbnail_size`` px thumbnails (for picking keyframes; None renders none). ``gaze``: the eyeLook keys come
-    from the irises; ``fps``: the rate of a ``.npy`` landmark take (a take folder has its
-    own). Save the result with ``inputs.save(folder)``."""
+    ``thumbnail_size`` px thumbnails (for picking keyframes; None renders none).
+    ``gaze``: the eyeLook keys come from the irises; ``fps``: the rate of a ``.npy``
+    landmark take (a take folder has its own). Save the result with
+    ``inputs.save(folder)``."""
     import bpy
 
     from .core.expression.encoder import EncoderBundle
@@ -507,6 +514,8 @@ def capture(
     In a Python without torch, OpenCV and MediaPipe (Blender's own), the steps before
     :func:`apply` run as ``fpc capture`` in the worker Python (FPC's preferences) on the
     saved .blend, and the result comes back without ``inputs``."""
+    from .fpc_addon.bpy_io.rig import rig_spec_from_object
+
     open_blend(blend)
     target = target_rig(rig)
     timings: dict[str, float] = {}
@@ -543,11 +552,12 @@ def capture(
         if made.meta.get(note):
             say(f"note: {made.meta[note]}")
     t0 = time.monotonic()
+    library = _library(poses, rig_spec_from_object(target).key_names, say)  # noted once
     if encoder is None:
         encoder = rig_encoder(
             target,
             cache,
-            poses=poses,
+            poses=library,
             schedule_scale=schedule_scale,
             seed=seed,
             progress=_stage(progress, "encoder"),
@@ -560,7 +570,7 @@ def capture(
         made,
         target,
         encoder,
-        poses=poses,
+        poses=library,
         rest_frame=rest_frame,
         gaze=gaze,
         shifted=shifted,
