@@ -160,7 +160,8 @@ def run_capture(args: argparse.Namespace) -> int:
             api.export_weights(result, path)
     if args.out:
         save_blend(args.out)
-    gaze = f", gaze on {len(result.inputs.direct_names)} keys" if result.inputs.direct_names else ""
+    direct = result.inputs.direct_names if result.inputs is not None else []  # None: a worker's
+    gaze = f", gaze on {len(direct)} keys" if direct else ""
     print(
         f"capture: {result.frame_count} frames{gaze}; action {result.action.name!r} on "
         f"{result.target.name}"
