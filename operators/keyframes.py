@@ -10,6 +10,7 @@ import bpy
 
 from ..core.solve import keyframes as kf
 from ..fpc_addon.jobs.job_operator import JobOperatorMixin
+from ..fpc_addon.polls import allowed_unless
 from ..fpc_addon.props import solve as props_solve
 
 
@@ -24,18 +25,16 @@ def _inputs(context):
 def has_keyframes(cls, context) -> bool:
     """Poll: the scene has keyframes (else the poll message says so)."""
     s = getattr(context.scene, "fpc_solve", None)
-    if not (s and s.keyframes):
-        cls.poll_message_set("Add or suggest keyframes first")
-        return False
-    return True
+    return allowed_unless(cls, not (s and s.keyframes), "Add or suggest keyframes first")
 
 
 def inputs_loaded(cls, context) -> bool:
     """Poll: the take's solve inputs are loaded (no disk access)."""
-    if getattr(context.scene, "fpc_solve", None) is None or _inputs(context) is None:
-        cls.poll_message_set("Encode the take first (or Reload Cache if it was encoded)")
-        return False
-    return True
+    return allowed_unless(
+        cls,
+        getattr(context.scene, "fpc_solve", None) is None or _inputs(context) is None,
+        "Encode the take first (or Reload Cache if it was encoded)",
+    )
 
 
 def ready_to_solve(cls, context) -> bool:

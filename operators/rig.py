@@ -11,6 +11,7 @@ from ..core.rig.spec import LOWER, UPPER, RigError, RigSpec
 from ..fpc_addon.bpy_io import landmarks
 from ..fpc_addon.bpy_io import rig as rig_io
 from ..fpc_addon.bpy_io.poses import resolve_pose_library
+from ..fpc_addon.polls import allowed_unless
 from ..fpc_addon.props import rig as props_rig
 
 
@@ -70,10 +71,11 @@ class FPC_OT_set_target_rig(bpy.types.Operator):
     @classmethod
     def poll(cls, context):
         obj = context.active_object
-        if obj is None or obj.type != "MESH" or not hasattr(context.scene, "fpc_rig"):
-            cls.poll_message_set("Select a mesh with shape keys")
-            return False
-        return True
+        return allowed_unless(
+            cls,
+            obj is None or obj.type != "MESH" or not hasattr(context.scene, "fpc_rig"),
+            "Select a mesh with shape keys",
+        )
 
     def execute(self, context):
         obj = context.active_object
@@ -101,10 +103,7 @@ class FPC_OT_refresh_identities(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        if _target(context) is None:
-            cls.poll_message_set("Set the target rig first")
-            return False
-        return True
+        return allowed_unless(cls, _target(context) is None, "Set the target rig first")
 
     def execute(self, context):
         try:
@@ -135,10 +134,11 @@ class FPC_OT_set_key_half(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        if _active_key_name(_target(context)) is None:
-            cls.poll_message_set("Select a shape key of the target rig (not the Basis)")
-            return False
-        return True
+        return allowed_unless(
+            cls,
+            _active_key_name(_target(context)) is None,
+            "Select a shape key of the target rig (not the Basis)",
+        )
 
     def execute(self, context):
         obj = _target(context)
@@ -176,10 +176,11 @@ class FPC_OT_set_key_mirror(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        if _active_key_name(_target(context)) is None:
-            cls.poll_message_set("Select a shape key of the target rig (not the Basis)")
-            return False
-        return True
+        return allowed_unless(
+            cls,
+            _active_key_name(_target(context)) is None,
+            "Select a shape key of the target rig (not the Basis)",
+        )
 
     def invoke(self, context, event):
         return context.window_manager.invoke_props_dialog(self)
@@ -227,10 +228,11 @@ class FPC_OT_clear_rig_overrides(bpy.types.Operator):
     @classmethod
     def poll(cls, context):
         obj = _target(context)
-        if obj is None or rig_io.OVERRIDES_PROP not in obj:
-            cls.poll_message_set("The target rig has no half or mirror overrides")
-            return False
-        return True
+        return allowed_unless(
+            cls,
+            obj is None or rig_io.OVERRIDES_PROP not in obj,
+            "The target rig has no half or mirror overrides",
+        )
 
     def execute(self, context):
         obj = _target(context)
@@ -248,10 +250,11 @@ class FPC_OT_check_pose_library(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        if not rig_io.has_shape_keys(_target(context)):
-            cls.poll_message_set("Set a target rig with shape keys first")
-            return False
-        return True
+        return allowed_unless(
+            cls,
+            not rig_io.has_shape_keys(_target(context)),
+            "Set a target rig with shape keys first",
+        )
 
     def execute(self, context):
         props = context.scene.fpc_rig
@@ -289,10 +292,9 @@ class FPC_OT_assign_landmark(bpy.types.Operator):
     @classmethod
     def poll(cls, context):
         obj = context.edit_object
-        if obj is None or obj.type != "MESH":
-            cls.poll_message_set("Edit the rig's mesh and select one vertex")
-            return False
-        return True
+        return allowed_unless(
+            cls, obj is None or obj.type != "MESH", "Edit the rig's mesh and select one vertex"
+        )
 
     def execute(self, context):
         obj = context.edit_object
@@ -330,10 +332,9 @@ class FPC_OT_clear_landmarks(bpy.types.Operator):
     @classmethod
     def poll(cls, context):
         obj = context.edit_object or _target(context)
-        if obj is None or obj.type != "MESH":
-            cls.poll_message_set("Set the target rig or edit a mesh")
-            return False
-        return True
+        return allowed_unless(
+            cls, obj is None or obj.type != "MESH", "Set the target rig or edit a mesh"
+        )
 
     def execute(self, context):
         obj = context.edit_object or _target(context)
@@ -366,10 +367,11 @@ class FPC_OT_add_sample_rig(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        if context.mode != "OBJECT" or not hasattr(context.scene, "fpc_rig"):
-            cls.poll_message_set("Go to Object Mode to add the sample head")
-            return False
-        return True
+        return allowed_unless(
+            cls,
+            context.mode != "OBJECT" or not hasattr(context.scene, "fpc_rig"),
+            "Go to Object Mode to add the sample head",
+        )
 
     def execute(self, context):
         from ..fpc_addon.bpy_io import sample_rig  # builds the head geometry: load only when used

@@ -12,6 +12,7 @@ from ..core.pipeline.errors import PipelineError
 from ..core.rig.spec import RigError
 from ..core.solve import export as wx
 from ..fpc_addon.bpy_io.scene_time import apply_solve
+from ..fpc_addon.polls import allowed_unless
 from ..fpc_addon.props import solve as props_solve
 from .keyframes import inputs_loaded, ready_to_solve
 
@@ -24,10 +25,9 @@ def has_current_solve(cls, context) -> bool:
     if rig is None or rig.target is None:
         cls.poll_message_set("Set the target rig in the Rig panel")
         return False
-    if props_solve.solved_weights(scene) is None:
-        cls.poll_message_set(props_solve.stale_reason(scene))
-        return False
-    return True
+    return allowed_unless(
+        cls, props_solve.solved_weights(scene) is None, props_solve.stale_reason(scene)
+    )
 
 
 class FPC_OT_solve_take(bpy.types.Operator):

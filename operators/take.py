@@ -20,6 +20,7 @@ from ..fpc_addon.bpy_io.scene_time import match_scene_to_take
 from ..fpc_addon.jobs import registry
 from ..fpc_addon.jobs import runner as jobs
 from ..fpc_addon.jobs.job_operator import JobOperatorMixin
+from ..fpc_addon.polls import allowed_unless
 from ..fpc_addon.prefs import get_prefs
 from ..fpc_addon.props import take as props_take
 
@@ -68,10 +69,11 @@ def _set_overrides(context, done_text, crop=None, clear_crop: bool = False, clea
 
 
 def _overrides_poll(cls) -> bool:
-    if registry.is_running(OVERRIDE_KIND):
-        cls.poll_message_set("The take's overrides are being edited in the worker Python")
-        return False
-    return True
+    return allowed_unless(
+        cls,
+        registry.is_running(OVERRIDE_KIND),
+        "The take's overrides are being edited in the worker Python",
+    )
 
 
 def show_clip(context, clip: bpy.types.MovieClip) -> str:
@@ -296,10 +298,11 @@ class FPC_OT_refresh_take_preview(bpy.types.Operator):
         if not props_take.preview_available():
             cls.poll_message_set(props_take.PREVIEW_NEEDS_OPENCV)
             return False
-        if props_take.open_take(context.scene, quiet=True) is None:
-            cls.poll_message_set("Preprocess the take first")
-            return False
-        return True
+        return allowed_unless(
+            cls,
+            props_take.open_take(context.scene, quiet=True) is None,
+            "Preprocess the take first",
+        )
 
     def execute(self, context):
         props_take.forget_takes()  # read the take folder again: it may have changed on disk

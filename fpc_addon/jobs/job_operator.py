@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import bpy
 
+from ..polls import allowed_unless
 from ..prefs import get_prefs
 from . import registry
 from . import runner as jobs
@@ -39,10 +40,9 @@ class JobOperatorMixin:
     @classmethod
     def job_poll(cls) -> bool:
         """False, with the reason as the poll message, while this kind of job runs."""
-        if cls.job_running():
-            cls.poll_message_set(f"{cls.job_label} is running (Cancel it in the FPC panel)")
-            return False
-        return True
+        return allowed_unless(
+            cls, cls.job_running(), f"{cls.job_label} is running (Cancel it in the FPC panel)"
+        )
 
     def job_launcher(self) -> tuple[str, ...]:
         """What the worker Python runs (the ``fpc`` CLI)."""
@@ -87,10 +87,7 @@ class FPC_OT_cancel_job(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        if not registry.JOBS:
-            cls.poll_message_set("No FPC job is running")
-            return False
-        return True
+        return allowed_unless(cls, not registry.JOBS, "No FPC job is running")
 
     def execute(self, context):
         kind = self.kind or next(iter(registry.JOBS), "")
