@@ -65,3 +65,15 @@ def preprocess_haar(video, out, **options):
     from fpc.core.take.preprocess import preprocess_take
 
     return preprocess_take(video, out, detector="haar", **options)
+
+
+def shipped_clip_frames(count: int) -> list:
+    """The first ``count`` BGR frames of the real clip FPC ships for its demo (GRID)."""
+    import cv2
+
+    from fpc.fpc_addon.demo_real import SAMPLE_VIDEO
+
+    capture = cv2.VideoCapture(str(SAMPLE_VIDEO))
+    frames = [capture.read()[1] for _ in range(count)]
+    capture.release()
+    return frames

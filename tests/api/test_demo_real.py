@@ -65,15 +65,16 @@ def test_a_short_real_demo_writes_the_video_plot_strip_and_summary(clean_scene, 
     bpy = pytest.importorskip("bpy")
     cv2 = pytest.importorskip("cv2")
     pytest.importorskip("mediapipe")
+    from synthetic_media import shipped_clip_frames
+
     from fpc.core.common.images import read_png
     from fpc.fpc_addon.bpy_io.sample_rig import save_sample_rig
-    from fpc.fpc_addon.demo_real import SAMPLE_VIDEO, STRIP_SIZE, run_real_demo
+    from fpc.fpc_addon.demo_real import STRIP_SIZE, run_real_demo
 
     frames = tmp_path / "clip"
     frames.mkdir()
-    capture = cv2.VideoCapture(str(SAMPLE_VIDEO))
-    for t in range(10):
-        cv2.imwrite(str(frames / f"{t:05d}.png"), capture.read()[1])
+    for t, frame in enumerate(shipped_clip_frames(10)):
+        cv2.imwrite(str(frames / f"{t:05d}.png"), frame)
     blend = tmp_path / "rig.blend"
     save_sample_rig(blend, identities=3, seed=0)
     said = []

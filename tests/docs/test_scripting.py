@@ -56,13 +56,13 @@ def test_the_scripts_capture_resolve_and_export(tmp_path):
     bpy = pytest.importorskip("bpy")
     cv2 = pytest.importorskip("cv2")
     pytest.importorskip("mediapipe")
+    from synthetic_media import shipped_clip_frames
+
     from fpc.fpc_addon.bpy_io.sample_rig import save_sample_rig
-    from fpc.fpc_addon.demo_real import SAMPLE_VIDEO
 
     takes = tmp_path / "takes"
     takes.mkdir()
-    source = cv2.VideoCapture(str(SAMPLE_VIDEO))
-    frames = [source.read()[1] for _ in range(40)]
+    frames = shipped_clip_frames(40)
     for name, part in (("first", frames[:16]), ("second", frames[24:40])):
         h, w = part[0].shape[:2]
         writer = cv2.VideoWriter(
