@@ -32,7 +32,10 @@ def machine_line() -> str:
 
 
 # Benches left out of a plain run for their length (run with --only NAME).
-LONG = {"table1": "about three hours on two cores: five landmark models trained"}
+LONG = {
+    "table1": "about three hours on two cores: five landmark models trained",
+    "long_take": "about 40 minutes on two cores and a few GB of disk: an hour of 1080p video",
+}
 
 
 def main(argv: list[str] | None = None) -> int:
