@@ -527,10 +527,9 @@ def capture(
 
     if not _worker_packages_here():
         argv = _capture_argv(
-            video, target, take, cache, poses, encoder, helmet, rest_frame, gaze, shifted,
-            neighbours, temporal_filter, schedule_scale, seed, overwrite,
+            video, target, take, cache, poses, encoder, helmet, face, rest_frame, gaze,
+            shifted, neighbours, temporal_filter, schedule_scale, seed, overwrite,
         )  # fmt: skip
-        argv += ["--face", str(face)]
         result = _capture_in_worker(argv, Path(video).stem, progress, should_cancel, say)
         if apply_to_rig:
             apply(result, target, head_target)
@@ -548,9 +547,8 @@ def capture(
     )
     timings["preprocess_s"] = time.monotonic() - t0
     say(f"take {made.folder.name}: {made.describe()}")
-    for note in ("landmark_note", "video_note", "face_note"):
-        if made.meta.get(note):
-            say(f"note: {made.meta[note]}")
+    for note in made.notes():
+        say(f"note: {note}")
     t0 = time.monotonic()
     library = _library(poses, rig_spec_from_object(target).key_names, say)  # noted once
     if encoder is None:
@@ -596,7 +594,7 @@ def _worker_packages_here() -> bool:
 
 
 def _capture_argv(
-    video, target, take, cache, poses, encoder, helmet, rest_frame, gaze, shifted,
+    video, target, take, cache, poses, encoder, helmet, face, rest_frame, gaze, shifted,
     neighbours, temporal_filter, schedule_scale, seed, overwrite,
 ) -> list[str]:  # fmt: skip
     """The ``fpc capture`` command of :func:`capture`'s arguments, on the saved file."""
@@ -610,6 +608,7 @@ def _capture_argv(
     argv = ["capture", "--blend", bpy.data.filepath, "--video", str(Path(video).resolve())]
     argv += ["--target", target.name, "--poses", poses, "--seed", str(seed)]
     argv += ["--schedule-scale", repr(float(schedule_scale)), "--neighbours", str(neighbours)]
+    argv += ["--face", str(face)]
     for option, value in (("--take", take), ("--cache", cache), ("--encoder", encoder)):
         if value is not None:
             argv += [option, str(Path(value).resolve())]
@@ -1012,9 +1011,8 @@ def keypoints(
                 take = Take.open(take)
             except (TakeError, FormatError, FileNotFoundError) as exc:
                 raise FPCError(str(exc)) from exc
-        for note in ("landmark_note", "video_note", "face_note"):
-            if take.meta.get(note):
-                notify(f"note: {take.meta[note]}")
+        for note in take.notes():
+            notify(f"note: {note}")
         counter = Progress(int(np.count_nonzero(take.face_found)), progress)
         frames, reference = [], None
         for idx, batch, masks in iter_take_frames(take, batch_size):

@@ -179,6 +179,13 @@ class Take:
         """Region mask margin in crop pixels."""
         return float(self.meta["margin"])
 
+    def notes(self) -> list[str]:
+        """The notes the take carries, for the user: estimated landmarks, a short or
+        damaged video, several faces."""
+        return [
+            self.meta[k] for k in ("landmark_note", "video_note", "face_note") if self.meta.get(k)
+        ]
+
     def describe(self) -> str:
         """One line: frames, fps, faces detected/examined, filled, missing, landmarks."""
         s = self.summary

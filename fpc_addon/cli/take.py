@@ -140,9 +140,8 @@ def add_face_argument(p: argparse.ArgumentParser) -> None:
 def print_take_notes(take, prefix: str = " ") -> None:
     """The notes a take carries (estimated landmarks, a short or damaged video, several
     faces)."""
-    for key in ("landmark_note", "video_note", "face_note"):
-        if take.meta.get(key):
-            print(f"{prefix} note: {take.meta[key]}")
+    for note in take.notes():
+        print(f"{prefix} note: {note}")
 
 
 def print_video_notes(paths: list[str], prefix: str) -> None:

@@ -134,17 +134,7 @@ def _run_in_place(entry: Entry) -> None:
     task, shown, last_print = entry.task, "", 0.0
     try:
         while True:
-            try:
-                code = task.poll()
-            except FINISHED_ERRORS as exc:
-                task.stop()
-                JOBS.pop(entry.kind, None)
-                _end(entry, "ERROR", f"{task.label} failed: {exc}")
-                return
-            if code is not None:
-                JOBS.pop(entry.kind, None)
-                ui_cache.clear()
-                _report_end(entry, code)
+            if _advance(entry):
                 return
             text = task.status_text()
             now = time.monotonic()
@@ -158,6 +148,24 @@ def _run_in_place(entry: Entry) -> None:
         JOBS.pop(entry.kind, None)
         _report_end(entry, -1)
         raise
+
+
+def _advance(entry: Entry) -> bool:
+    """Poll ``entry``'s task once; when it has ended (or its poll failed), unregister and
+    report it. Returns whether it ended."""
+    try:
+        code = entry.task.poll()
+    except FINISHED_ERRORS as exc:
+        entry.task.stop()
+        JOBS.pop(entry.kind, None)
+        _end(entry, "ERROR", f"{entry.task.label} failed: {exc}")
+        return True
+    if code is None:
+        return False
+    JOBS.pop(entry.kind, None)
+    ui_cache.clear()  # the job may have written what the panels show
+    _report_end(entry, code)
+    return True
 
 
 def cancel(kind: str) -> Entry | None:
@@ -174,18 +182,8 @@ def poll_jobs() -> float | None:
     seconds, or None (the timer ends) when no job is left.
 
     The bpy module runs timers only when told to, so tests call this directly."""
-    for kind, entry in list(JOBS.items()):
-        try:
-            code = entry.task.poll()
-        except FINISHED_ERRORS as exc:
-            entry.task.stop()
-            JOBS.pop(kind, None)
-            _end(entry, "ERROR", f"{entry.task.label} failed: {exc}")
-            continue
-        if code is not None:
-            JOBS.pop(kind, None)
-            ui_cache.clear()  # the job may have written what the panels show
-            _report_end(entry, code)
+    for entry in list(JOBS.values()):
+        _advance(entry)
     _redraw_panels()
     if not JOBS:
         return None
