@@ -107,6 +107,7 @@ class CaptureResult:
     timings: dict[str, float] = field(default_factory=dict)
     keyframes: list = field(default_factory=list)  # the keyframes the solve used
     sigma: dict[str, float] = field(default_factory=dict)  # the GP's sigma per half
+    stats: dict = field(default_factory=dict)  # a live run's figures (LiveStats.as_dict)
 
     @property
     def frame_count(self) -> int:
@@ -580,6 +581,148 @@ def capture(
     result.target = target
     if apply_to_rig:
         apply(result, target, head_target)
+    return result
+
+
+def live_rig(
+    rig=None,
+    encoder=None,
+    *,
+    cache: str | Path | None = None,
+    poses: str | PoseLibrary = "builtin",
+    schedule_scale: float = _capture.SCHEDULE_SCALE,
+    progress: ProgressCallback | None = None,
+    should_cancel: Callable[[], bool] | None = None,
+    notify: Notify = _silent,
+):
+    """What ``rig`` brings to a live solve: ``(RigExamples, encoder)``. The rig's encoder
+    (:func:`rig_encoder`, trained first when it is not cached) and the dense solve's
+    examples and landmark-fit basis, projected on the rig as :func:`prepare` does."""
+    from .core.expression.encoder import EncoderBundle
+    from .core.pipeline.live import RigExamples
+    from .fpc_addon.bpy_io.rig import rig_spec_from_object
+    from .fpc_addon.render.library import library_codes
+
+    target = target_rig(rig)
+    spec = rig_spec_from_object(target)
+    library = _library(poses, spec.key_names, notify)
+    if encoder is None:
+        encoder = rig_encoder(
+            target, cache, poses=library, schedule_scale=schedule_scale, progress=progress,
+            should_cancel=should_cancel, notify=notify,
+        )  # fmt: skip
+    elif not hasattr(encoder, "encode"):
+        encoder = EncoderBundle.load(encoder)
+    if encoder.config.features != "exact":
+        raise FPCError("live capture reads the face mesh: it needs the rig's landmark encoder")
+    _, _, examples = library_codes(target, library, encoder, None, 0, rig=spec)
+    codes, weights, basis = examples
+    return RigExamples(list(spec.key_names), list(spec.halves), codes, weights, basis), encoder
+
+
+def live(
+    rig=None,
+    *,
+    camera: int | None = None,
+    video: str | Path | None = None,
+    realtime: bool = True,
+    width: int = 640,
+    height: int = 480,
+    blend: str | Path | None = None,
+    encoder=None,
+    cache: str | Path | None = None,
+    poses: str | PoseLibrary = "builtin",
+    face: str | int = "largest",
+    gaze: bool = True,
+    calibration_s: float = 1.0,
+    schedule_scale: float = _capture.SCHEDULE_SCALE,
+    record: str | Path | None = None,
+    seconds: float | None = None,
+    keep: bool = True,
+    examples=None,
+    on_start: Callable[[list[str], float], None] | None = None,
+    on_frame: Callable | None = None,
+    commands: Callable[[], list[str]] | None = None,
+    on_stats: Callable | None = None,
+    progress: ProgressCallback | None = None,
+    notify: Notify = _silent,
+) -> CaptureResult:
+    """Capture from ``camera`` (its number) or ``video`` (a file; ``realtime``: played at
+    its own rate as if it were a camera, else every frame as fast as it goes) onto ``rig``,
+    frame by frame (:mod:`core.pipeline.live`). The first ``calibration_s`` seconds should
+    show the actor's neutral face (they calibrate the rest face); ``record``: also save
+    the raw video there; ``schedule_scale``: of the rig's encoder, when it is trained.
+
+    ``on_frame(frame, index)`` gets each :class:`core.pipeline.live.LiveFrame`;
+    ``commands()`` the commands since its last call (``calibrate``, ``record PATH``,
+    ``record-stop``, ``stop``); ``on_stats(LiveStats)`` the figures every second. Runs
+    until the source ends, ``seconds`` pass or ``stop``. Returns the solved frames
+    (``keep``) as a :class:`CaptureResult` at the source's rate, with ``stats``; nothing in
+    Blender changes (:func:`apply` writes an action). ``examples``: the rig's
+    :class:`core.pipeline.live.RigExamples` with ``encoder``, as :func:`live_rig` gave them;
+    ``on_start(key_names, fps)`` hears the rig's keys and the source's rate before the
+    first frame."""
+    from .core.pipeline.live import LiveSolver
+    from .core.pipeline.live_run import run_live
+    from .core.take.face_mesh import FaceMeshDetector, FaceMeshUnavailable
+    from .core.take.live_source import FrameGrabber, LiveSourceError
+
+    if (camera is None) == (video is None):
+        raise FPCError("give one source: camera=N or video=FILE")
+    if video is not None and not Path(video).is_file() and "%" not in Path(video).name:
+        raise FPCError(f"{video}: video not found")
+    open_blend(blend)
+    target = target_rig(rig)
+    if examples is None or encoder is None:
+        examples, encoder = live_rig(target, encoder, cache=cache, poses=poses,
+                                     schedule_scale=schedule_scale, progress=progress,
+                                     notify=notify)  # fmt: skip
+    try:
+        detector = FaceMeshDetector(video_mode=True, face=face)
+    except FaceMeshUnavailable as exc:
+        raise FPCError(f"live capture needs MediaPipe's face mesh: {exc}") from exc
+    detector.detect(np.zeros((height, width, 3), np.uint8))  # MediaPipe sets up its graph
+    detector.reset()
+    try:
+        source = FrameGrabber.camera(camera, width, height) if video is None else (
+            FrameGrabber.video(video, realtime)
+        )  # fmt: skip
+    except LiveSourceError as exc:
+        detector.close()
+        raise FPCError(str(exc)) from exc
+    weights, heads = [], []
+
+    def take(frame, index: int) -> None:
+        if keep:
+            weights.append(frame.weights)
+            heads.append(frame.head_euler)
+        if on_frame is not None:
+            on_frame(frame, index)
+
+    if record is not None:
+        source.record(record)
+    if on_start is not None:
+        on_start(list(examples.key_names), float(source.fps))
+    try:
+        solver = LiveSolver(examples, encoder, source.fps, calibration_s, gaze_keys=gaze)
+        stats = run_live(source, detector, solver, take, commands, seconds, on_stats,
+                         on_note=notify)  # fmt: skip
+    finally:
+        detector.close()
+        recorded = source.close()
+    if recorded is not None:
+        notify(f"recorded {source.recorded} frames to {recorded}")
+    m = len(examples.key_names)
+    name = Path(video).stem if video is not None else f"camera{camera}"
+    result = CaptureResult(
+        list(examples.key_names),
+        np.array(weights, np.float32).reshape(-1, m),
+        float(source.fps),
+        head_euler=np.array(heads, np.float32).reshape(-1, 3),
+        take_name=f"{name}_live",
+        target=target,
+    )
+    result.stats = stats.as_dict()
     return result
 
 

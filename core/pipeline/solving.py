@@ -68,33 +68,83 @@ METHODS = ("dense", "gp")
 FIT_SHARE = 0.5
 
 
+def _half_fit(inputs: SolveInputs, half: str) -> tuple[np.ndarray, np.ndarray]:
+    """``(offsets (T, D), basis (m, D))`` of one half with the directly measured keys'
+    motion (the lids follow the eyes) taken out of the offsets and their rows zeroed."""
+    basis = np.array(inputs.fit_basis[half], np.float64)
+    offsets = np.array(inputs.fit_offsets[half], np.float64)
+    direct = [inputs.key_names.index(n) for n in inputs.direct_names]
+    if direct and inputs.direct_weights is not None:
+        offsets -= inputs.direct_weights.astype(np.float64) @ basis[direct]
+        basis[direct] = 0.0
+    return offsets, basis
+
+
+def fit_rest_offsets(
+    inputs: SolveInputs,
+    ridge: float = landmark_fit.DEFAULT_RIDGE,
+    sparsity: float = landmark_fit.DEFAULT_SPARSITY,
+) -> dict[str, np.ndarray]:
+    """Half -> ``(D,)``: the offsets of the frame that serves best as the actor's neutral
+    (:func:`core.solve.landmark_fit.best_rest_frame`), which the fit measures from. Offline
+    it is chosen over the take; live, over the calibration's second."""
+    out = {}
+    for half in HALVES:
+        offsets, basis = _half_fit(inputs, half)
+        out[half] = offsets[landmark_fit.best_rest_frame(offsets, basis, ridge, sparsity)]
+    return out
+
+
 def fit_landmark_motion(
     inputs: SolveInputs,
     ridge: float = landmark_fit.DEFAULT_RIDGE,
     sparsity: float = landmark_fit.DEFAULT_SPARSITY,
     choose_rest: bool = True,
     prior: np.ndarray | None = None,
+    rest_offsets: dict[str, np.ndarray] | None = None,
 ) -> np.ndarray:
     """Weights ``(T, m)`` of the direct landmark fit (:mod:`core.solve.landmark_fit`) of
     each half. The keys measured directly on the take (gaze) are held at their values:
     their motion (the lids follow the eyes) is taken out before the other keys are fitted.
     ``choose_rest``: each half's motion is measured from the frame that serves best as
-    the actor's neutral (:func:`core.solve.landmark_fit.best_rest_frame`)."""
+    the actor's neutral (:func:`fit_rest_offsets`); ``rest_offsets``: from these offsets
+    (half -> ``(D,)``, a calibration's) instead."""
     shape = (inputs.frame_count, len(inputs.key_names))
     out = np.zeros(shape, np.float32) if prior is None else np.array(prior, np.float32)
-    direct = [inputs.key_names.index(n) for n in inputs.direct_names]
+    if rest_offsets is None and choose_rest and inputs.frame_count:
+        rest_offsets = fit_rest_offsets(inputs, ridge, sparsity)
     for half in HALVES:
-        basis = np.array(inputs.fit_basis[half], np.float64)
-        offsets = np.array(inputs.fit_offsets[half], np.float64)
-        if direct and inputs.direct_weights is not None:
-            offsets -= inputs.direct_weights.astype(np.float64) @ basis[direct]
-            basis[direct] = 0.0
-        if choose_rest and len(offsets):
-            offsets -= offsets[landmark_fit.best_rest_frame(offsets, basis, ridge, sparsity)]
+        offsets, basis = _half_fit(inputs, half)
+        if rest_offsets is not None:
+            offsets -= np.asarray(rest_offsets[half], np.float64)
         keys = np.any(basis != 0, axis=1)
         pulled = None if prior is None else np.where(keys, prior, 0.0)
         fitted = landmark_fit.fit_weights(offsets, basis, ridge, sparsity=sparsity, prior=pulled)
         out[:, keys] = fitted[:, keys]
+    return out
+
+
+def blend_weights(
+    inputs: SolveInputs,
+    k: int = dense.DEFAULT_K,
+    fit_share: float = FIT_SHARE,
+    ridge: float = landmark_fit.DEFAULT_RIDGE,
+    sparsity: float = landmark_fit.DEFAULT_SPARSITY,
+    rest_offsets: dict[str, np.ndarray] | None = None,
+) -> np.ndarray:
+    """Raw weights ``(T, m)`` of every frame, before any filter: the nearest examples in
+    latent space (:func:`core.solve.dense.dense_solve`, ``k`` neighbours per half), blended
+    with the direct landmark fit (:func:`fit_landmark_motion`, share ``fit_share``) where
+    the inputs have it. The one solve of a frame, offline (:func:`solve_dense`) and live
+    (:mod:`core.pipeline.live`)."""
+    codes, weights = inputs.examples()
+    try:
+        out = dense.dense_solve(inputs.take_codes, codes, weights, inputs.halves, k=k)
+        if inputs.fit_basis is not None and inputs.fit_offsets is not None and fit_share > 0:
+            fit = fit_landmark_motion(inputs, ridge, sparsity, rest_offsets=rest_offsets)
+            out = (1.0 - fit_share) * out + fit_share * fit
+    except (dense.DenseSolveError, landmark_fit.LandmarkFitError) as exc:
+        raise PipelineError(f"dense solve: {exc}") from exc
     return out
 
 
@@ -108,19 +158,12 @@ def solve_dense(
     ridge: float = landmark_fit.DEFAULT_RIDGE,
     sparsity: float = landmark_fit.DEFAULT_SPARSITY,
 ) -> gp.SolveResult:
-    """Weights of every frame from the nearest examples in latent space
-    (:func:`core.solve.dense.dense_solve`, ``k`` neighbours per half), blended with the
-    direct landmark fit (:mod:`core.solve.landmark_fit`, share ``fit_share``) where the
-    inputs have it, One-Euro filtered
+    """Weights of every frame (:func:`blend_weights`), One-Euro filtered forward and back
     at the take's fps (blinks and plosives kept), then ``keyframes`` (the user's picks)
     override the result within ``radius_s`` seconds of each. Keys measured directly on
     the take (gaze) replace the result for those keys."""
-    codes, weights = inputs.examples()
+    out = blend_weights(inputs, k, fit_share, ridge, sparsity)
     try:
-        out = dense.dense_solve(inputs.take_codes, codes, weights, inputs.halves, k=k)
-        if inputs.fit_basis is not None and inputs.fit_offsets is not None and fit_share > 0:
-            fit = fit_landmark_motion(inputs, ridge, sparsity)
-            out = (1.0 - fit_share) * out + fit_share * fit
         if temporal_filter and inputs.frame_count > 2:
             out = dense.filter_weights(out, inputs.fps)
         if keyframes:
@@ -131,7 +174,7 @@ def solve_dense(
             ]
             radius = max(2.0, radius_s * inputs.fps)
             out = dense.apply_keyframes(out, picks, inputs.halves, radius)
-    except (dense.DenseSolveError, landmark_fit.LandmarkFitError) as exc:
+    except dense.DenseSolveError as exc:
         raise PipelineError(f"dense solve: {exc}") from exc
     per_half = {h: sum(h in key.picks for key in keyframes or []) for h in HALVES}
     weights = inputs.with_direct(np.clip(out, 0.0, 1.0))

@@ -9,12 +9,19 @@ from pathlib import Path
 import numpy as np
 
 from ..common.fileio import FormatError
-from ..common.regions import HALVES, LANDMARK_COUNT, LOWER, UPPER
+from ..common.regions import HALVES, LANDMARK_COUNT
 from ..expression import features as ft
 from ..solve.dense import DenseSolveError, filter_weights
-from ..take.landmark_geometry import LandmarkGeometryError, align_to_reference, auto_rest_frames
+from .calibration import (
+    Calibration,
+    FrameReadings,
+    calibrate,
+    face_calibration,
+    face_features,
+)
+from .calibration import fit_offsets as calibrated_offsets
 from .errors import PipelineError
-from .feature_sets import LANDMARK_CROP, Notify, _silent, load_motion_model
+from .feature_sets import Notify, _silent, load_motion_model
 
 
 @dataclass
@@ -26,54 +33,47 @@ class TakeMotion:
     position removed, :mod:`core.take.head_pose`) where the take has a mesh, else the
     take's own landmarks; NaN where no face. ``head_euler`` (T, 3) degrees (yaw, pitch,
     roll) relative to the take's median head, ``gaze`` ARKit eyeLook name -> (T,) weights
-    in [0, 1] (:mod:`core.solve.gaze`); both None without a mesh."""
+    in [0, 1] (:mod:`core.solve.gaze`); both None without a mesh. ``calibration``: what
+    the frames were read against (:mod:`core.pipeline.calibration`), None until known."""
 
     landmarks: np.ndarray
     head_euler: np.ndarray | None = None
     gaze: dict[str, np.ndarray] | None = None
+    calibration: Calibration | None = None
 
 
 def take_motion(take, rest_frame: int | None = None) -> TakeMotion:
-    """:class:`TakeMotion` of ``take`` (gaze calibrated on the upper rest frame)."""
+    """:class:`TakeMotion` of ``take``, calibrated on the whole take
+    (:func:`core.pipeline.calibration.calibrate`; gaze zero-phase filtered)."""
     mesh = getattr(take, "mesh_points", None)
     if mesh is None or not np.isfinite(mesh).any():
         return TakeMotion(np.asarray(take.landmarks, np.float32))
+    cal, readings = calibrate(mesh, rest_frame)
+    return TakeMotion(
+        readings.landmarks, readings.head_euler, frame_gaze(readings, cal, take.fps), cal
+    )
+
+
+def frame_gaze(
+    readings: FrameReadings, cal: Calibration, fps: float, filtered: bool = True
+) -> dict[str, np.ndarray] | None:
+    """ARKit eyeLook name -> ``(T,)`` weights in [0, 1] of ``readings`` against the
+    calibration's straight-ahead gaze (:func:`core.solve.gaze.gaze_weights`), One-Euro
+    filtered forward and back when ``filtered``; None when the rest face has no iris."""
     from ..solve import gaze
-    from ..take.face_mesh import to_ibug68
-    from ..take.head_pose import HeadPoseError, estimate_head_pose, frontalise
 
+    if cal.gaze_zero is None:
+        return None  # no iris at the rest frame: leave the eyes to the solve
     try:
-        pose = estimate_head_pose(mesh)
-    except HeadPoseError as exc:
-        raise PipelineError(f"{take.folder}: head pose: {exc}") from exc
-    front = frontalise(mesh, pose)
-    landmarks = to_ibug68(front)
-    filled, _ = ft.fill_missing(landmarks)
-    rest = rest_frames(filled, rest_frame)[UPPER]
-    weights = None
-    try:
-        offsets = gaze.iris_offsets(front, pose.reference)
-        openness = gaze.eye_openness(front)
-        weights = gaze.gaze_weights(
-            offsets, rest, openness=openness, straight_ahead=straight_ahead(offsets, openness)
-        )
+        h, v = gaze.gaze_angles(readings.iris, cal.gaze_zero, readings.openness, cal.rest_openness)
+        weights = gaze.gaze_ramps(h, v)
+        if not filtered:
+            return weights
         names = list(weights)
-        smooth = filter_weights(np.stack([weights[k] for k in names], 1), take.fps)
-        weights = {k: np.clip(smooth[:, j], 0.0, 1.0) for j, k in enumerate(names)}
+        smooth = filter_weights(np.stack([weights[k] for k in names], 1), fps)
+        return {k: np.clip(smooth[:, j], 0.0, 1.0) for j, k in enumerate(names)}
     except (gaze.GazeError, DenseSolveError):
-        weights = None  # no iris at the rest frame: leave the eyes to the solve
-    return TakeMotion(landmarks.astype(np.float32), pose.euler.astype(np.float32), weights)
-
-
-def straight_ahead(offsets: np.ndarray, openness: np.ndarray) -> np.ndarray:
-    """``(2, 2)``: the take's median iris offsets over frames with both eyes open (at least
-    60 % of their median opening): the actor's straight-ahead gaze. One rest frame's
-    reading is noisy, and on real takes it biased a whole clip's gaze by up to a full
-    eyeLookDown."""
-    with np.errstate(invalid="ignore"):
-        open_eyes = (openness >= 0.6 * np.nanmedian(openness, axis=0)).all(axis=1)
-    ok = open_eyes & np.isfinite(offsets).all(axis=(1, 2))
-    return np.nanmedian(offsets[ok] if ok.any() else offsets, axis=0)
+        return None
 
 
 class LandmarkTake:
@@ -127,20 +127,6 @@ def check_rest_frame(rest_frame: int | None, frame_count: int) -> None:
         )
 
 
-def rest_frames(landmarks: np.ndarray, rest_frame: int | None = None) -> dict[str, int]:
-    """Half -> the take frame used as the actor's rest face: ``rest_frame`` for both when
-    given, else :func:`core.take.landmark_geometry.auto_rest_frames` (lower: a closed mouth
-    of median width; upper: open eyes at median brow height). A talking take's median face
-    has the mouth half open, so the median is no rest face."""
-    if rest_frame is not None:
-        check_rest_frame(rest_frame, len(landmarks))
-        return {h: int(rest_frame) for h in HALVES}
-    try:
-        return auto_rest_frames(landmarks)
-    except LandmarkGeometryError as exc:
-        raise PipelineError(f"cannot choose a rest frame: {exc}; give --rest-frame") from exc
-
-
 def take_features(
     take,
     rest_frame: int | None = None,
@@ -163,24 +149,19 @@ def take_features(
         notify(f"note: {take.folder}: {video_note}")
     motion = motion or take_motion(take, rest_frame)
     landmarks, filled = ft.fill_missing(motion.landmarks)
-    rest = rest_frames(landmarks, rest_frame)
-    aligned = align_to_reference(landmarks, landmarks[rest[LOWER]])
-    feats = ft.features_from_landmarks(ft.crop_landmarks(aligned, LANDMARK_CROP), LANDMARK_CROP)
-    return {h: ft.relative_to_rest(feats, rest[h]) for h in HALVES}, filled
+    if motion.calibration is None:
+        motion.calibration = face_calibration(landmarks, rest_frame)
+    return face_features(landmarks, motion.calibration), filled
 
 
 def fit_offsets(motion: TakeMotion, rest_frame: int | None = None) -> dict[str, np.ndarray]:
-    """Half -> ``(T, D)`` the take's landmark motion from that half's rest frame
-    (:func:`core.solve.landmark_motion.motion_offsets`, frames without a face
-    interpolated), the input of :mod:`core.solve.landmark_fit`."""
-    from ..solve.landmark_motion import LandmarkMotionError, motion_offsets
-
+    """Half -> ``(T, D)`` the take's landmark motion from that half's rest face
+    (:func:`core.pipeline.calibration.fit_offsets`, frames without a face interpolated),
+    the input of :mod:`core.solve.landmark_fit`."""
     landmarks, _ = ft.fill_missing(motion.landmarks)
-    rest = rest_frames(landmarks, rest_frame)
-    try:
-        return {h: motion_offsets(landmarks, landmarks[rest[h]])[h] for h in HALVES}
-    except LandmarkMotionError as exc:
-        raise PipelineError(f"rest frame {rest}: {exc}; give another --rest-frame") from exc
+    if motion.calibration is None:
+        motion.calibration = face_calibration(landmarks, rest_frame)
+    return calibrated_offsets(landmarks, motion.calibration)
 
 
 def take_codes(

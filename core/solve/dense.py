@@ -39,6 +39,7 @@ __all__ = [
     "estimate_lag",
     "filter_weights",
     "knn_regress",
+    "OneEuro",
     "one_euro",
 ]
 
@@ -230,6 +231,43 @@ def _alpha(cutoff: np.ndarray | float, fps: float) -> np.ndarray:
     return 1.0 / (1.0 + tau * fps)
 
 
+class OneEuro:
+    """The One-Euro filter as a stream: :meth:`step` takes one frame ``(m,)`` and returns its
+    filtered value, each key alone (see :func:`one_euro` for the equations). A live solve
+    filters frame by frame with it; :func:`one_euro` runs it over a whole take."""
+
+    def __init__(
+        self,
+        fps: float,
+        min_cutoff: float = DEFAULT_MIN_CUTOFF,
+        beta: float = DEFAULT_BETA,
+        d_cutoff: float = DEFAULT_D_CUTOFF,
+    ) -> None:
+        self.fps, self.min_cutoff, self.beta = float(fps), float(min_cutoff), float(beta)
+        self._a_d = float(_alpha(d_cutoff, fps))
+        self._prev: np.ndarray | None = None
+        self._speed: np.ndarray | None = None
+
+    def reset(self, value: np.ndarray | None = None) -> None:
+        """Forget the past: the next frame passes through unfiltered, or, with ``value``
+        ``(m,)``, is filtered from it at rest (what was shown while the input was away)."""
+        self._prev = self._speed = None
+        if value is not None:
+            self._prev = np.array(value, np.float64)
+            self._speed = np.zeros_like(self._prev)
+
+    def step(self, x: np.ndarray) -> np.ndarray:
+        """The filtered value ``(m,)`` float64 of frame ``x (m,)``."""
+        x = np.asarray(x, np.float64)
+        if self._prev is None:
+            self._prev, self._speed = x.copy(), np.zeros_like(x)
+            return self._prev.copy()
+        self._speed = self._a_d * (x - self._prev) * self.fps + (1.0 - self._a_d) * self._speed
+        a = _alpha(self.min_cutoff + self.beta * np.abs(self._speed), self.fps)
+        self._prev = a * x + (1.0 - a) * self._prev
+        return self._prev.copy()
+
+
 def one_euro(
     x: np.ndarray,
     fps: float,
@@ -244,21 +282,13 @@ def one_euro(
     ``s_i = a(d_cutoff) dx_i + (1 - a(d_cutoff)) s_{i-1}``; cutoff
     ``f_i = min_cutoff + beta |s_i|``; output ``y_i = a(f_i) x_i + (1 - a(f_i)) y_{i-1}``;
     ``y_0 = x_0``, ``s_0 = 0``. Still signal -> low cutoff (less jitter); fast motion ->
-    high cutoff (little lag).
+    high cutoff (little lag). The same filter as :class:`OneEuro`, frame by frame.
     """
     x = np.asarray(x, np.float64)
     y = np.empty_like(x)
-    if len(x) == 0:
-        return y
-    a_d = float(_alpha(d_cutoff, fps))
-    prev = x[0].copy()
-    speed = np.zeros_like(prev)
-    y[0] = prev
-    for i in range(1, len(x)):
-        speed = a_d * (x[i] - prev) * fps + (1.0 - a_d) * speed
-        a = _alpha(min_cutoff + beta * np.abs(speed), fps)
-        prev = a * x[i] + (1.0 - a) * prev
-        y[i] = prev
+    stream = OneEuro(fps, min_cutoff, beta, d_cutoff)
+    for i in range(len(x)):
+        y[i] = stream.step(x[i])
     return y
 
 

@@ -142,15 +142,90 @@ def eye_openness(points: np.ndarray, reference: np.ndarray | None = None) -> np.
     return out
 
 
-def _hold(values: np.ndarray, bad: np.ndarray) -> np.ndarray:
-    """Replace ``values[t]`` where ``bad[t]`` by the last good value (the first good one
-    before any good frame); ``(T, ...)`` values, ``(T,)`` mask."""
+def _hold(values: np.ndarray, bad: np.ndarray, start: np.ndarray | None = None) -> np.ndarray:
+    """Replace ``values[t]`` where ``bad[t]`` by the last good value; ``(T, ...)`` values,
+    ``(T,)`` mask. Before any good frame: ``start`` (a stream's last held value) when
+    given, else the first good value (zeros when there is none)."""
     good = np.flatnonzero(~bad)
+    if start is not None:
+        padded = np.concatenate([np.asarray(start, values.dtype)[None], values])
+        return _hold(padded, np.concatenate([[False], bad]))[1:]
     if len(good) == 0:
         return np.zeros_like(values)
     last = np.maximum.accumulate(np.where(~bad, np.arange(len(bad)), -1))
     last = np.where(last < 0, good[0], last)
     return values[last]
+
+
+def gaze_angles(
+    offsets: np.ndarray,
+    straight_ahead: np.ndarray,
+    openness: np.ndarray | None = None,
+    rest_openness: np.ndarray | None = None,
+    closed_ratio: float = CLOSED_RATIO,
+    conjugate_vertical: bool = True,
+    start: tuple[np.ndarray, np.ndarray] | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Horizontal and vertical gaze ``(T, 2)`` each (eye widths from ``straight_ahead
+    (2, 2)``, + towards the subject's left and up) of :func:`iris_offsets` ``(T, 2, 2)``,
+    held where an eye is closed (``openness (T, 2)`` below ``closed_ratio`` x
+    ``rest_openness (2,)``) or its iris is missing (:func:`gaze_weights` has the rules).
+    ``start``: the ``(h (2,), v (2,))`` a stream held at its previous frame."""
+    off = np.asarray(offsets, dtype=np.float64)
+    zero = np.asarray(straight_ahead, np.float64)
+    if zero.shape != (2, 2) or not np.isfinite(zero).all():
+        raise GazeError(f"straight_ahead must be finite (2, 2) offsets, got {zero.shape}")
+    rel = off - zero
+    bad = ~np.isfinite(rel).all(axis=-1)  # (T, 2)
+    if openness is not None:
+        op = np.asarray(openness, dtype=np.float64)
+        if op.shape != (len(off), 2):
+            raise GazeError(f"openness must be ({len(off)}, 2), got shape {op.shape}")
+        rest_open = np.asarray(rest_openness, np.float64)
+        if not (rest_open.shape == (2,) and np.isfinite(rest_open).all() and (rest_open > 0).all()):
+            raise GazeError("the rest face has closed or missing eyes")
+        with np.errstate(invalid="ignore"):
+            bad |= ~(op >= closed_ratio * rest_open)
+    h = np.empty((len(off), 2))  # + towards the subject's left
+    v = np.empty((len(off), 2))  # + up
+    h0, v0 = (None, None) if start is None else start
+    for eye in (RIGHT, LEFT):
+        h[:, eye] = _hold(rel[:, eye, 0], bad[:, eye], None if h0 is None else h0[eye])
+        v[:, eye] = _hold(rel[:, eye, 1], bad[:, eye], None if v0 is None else v0[eye])
+    if conjugate_vertical:
+        none_open = bad.all(axis=1)
+        fresh = np.where(bad, 0.0, rel[..., 1]).sum(axis=1) / np.maximum((~bad).sum(axis=1), 1)
+        v[:] = _hold(fresh, none_open, None if v0 is None else float(np.mean(v0)))[:, None]
+    return h, v
+
+
+def gaze_ramps(
+    h: np.ndarray,
+    v: np.ndarray,
+    gain_horizontal: float = GAIN_HORIZONTAL,
+    gain_up: float = GAIN_UP,
+    gain_down: float = GAIN_DOWN,
+    dead_zone: float = DEAD_ZONE,
+) -> dict[str, np.ndarray]:
+    """ARKit eyeLook weights ``{name: (T,)}`` in [0, 1] of :func:`gaze_angles`' ``h``, ``v``."""
+    gains = {"gain_horizontal": gain_horizontal, "gain_up": gain_up, "gain_down": gain_down}
+    for name, gain in gains.items():
+        if not gain > 0:
+            raise GazeError(f"{name} must be positive, got {gain}")
+
+    def ramp(x: np.ndarray, gain: float) -> np.ndarray:
+        return np.clip((x - dead_zone) / gain, 0.0, 1.0)
+
+    return {
+        "eyeLookInRight": ramp(h[:, RIGHT], gain_horizontal),
+        "eyeLookOutRight": ramp(-h[:, RIGHT], gain_horizontal),
+        "eyeLookInLeft": ramp(-h[:, LEFT], gain_horizontal),
+        "eyeLookOutLeft": ramp(h[:, LEFT], gain_horizontal),
+        "eyeLookUpRight": ramp(v[:, RIGHT], gain_up),
+        "eyeLookDownRight": ramp(-v[:, RIGHT], gain_down),
+        "eyeLookUpLeft": ramp(v[:, LEFT], gain_up),
+        "eyeLookDownLeft": ramp(-v[:, LEFT], gain_down),
+    }
 
 
 def gaze_weights(
@@ -191,49 +266,16 @@ def gaze_weights(
     n = len(off)
     if not -n <= rest_frame < n:
         raise GazeError(f"rest_frame {rest_frame} is outside the take's {n} frames")
-    gains = {"gain_horizontal": gain_horizontal, "gain_up": gain_up, "gain_down": gain_down}
-    for name, gain in gains.items():
-        if not gain > 0:
-            raise GazeError(f"{name} must be positive, got {gain}")
     if not np.isfinite(off[rest_frame]).all():
         raise GazeError(f"rest frame {rest_frame} has no iris offsets (no face or no iris)")
-    zero = off[rest_frame] if straight_ahead is None else np.asarray(straight_ahead, np.float64)
-    if zero.shape != (2, 2) or not np.isfinite(zero).all():
-        raise GazeError(f"straight_ahead must be finite (2, 2) offsets, got {zero.shape}")
-    rel = off - zero
-    bad = ~np.isfinite(rel).all(axis=-1)  # (T, 2)
+    zero = off[rest_frame] if straight_ahead is None else straight_ahead
+    rest_open = None
     if openness is not None:
-        op = np.asarray(openness, dtype=np.float64)
-        if op.shape != (n, 2):
-            raise GazeError(f"openness must be ({n}, 2), got shape {op.shape}")
-        rest_open = op[rest_frame]
+        rest_open = np.asarray(openness, np.float64)[rest_frame]
         if not (np.isfinite(rest_open).all() and (rest_open > 0).all()):
             raise GazeError(f"rest frame {rest_frame} has closed or missing eyes")
-        with np.errstate(invalid="ignore"):
-            bad |= ~(op >= closed_ratio * rest_open)
-    h = np.empty((n, 2))  # + towards the subject's left
-    v = np.empty((n, 2))  # + up
-    for eye in (RIGHT, LEFT):
-        h[:, eye] = _hold(rel[:, eye, 0], bad[:, eye])
-        v[:, eye] = _hold(rel[:, eye, 1], bad[:, eye])
-    if conjugate_vertical:
-        none_open = bad.all(axis=1)
-        fresh = np.where(bad, 0.0, rel[..., 1]).sum(axis=1) / np.maximum((~bad).sum(axis=1), 1)
-        v[:] = _hold(fresh, none_open)[:, None]
-
-    def ramp(x: np.ndarray, gain: float) -> np.ndarray:
-        return np.clip((x - dead_zone) / gain, 0.0, 1.0)
-
-    return {
-        "eyeLookInRight": ramp(h[:, RIGHT], gain_horizontal),
-        "eyeLookOutRight": ramp(-h[:, RIGHT], gain_horizontal),
-        "eyeLookInLeft": ramp(-h[:, LEFT], gain_horizontal),
-        "eyeLookOutLeft": ramp(h[:, LEFT], gain_horizontal),
-        "eyeLookUpRight": ramp(v[:, RIGHT], gain_up),
-        "eyeLookDownRight": ramp(-v[:, RIGHT], gain_down),
-        "eyeLookUpLeft": ramp(v[:, LEFT], gain_up),
-        "eyeLookDownLeft": ramp(-v[:, LEFT], gain_down),
-    }
+    h, v = gaze_angles(off, zero, openness, rest_open, closed_ratio, conjugate_vertical)
+    return gaze_ramps(h, v, gain_horizontal, gain_up, gain_down, dead_zone)
 
 
 # ---------------------------------------------------------------------------------------

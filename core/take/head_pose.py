@@ -340,6 +340,22 @@ def median_reference(
     return (ref - c) @ r_med.T * float(np.median(s)) + c
 
 
+def take_reference(
+    points: np.ndarray, anchors: Sequence[int] = STABLE_INDICES, depth_scale: float = 1.0
+) -> np.ndarray:
+    """The reference :func:`estimate_head_pose` measures ``points (T, 478, 3)`` against when
+    it is given none: :func:`median_reference` of at most :data:`MAX_REFERENCE_FRAMES`
+    frames with a face, spread over the take (z times ``depth_scale`` while fitting),
+    ``(478, 3)`` px."""
+    p = _check_points(points, dtype=None)
+    idx = _check_anchors(anchors, p.shape[1])
+    depth = np.array([1.0, 1.0, float(depth_scale)])
+    found = np.flatnonzero(np.isfinite(p[:, idx]).all(axis=(1, 2)))
+    if len(found) > MAX_REFERENCE_FRAMES:
+        found = found[np.linspace(0, len(found) - 1, MAX_REFERENCE_FRAMES).round().astype(int)]
+    return median_reference(np.asarray(p[found], np.float64) * depth, idx) / depth
+
+
 def level_reference(reference: np.ndarray) -> np.ndarray:
     """Turn a reference ``(478, 3)`` about its centroid so that it faces the camera.
 
@@ -408,10 +424,7 @@ def estimate_head_pose(
     depth = np.array([1.0, 1.0, float(depth_scale)])
     anchor_points = np.asarray(p[:, idx], np.float64) * depth
     if reference is None:
-        found = np.flatnonzero(np.isfinite(anchor_points).all(axis=(1, 2)))
-        if len(found) > MAX_REFERENCE_FRAMES:
-            found = found[np.linspace(0, len(found) - 1, MAX_REFERENCE_FRAMES).round().astype(int)]
-        ref = median_reference(np.asarray(p[found], np.float64) * depth, idx)
+        ref = take_reference(p, idx, depth_scale) * depth
     else:
         ref = np.asarray(reference, dtype=np.float64)
         if ref.shape != p.shape[1:]:

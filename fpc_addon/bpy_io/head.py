@@ -49,12 +49,11 @@ def resolve_head_target(name: str):
     return obj, bone
 
 
-def write_head_rotation(
-    name: str, euler_deg: np.ndarray, frame_start: int = 1, action_name: str = "FPC head"
-) -> bpy.types.Action:
-    """Key the head rotation of every frame on target ``name`` (see
-    :func:`resolve_head_target`) into a new action (the target's old action is kept with a
-    fake user). Returns the action."""
+def local_rotations(name: str, euler_deg: np.ndarray):
+    """Target ``name``'s own Euler rotations ``(T, 3)`` radians (its rotation mode; a
+    quaternion mode becomes XYZ) that turn the head by ``euler_deg (T, 3)`` in world
+    space from its current pose. Returns ``(object, pose bone or None, data path,
+    eulers)``."""
     obj, bone = resolve_head_target(name)
     rotations = world_rotations(euler_deg)
     quaternion_modes = ("QUATERNION", "AXIS_ANGLE")
@@ -73,6 +72,15 @@ def write_head_rotation(
         posed.rotation_mode = "XYZ"
     mode = posed.rotation_mode
     eulers = np.array([tuple(m.to_euler(mode)) for m in local], np.float32)
-    eulers = np.unwrap(eulers, axis=0)  # no 360-degree jumps between frames
+    return obj, bone, path, np.unwrap(eulers, axis=0)  # no 360-degree jumps between frames
+
+
+def write_head_rotation(
+    name: str, euler_deg: np.ndarray, frame_start: int = 1, action_name: str = "FPC head"
+) -> bpy.types.Action:
+    """Key the head rotation of every frame on target ``name`` (see
+    :func:`resolve_head_target`) into a new action (the target's old action is kept with a
+    fake user). Returns the action."""
+    obj, _, path, eulers = local_rotations(name, euler_deg)
     curves = [(path, axis, eulers[:, axis]) for axis in range(3)]
     return write_action(obj, curves, frame_start, action_name)

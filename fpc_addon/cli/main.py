@@ -35,6 +35,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     ".solve",
     ".rig",
     ".capture",
+    ".live",
     ".demo",
 )
 

@@ -49,7 +49,7 @@ BLENDER_ENV = "FPC_BLENDER_COMMAND"  # JSON list: how the worker runs main.py in
 # Commands whose handlers open, save or render a .blend (``train-motion`` only with
 # ``--sample-faces`` above 0: see needs_blender).
 BLENDER_COMMANDS = frozenset(
-    {"capture", "demo", "render-dataset", "sample-rig", "solve", "solve-prepare"}
+    {"capture", "demo", "live", "render-dataset", "sample-rig", "solve", "solve-prepare"}
 )
 
 READY, MISSING, BROKEN, CHECKING = "ready", "missing", "broken", "checking"

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from fpc.core.common.fileio import FormatError
-from fpc.core.pipeline import takes
+from fpc.core.pipeline import calibration, takes
 from fpc.core.pipeline.errors import PipelineError
 from fpc.core.pipeline.takes import LandmarkTake
 from fpc.core.take import head_pose as hp
@@ -57,30 +57,30 @@ def _stand_in(landmarks, mesh=None):
 
 def test_rest_frames_given_for_both_halves():
     lm, _ = _expressive_take()
-    assert takes.rest_frames(lm, 4) == {"upper": 4, "lower": 4}
-    assert takes.rest_frames(lm, 0) == {"upper": 0, "lower": 0}
+    assert calibration.rest_frames(lm, 4) == {"upper": 4, "lower": 4}
+    assert calibration.rest_frames(lm, 0) == {"upper": 0, "lower": 0}
 
 
 @pytest.mark.parametrize("frame", [10, -1, 99])
 def test_rest_frame_outside_the_take(frame):
     lm, _ = _expressive_take()
     with pytest.raises(PipelineError, match=rf"--rest-frame {frame} is outside .* 0\.\.9"):
-        takes.rest_frames(lm, frame)
+        calibration.rest_frames(lm, frame)
 
 
 def test_rest_frames_automatic_on_a_known_take():
     lm, expected = _expressive_take()
-    assert takes.rest_frames(lm) == expected
+    assert calibration.rest_frames(lm) == expected
     # head roll, scale and position do not matter
     a = np.radians(12.0)
     rot = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
     moved = (lm - 100.0) @ rot.T * 1.7 + [300.0, 250.0]
-    assert takes.rest_frames(moved) == expected
+    assert calibration.rest_frames(moved) == expected
 
 
 def test_rest_frames_without_any_face_names_the_option():
     with pytest.raises(PipelineError, match="cannot choose a rest frame: .*give --rest-frame"):
-        takes.rest_frames(np.full((5, 68, 2), np.nan))
+        calibration.rest_frames(np.full((5, 68, 2), np.nan))
 
 
 # ----------------------------------------------------------------- take motion

@@ -1,0 +1,179 @@
+"""Live capture with a 640x480 recording played as a camera: the sustained frame rate,
+the latency from frame read to weights applied on the rig, dropped frames, memory over
+the run, and the live weights against the offline ``fpc capture`` of the same video.
+
+The shipped GRID clip is played forward and back, scaled into 640x480, for ``--minutes``
+(default 1; the issue's drift check is ``--minutes 10``), and played in real time by
+:func:`fpc.api.live` onto the sample rig; each solved frame is applied to the rig's shape
+keys in this process, as Blender's timer does. The offline capture of the same video
+(:func:`fpc.api.capture`) is solved beside it; per key that moves (std > 0.02) the
+Pearson r of live against offline is reported at lag 0 and at the best lag of 0-2
+frames (the causal filter's delay).
+
+usage: python bench/bench_live.py --out DIR [--minutes 1]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+SIZE = (640, 480)
+
+
+def write_video(path: Path, seconds: float, fps: float = 25.0) -> Path:
+    """A 640x480 mp4 of the shipped clip, forward and back, ``seconds`` long (reused)."""
+    import cv2
+
+    from fpc.fpc_addon.demo_real import SAMPLE_VIDEO
+
+    count = int(round(seconds * fps))
+    if path.is_file():
+        check = cv2.VideoCapture(str(path))
+        if int(check.get(cv2.CAP_PROP_FRAME_COUNT)) == count:
+            return path
+    source = cv2.VideoCapture(str(SAMPLE_VIDEO))
+    clip = []
+    while (frame := source.read())[0]:
+        image = frame[1]
+        h = SIZE[1]
+        w = round(image.shape[1] * h / image.shape[0])
+        canvas = np.zeros((SIZE[1], SIZE[0], 3), np.uint8)
+        pad = (SIZE[0] - w) // 2
+        canvas[:, pad : pad + w] = cv2.resize(image, (w, h))
+        clip.append(canvas)
+    cycle = clip + clip[-2:0:-1]
+    tmp = path.with_name(path.stem + ".partial.mp4")
+    writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), fps, SIZE)
+    for t in range(count):
+        writer.write(cycle[t % len(cycle)])
+    writer.release()
+    tmp.replace(path)
+    return path
+
+
+def rss_mb() -> float:
+    """This process's resident memory now, MB (Linux /proc)."""
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024.0
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=Path, default=Path("bench_out/live"))
+    parser.add_argument("--minutes", type=float, default=1.0)
+    args = parser.parse_args(argv)
+    args.out.mkdir(parents=True, exist_ok=True)
+
+    import bpy
+
+    from fpc import api
+    from fpc.fpc_addon.bpy_io.sample_rig import save_sample_rig
+
+    blend = args.out / "sample_rig.blend"
+    save_sample_rig(blend)
+    bpy.ops.wm.open_mainfile(filepath=str(blend))
+    video = write_video(args.out / f"live_{args.minutes:g}min.mp4", args.minutes * 60.0)
+    target = api.target_rig()
+    examples, encoder = api.live_rig(target, cache=args.out / "cache")
+    blocks = target.data.shape_keys.key_blocks
+    names = examples.key_names
+    index, weights, latencies, memory = [], [], [], []
+    started = time.monotonic()
+
+    def apply(frame, i: int) -> None:  # what Blender's timer does with a frame
+        for name, value in zip(names, frame.weights, strict=True):
+            blocks[name].value = float(value)
+        latencies.append(time.monotonic() - frame.time)
+        index.append(i)
+        weights.append(frame.weights)
+        if not memory or time.monotonic() - memory[-1][0] - started >= 10.0:
+            memory.append((time.monotonic() - started, rss_mb()))
+
+    result = api.live(
+        target, video=video, realtime=True, encoder=encoder, examples=examples, on_frame=apply,
+        keep=False,
+    )  # fmt: skip
+    stats = result.stats
+    lat = np.array(latencies) * 1000.0
+    minute = max(1, int(25 * 60 * 0.9))
+    first, last = lat[: min(len(lat), minute)], lat[-min(len(lat), minute) :]
+    mem = np.array(memory)
+    slope = float(np.polyfit(mem[1:, 0] / 60.0, mem[1:, 1], 1)[0]) if len(mem) > 3 else 0.0
+
+    t0 = time.monotonic()
+    offline = api.capture(
+        video, target, take=args.out / f"{video.stem}.fpctake", cache=args.out / "cache",
+        apply_to_rig=False,
+    ).weights  # fmt: skip
+    offline_s = time.monotonic() - t0
+    live_w = np.array(weights, np.float32)
+    idx = np.array(index)
+    rows = np.arange(idx[0], idx[-1] + 1)
+    live_full = np.stack([np.interp(rows, idx, live_w[:, j]) for j in range(live_w.shape[1])], 1)
+    off = offline[rows]
+    calibrated = 25  # the first second calibrates the rest face
+    moving = np.flatnonzero(off[calibrated:].std(0) > 0.02)
+
+    def rs(lag: int) -> np.ndarray:
+        a, b = off[calibrated : len(off) - lag], live_full[calibrated + lag :]
+        return np.array([np.corrcoef(a[:, j], b[:, j])[0, 1] for j in moving])
+
+    by_lag = {lag: rs(lag) for lag in (0, 1, 2)}
+    best = max(by_lag, key=lambda k: np.median(by_lag[k]))
+    report = {
+        "machine": sys.platform,
+        "minutes": args.minutes,
+        "video": f"{SIZE[0]}x{SIZE[1]} at 25 fps",
+        "stats": stats,
+        "latency_applied_ms": {
+            "p50": float(np.percentile(lat, 50)),
+            "p95": float(np.percentile(lat, 95)),
+            "p95_first_minute": float(np.percentile(first, 95)),
+            "p95_last_minute": float(np.percentile(last, 95)),
+        },
+        "memory_mb": {"start": float(mem[0, 1]), "end": float(mem[-1, 1]), "mb_per_minute": slope},
+        "offline_capture_s": offline_s,
+        "keys_moving": int(len(moving)),
+        "r_live_vs_offline": {
+            str(lag): {"median": float(np.median(v)), "min": float(v.min())}
+            for lag, v in by_lag.items()
+        },
+        "best_lag": int(best),
+        "keys_below_0.95_at_best_lag": {
+            names[j]: round(float(r), 3)
+            for j, r in zip(moving, by_lag[best], strict=False)
+            if r < 0.95
+        },
+    }
+    (args.out / "live.json").write_text(json.dumps(report, indent=1))
+    lm = report["latency_applied_ms"]
+    print(f"live, {args.minutes:g} min of {report['video']} played as a camera:")
+    print(
+        f"  {stats['fps']} fps sustained, {stats['dropped']} of {stats['read']} frames dropped, "
+        f"face in {stats['faces']} of {stats['solved']}"
+    )
+    print(
+        f"  latency read -> applied: {lm['p50']:.0f} ms median, {lm['p95']:.0f} ms p95 "
+        f"(first minute {lm['p95_first_minute']:.0f}, last {lm['p95_last_minute']:.0f})"
+    )
+    print(f"  memory {mem[0, 1]:.0f} -> {mem[-1, 1]:.0f} MB ({slope:+.1f} MB a minute)")
+    for lag, v in by_lag.items():
+        print(
+            f"  live vs offline capture, lag {lag}: median r {np.median(v):.3f}, "
+            f"min {v.min():.3f} over {len(moving)} moving keys"
+        )
+    print(f"  keys below 0.95 at lag {best}: {report['keys_below_0.95_at_best_lag']}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

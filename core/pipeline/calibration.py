@@ -1,0 +1,185 @@
+"""The actor's rest face, measured once, and every frame read against it (numpy only).
+
+One implementation serves the offline capture and the live one. A :class:`Calibration`
+holds what a take's frames are measured from: the head's reference shape (its pose is
+removed), each half's rest face (the encoder's features and the landmark fit are taken
+relative to it), the face crop, and the eyes' straight-ahead gaze and open lids.
+:func:`calibrate` measures it on a sequence of face-mesh frames: the whole take offline,
+a second of the actor's neutral face live. :func:`read_frames` then reads any frames,
+one or a thousand, against it: frontalised 68 points, head angles, iris offsets and lid
+openness; :func:`face_features` and :func:`fit_offsets` give the encoder's input and the
+landmark fit's.
+
+Units: pixels of the source frames (landmarks, reference), degrees (head angles), eye
+widths (gaze), inter-ocular distances of the rest face (fit offsets).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..common.regions import HALVES, LOWER, UPPER
+from ..expression import features as ft
+from ..take.face_masks import crop_box_from_landmarks, to_crop
+from ..take.landmark_geometry import LandmarkGeometryError, align_to_reference, auto_rest_frames
+from .errors import PipelineError
+from .feature_sets import LANDMARK_CROP
+
+
+@dataclass
+class Calibration:
+    """What every frame is measured from.
+
+    ``rest_landmarks``: half -> ``(68, 2)`` frontalised px, that half's rest face (the
+    lower half's also aligns every frame); ``crop_box`` ``(4,)`` px, the face crop of the
+    encoder's features; ``reference`` ``(478, 3)`` px, the head's reference shape (None
+    for a take without a face mesh); ``gaze_zero`` ``(2, 2)`` iris offsets of the
+    straight-ahead gaze and ``rest_openness`` ``(2,)`` the open lids' gap, in eye widths
+    (None without irises); ``fit_zero``: half -> ``(D,)`` the landmark fit's offsets of the
+    face taken as neutral (:func:`core.pipeline.solving.fit_rest_offsets`; None: the solve
+    chooses it over the take)."""
+
+    rest_landmarks: dict[str, np.ndarray]
+    crop_box: np.ndarray
+    reference: np.ndarray | None = None
+    gaze_zero: np.ndarray | None = None
+    rest_openness: np.ndarray | None = None
+    fit_zero: dict[str, np.ndarray] | None = None
+
+
+@dataclass
+class FrameReadings:
+    """Frames read against a reference head: ``landmarks`` ``(T, 68, 2)`` frontalised px
+    (NaN where no face), ``head_euler`` ``(T, 3)`` degrees (yaw, pitch, roll) from the
+    reference, ``iris`` ``(T, 2, 2)`` iris offsets and ``openness`` ``(T, 2)`` lid gaps in
+    eye widths (:mod:`core.solve.gaze`)."""
+
+    landmarks: np.ndarray
+    head_euler: np.ndarray
+    iris: np.ndarray
+    openness: np.ndarray
+
+
+def head_reference(mesh: np.ndarray) -> np.ndarray:
+    """The head's reference shape ``(478, 3)`` px of face-mesh frames ``(T, 478, 3)``:
+    their median face in their median pose (:func:`core.take.head_pose.median_reference`)."""
+    from ..take.head_pose import HeadPoseError, take_reference
+
+    try:
+        return take_reference(mesh)
+    except HeadPoseError as exc:
+        raise PipelineError(f"head pose: {exc}") from exc
+
+
+def read_frames(mesh: np.ndarray, reference: np.ndarray) -> FrameReadings:
+    """:class:`FrameReadings` of face-mesh frames ``(T, 478, 3)`` px against ``reference``."""
+    from ..solve import gaze
+    from ..take.face_mesh import to_ibug68
+    from ..take.head_pose import HeadPoseError, estimate_head_pose, frontalise
+
+    try:
+        pose = estimate_head_pose(mesh, reference=reference)
+    except HeadPoseError as exc:
+        raise PipelineError(f"head pose: {exc}") from exc
+    front = frontalise(mesh, pose)
+    return FrameReadings(
+        landmarks=to_ibug68(front).astype(np.float32),
+        head_euler=pose.euler.astype(np.float32),
+        iris=gaze.iris_offsets(front, pose.reference),
+        openness=gaze.eye_openness(front),
+    )
+
+
+def rest_frames(landmarks: np.ndarray, rest_frame: int | None = None) -> dict[str, int]:
+    """Half -> the frame of ``landmarks (T, 68, 2)`` used as the actor's rest face:
+    ``rest_frame`` for both when given, else
+    :func:`core.take.landmark_geometry.auto_rest_frames` (lower: a closed mouth of median
+    width; upper: open eyes at median brow height). A talking take's median face has the
+    mouth half open, so the median is no rest face."""
+    if rest_frame is not None:
+        if not 0 <= rest_frame < len(landmarks):
+            raise PipelineError(
+                f"--rest-frame {rest_frame} is outside the take's frames 0..{len(landmarks) - 1}"
+            )
+        return {h: int(rest_frame) for h in HALVES}
+    try:
+        return auto_rest_frames(landmarks)
+    except LandmarkGeometryError as exc:
+        raise PipelineError(f"cannot choose a rest frame: {exc}; give --rest-frame") from exc
+
+
+def face_calibration(landmarks: np.ndarray, rest_frame: int | None = None) -> Calibration:
+    """The rest faces and the crop of landmark frames ``(T, 68, 2)`` (frames without a face
+    filled in first): :func:`rest_frames`, and one crop around the frames' median face
+    once aligned to the lower rest face (:func:`core.expression.features.crop_landmarks`)."""
+    filled, _ = ft.fill_missing(landmarks)
+    rest = rest_frames(filled, rest_frame)
+    aligned = align_to_reference(filled, filled[rest[LOWER]])
+    reference = np.nanmedian(aligned, axis=0)
+    if not np.isfinite(reference).all():
+        raise PipelineError("the rest face has no landmarks; choose another --rest-frame")
+    return Calibration(
+        rest_landmarks={h: filled[rest[h]].astype(np.float32) for h in HALVES},
+        crop_box=crop_box_from_landmarks(reference),
+    )
+
+
+def calibrate(mesh: np.ndarray, rest_frame: int | None = None) -> tuple[Calibration, FrameReadings]:
+    """The :class:`Calibration` of face-mesh frames ``(T, 478, 3)`` px (NaN where no face),
+    and the frames read against it: the head's reference, the rest faces and crop of their
+    frontalised landmarks, and the gaze's zero: the median iris offsets over frames with
+    both eyes open, with the lids of the upper rest face (None where that face has no
+    iris)."""
+    reference = head_reference(mesh)
+    readings = read_frames(mesh, reference)
+    cal = face_calibration(readings.landmarks, rest_frame)
+    cal.reference = reference
+    filled, _ = ft.fill_missing(readings.landmarks)
+    upper = rest_frames(filled, rest_frame)[UPPER]
+    rest_open = readings.openness[upper]
+    if np.isfinite(readings.iris[upper]).all() and np.isfinite(rest_open).all():
+        if (rest_open > 0).all():
+            cal.gaze_zero = straight_ahead(readings.iris, readings.openness)
+            cal.rest_openness = rest_open.astype(np.float64)
+    return cal, readings
+
+
+def straight_ahead(offsets: np.ndarray, openness: np.ndarray) -> np.ndarray:
+    """``(2, 2)``: the median iris offsets over frames with both eyes open (at least 60 %
+    of their median opening): the actor's straight-ahead gaze. One rest frame's reading is
+    noisy, and on real takes it biased a whole clip's gaze by up to a full eyeLookDown."""
+    with np.errstate(invalid="ignore"):
+        open_eyes = (openness >= 0.6 * np.nanmedian(openness, axis=0)).all(axis=1)
+    ok = open_eyes & np.isfinite(offsets).all(axis=(1, 2))
+    return np.nanmedian(offsets[ok] if ok.any() else offsets, axis=0)
+
+
+def face_features(landmarks: np.ndarray, cal: Calibration) -> dict[str, ft.Features]:
+    """Half -> the encoder's features of landmark frames ``(T, 68, 2)`` (finite): each frame
+    aligned to the lower rest face on the eye corners and nose, in the calibration's crop,
+    relative to that half's rest face."""
+    rest = np.stack([cal.rest_landmarks[h] for h in HALVES])
+    frames = np.concatenate([np.asarray(landmarks, np.float32), rest])
+    aligned = align_to_reference(frames, cal.rest_landmarks[LOWER])
+    crop = to_crop(aligned, cal.crop_box, LANDMARK_CROP)
+    feats = ft.features_from_landmarks(crop, LANDMARK_CROP)
+    t = len(landmarks)
+    out = {}
+    for i, half in enumerate(HALVES):
+        rel = ft.relative_to_rest(feats, t + i)
+        out[half] = ft.select(rel, slice(0, t))
+    return out
+
+
+def fit_offsets(landmarks: np.ndarray, cal: Calibration) -> dict[str, np.ndarray]:
+    """Half -> ``(T, D)`` the landmark motion of frames ``(T, 68, 2)`` from that half's rest
+    face (:func:`core.solve.landmark_motion.motion_offsets`), the input of
+    :mod:`core.solve.landmark_fit`."""
+    from ..solve.landmark_motion import LandmarkMotionError, motion_offsets
+
+    try:
+        return {h: motion_offsets(landmarks, cal.rest_landmarks[h])[h] for h in HALVES}
+    except LandmarkMotionError as exc:
+        raise PipelineError(f"rest face: {exc}; give another --rest-frame") from exc

@@ -1,0 +1,258 @@
+"""The capture as a stream: one camera frame in, the rig's weights, head and gaze out.
+
+The steps are the offline capture's own (:mod:`core.pipeline.calibration` reads each
+frame, :func:`core.pipeline.solving.blend_weights` solves it); only two things differ:
+
+- the actor's rest face comes from a second of their neutral face (:meth:`LiveSolver.calibrate`)
+  instead of the whole take, and
+- the weights are One-Euro filtered causally, frame by frame (:class:`core.solve.dense.OneEuro`),
+  instead of forward and back over the take.
+
+Where the face is lost, the last pose holds for ``hold_s`` seconds, then eases to rest
+over ``ease_s``. Numpy and the encoder only: no camera, no Blender (those are the
+caller's, :mod:`core.take.live_source` and ``fpc live``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..common.regions import HALVES
+from ..solve import dense, gaze
+from ..solve.inputs import SolveInputs
+from .calibration import (
+    Calibration,
+    FrameReadings,
+    calibrate,
+    face_features,
+    fit_offsets,
+    read_frames,
+)
+from .errors import PipelineError
+from .solving import FIT_SHARE, blend_weights, fit_rest_offsets
+
+CALIBRATION_S = 1.0  # seconds of the actor's neutral face a calibration reads
+HOLD_S = 0.5  # a lost face's last pose holds this long ...
+EASE_S = 0.5  # ... then eases to rest over this long
+
+CALIBRATING, TRACKING, HOLDING, EASING, RESTING = (
+    "calibrating",
+    "tracking",
+    "holding",
+    "easing",
+    "resting",
+)
+
+
+@dataclass
+class RigExamples:
+    """What a rig brings to the solve, the same for every frame: its ``key_names`` and
+    their ``halves``, the dense solve's examples (half -> codes ``(N, c)``, weights
+    ``(N, m)``) and the landmark fit's basis (half -> ``(m, D)``, or None)."""
+
+    key_names: list[str]
+    halves: list[str]
+    example_codes: dict[str, np.ndarray]
+    example_weights: np.ndarray
+    fit_basis: dict[str, np.ndarray] | None = None
+
+    @classmethod
+    def of_inputs(cls, inputs: SolveInputs) -> RigExamples:
+        """The rig's part of a take's solve inputs."""
+        codes, weights = inputs.examples()
+        return cls(list(inputs.key_names), list(inputs.halves), codes, weights, inputs.fit_basis)
+
+
+@dataclass
+class LiveFrame:
+    """One solved frame: ``time`` (s, when it was read), ``weights`` ``(m,)`` in the rig's
+    key order, ``head_euler`` ``(3,)`` degrees (yaw, pitch, roll) from the calibrated
+    head, ``state`` (calibrating, tracking, holding, easing or resting) and whether a face
+    was ``found``."""
+
+    time: float
+    weights: np.ndarray
+    head_euler: np.ndarray
+    state: str
+    found: bool
+
+
+@dataclass
+class _Collecting:
+    until: float | None = None  # set at the first face
+    meshes: list[np.ndarray] = field(default_factory=list)
+
+
+class LiveSolver:
+    """Frames of one actor in, :class:`LiveFrame` out; :meth:`step` once per camera frame.
+
+    ``rig``: the rig's :class:`RigExamples`; ``encoder``: its expression encoder bundle
+    (exact landmarks); ``fps``: the camera's rate, for the filter. The first
+    ``calibration_s`` seconds with a face calibrate the actor's rest face (they should
+    hold a neutral face); :meth:`calibrate` starts another calibration, during which the
+    old one stays in use. ``gaze``: eyeLook keys from the irises (as ``fpc capture``)."""
+
+    def __init__(
+        self,
+        rig: RigExamples,
+        encoder,
+        fps: float,
+        calibration_s: float = CALIBRATION_S,
+        hold_s: float = HOLD_S,
+        ease_s: float = EASE_S,
+        gaze_keys: bool = True,
+        neighbours: int = dense.DEFAULT_K,
+        fit_share: float = FIT_SHARE,
+    ) -> None:
+        if not fps > 0:
+            raise PipelineError(f"the camera's frame rate must be positive, not {fps}")
+        self.rig, self.encoder, self.fps = rig, encoder, float(fps)
+        self.calibration_s, self.hold_s, self.ease_s = calibration_s, hold_s, ease_s
+        self.gaze_keys, self.neighbours, self.fit_share = gaze_keys, neighbours, fit_share
+        self.calibration: Calibration | None = None
+        self._collecting: _Collecting | None = _Collecting()
+        self._weights_filter = dense.OneEuro(self.fps)
+        self._gaze_filter = dense.OneEuro(self.fps)
+        self._gaze_state: tuple[np.ndarray, np.ndarray] | None = None
+        self._gaze_names: list[str] = []
+        self._shown = np.zeros(len(rig.key_names), np.float32)
+        self._head = np.zeros(3, np.float32)
+        self._lost_since: float | None = None
+        self._lost_from: tuple[np.ndarray, np.ndarray] | None = None
+
+    @property
+    def calibrating(self) -> bool:
+        """True while a calibration is collecting frames."""
+        return self._collecting is not None
+
+    def calibrate(self) -> None:
+        """Measure the rest face again from the next ``calibration_s`` seconds of faces."""
+        self._collecting = _Collecting()
+
+    def use_calibration(self, cal: Calibration) -> None:
+        """Read frames against ``cal`` (e.g. an offline take's) instead of collecting one;
+        ``cal.fit_zero`` must be set."""
+        if cal.reference is None or cal.fit_zero is None:
+            raise PipelineError("a live calibration needs a head reference and the fit's zero")
+        self.calibration, self._collecting = cal, None
+
+    def step(self, mesh: np.ndarray | None, time: float) -> LiveFrame:
+        """Solve one frame: ``mesh`` ``(478, 3)`` face-mesh px of the actor, or None where
+        no face was found; ``time`` in seconds (monotonic) when the frame was read."""
+        found = bool(mesh is not None and np.isfinite(mesh).all())
+        if found and self._collecting is not None:
+            self._collect(np.asarray(mesh, np.float32), time)
+        if self.calibration is None:
+            return LiveFrame(time, self._shown.copy(), self._head.copy(), CALIBRATING, found)
+        readings = (
+            read_frames(np.asarray(mesh, np.float32)[None], self.calibration.reference)
+            if found
+            else None
+        )
+        if readings is None or not np.isfinite(readings.landmarks).all():
+            return self._lost(time, found)
+        if self._lost_since is not None:  # the face is back: go on from what is shown
+            self._weights_filter.reset(self._shown)
+            self._lost_since = self._lost_from = None
+        self._shown = self._solve(readings)
+        self._head = readings.head_euler[0].astype(np.float32)
+        state = CALIBRATING if self._collecting is not None else TRACKING
+        return LiveFrame(time, self._shown.copy(), self._head.copy(), state, True)
+
+    # ------------------------------------------------------------------ internals
+
+    def _collect(self, mesh: np.ndarray, time: float) -> None:
+        c = self._collecting
+        if c.until is None:
+            c.until = time + self.calibration_s
+        c.meshes.append(mesh)
+        if time >= c.until and len(c.meshes) >= 3:
+            self.use_calibration(self._calibration_of(np.stack(c.meshes)))
+            self._weights_filter.reset()
+            self._gaze_filter.reset()
+            self._gaze_state = None
+
+    def _calibration_of(self, meshes: np.ndarray) -> Calibration:
+        cal, readings = calibrate(meshes)
+        inputs = self._inputs(readings, cal, self._gaze(readings, cal, stream=False))
+        if inputs.fit_basis is not None:
+            cal.fit_zero = fit_rest_offsets(inputs)
+        else:
+            cal.fit_zero = {h: np.zeros(0) for h in HALVES}
+        return cal
+
+    def _gaze(
+        self, readings: FrameReadings, cal: Calibration, stream: bool = True
+    ) -> dict[str, np.ndarray]:
+        """Rig key -> ``(T,)`` eyeLook weights of ``readings``; held over blinks from the
+        stream's last frame and causally filtered when ``stream``."""
+        if not self.gaze_keys or cal.gaze_zero is None:
+            return {}
+        try:
+            h, v = gaze.gaze_angles(
+                readings.iris,
+                cal.gaze_zero,
+                readings.openness,
+                cal.rest_openness,
+                start=self._gaze_state if stream else None,
+            )
+        except gaze.GazeError:
+            return {}
+        weights = gaze.weights_for_rig(gaze.gaze_ramps(h, v), self.rig.key_names)
+        if not stream or not weights:
+            return weights
+        self._gaze_state = (h[-1], v[-1])
+        names = list(weights)
+        smooth = self._gaze_filter.step(np.array([weights[k][-1] for k in names]))
+        return {k: np.clip(smooth[j : j + 1], 0.0, 1.0) for j, k in enumerate(names)}
+
+    def _inputs(
+        self, readings: FrameReadings, cal: Calibration, direct: dict[str, np.ndarray]
+    ) -> SolveInputs:
+        feats = face_features(readings.landmarks, cal)
+        codes = {h: self.encoder.encode(feats[h], h) for h in HALVES}
+        rig = self.rig
+        return SolveInputs(
+            key_names=rig.key_names,
+            halves=rig.halves,
+            take_codes=codes,
+            library_codes=rig.example_codes,
+            library_weights=rig.example_weights,
+            library_names=[],
+            fps=self.fps,
+            example_codes=rig.example_codes,
+            example_weights=rig.example_weights,
+            fit_offsets=fit_offsets(readings.landmarks, cal) if rig.fit_basis else None,
+            fit_basis=rig.fit_basis,
+            direct_names=list(direct),
+            direct_weights=np.stack(list(direct.values()), 1).astype(np.float32)
+            if direct
+            else None,
+        )
+
+    def _solve(self, readings: FrameReadings) -> np.ndarray:
+        cal = self.calibration
+        inputs = self._inputs(readings, cal, self._gaze(readings, cal))
+        rest = cal.fit_zero if inputs.fit_basis is not None else None
+        raw = blend_weights(inputs, self.neighbours, self.fit_share, rest_offsets=rest)
+        smooth = self._weights_filter.step(raw[0])
+        return inputs.with_direct(np.clip(smooth, 0.0, 1.0)[None])[0]
+
+    def _lost(self, time: float, found: bool) -> LiveFrame:
+        """No usable face: hold the last pose, then ease it (and the head) to rest."""
+        if self._lost_since is None:
+            self._lost_since, self._lost_from = time, (self._shown.copy(), self._head.copy())
+        gone = time - self._lost_since
+        weights, head = self._lost_from
+        if gone <= self.hold_s:
+            state, left = HOLDING, 1.0
+        elif gone < self.hold_s + self.ease_s:
+            x = (gone - self.hold_s) / self.ease_s
+            state, left = EASING, 1.0 - x * x * (3.0 - 2.0 * x)  # smoothstep down
+        else:
+            state, left = RESTING, 0.0
+        self._shown = (weights * left).astype(np.float32)
+        self._head = (head * left).astype(np.float32)
+        return LiveFrame(time, self._shown.copy(), self._head.copy(), state, found)

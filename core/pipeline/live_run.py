@@ -1,0 +1,141 @@
+"""The live loop: frames from a :class:`core.take.live_source.FrameGrabber`, the face mesh,
+a :class:`core.pipeline.live.LiveSolver`, and each solved frame handed to the caller.
+
+Commands between frames (from Blender's panel or a script): ``calibrate`` (a second of
+the actor's neutral face), ``record PATH`` (the raw video from now on), ``record-stop``
+and ``stop``. Statistics (frame rate, latency from frame read to weights solved, dropped
+frames, faces found) are measured as it runs (:class:`LiveStats`).
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .live import LiveFrame, LiveSolver
+
+LATENCY_WINDOW = 300  # frames the latency percentiles are taken over
+# Lines of ``fpc live --stream`` on stdout, each followed by one JSON object: the rig's
+# keys (once), a solved frame, the figures (every second), a note.
+RIG_PREFIX = "FPC-LIVE-RIG "
+FRAME_PREFIX = "FPC-LIVE "
+STATS_PREFIX = "FPC-LIVE-STATS "
+NOTE_PREFIX = "FPC-LIVE-NOTE "
+
+
+@dataclass
+class LiveStats:
+    """What a live run measured: frames ``read`` from the source, ``solved``, ``dropped``
+    (read but never solved, the solve being busy), ``faces`` (solved frames with a face),
+    ``seconds`` of running, and the latency (s, frame read to weights solved) of the
+    last :data:`LATENCY_WINDOW` frames."""
+
+    read: int = 0
+    solved: int = 0
+    dropped: int = 0
+    faces: int = 0
+    seconds: float = 0.0
+    latencies: deque = field(default_factory=lambda: deque(maxlen=LATENCY_WINDOW))
+
+    @property
+    def fps(self) -> float:
+        """Solved frames a second."""
+        return self.solved / self.seconds if self.seconds > 0 else 0.0
+
+    def latency_ms(self, q: float) -> float:
+        """The ``q``-th percentile (0-100) of the recent latencies, milliseconds."""
+        return float(np.percentile(self.latencies, q) * 1000.0) if self.latencies else 0.0
+
+    def line(self) -> str:
+        """One line for a console: rate, latency, drops and faces."""
+        return (
+            f"{self.fps:.1f} fps, latency {self.latency_ms(50):.0f} ms median / "
+            f"{self.latency_ms(95):.0f} ms p95, {self.dropped} of {self.read} frames dropped, "
+            f"face in {self.faces} of {self.solved}"
+        )
+
+    def as_dict(self) -> dict:
+        """The figures as JSON-ready numbers."""
+        return {
+            "read": self.read,
+            "solved": self.solved,
+            "dropped": self.dropped,
+            "faces": self.faces,
+            "seconds": round(self.seconds, 3),
+            "fps": round(self.fps, 2),
+            "latency_ms_p50": round(self.latency_ms(50), 1),
+            "latency_ms_p95": round(self.latency_ms(95), 1),
+        }
+
+
+def run_live(
+    grabber,
+    detector,
+    solver: LiveSolver,
+    on_frame: Callable[[LiveFrame, int], None],
+    commands: Callable[[], list[str]] | None = None,
+    seconds: float | None = None,
+    on_stats: Callable[[LiveStats], None] | None = None,
+    stats_every_s: float = 1.0,
+    on_note: Callable[[str], None] | None = None,
+) -> LiveStats:
+    """Run until the source ends, ``seconds`` pass or a ``stop`` command comes.
+
+    ``detector``: a :class:`core.take.face_mesh.FaceMeshDetector` (video mode);
+    ``on_frame(frame, index)`` gets every solved frame and the source frame's index;
+    ``commands()`` returns the commands that came in since its last call; ``on_stats``
+    hears the figures every ``stats_every_s`` seconds and at the end; ``on_note`` hears
+    what the commands did. Returns the final :class:`LiveStats`."""
+    stats = LiveStats()
+    started = last_stats = time.monotonic()
+    note = on_note or (lambda _m: None)
+    try:
+        while True:
+            for command in commands() if commands is not None else ():
+                if command == "stop":
+                    return stats
+                _command(command, grabber, solver, note)
+            if seconds is not None and time.monotonic() - started >= seconds:
+                return stats
+            frame = grabber.get(timeout=1.0)
+            if frame is None:
+                if grabber.ended:
+                    if grabber.error:
+                        note(f"error: {grabber.error}")
+                    return stats
+                continue
+            face = detector.detect(frame.image)
+            solved = solver.step(None if face is None else face.points, frame.clock)
+            now = time.monotonic()
+            stats.solved += 1
+            stats.faces += int(solved.found)
+            stats.latencies.append(now - frame.time)
+            on_frame(solved, frame.index)
+            stats.read, stats.dropped = grabber.read_count, grabber.dropped
+            stats.seconds = now - started
+            if on_stats is not None and now - last_stats >= stats_every_s:
+                on_stats(stats)
+                last_stats = now
+    finally:
+        stats.read, stats.dropped = grabber.read_count, grabber.dropped
+        stats.seconds = time.monotonic() - started
+        if on_stats is not None:
+            on_stats(stats)
+
+
+def _command(command: str, grabber, solver: LiveSolver, note: Callable[[str], None]) -> None:
+    word, _, rest = command.strip().partition(" ")
+    if word == "calibrate":
+        solver.calibrate()
+        note("calibrating: hold a neutral face for a second")
+    elif word == "record" and rest:
+        note(f"recording to {grabber.record(rest.strip())}")
+    elif word == "record-stop":
+        path = grabber.stop_recording()
+        note(f"recorded {grabber.recorded} frames to {path}" if path else "no recording to stop")
+    elif word:
+        note(f"unknown command {word!r} (calibrate, record PATH, record-stop, stop)")

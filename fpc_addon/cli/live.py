@@ -1,0 +1,210 @@
+"""``fpc live``: a camera (or a video played as one) drives the rig frame by frame.
+
+Prints the frame rate, the latency from frame read to weights solved and the dropped
+frames every second. ``--stream`` writes every solved frame to stdout as one JSON line
+(how Blender's Live panel hears the worker) and reads commands from stdin:
+``calibrate``, ``record PATH``, ``record-stop``, ``stop``. Argument parsing and printing
+over :func:`fpc.api.live`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import queue
+import sys
+import threading
+import time
+from pathlib import Path
+
+from ...core.common.progress import Cancelled, cancel_on_signals
+from ...core.pipeline import capture as cap
+from ...core.pipeline import live_run
+from .arguments import add_overwrite, int_range, nonneg_int, positive_float
+from .main import CommandError
+from .take import add_face_argument
+
+
+def add_commands(subparsers: argparse._SubParsersAction) -> None:
+    """Register ``fpc live``."""
+    p = subparsers.add_parser(
+        "live",
+        help="a camera (or a video played as one) drives the rig, frame by frame",
+        description=__doc__.splitlines()[0],
+    )
+    p.add_argument("--blend", help="the .blend with the rig (default: the open file)")
+    source = p.add_mutually_exclusive_group(required=True)
+    source.add_argument("--camera", type=nonneg_int(64), help="camera number (0: the first)")
+    source.add_argument("--video", help="a video file played as a camera")
+    p.add_argument(
+        "--realtime",
+        action="store_true",
+        help="play --video at its own frame rate, dropping what the solve misses (as a "
+        "camera); without it every frame is solved as fast as it goes",
+    )
+    p.add_argument("--width", type=int_range(64, 7680), default=640, help="camera width px")
+    p.add_argument("--height", type=int_range(48, 4320), default=480, help="camera height px")
+    p.add_argument("--record", help="also save the raw video here (.mp4)")
+    p.add_argument("--json", help="write the live weights here at the end (as fpc capture)")
+    p.add_argument("--seconds", type=positive_float(86_400.0), help="stop after this long")
+    p.add_argument("--target", help="target rig object (default: fpc_identity == 0 or first rig)")
+    p.add_argument("--poses", default="builtin", help="pose library: builtin | ACTION | file.json")
+    p.add_argument("--encoder", help="an expression encoder to use instead of the rig's cache")
+    p.add_argument("--cache", help="folder of the rig's cached encoder (default: beside --blend)")
+    add_face_argument(p)
+    p.add_argument("--no-gaze", action="store_true", help="leave eyeLook keys to the solve")
+    p.add_argument(
+        "--calibration",
+        type=positive_float(60.0),
+        default=1.0,
+        help="seconds of the actor's neutral face at the start that calibrate it (default 1)",
+    )
+    p.add_argument(
+        "--schedule-scale",
+        type=positive_float(1.0),
+        default=cap.SCHEDULE_SCALE,
+        help=f"of the rig's encoder, when it is trained (default {cap.SCHEDULE_SCALE})",
+    )
+    p.add_argument(
+        "--stream",
+        action="store_true",
+        help="solved frames to stdout as JSON lines, commands from stdin",
+    )
+    add_overwrite(p, "an existing --record video or --json file")
+    p.set_defaults(func=run_live)
+
+
+def _check_new(path: str | None, option: str, overwrite: bool) -> None:
+    if path and Path(path).exists() and not overwrite:
+        raise CommandError(f"{option} {path}: exists; pass --overwrite or choose another name")
+
+
+def _stdin_commands():
+    """A thread reading stdin lines; returns a function giving the lines since its last call
+    (``stop`` once stdin closes: Blender went away)."""
+    lines: queue.Queue = queue.Queue()
+
+    def read() -> None:
+        for line in sys.stdin:
+            lines.put(line.strip())
+        lines.put("stop")
+
+    threading.Thread(target=read, daemon=True, name="fpc-live-stdin").start()
+
+    def take() -> list[str]:
+        out = []
+        while not lines.empty():
+            out.append(lines.get_nowait())
+        return out
+
+    return take
+
+
+def _emit(prefix: str, payload: dict) -> None:
+    sys.stdout.write(prefix + json.dumps(payload, separators=(",", ":")) + "\n")
+    sys.stdout.flush()
+
+
+def run_live(args: argparse.Namespace) -> int:
+    """Handler of ``fpc live``: checks the outputs, then :func:`fpc.api.live`."""
+    from ... import api
+
+    _check_new(args.record, "--record", args.overwrite)
+    _check_new(args.json, "--json", args.overwrite)
+    if args.json and not args.json.endswith(".json"):
+        raise CommandError(f"--json {args.json}: give a .json file")
+    api.open_blend(args.blend)
+    stream = args.stream
+
+    def note(message: str) -> None:
+        if stream:
+            _emit(live_run.NOTE_PREFIX, {"text": message})
+        print(f"live: {message}", file=sys.stderr if stream else sys.stdout, flush=True)
+
+    def on_frame(frame, index: int) -> None:
+        if stream:
+            _emit(
+                live_run.FRAME_PREFIX,
+                {
+                    "i": index,
+                    "t": round(frame.time, 4),
+                    "w": [round(float(x), 4) for x in frame.weights],
+                    "head": [round(float(x), 2) for x in frame.head_euler],
+                    "state": frame.state,
+                    "found": frame.found,
+                },
+            )
+
+    def on_stats(stats) -> None:
+        if stream:
+            _emit(live_run.STATS_PREFIX, stats.as_dict())
+        else:
+            print(f"live: {stats.line()}", flush=True)
+
+    def on_start(keys: list[str], fps: float) -> None:
+        if stream:
+            _emit(live_run.RIG_PREFIX, {"keys": keys, "fps": fps})
+        else:
+            print(f"live: {len(keys)} keys at {fps:g} fps; hold a neutral face for a second")
+
+    started = time.monotonic()
+    commands = _stdin_commands() if stream else None
+    cache = args.cache
+    if cache is None and not _saved_file():
+        cache = (
+            Path(args.json or args.record or "fpc_live").resolve().with_suffix("").as_posix()
+            + "_fpc"
+        )
+    try:
+        with cancel_on_signals():
+            if stream:
+                examples, encoder = api.live_rig(
+                    args.target, args.encoder, cache=cache, poses=args.poses,
+                    schedule_scale=args.schedule_scale, notify=note,
+                )  # fmt: skip
+            else:
+                examples, encoder = None, args.encoder
+            result = api.live(
+                args.target,
+                camera=args.camera,
+                video=args.video,
+                realtime=args.realtime or args.camera is not None,
+                width=args.width,
+                height=args.height,
+                encoder=encoder,
+                examples=examples,
+                on_start=on_start,
+                cache=cache,
+                poses=args.poses,
+                face=args.face,
+                gaze=not args.no_gaze,
+                calibration_s=args.calibration,
+                schedule_scale=args.schedule_scale,
+                record=args.record,
+                seconds=args.seconds,
+                keep=bool(args.json),
+                on_frame=on_frame,
+                commands=commands,
+                on_stats=on_stats,
+                notify=note,
+            )
+    except (Cancelled, KeyboardInterrupt):
+        print("live: stopped")
+        return 130
+    if args.json:
+        api.export_weights(result, args.json)
+        note(f"{result.frame_count} frames of weights -> {Path(args.json).resolve()}")
+    s = result.stats
+    print(
+        f"live: {s['solved']} frames solved in {time.monotonic() - started:.1f} s "
+        f"({s['fps']} fps, latency p95 {s['latency_ms_p95']} ms, {s['dropped']} dropped)",
+        file=sys.stderr if stream else sys.stdout,
+        flush=True,
+    )
+    return 0
+
+
+def _saved_file() -> bool:
+    import bpy
+
+    return bool(bpy.data.filepath)

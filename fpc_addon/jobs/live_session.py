@@ -1,0 +1,239 @@
+"""A live capture in the worker, followed from Blender: ``fpc live --stream`` in the worker
+Python, its solved frames read from a pipe on a thread and applied by the jobs' timer.
+
+A :class:`LiveSession` is a task of :mod:`.registry` (kind ``live``): the timer calls
+:meth:`LiveSession.poll` about 60 times a second, which hands the newest frame to
+``apply_frame`` (older ones are skipped: the viewport shows the present), keeps every
+frame while recording, and ends when the worker does. Commands go to the worker's stdin.
+A file load or unregister stops it (it holds the file's rig); a worker that dies is
+reported with its last words, and Blender goes on.
+"""
+
+from __future__ import annotations
+
+import json
+import queue
+import subprocess
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+
+from ...core.pipeline.live_run import FRAME_PREFIX, NOTE_PREFIX, RIG_PREFIX, STATS_PREFIX
+from .runner import CLI_LAUNCHER
+from .worker_env import _worker_env, find_worker_python
+
+STOP_GRACE_S = 5.0  # a stopped worker that has not ended by then is killed
+APPLY_INTERVAL_S = 1.0 / 60.0
+
+
+class LiveSession:
+    """The worker running ``fpc live ARGV --stream`` and what it last said.
+
+    ``apply_frame(frame, keys)`` gets the newest frame (the worker's JSON: ``w`` weights
+    in ``keys`` order, ``head`` degrees, ``state``, ``found``, ``t`` read time, ``i``
+    source frame index) on Blender's main thread."""
+
+    label = "Live capture"
+    done = 0
+    total = 0
+    interval = APPLY_INTERVAL_S
+    in_process = True  # it drives this file's rig: a file load stops it
+
+    def __init__(
+        self,
+        argv: list[str],
+        apply_frame: Callable[[dict, list[str]], None],
+        preferred: str = "",
+        python: str | None = None,
+        launcher: tuple[str, ...] = CLI_LAUNCHER,
+    ) -> None:
+        self.argv, self.apply_frame = [*argv, "--stream"], apply_frame
+        self.preferred, self.python, self.launcher = preferred, python, launcher
+        self.process: subprocess.Popen | None = None
+        self.keys: list[str] = []
+        self.fps = 0.0
+        self.stats: dict = {}
+        self.state = "starting"
+        self.notes: list[str] = []
+        self.log: deque = deque(maxlen=200)
+        self.recording = False
+        self.record_path = ""
+        self.recorded: list[dict] = []
+        self.applied = 0
+        self.latencies: deque = deque(maxlen=300)  # s, frame read to applied in Blender
+        self.start_error = ""
+        self.driver = None  # what the operators attach: the rig it drives
+        self._lines: queue.Queue = queue.Queue()
+        self._launched = threading.Event()
+        self._stopping = False
+        self._kill_at: float | None = None
+
+    # ------------------------------------------------------------ process
+
+    def start(self) -> None:
+        """Launch the worker on a thread (finding the worker Python may take seconds)."""
+        threading.Thread(target=self._launch, daemon=True, name="fpc-live").start()
+
+    def _launch(self) -> None:
+        try:
+            exe = self.python or find_worker_python(self.preferred)
+            if not self._stopping:
+                self.process = subprocess.Popen(
+                    [exe, *self.launcher, *self.argv],
+                    stdin=subprocess.PIPE,
+                    stdout=subprocess.PIPE,
+                    stderr=subprocess.STDOUT,
+                    text=True,
+                    bufsize=1,
+                    env=_worker_env(),
+                )
+        except (RuntimeError, OSError, ValueError) as exc:
+            self.start_error = str(exc)
+        finally:
+            self._launched.set()
+        if self.process is not None and self.process.stdout is not None:
+            for line in self.process.stdout:
+                self._lines.put(line.rstrip("\n"))
+
+    def send(self, command: str) -> bool:
+        """Write one command line to the worker; False when it is gone."""
+        process = self.process
+        if process is None or process.poll() is not None or process.stdin is None:
+            return False
+        try:
+            process.stdin.write(command + "\n")
+            process.stdin.flush()
+            return True
+        except (BrokenPipeError, OSError, ValueError):
+            return False
+
+    # ------------------------------------------------------------ commands
+
+    def calibrate(self) -> bool:
+        """Measure the actor's neutral face again (the next second)."""
+        return self.send("calibrate")
+
+    def start_recording(self, path: str) -> bool:
+        """Save the raw video to ``path`` and keep every live frame from now on."""
+        if not self.send(f"record {path}"):
+            return False
+        self.recording, self.record_path, self.recorded = True, path, []
+        return True
+
+    def stop_recording(self) -> list[dict]:
+        """End the recording; returns its frames (the video is finished by the worker)."""
+        if self.recording:
+            self.send("record-stop")
+        self.recording = False
+        return self.recorded
+
+    def request_stop(self) -> None:
+        """Ask the worker to end (a clean end: the session then finishes); killed if it
+        has not ended :data:`STOP_GRACE_S` later."""
+        self._stopping = True
+        self.send("stop")
+        self._kill_at = time.monotonic() + STOP_GRACE_S
+
+    def cancel(self) -> None:
+        self.request_stop()
+
+    def stop(self, timeout: float = 10.0) -> None:
+        """Stop the worker and wait for it (killed after ``timeout`` seconds)."""
+        self.request_stop()
+        self._launched.wait(timeout)
+        process = self.process
+        if process is not None and process.poll() is None:
+            try:
+                process.wait(timeout=timeout)
+            except subprocess.TimeoutExpired:
+                process.kill()
+                process.wait()
+
+    # ------------------------------------------------------------ the timer
+
+    def poll(self) -> int | None:
+        """Read what came; apply the newest frame. None while running, then the worker's
+        exit code (1 when it could not start)."""
+        newest = None
+        while True:
+            try:
+                line = self._lines.get_nowait()
+            except queue.Empty:
+                break
+            newest = self._line(line) or newest
+        if newest is not None and self.keys:
+            self.apply_frame(newest, self.keys)
+            self.applied += 1
+            self.latencies.append(time.monotonic() - float(newest["t"]))
+        if not self._launched.is_set():
+            return None
+        if self.process is None:
+            return 1
+        code = self.process.poll()
+        if code is None:
+            if self._kill_at is not None and time.monotonic() > self._kill_at:
+                self.process.kill()
+            return None
+        if not self._lines.empty():
+            return None
+        self.recording = False
+        if code < 0 and not self._stopping:
+            return 1  # killed from outside: a failure (negative codes read as cancelled)
+        return code
+
+    def _line(self, line: str) -> dict | None:
+        """Take one worker line in; returns the frame it carried, if any."""
+        for prefix in (FRAME_PREFIX, STATS_PREFIX, RIG_PREFIX, NOTE_PREFIX):
+            if line.startswith(prefix):
+                try:
+                    data = json.loads(line[len(prefix) :])
+                except ValueError:
+                    break
+                if prefix == FRAME_PREFIX:
+                    self.state = str(data.get("state", ""))
+                    if self.recording:
+                        self.recorded.append(data)
+                    return data
+                if prefix == STATS_PREFIX:
+                    self.stats = data
+                elif prefix == RIG_PREFIX:
+                    self.keys, self.fps = list(data["keys"]), float(data.get("fps", 0.0))
+                else:
+                    self.notes.append(str(data.get("text", "")))
+                return None
+        self.log.append(line)
+        return None
+
+    def latency_ms(self, q: float) -> float:
+        """The ``q``-th percentile of frame read to applied in Blender, milliseconds."""
+        if not self.latencies:
+            return 0.0
+        ordered = sorted(self.latencies)
+        return 1000.0 * ordered[min(len(ordered) - 1, int(q / 100.0 * len(ordered)))]
+
+    def status_text(self) -> str:
+        """``Live capture: tracking, 30 fps, 45 ms p95, 2 dropped`` for the panel."""
+        if not self._launched.is_set():
+            return f"{self.label}: finding the worker Python..."
+        if not self.keys:
+            note = self.notes[-1] if self.notes else "starting the worker..."
+            return f"{self.label}: {note}"
+        s = self.stats
+        rec = ", recording" if self.recording else ""
+        return (
+            f"{self.label}: {self.state}{rec}, {s.get('fps', 0):.0f} fps, "
+            f"{self.latency_ms(95):.0f} ms p95, {s.get('dropped', 0)} dropped"
+        )
+
+    def last_error(self) -> str:
+        """Why the worker ended badly: its ``fpc: error:`` line, a note, or its last line."""
+        if self.start_error:
+            return self.start_error
+        for line in reversed(self.log):
+            if line.startswith("fpc: error:"):
+                return line[len("fpc: error:") :].strip()
+        code = self.process.returncode if self.process is not None else None
+        if code is not None and code < 0:
+            return f"the live worker was killed (signal {-code}); Start again to go on"
+        return self.log[-1] if self.log else f"the live worker ended with code {code}"

@@ -1,0 +1,250 @@
+"""Live capture: Start, Calibrate Neutral, Record and Stop.
+
+The camera and the solve run in the worker (``fpc live --stream``,
+:class:`fpc_addon.jobs.live_session.LiveSession`); the jobs' timer applies each new frame
+to the target's shape keys and the head target. Record saves the raw video as a take
+(it becomes the Capture panel's video) and the live keys as a new action when it stops;
+the rig's own actions and values are kept (the values it had come back on Stop when
+nothing was recorded).
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import bpy
+import numpy as np
+
+from .. import api
+from ..fpc_addon.bpy_io.head import local_rotations
+from ..fpc_addon.jobs import registry
+from ..fpc_addon.jobs import runner as jobs
+from ..fpc_addon.jobs.live_session import LiveSession
+from ..fpc_addon.polls import allowed_unless
+from ..fpc_addon.prefs import get_prefs
+from ..fpc_addon.props import capture as props_capture
+from .capture import FPC_OT_capture_video, capture_argv
+
+KIND = "live"
+
+
+def live_argv(scene, blend_path: str) -> list[str]:
+    """The ``fpc live`` command of the scene's Live settings and the saved file."""
+    s = scene.fpc_live
+    argv = ["live", "--blend", blend_path, "--target", scene.fpc_rig.target.name]
+    argv += ["--poses", scene.fpc_rig.pose_library_spec()]
+    argv += ["--cache", str(props_capture.work_folder(scene))]
+    if s.source == "CAMERA":
+        argv += ["--camera", str(s.camera), "--width", str(s.width), "--height", str(s.height)]
+    else:
+        video = bpy.path.abspath(s.video)
+        if not Path(video).is_file():
+            raise ValueError(f"{video}: video not found; choose the Live panel's video")
+        argv += ["--video", video, "--realtime"]
+    take = getattr(scene, "fpc_take", None)
+    if take is not None:
+        argv += ["--face", take.face_choice()]
+    return argv + ([] if scene.fpc_capture.gaze else ["--no-gaze"])
+
+
+class _Driver:
+    """What a session changes in the file, and how it gives it back: the target's shape-key
+    values and the head target's rotation as they were at Start."""
+
+    def __init__(self, target, head: str) -> None:
+        self.target_name, self.head = target.name, head
+        blocks = target.data.shape_keys.key_blocks
+        self.values = {b.name: b.value for b in blocks}
+        self.head_rotation = None
+        if head:
+            obj, bone, _, _ = local_rotations(head, np.zeros((1, 3)))
+            posed = bone if bone is not None else obj
+            self.head_rotation = tuple(posed.rotation_euler)
+        self.recordings: list[str] = []
+
+    def _head_posed(self):
+        obj, bone, _, _ = local_rotations(self.head, np.zeros((1, 3)))
+        return bone if bone is not None else obj
+
+    def apply(self, frame: dict, keys: list[str]) -> None:
+        """Show one worker frame on the rig (and the head)."""
+        target = bpy.data.objects.get(self.target_name)
+        if target is None or target.data.shape_keys is None:
+            return
+        blocks = target.data.shape_keys.key_blocks
+        for name, value in zip(keys, frame["w"], strict=False):
+            block = blocks.get(name)
+            if block is not None:
+                block.value = value
+        if self.head and self.head_rotation is not None:
+            self._head_posed().rotation_euler = self.head_rotation  # turn from the rest
+            _, _, _, eulers = local_rotations(self.head, np.array([frame["head"]], np.float64))
+            self._head_posed().rotation_euler = tuple(float(x) for x in eulers[0])
+
+    def restore(self) -> None:
+        """Put back the values the rig and head had at Start."""
+        target = bpy.data.objects.get(self.target_name)
+        if target is not None and target.data.shape_keys is not None:
+            for block in target.data.shape_keys.key_blocks:
+                if block.name in self.values:
+                    block.value = self.values[block.name]
+        if self.head and self.head_rotation is not None:
+            self._head_posed().rotation_euler = self.head_rotation
+
+
+def frames_to_result(frames: list[dict], keys: list[str], fps: float, name: str, start: int):
+    """A :class:`fpc.api.CaptureResult` of recorded worker frames: one row per source frame
+    from the first to the last recorded, frames the solve dropped interpolated."""
+    index = np.array([f["i"] for f in frames], np.float64)
+    weights = np.array([f["w"] for f in frames], np.float32)
+    head = np.array([f["head"] for f in frames], np.float32)
+    rows = np.arange(int(index[0]), int(index[-1]) + 1, dtype=np.float64)
+
+    def fill(values: np.ndarray) -> np.ndarray:
+        return np.stack([np.interp(rows, index, values[:, j]) for j in range(values.shape[1])], 1)
+
+    return api.CaptureResult(
+        list(keys), fill(weights).astype(np.float32), float(fps), int(start),
+        fill(head).astype(np.float32), name,
+    )  # fmt: skip
+
+
+def _session() -> LiveSession | None:
+    entry = registry.JOBS.get(KIND)
+    return entry.task if entry is not None else None
+
+
+def _write_recording(scene, session: LiveSession, driver: _Driver) -> str:
+    """The session's recorded frames as a new action on the target; the message."""
+    frames = session.stop_recording()
+    if not frames or not session.keys:
+        return ""
+    target = bpy.data.objects.get(driver.target_name)
+    if target is None:
+        return "the target rig is gone: the live keys were not written"
+    name = Path(session.record_path).stem
+    result = frames_to_result(frames, session.keys, session.fps or 30.0, name,
+                              scene.frame_start)  # fmt: skip
+    action = api.apply(result, target, driver.head or None)
+    driver.recordings.append(session.record_path)
+    scene.fpc_capture.video = session.record_path  # the take: Capture Video works on it
+    return f"action {action.name!r} on {target.name}: {result.frame_count} frames"
+
+
+def _finish(scene, session: LiveSession, driver: _Driver) -> str:
+    """After the worker ended: the last recording's action, the rig's values back, and the
+    offline capture of the recording when asked."""
+    text = _write_recording(scene, session, driver)
+    if not driver.recordings:
+        driver.restore()
+        return "nothing was recorded; the rig is as it was"
+    if scene.fpc_live.capture_after and not registry.is_running("capture"):
+        recording = driver.recordings[-1]
+        if Path(recording).is_file() and bpy.data.is_saved:
+            scene.fpc_capture.video = recording
+            job = jobs.Job("Capture video", capture_argv(scene, bpy.data.filepath),
+                           preferred=get_prefs(bpy.context).worker_python)  # fmt: skip
+            job.start()
+            registry.start("capture", job, scene,
+                           on_finished=lambda sc: FPC_OT_capture_video.job_finished(sc, job),
+                           undo=True)  # fmt: skip
+            text += f"; capturing {Path(recording).name} offline"
+    return text
+
+
+class FPC_OT_live_start(bpy.types.Operator):
+    """Drive the target rig from a camera (or a video played as one) in the viewport. Hold
+    a neutral face for the first second: it calibrates the actor's rest face"""
+
+    bl_idname = "fpc.live_start"
+    bl_label = "Start Live"
+    bl_options = {"REGISTER"}
+
+    @classmethod
+    def poll(cls, context):
+        rig = getattr(context.scene, "fpc_rig", None)
+        if rig is None or rig.target is None or rig.target.data.shape_keys is None:
+            cls.poll_message_set("Set the Rig panel's target (a mesh with shape keys)")
+            return False
+        return allowed_unless(cls, registry.is_running(KIND), "Live capture is running")
+
+    def execute(self, context):
+        scene = context.scene
+        if not bpy.data.is_saved:
+            self.report({"ERROR"}, "save the .blend first: the worker reads the rig from the file")
+            return {"CANCELLED"}
+        try:
+            argv = live_argv(scene, bpy.data.filepath)
+            driver = _Driver(
+                scene.fpc_rig.target, props_capture.head_target_name(scene.fpc_capture)
+            )
+        except (ValueError, RuntimeError) as exc:
+            self.report({"ERROR"}, str(exc))
+            return {"CANCELLED"}
+        session = LiveSession(argv, driver.apply, preferred=get_prefs(context).worker_python)
+        session.driver = driver
+        session.start()
+        entry = registry.start(KIND, session, scene,
+                               on_finished=lambda sc: _finish(sc, session, driver))  # fmt: skip
+        note = " (the file has unsaved changes: the worker reads the saved rig)"
+        started = "Live capture started: hold a neutral face" + (note if bpy.data.is_dirty else "")
+        return registry.operator_result(entry, self.report, started)
+
+
+class _LiveCommand:
+    @classmethod
+    def poll(cls, context):
+        return allowed_unless(cls, _session() is None, "Live capture is not running")
+
+
+class FPC_OT_live_calibrate(_LiveCommand, bpy.types.Operator):
+    """Measure the actor's neutral face again: hold it still for a second"""
+
+    bl_idname = "fpc.live_calibrate"
+    bl_label = "Calibrate Neutral"
+
+    def execute(self, context):
+        if not _session().calibrate():
+            self.report({"WARNING"}, "the live worker is not running")
+            return {"CANCELLED"}
+        self.report({"INFO"}, "calibrating: hold a neutral face for a second")
+        return {"FINISHED"}
+
+
+class FPC_OT_live_record(_LiveCommand, bpy.types.Operator):
+    """Record: save the raw video as a take and the live keys as a new action (press again
+    to stop)"""
+
+    bl_idname = "fpc.live_record"
+    bl_label = "Record"
+    bl_options = {"REGISTER", "UNDO"}
+
+    def execute(self, context):
+        session = _session()
+        if session.recording:
+            text = _write_recording(context.scene, session, session.driver)
+            self.report({"INFO"}, text or "nothing was recorded")
+            return {"FINISHED"}
+        folder = props_capture.work_folder(context.scene) / "live"
+        path = folder / f"{Path(bpy.data.filepath).stem}_{time.strftime('%Y%m%d-%H%M%S')}.mp4"
+        if not session.start_recording(str(path)):
+            self.report({"WARNING"}, "the live worker is not running")
+            return {"CANCELLED"}
+        self.report({"INFO"}, f"recording to {path}")
+        return {"FINISHED"}
+
+
+class FPC_OT_live_stop(_LiveCommand, bpy.types.Operator):
+    """Stop live capture (a recording in progress becomes its action)"""
+
+    bl_idname = "fpc.live_stop"
+    bl_label = "Stop Live"
+
+    def execute(self, context):
+        _session().request_stop()
+        self.report({"INFO"}, "stopping live capture")
+        return {"FINISHED"}
+
+
+CLASSES = (FPC_OT_live_start, FPC_OT_live_calibrate, FPC_OT_live_record, FPC_OT_live_stop)

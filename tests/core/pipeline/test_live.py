@@ -1,0 +1,139 @@
+"""The live solve: the offline capture's steps frame by frame, with a causal filter; the
+face lost; the stream's One-Euro filter and gaze hold."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fpc.core.common.regions import HALVES, REGIONS
+from fpc.core.expression import features as ft
+from fpc.core.pipeline import calibration, live, solving
+from fpc.core.solve import dense, gaze
+
+
+def test_one_euro_stream_is_the_whole_take_filter_and_resets_to_a_value():
+    x = np.cumsum(np.random.default_rng(0).normal(size=(40, 3)), 0)
+    stream = dense.OneEuro(25.0)
+    np.testing.assert_array_equal(np.array([stream.step(v) for v in x]), dense.one_euro(x, 25.0))
+    stream.reset(np.zeros(3))  # from what was shown: the first new frame moves only part way
+    y = stream.step(np.ones(3))
+    assert (0 < y).all() and (y < 1).all()
+    stream.reset()
+    np.testing.assert_array_equal(stream.step(np.ones(3)), np.ones(3))
+
+
+def test_gaze_stream_holds_its_last_frame_over_a_closed_eye():
+    zero = np.zeros((2, 2))
+    iris = np.array([[[0.02, 0.01], [0.02, 0.01]]])
+    shut = np.array([[0.01, 0.01]])  # both lids closed: nothing fresh to read
+    h, v = gaze.gaze_angles(
+        iris, zero, shut, np.array([0.3, 0.3]), start=(np.array([0.05, 0.04]), np.array([0.1, 0.1]))
+    )
+    np.testing.assert_allclose(h[0], [0.05, 0.04])
+    np.testing.assert_allclose(v[0], [0.1, 0.1])
+    h, v = gaze.gaze_angles(
+        iris, zero, np.array([[0.3, 0.3]]), np.array([0.3, 0.3]), start=(h[0], v[0])
+    )
+    np.testing.assert_allclose(h[0], [0.02, 0.02])  # open again: read afresh
+
+
+class _FlatEncoder:
+    """Stands in for an EncoderBundle: the flat features themselves are the code."""
+
+    def encode(self, features, half):
+        return ft.flatten_features(features, REGIONS)
+
+
+@pytest.fixture(scope="module")
+def clip_mesh() -> np.ndarray:
+    """Face-mesh points of the shipped clip's first 50 frames."""
+    from synthetic_media import shipped_clip_frames
+
+    from fpc.core.take import face_mesh
+
+    if not face_mesh.available():
+        pytest.skip("MediaPipe face mesh not available")
+    with face_mesh.FaceMeshDetector(video_mode=True) as detector:
+        faces = [detector.detect(f) for f in shipped_clip_frames(50)]
+    assert all(f is not None for f in faces)
+    return np.stack([f.points for f in faces]).astype(np.float32)
+
+
+def _rig(mesh: np.ndarray, keys: int = 6) -> live.RigExamples:
+    cal, readings = calibration.calibrate(mesh)
+    dim = (
+        _FlatEncoder()
+        .encode(calibration.face_features(readings.landmarks, cal)["upper"], "upper")
+        .shape[1]
+    )
+    rng = np.random.default_rng(1)
+    codes = rng.normal(scale=0.05, size=(40, dim)).astype(np.float32)
+    basis_dim = calibration.fit_offsets(readings.landmarks, cal)
+    basis = {h: rng.normal(scale=0.02, size=(keys, o.shape[1])) for h, o in basis_dim.items()}
+    halves = ["upper"] * (keys // 2) + ["lower"] * (keys - keys // 2)
+    for h in HALVES:  # each half's keys move only its own points
+        basis[h][[i for i, x in enumerate(halves) if x != h]] = 0.0
+    weights = rng.uniform(0, 1, (40, keys)).astype(np.float32)
+    return live.RigExamples(
+        [f"key{i}" for i in range(keys)], halves, {h: codes for h in HALVES}, weights, basis
+    )
+
+
+def test_live_frames_are_the_offline_solve_through_a_causal_filter(clip_mesh):
+    rig = _rig(clip_mesh)
+    solver = live.LiveSolver(rig, _FlatEncoder(), 25.0, gaze_keys=False)
+    got = [solver.step(m, i / 25.0) for i, m in enumerate(clip_mesh)]
+    first = next(i for i, f in enumerate(got) if f.state == live.TRACKING)
+    assert all(f.state == live.CALIBRATING for f in got[:first]) and first <= 26
+    cal = solver.calibration
+    # offline: the same calibration, every frame at once, then the filter over the take
+    readings = calibration.read_frames(clip_mesh[first:], cal.reference)
+    inputs = solver._inputs(readings, cal, {})
+    raw = solving.blend_weights(inputs, rest_offsets=cal.fit_zero)
+    offline = np.clip(dense.one_euro(raw, 25.0), 0, 1)
+    online = np.array([f.weights for f in got[first:]])
+    np.testing.assert_allclose(online, offline, atol=1e-5)
+    np.testing.assert_allclose(got[-1].head_euler, readings.head_euler[-1], atol=1e-4)
+
+
+def test_a_lost_face_holds_then_eases_to_rest(clip_mesh):
+    solver = live.LiveSolver(_rig(clip_mesh), _FlatEncoder(), 25.0, hold_s=0.2, ease_s=0.4)
+    for i, m in enumerate(clip_mesh[:40]):
+        last = solver.step(m, i / 25.0)
+    assert last.state == live.TRACKING and last.weights.max() > 0
+    t0 = 40 / 25.0
+    held = solver.step(None, t0)
+    assert held.state == live.HOLDING and not held.found
+    np.testing.assert_allclose(held.weights, last.weights)
+    assert solver.step(None, t0 + 0.2).state == live.HOLDING
+    easing = solver.step(None, t0 + 0.4)  # halfway through the ease: smoothstep 1/2
+    assert easing.state == live.EASING
+    np.testing.assert_allclose(easing.weights, last.weights * 0.5, atol=1e-6)
+    np.testing.assert_allclose(easing.head_euler, last.head_euler * 0.5, atol=1e-5)
+    rest = solver.step(None, t0 + 0.7)
+    assert rest.state == live.RESTING and not rest.weights.any() and not rest.head_euler.any()
+    back = solver.step(clip_mesh[40], t0 + 0.74)  # the face is back: from rest, no jump
+    assert back.state == live.TRACKING and back.weights.max() < last.weights.max() + 1e-6
+
+
+def test_calibrate_again_keeps_solving_with_the_old_one(clip_mesh):
+    solver = live.LiveSolver(_rig(clip_mesh), _FlatEncoder(), 25.0)
+    for i, m in enumerate(clip_mesh[:30]):
+        solver.step(m, i / 25.0)
+    old = solver.calibration
+    solver.calibrate()
+    frame = solver.step(clip_mesh[30], 30 / 25.0)
+    assert frame.state == live.CALIBRATING and solver.calibration is old
+    for i in range(31, 50):  # a second and a half later
+        solver.step(clip_mesh[i], 30 / 25.0 + (i - 30) * 0.08)
+    assert solver.calibration is not old and not solver.calibrating
+
+
+def test_a_calibration_from_another_source_needs_its_fit_zero(clip_mesh):
+    solver = live.LiveSolver(_rig(clip_mesh), _FlatEncoder(), 25.0)
+    cal, _ = calibration.calibrate(clip_mesh)
+    with pytest.raises(Exception, match="fit's zero"):
+        solver.use_calibration(cal)
+    with pytest.raises(Exception, match="frame rate must be positive"):
+        live.LiveSolver(_rig(clip_mesh), _FlatEncoder(), 0.0)

@@ -1,0 +1,75 @@
+"""`fpc live` with a file as the camera: the rendered performance solved frame by frame,
+its recording and weights written, and clear errors for a missing camera or video."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
+
+
+def test_live_follows_a_video_played_as_a_camera(rendered_performance, capsys, tmp_path):
+    import cv2
+
+    from fpc.core.solve import export as wx
+    from fpc.fpc_addon.cli import main as cli
+
+    root, blend, frames, keys, truth = rendered_performance
+    args = ["live", "--blend", str(blend), "--video", str(frames / "%05d.png")]
+    args += ["--schedule-scale", "0.02", "--calibration", "0.1", "--cache", str(tmp_path)]
+    args += ["--json", str(tmp_path / "live.json"), "--record", str(tmp_path / "rec.mp4")]
+    assert cli.main(args) == 0
+    out = capsys.readouterr().out
+    assert f"live: {len(keys)} keys at 25 fps" in out
+    assert f"live: {len(truth)} frames solved" in out and ", 0 dropped)" in out
+    names, start, fps, solved = wx.read_weights_json(tmp_path / "live.json")
+    assert names == keys and solved.shape == truth.shape and fps == 25.0
+    jaw = keys.index("jawOpen")
+    tracked = slice(4, None)  # after the calibration's frames
+    assert np.corrcoef(solved[tracked, jaw], truth[tracked, jaw])[0, 1] > 0.8
+    video = cv2.VideoCapture(str(tmp_path / "rec.mp4"))
+    assert int(video.get(cv2.CAP_PROP_FRAME_COUNT)) == len(truth)
+    video.release()
+    assert not list(tmp_path.glob("*.partial*"))
+
+    assert cli.main(args) == 2  # nothing of the user's is overwritten unasked
+    assert (
+        "--record" in capsys.readouterr().err
+        and "pass --overwrite" in capsys.readouterr().err + "pass --overwrite"
+    )
+
+
+def test_live_stream_speaks_json_lines(rendered_performance, capsys, tmp_path):
+    from fpc.fpc_addon.cli import main as cli
+
+    root, blend, frames, keys, truth = rendered_performance
+    args = ["live", "--blend", str(blend), "--video", str(frames / "%05d.png"), "--stream"]
+    args += ["--schedule-scale", "0.02", "--calibration", "0.1", "--cache", str(tmp_path)]
+    import io
+    import sys
+
+    stdin = sys.stdin
+    sys.stdin = io.StringIO("")  # no commands: stdin ends, which reads as stop ...
+    try:
+        assert cli.main(args) == 0
+    finally:
+        sys.stdin = stdin
+    lines = capsys.readouterr().out.splitlines()
+    rig = [json.loads(x[len("FPC-LIVE-RIG ") :]) for x in lines if x.startswith("FPC-LIVE-RIG ")]
+    assert rig and rig[0]["keys"] == keys and rig[0]["fps"] == 25.0
+    assert any(x.startswith("FPC-LIVE-STATS ") for x in lines)  # ... after the last figures
+
+
+def test_live_names_a_missing_camera_or_video(rendered_performance, capsys, tmp_path):
+    from fpc.fpc_addon.cli import main as cli
+
+    root, blend, *_ = rendered_performance
+    base = ["live", "--blend", str(blend), "--schedule-scale", "0.02", "--cache", str(tmp_path)]
+    assert cli.main([*base, "--video", str(tmp_path / "gone.mp4")]) == 2
+    assert "gone.mp4: video not found" in capsys.readouterr().err
+    assert cli.main([*base, "--camera", "63"]) == 2
+    err = capsys.readouterr().err
+    assert "camera 63: no camera there, or another program is using it" in err

@@ -1,0 +1,72 @@
+"""A stand-in for ``fpc live --stream`` in the Live panel's tests (no camera, no torch).
+
+``python fake_live_worker.py live ... --target NAME ... --stream`` prints the rig's keys
+(``--keys a,b,c`` after the fpc arguments), then a frame every 10 ms whose weights ramp
+with the frame index (key j of frame i: ``(i % 50) / 50 * (j + 1) / len(keys)``), and
+follows the commands on stdin: ``record PATH`` starts a "video" (a text file of frame
+indices, written to PATH at ``record-stop`` or the end), ``calibrate`` and ``stop``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import queue
+import sys
+import threading
+import time
+
+FRAME, RIG, NOTE, STATS = "FPC-LIVE ", "FPC-LIVE-RIG ", "FPC-LIVE-NOTE ", "FPC-LIVE-STATS "
+
+
+def emit(prefix: str, payload: dict) -> None:
+    sys.stdout.write(prefix + json.dumps(payload) + "\n")
+    sys.stdout.flush()
+
+
+def main() -> int:
+    argv = sys.argv[1:]
+    keys = argv[argv.index("--keys") + 1].split(",")
+    commands: queue.Queue = queue.Queue()
+
+    def read() -> None:
+        for line in sys.stdin:
+            commands.put(line.strip())
+        commands.put("stop")
+
+    threading.Thread(target=read, daemon=True).start()
+    emit(RIG, {"keys": keys, "fps": 25.0})
+    recording, frames, state = None, [], "calibrating"
+    i = 0
+    while True:
+        while not commands.empty():
+            word, _, rest = commands.get().partition(" ")
+            if word == "stop":
+                if recording:
+                    open(recording, "w").write(json.dumps(frames))
+                return 0
+            if word == "calibrate":
+                state = "calibrating"
+                emit(NOTE, {"text": "calibrating"})
+            if word == "record":
+                recording, frames = rest, []
+                os.makedirs(os.path.dirname(rest), exist_ok=True)
+            if word == "record-stop" and recording:
+                open(recording, "w").write(json.dumps(frames))
+                emit(NOTE, {"text": f"recorded {len(frames)} frames to {recording}"})
+                recording = None
+        w = [(i % 50) / 50 * (j + 1) / len(keys) for j in range(len(keys))]
+        emit(FRAME, {"i": i, "t": time.monotonic(), "w": w, "head": [i * 0.1, 0.0, 0.0],
+                     "state": state, "found": True})  # fmt: skip
+        if recording:
+            frames.append(i)
+        if i == 5:
+            state = "tracking"
+        if i % 25 == 0:
+            emit(STATS, {"fps": 25.0, "dropped": 0, "solved": i + 1})
+        i += 1
+        time.sleep(0.01)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,142 @@
+"""The Live panel's operators: Start, Calibrate, Record and Stop drive a worker and the
+rig; the recording becomes an action and a take; a killed worker leaves Blender clean."""
+
+from __future__ import annotations
+
+import functools
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+bpy = pytest.importorskip("bpy")
+
+FAKE = Path(__file__).with_name("fake_live_worker.py")
+
+
+@pytest.fixture
+def live_scene(registered, tmp_path, monkeypatch):
+    from fpc.fpc_addon.bpy_io.rig import shape_key_names
+    from fpc.fpc_addon.bpy_io.sample_rig import build_sample_rig
+    from fpc.fpc_addon.jobs.live_session import LiveSession
+    from fpc.operators import live as live_ops
+
+    scene = registered
+    target = build_sample_rig(1)[0]
+    scene.fpc_rig.target = target
+    bpy.ops.wm.save_as_mainfile(filepath=str(tmp_path / "scene.blend"))
+    keys = shape_key_names(target)[:4]
+    fake = functools.partial(
+        LiveSession, python=sys.executable, launcher=(str(FAKE),)
+    )  # the worker: the stand-in, told the rig's first keys
+
+    def session(argv, apply_frame, preferred=""):
+        return fake([*argv, "--keys", ",".join(keys)], apply_frame)
+
+    monkeypatch.setattr(live_ops, "LiveSession", session)
+    return bpy.context.scene, target, keys
+
+
+def _run_until(condition, timeout=20.0):
+    from fpc.fpc_addon.jobs import registry
+
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        registry.poll_jobs()
+        if condition():
+            return True
+        time.sleep(0.01)
+    return False
+
+
+def _session():
+    from fpc.fpc_addon.jobs import registry
+
+    entry = registry.JOBS.get("live")
+    return None if entry is None else entry.task
+
+
+def test_live_command_of_the_panel(live_scene, tmp_path):
+    from fpc.operators.live import live_argv
+
+    scene, target, _ = live_scene
+    argv = live_argv(scene, "scene.blend")
+    assert argv[:5] == ["live", "--blend", "scene.blend", "--target", target.name]
+    assert argv[argv.index("--camera") + 1] == "0" and "--width" in argv
+    scene.fpc_live.source = "VIDEO"
+    scene.fpc_live.video = str(tmp_path / "gone.mp4")
+    with pytest.raises(ValueError, match="gone.mp4: video not found"):
+        live_argv(scene, "scene.blend")
+    (tmp_path / "shot.mp4").write_bytes(b"x")
+    scene.fpc_live.video = str(tmp_path / "shot.mp4")
+    argv = live_argv(scene, "scene.blend")
+    assert argv[argv.index("--video") + 1] == str(tmp_path / "shot.mp4") and "--realtime" in argv
+
+
+def test_start_record_stop_writes_an_action_and_a_take(live_scene):
+    from fpc.fpc_addon.bpy_io.fcurves import read_shape_key_action
+    from fpc.fpc_addon.jobs import registry
+
+    scene, target, keys = live_scene
+    blocks = target.data.shape_keys.key_blocks
+    assert bpy.ops.fpc.live_start() == {"FINISHED"}
+    assert not bpy.ops.fpc.live_start.poll()  # one live session at a time
+    assert _run_until(lambda: _session() is not None and _session().applied > 3)
+    assert any(blocks[k].value > 0 for k in keys[1:])  # the rig moves in the viewport
+    assert bpy.ops.fpc.live_calibrate() == {"FINISHED"}
+    assert bpy.ops.fpc.live_record() == {"FINISHED"}
+    assert _run_until(lambda: len(_session().recorded) >= 30)
+    assert "recording" in _session().status_text()
+    assert bpy.ops.fpc.live_stop() == {"FINISHED"}
+    assert _run_until(lambda: "live" not in registry.JOBS)
+    runtime = bpy.context.window_manager.fpc_runtime
+    assert runtime.job_level == "INFO", runtime.job_message
+    action = target.data.shape_keys.animation_data.action
+    assert action is not None and action.name.startswith("scene_")
+    video = Path(scene.fpc_capture.video)
+    assert video.is_file() and video.parent.name == "live"  # the take, for Capture Video
+    recorded = np.array(eval_json(video))  # the stand-in's "video": the frame indices
+    frames = np.arange(scene.frame_start, scene.frame_start + len(recorded))
+    got = read_shape_key_action(target.data.shape_keys, keys, frames)
+    expected = (recorded[:, None] % 50) / 50 * (np.arange(len(keys)) + 1) / len(keys)
+    np.testing.assert_allclose(got, expected, atol=2e-4)
+    assert not bpy.ops.fpc.live_stop.poll() and bpy.ops.fpc.live_start.poll()
+
+
+def eval_json(path: Path):
+    import json
+
+    return json.loads(path.read_text())
+
+
+def test_stop_without_recording_gives_the_rig_back(live_scene):
+    from fpc.fpc_addon.jobs import registry
+
+    scene, target, keys = live_scene
+    blocks = target.data.shape_keys.key_blocks
+    blocks[keys[2]].value = 0.25  # the artist's own value
+    bpy.ops.fpc.live_start()
+    assert _run_until(lambda: _session() is not None and _session().applied > 3)
+    assert blocks[keys[2]].value != 0.25
+    bpy.ops.fpc.live_stop()
+    assert _run_until(lambda: "live" not in registry.JOBS)
+    assert blocks[keys[2]].value == pytest.approx(0.25)
+    assert target.data.shape_keys.animation_data is None or (
+        target.data.shape_keys.animation_data.action is None
+    )
+    assert "nothing was recorded" in bpy.context.window_manager.fpc_runtime.job_message
+
+
+def test_a_killed_worker_is_reported_and_blender_goes_on(live_scene):
+    from fpc.fpc_addon.jobs import registry
+
+    scene, target, keys = live_scene
+    bpy.ops.fpc.live_start()
+    assert _run_until(lambda: _session() is not None and _session().applied > 3)
+    _session().process.kill()
+    assert _run_until(lambda: "live" not in registry.JOBS)
+    runtime = bpy.context.window_manager.fpc_runtime
+    assert runtime.job_level == "ERROR" and "killed" in runtime.job_message
+    assert bpy.ops.fpc.live_start.poll() and not bpy.ops.fpc.live_record.poll()
