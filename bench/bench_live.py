@@ -2,7 +2,8 @@
 the latency from frame read to weights applied on the rig, dropped frames, memory over
 the run, and the live weights against the offline ``fpc capture`` of the same video.
 
-The shipped GRID clip is played forward and back, scaled into 640x480, for ``--minutes``
+The shipped GRID clip is played forward and back, scaled into 640x480 at ``--fps`` (default
+30: a webcam's rate; the clip's own is 25, so it plays faster), for ``--minutes``
 (default 1; the issue's drift check is ``--minutes 10``), and played in real time by
 :func:`fpc.api.live` onto the sample rig; each solved frame is applied to the rig's shape
 keys in this process, as Blender's timer does. The offline capture of the same video
@@ -10,7 +11,7 @@ keys in this process, as Blender's timer does. The offline capture of the same v
 Pearson r of live against offline is reported at lag 0 and at the best lag of 0-2
 frames (the causal filter's delay).
 
-usage: python bench/bench_live.py --out DIR [--minutes 1]
+usage: python bench/bench_live.py --out DIR [--minutes 1] [--fps 30]
 """
 
 from __future__ import annotations
@@ -70,6 +71,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path("bench_out/live"))
     parser.add_argument("--minutes", type=float, default=1.0)
+    parser.add_argument("--fps", type=float, default=30.0, help="the camera's rate")
     args = parser.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
 
@@ -81,7 +83,9 @@ def main(argv: list[str] | None = None) -> int:
     blend = args.out / "sample_rig.blend"
     save_sample_rig(blend)
     bpy.ops.wm.open_mainfile(filepath=str(blend))
-    video = write_video(args.out / f"live_{args.minutes:g}min.mp4", args.minutes * 60.0)
+    video = write_video(
+        args.out / f"live_{args.minutes:g}min_{args.fps:g}fps.mp4", args.minutes * 60.0, args.fps
+    )
     target = api.target_rig()
     examples, encoder = api.live_rig(target, cache=args.out / "cache")
     blocks = target.data.shape_keys.key_blocks
@@ -104,7 +108,7 @@ def main(argv: list[str] | None = None) -> int:
     )  # fmt: skip
     stats = result.stats
     lat = np.array(latencies) * 1000.0
-    minute = max(1, int(25 * 60 * 0.9))
+    minute = max(1, int(args.fps * 60 * 0.9))
     first, last = lat[: min(len(lat), minute)], lat[-min(len(lat), minute) :]
     mem = np.array(memory)
     slope = float(np.polyfit(mem[1:, 0] / 60.0, mem[1:, 1], 1)[0]) if len(mem) > 3 else 0.0
@@ -120,7 +124,7 @@ def main(argv: list[str] | None = None) -> int:
     rows = np.arange(idx[0], idx[-1] + 1)
     live_full = np.stack([np.interp(rows, idx, live_w[:, j]) for j in range(live_w.shape[1])], 1)
     off = offline[rows]
-    calibrated = 25  # the first second calibrates the rest face
+    calibrated = int(args.fps)  # the first second calibrates the rest face
     moving = np.flatnonzero(off[calibrated:].std(0) > 0.02)
 
     def rs(lag: int) -> np.ndarray:
@@ -132,7 +136,7 @@ def main(argv: list[str] | None = None) -> int:
     report = {
         "machine": sys.platform,
         "minutes": args.minutes,
-        "video": f"{SIZE[0]}x{SIZE[1]} at 25 fps",
+        "video": f"{SIZE[0]}x{SIZE[1]} at {args.fps:g} fps",
         "stats": stats,
         "latency_applied_ms": {
             "p50": float(np.percentile(lat, 50)),

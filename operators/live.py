@@ -39,7 +39,7 @@ def live_argv(scene, blend_path: str) -> list[str]:
         argv += ["--camera", str(s.camera), "--width", str(s.width), "--height", str(s.height)]
     else:
         video = bpy.path.abspath(s.video)
-        if not Path(video).is_file():
+        if not Path(video).is_file() and "%" not in Path(video).name:  # %05d.png: a sequence
             raise ValueError(f"{video}: video not found; choose the Live panel's video")
         argv += ["--video", video, "--realtime"]
     take = getattr(scene, "fpc_take", None)

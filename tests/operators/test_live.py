@@ -140,3 +140,57 @@ def test_a_killed_worker_is_reported_and_blender_goes_on(live_scene):
     runtime = bpy.context.window_manager.fpc_runtime
     assert runtime.job_level == "ERROR" and "killed" in runtime.job_message
     assert bpy.ops.fpc.live_start.poll() and not bpy.ops.fpc.live_record.poll()
+
+
+def test_the_panel_shows_a_running_session(live_scene):
+    from strict_layout import draw_panel
+
+    from fpc.fpc_addon.jobs import registry
+    from fpc.panels.live import FPC_PT_live
+
+    bpy.ops.fpc.live_start()
+    assert _run_until(lambda: _session() is not None and _session().applied > 3)
+    drawn = draw_panel(FPC_PT_live, bpy.context)
+    assert any(label.startswith("Live capture: ") and "fps" in label for label in drawn.labels())
+    bpy.ops.fpc.live_stop()
+    assert _run_until(lambda: "live" not in registry.JOBS)
+    assert draw_panel(FPC_PT_live, bpy.context).operators() == ["fpc.live_start"]
+
+
+@pytest.mark.usefixtures("one_torch_thread")
+def test_a_video_as_the_camera_through_the_panel(
+    rendered_performance, registered, tmp_path, monkeypatch
+):
+    """The real worker: ``fpc live`` on the rendered performance, Record, the video's end."""
+    from fpc.fpc_addon.bpy_io.fcurves import read_shape_key_action
+    from fpc.fpc_addon.jobs import registry
+    from fpc.operators import live as live_ops
+
+    root, blend, frames, keys, truth = rendered_performance
+    bpy.ops.wm.open_mainfile(filepath=str(blend))
+    scene = bpy.context.scene
+    scene.fpc_rig.target = bpy.data.objects["FPC_Head_00"]
+    bpy.ops.wm.save_as_mainfile(filepath=str(tmp_path / "live.blend"))
+    scene.fpc_live.source = "VIDEO"
+    scene.fpc_live.video = str(frames / "%05d.png")
+    quick = live_ops.live_argv
+    monkeypatch.setattr(
+        live_ops, "live_argv",
+        lambda *a: [*quick(*a), "--schedule-scale", "0.02", "--calibration", "0.1"],
+    )  # fmt: skip  # a small encoder, a short calibration: the take is 24 frames
+    assert bpy.ops.fpc.live_start() == {"FINISHED"}
+    assert _run_until(lambda: _session() is not None and bool(_session().keys), timeout=120)
+    assert bpy.ops.fpc.live_record() == {"FINISHED"}
+    assert _run_until(lambda: "live" not in registry.JOBS, timeout=60)  # the video ended
+    runtime = bpy.context.window_manager.fpc_runtime
+    assert runtime.job_level == "INFO" and "action" in runtime.job_message, runtime.job_message
+    video = Path(scene.fpc_capture.video)
+    assert video.is_file() and video.suffix == ".mp4"
+    shape_keys = bpy.data.objects["FPC_Head_00"].data.shape_keys
+    action = shape_keys.animation_data.action
+    first, last = (int(x) for x in action.frame_range)
+    got = read_shape_key_action(shape_keys, keys, np.arange(first, last + 1))
+    assert len(got) >= 12
+    jaw = keys.index("jawOpen")
+    performed = truth[-len(got) :, jaw]  # the recording ran to the video's end
+    assert np.corrcoef(got[:, jaw], performed)[0, 1] > 0.7
