@@ -329,6 +329,7 @@ def prepare(
     thumbnails: str | Path | None = None,
     thumbnail_size: int = THUMBNAIL_SIZE,
     fps: float = 24.0,
+    calibration_s: float | None = None,
     progress: ProgressCallback | None = None,
     notify: Notify = _silent,
 ) -> SolveInputs:
@@ -337,7 +338,9 @@ def prepare(
     cached encoder, :func:`rig_encoder`). ``thumbnails``: a folder for the library's
     ``thumbnail_size`` px thumbnails (for picking keyframes; None renders none).
     ``gaze``: the eyeLook keys come from the irises; ``fps``: the rate of a ``.npy``
-    landmark take (a take folder has its own). Save the result with
+    landmark take (a take folder has its own); ``calibration_s``: the actor's rest face is
+    measured on the take's first seconds only (they hold a neutral face there), as
+    :func:`live` does; None: over the whole take. Save the result with
     ``inputs.save(folder)``."""
     import bpy
 
@@ -367,10 +370,27 @@ def prepare(
         progress=progress,
         notify=notify,
         shifted=shifted,
+        calibration_frames=_calibration_frames(calibration_s, take, rest_frame),
     )
     if not gaze:
         inputs.direct_names, inputs.direct_weights = [], None
     return inputs
+
+
+def _calibration_frames(seconds: float | None, take, rest_frame: int | None) -> int | None:
+    """Take frames in the first ``seconds`` (None: no window)."""
+    if seconds is None:
+        return None
+    if rest_frame is not None:
+        raise FPCError("give a rest frame or calibration seconds, not both")
+    if not seconds > 0:
+        raise FPCError(f"calibration seconds must be positive, not {seconds}")
+    frames = max(3, int(round(seconds * take.fps)))
+    if frames > take.frame_count:
+        raise FPCError(
+            f"the calibration's {seconds:g} s are longer than the take ({take.frame_count} frames)"
+        )
+    return frames
 
 
 def solve(
@@ -491,6 +511,7 @@ def capture(
     helmet: bool = False,
     face: str | int = "largest",
     rest_frame: int | None = None,
+    calibration_s: float | None = None,
     gaze: bool = True,
     shifted: bool = True,
     neighbours: int = _dense.DEFAULT_K,
@@ -510,7 +531,8 @@ def capture(
     ``apply_to_rig``, a new action on the rig (:func:`apply`). ``blend``: open this .blend
     first. ``progress(done, total, message)`` hears the take's frames, then the encoder's
     iterations when it is trained; ``message`` starts with the step (``preprocess``,
-    ``encoder``).
+    ``encoder``). ``calibration_s``: the actor's rest face from the take's first seconds,
+    as :func:`live` measures it (:func:`prepare`).
 
     In a Python without torch, OpenCV and MediaPipe (Blender's own), the steps before
     :func:`apply` run as ``fpc capture`` in the worker Python (FPC's preferences) on the
@@ -529,7 +551,7 @@ def capture(
     if not _worker_packages_here():
         argv = _capture_argv(
             video, target, take, cache, poses, encoder, helmet, face, rest_frame, gaze,
-            shifted, neighbours, temporal_filter, schedule_scale, seed, overwrite,
+            shifted, neighbours, temporal_filter, schedule_scale, seed, overwrite, calibration_s,
         )  # fmt: skip
         result = _capture_in_worker(argv, Path(video).stem, progress, should_cancel, say)
         if apply_to_rig:
@@ -571,6 +593,7 @@ def capture(
         encoder,
         poses=library,
         rest_frame=rest_frame,
+        calibration_s=calibration_s,
         gaze=gaze,
         shifted=shifted,
         notify=say,
@@ -635,6 +658,7 @@ def live(
     face: str | int = "largest",
     gaze: bool = True,
     calibration_s: float = 1.0,
+    temporal_filter: bool = True,
     schedule_scale: float = _capture.SCHEDULE_SCALE,
     record: str | Path | None = None,
     seconds: float | None = None,
@@ -651,7 +675,8 @@ def live(
     its own rate as if it were a camera, else every frame as fast as it goes) onto ``rig``,
     frame by frame (:mod:`core.pipeline.live`). The first ``calibration_s`` seconds should
     show the actor's neutral face (they calibrate the rest face); ``record``: also save
-    the raw video there; ``schedule_scale``: of the rig's encoder, when it is trained.
+    the raw video there; ``schedule_scale``: of the rig's encoder, when it is trained;
+    ``temporal_filter``: the causal One-Euro filter (off: each frame's own solve).
 
     ``on_frame(frame, index)`` gets each :class:`core.pipeline.live.LiveFrame`;
     ``commands()`` the commands since its last call (``calibrate``, ``record PATH``,
@@ -704,7 +729,8 @@ def live(
     if on_start is not None:
         on_start(list(examples.key_names), float(source.fps))
     try:
-        solver = LiveSolver(examples, encoder, source.fps, calibration_s, gaze_keys=gaze)
+        solver = LiveSolver(examples, encoder, source.fps, calibration_s, gaze_keys=gaze,
+                            temporal_filter=temporal_filter)  # fmt: skip
         stats = run_live(source, detector, solver, take, commands, seconds, on_stats,
                          on_note=notify)  # fmt: skip
     finally:
@@ -738,7 +764,7 @@ def _worker_packages_here() -> bool:
 
 def _capture_argv(
     video, target, take, cache, poses, encoder, helmet, face, rest_frame, gaze, shifted,
-    neighbours, temporal_filter, schedule_scale, seed, overwrite,
+    neighbours, temporal_filter, schedule_scale, seed, overwrite, calibration_s=None,
 ) -> list[str]:  # fmt: skip
     """The ``fpc capture`` command of :func:`capture`'s arguments, on the saved file."""
     import bpy
@@ -757,6 +783,8 @@ def _capture_argv(
             argv += [option, str(Path(value).resolve())]
     if rest_frame is not None:
         argv += ["--rest-frame", str(rest_frame)]
+    if calibration_s is not None:
+        argv += ["--calibration", repr(float(calibration_s))]
     flags = {
         "--helmet": helmet,
         "--no-gaze": not gaze,

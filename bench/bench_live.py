@@ -7,9 +7,10 @@ The shipped GRID clip is played forward and back, scaled into 640x480 at ``--fps
 (default 1; the issue's drift check is ``--minutes 10``), and played in real time by
 :func:`fpc.api.live` onto the sample rig; each solved frame is applied to the rig's shape
 keys in this process, as Blender's timer does. The offline capture of the same video
-(:func:`fpc.api.capture`) is solved beside it; per key that moves (std > 0.02) the
-Pearson r of live against offline is reported at lag 0 and at the best lag of 0-2
-frames (the causal filter's delay).
+(:func:`fpc.api.capture`) is solved beside it twice: with the same neutral (its rest face
+from the first second, as live: then only the filter differs) and with its default (the
+rest face chosen over the whole take). Per key that moves (std > 0.02) the Pearson r of
+live against offline is reported at lag 0-2 frames (the causal filter's delay).
 
 usage: python bench/bench_live.py --out DIR [--minutes 1] [--fps 30]
 """
@@ -113,26 +114,38 @@ def main(argv: list[str] | None = None) -> int:
     mem = np.array(memory)
     slope = float(np.polyfit(mem[1:, 0] / 60.0, mem[1:, 1], 1)[0]) if len(mem) > 3 else 0.0
 
-    t0 = time.monotonic()
-    offline = api.capture(
-        video, target, take=args.out / f"{video.stem}.fpctake", cache=args.out / "cache",
-        apply_to_rig=False,
-    ).weights  # fmt: skip
-    offline_s = time.monotonic() - t0
     live_w = np.array(weights, np.float32)
     idx = np.array(index)
     rows = np.arange(idx[0], idx[-1] + 1)
     live_full = np.stack([np.interp(rows, idx, live_w[:, j]) for j in range(live_w.shape[1])], 1)
-    off = offline[rows]
     calibrated = int(args.fps)  # the first second calibrates the rest face
-    moving = np.flatnonzero(off[calibrated:].std(0) > 0.02)
-
-    def rs(lag: int) -> np.ndarray:
-        a, b = off[calibrated : len(off) - lag], live_full[calibrated + lag :]
-        return np.array([np.corrcoef(a[:, j], b[:, j])[0, 1] for j in moving])
-
-    by_lag = {lag: rs(lag) for lag in (0, 1, 2)}
-    best = max(by_lag, key=lambda k: np.median(by_lag[k]))
+    offline_s, comparisons = {}, {}
+    for name, seconds in (("same neutral", 1.0), ("whole take", None)):
+        t0 = time.monotonic()
+        offline = api.capture(
+            video, target, take=args.out / f"{video.stem}.fpctake", cache=args.out / "cache",
+            calibration_s=seconds, apply_to_rig=False,
+        ).weights[rows]  # fmt: skip
+        offline_s[name] = time.monotonic() - t0
+        moving = np.flatnonzero(offline[calibrated:].std(0) > 0.02)
+        by_lag = {}
+        for lag in (0, 1, 2):
+            a, b = offline[calibrated : len(offline) - lag], live_full[calibrated + lag :]
+            by_lag[lag] = np.array([np.corrcoef(a[:, j], b[:, j])[0, 1] for j in moving])
+        best = max(by_lag, key=lambda k: np.median(by_lag[k]))
+        comparisons[name] = {
+            "keys_moving": int(len(moving)),
+            "r": {
+                str(k): {"median": float(np.median(v)), "min": float(v.min())}
+                for k, v in by_lag.items()
+            },
+            "best_lag": int(best),
+            "below_0.95_at_best_lag": {
+                names[j]: round(float(r), 3)
+                for j, r in zip(moving, by_lag[best], strict=False)
+                if r < 0.95
+            },
+        }
     report = {
         "machine": sys.platform,
         "minutes": args.minutes,
@@ -146,17 +159,7 @@ def main(argv: list[str] | None = None) -> int:
         },
         "memory_mb": {"start": float(mem[0, 1]), "end": float(mem[-1, 1]), "mb_per_minute": slope},
         "offline_capture_s": offline_s,
-        "keys_moving": int(len(moving)),
-        "r_live_vs_offline": {
-            str(lag): {"median": float(np.median(v)), "min": float(v.min())}
-            for lag, v in by_lag.items()
-        },
-        "best_lag": int(best),
-        "keys_below_0.95_at_best_lag": {
-            names[j]: round(float(r), 3)
-            for j, r in zip(moving, by_lag[best], strict=False)
-            if r < 0.95
-        },
+        "live_vs_offline": comparisons,
     }
     (args.out / "live.json").write_text(json.dumps(report, indent=1))
     lm = report["latency_applied_ms"]
@@ -170,12 +173,14 @@ def main(argv: list[str] | None = None) -> int:
         f"(first minute {lm['p95_first_minute']:.0f}, last {lm['p95_last_minute']:.0f})"
     )
     print(f"  memory {mem[0, 1]:.0f} -> {mem[-1, 1]:.0f} MB ({slope:+.1f} MB a minute)")
-    for lag, v in by_lag.items():
-        print(
-            f"  live vs offline capture, lag {lag}: median r {np.median(v):.3f}, "
-            f"min {v.min():.3f} over {len(moving)} moving keys"
-        )
-    print(f"  keys below 0.95 at lag {best}: {report['keys_below_0.95_at_best_lag']}")
+    for name, c in comparisons.items():
+        for lag, r in c["r"].items():
+            print(
+                f"  live vs offline capture ({name}), lag {lag}: median r {r['median']:.3f}, "
+                f"min {r['min']:.3f} over {c['keys_moving']} moving keys"
+            )
+        below = c["below_0.95_at_best_lag"]
+        print(f"    keys below 0.95 at lag {c['best_lag']}: {len(below)} {below}")
     return 0
 
 

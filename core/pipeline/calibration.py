@@ -126,22 +126,29 @@ def face_calibration(landmarks: np.ndarray, rest_frame: int | None = None) -> Ca
     )
 
 
-def calibrate(mesh: np.ndarray, rest_frame: int | None = None) -> tuple[Calibration, FrameReadings]:
+def calibrate(
+    mesh: np.ndarray, rest_frame: int | None = None, frames: int | None = None
+) -> tuple[Calibration, FrameReadings]:
     """The :class:`Calibration` of face-mesh frames ``(T, 478, 3)`` px (NaN where no face),
-    and the frames read against it: the head's reference, the rest faces and crop of their
+    and all frames read against it: the head's reference, the rest faces and crop of the
     frontalised landmarks, and the gaze's zero: the median iris offsets over frames with
     both eyes open, with the lids of the upper rest face (None where that face has no
-    iris)."""
-    reference = head_reference(mesh)
+    iris). ``frames``: measured on the first ``frames`` only (the actor's neutral second,
+    as live), else on all; ``rest_frame``: that frame is the rest face of both halves."""
+    if frames is not None and rest_frame is not None:
+        raise PipelineError("give a rest frame or a calibration window, not both")
+    window = slice(0, frames)
+    reference = head_reference(mesh[window])
     readings = read_frames(mesh, reference)
-    cal = face_calibration(readings.landmarks, rest_frame)
+    cal = face_calibration(readings.landmarks[window], rest_frame)
     cal.reference = reference
-    filled, _ = ft.fill_missing(readings.landmarks)
+    filled, _ = ft.fill_missing(readings.landmarks[window])
     upper = rest_frames(filled, rest_frame)[UPPER]
-    rest_open = readings.openness[upper]
-    if np.isfinite(readings.iris[upper]).all() and np.isfinite(rest_open).all():
+    iris, openness = readings.iris[window], readings.openness[window]
+    rest_open = openness[upper]
+    if np.isfinite(iris[upper]).all() and np.isfinite(rest_open).all():
         if (rest_open > 0).all():
-            cal.gaze_zero = straight_ahead(readings.iris, readings.openness)
+            cal.gaze_zero = straight_ahead(iris, openness)
             cal.rest_openness = rest_open.astype(np.float64)
     return cal, readings
 

@@ -92,7 +92,9 @@ class LiveSolver:
     (exact landmarks); ``fps``: the camera's rate, for the filter. The first
     ``calibration_s`` seconds with a face calibrate the actor's rest face (they should
     hold a neutral face); :meth:`calibrate` starts another calibration, during which the
-    old one stays in use. ``gaze``: eyeLook keys from the irises (as ``fpc capture``)."""
+    old one stays in use. ``gaze_keys``: eyeLook keys from the irises (as ``fpc capture``);
+    ``temporal_filter``: the causal One-Euro filter on the weights (off: each frame's own
+    solve, as ``fpc capture --no-filter``)."""
 
     def __init__(
         self,
@@ -105,12 +107,14 @@ class LiveSolver:
         gaze_keys: bool = True,
         neighbours: int = dense.DEFAULT_K,
         fit_share: float = FIT_SHARE,
+        temporal_filter: bool = True,
     ) -> None:
         if not fps > 0:
             raise PipelineError(f"the camera's frame rate must be positive, not {fps}")
         self.rig, self.encoder, self.fps = rig, encoder, float(fps)
         self.calibration_s, self.hold_s, self.ease_s = calibration_s, hold_s, ease_s
         self.gaze_keys, self.neighbours, self.fit_share = gaze_keys, neighbours, fit_share
+        self.temporal_filter = temporal_filter
         self.calibration: Calibration | None = None
         self._collecting: _Collecting | None = _Collecting()
         self._weights_filter = dense.OneEuro(self.fps)
@@ -167,12 +171,14 @@ class LiveSolver:
         c = self._collecting
         if c.until is None:
             c.until = time + self.calibration_s
-        c.meshes.append(mesh)
-        if time >= c.until and len(c.meshes) >= 3:
-            self.use_calibration(self._calibration_of(np.stack(c.meshes)))
-            self._weights_filter.reset()
-            self._gaze_filter.reset()
-            self._gaze_state = None
+        if time < c.until or len(c.meshes) < 3:  # the frames of the calibration's seconds
+            c.meshes.append(mesh)
+            return
+        # the first frame after them: calibrate on what came before, then solve it
+        self.use_calibration(self._calibration_of(np.stack(c.meshes)))
+        self._weights_filter.reset()
+        self._gaze_filter.reset()
+        self._gaze_state = None
 
     def _calibration_of(self, meshes: np.ndarray) -> Calibration:
         cal, readings = calibrate(meshes)
@@ -237,7 +243,7 @@ class LiveSolver:
         inputs = self._inputs(readings, cal, self._gaze(readings, cal))
         rest = cal.fit_zero if inputs.fit_basis is not None else None
         raw = blend_weights(inputs, self.neighbours, self.fit_share, rest_offsets=rest)
-        smooth = self._weights_filter.step(raw[0])
+        smooth = self._weights_filter.step(raw[0]) if self.temporal_filter else raw[0]
         return inputs.with_direct(np.clip(smooth, 0.0, 1.0)[None])[0]
 
     def _lost(self, time: float, found: bool) -> LiveFrame:

@@ -68,14 +68,20 @@ METHODS = ("dense", "gp")
 FIT_SHARE = 0.5
 
 
-def _half_fit(inputs: SolveInputs, half: str) -> tuple[np.ndarray, np.ndarray]:
-    """``(offsets (T, D), basis (m, D))`` of one half with the directly measured keys'
-    motion (the lids follow the eyes) taken out of the offsets and their rows zeroed."""
+_ALL = slice(None)
+
+
+def _half_fit(
+    inputs: SolveInputs, half: str, frames: slice = _ALL
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(offsets (T, D), basis (m, D))`` of one half (its ``frames``) with the directly
+    measured keys' motion (the lids follow the eyes) taken out of the offsets and their
+    rows zeroed."""
     basis = np.array(inputs.fit_basis[half], np.float64)
-    offsets = np.array(inputs.fit_offsets[half], np.float64)
+    offsets = np.array(inputs.fit_offsets[half][frames], np.float64)
     direct = [inputs.key_names.index(n) for n in inputs.direct_names]
     if direct and inputs.direct_weights is not None:
-        offsets -= inputs.direct_weights.astype(np.float64) @ basis[direct]
+        offsets -= inputs.direct_weights[frames].astype(np.float64) @ basis[direct]
         basis[direct] = 0.0
     return offsets, basis
 
@@ -84,13 +90,14 @@ def fit_rest_offsets(
     inputs: SolveInputs,
     ridge: float = landmark_fit.DEFAULT_RIDGE,
     sparsity: float = landmark_fit.DEFAULT_SPARSITY,
+    frames: int | None = None,
 ) -> dict[str, np.ndarray]:
     """Half -> ``(D,)``: the offsets of the frame that serves best as the actor's neutral
-    (:func:`core.solve.landmark_fit.best_rest_frame`), which the fit measures from. Offline
-    it is chosen over the take; live, over the calibration's second."""
+    (:func:`core.solve.landmark_fit.best_rest_frame`), which the fit measures from, chosen
+    over the take or its first ``frames`` (live: the calibration's second)."""
     out = {}
     for half in HALVES:
-        offsets, basis = _half_fit(inputs, half)
+        offsets, basis = _half_fit(inputs, half, slice(0, frames))
         out[half] = offsets[landmark_fit.best_rest_frame(offsets, basis, ridge, sparsity)]
     return out
 
@@ -107,10 +114,12 @@ def fit_landmark_motion(
     each half. The keys measured directly on the take (gaze) are held at their values:
     their motion (the lids follow the eyes) is taken out before the other keys are fitted.
     ``choose_rest``: each half's motion is measured from the frame that serves best as
-    the actor's neutral (:func:`fit_rest_offsets`); ``rest_offsets``: from these offsets
-    (half -> ``(D,)``, a calibration's) instead."""
+    the actor's neutral (:func:`fit_rest_offsets`); ``rest_offsets`` (default the inputs'
+    ``fit_rest``): from these offsets (half -> ``(D,)``, a calibration's) instead."""
     shape = (inputs.frame_count, len(inputs.key_names))
     out = np.zeros(shape, np.float32) if prior is None else np.array(prior, np.float32)
+    if rest_offsets is None:
+        rest_offsets = inputs.fit_rest
     if rest_offsets is None and choose_rest and inputs.frame_count:
         rest_offsets = fit_rest_offsets(inputs, ridge, sparsity)
     for half in HALVES:

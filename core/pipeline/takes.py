@@ -42,13 +42,18 @@ class TakeMotion:
     calibration: Calibration | None = None
 
 
-def take_motion(take, rest_frame: int | None = None) -> TakeMotion:
-    """:class:`TakeMotion` of ``take``, calibrated on the whole take
-    (:func:`core.pipeline.calibration.calibrate`; gaze zero-phase filtered)."""
+def take_motion(
+    take, rest_frame: int | None = None, calibration_frames: int | None = None
+) -> TakeMotion:
+    """:class:`TakeMotion` of ``take``, calibrated on the whole take or on its first
+    ``calibration_frames`` (:func:`core.pipeline.calibration.calibrate`; gaze zero-phase
+    filtered)."""
     mesh = getattr(take, "mesh_points", None)
     if mesh is None or not np.isfinite(mesh).any():
+        if calibration_frames is not None:
+            raise PipelineError(f"{take.folder}: a calibration window needs a face-mesh take")
         return TakeMotion(np.asarray(take.landmarks, np.float32))
-    cal, readings = calibrate(mesh, rest_frame)
+    cal, readings = calibrate(mesh, rest_frame, calibration_frames)
     return TakeMotion(
         readings.landmarks, readings.head_euler, frame_gaze(readings, cal, take.fps), cal
     )

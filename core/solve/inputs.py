@@ -32,7 +32,9 @@ class SolveInputs:
     rest face and ``(m, D)`` each key's offset on the target (:mod:`core.solve.landmark_fit`).
     ``direct_names`` / ``direct_weights`` ``(T, len(names))``: rig keys measured directly
     on the take (gaze from the irises), which replace the solve's values for those keys;
-    ``head_euler`` ``(T, 3)`` degrees (yaw, pitch, roll) of the actor's head, or None.
+    ``head_euler`` ``(T, 3)`` degrees (yaw, pitch, roll) of the actor's head, or None;
+    ``fit_rest``: half -> ``(D,)`` the fit's offsets of the actor's neutral when a
+    calibration chose it (None: the solve chooses it over the take).
     Files: ``solve_inputs.json`` (format "fpc-solve-inputs", version 2) + ``arrays.npz``,
     each with a checksum; the JSON also records the checksum of the arrays.
     """
@@ -55,6 +57,7 @@ class SolveInputs:
     direct_names: list[str] = field(default_factory=list)
     direct_weights: np.ndarray | None = None
     head_euler: np.ndarray | None = None
+    fit_rest: dict[str, np.ndarray] | None = None
 
     @property
     def frame_count(self) -> int:
@@ -80,6 +83,8 @@ class SolveInputs:
         if self.fit_offsets is not None and self.fit_basis is not None:
             arrays |= {f"fit_offsets_{h}": v for h, v in self.fit_offsets.items()}
             arrays |= {f"fit_basis_{h}": v for h, v in self.fit_basis.items()}
+            if self.fit_rest is not None:
+                arrays |= {f"fit_rest_{h}": v for h, v in self.fit_rest.items()}
         if self.direct_weights is not None:
             arrays["direct_weights"] = self.direct_weights
         if self.head_euler is not None:
@@ -143,6 +148,9 @@ class SolveInputs:
             direct_names=list(meta.get("direct_names", [])),
             direct_weights=arrays.get("direct_weights"),
             head_euler=arrays.get("head_euler"),
+            fit_rest={h: arrays[f"fit_rest_{h}"] for h in halves}
+            if fit and all(f"fit_rest_{h}" in arrays for h in halves)
+            else None,
         )
 
     def with_direct(self, weights: np.ndarray) -> np.ndarray:
@@ -174,6 +182,8 @@ def _array_spec(meta: dict, examples: bool, fit: bool, arrays: dict) -> dict:
         if fit:
             spec[f"fit_offsets_{h}"] = ("f", ("T", f"D_{h}"))
             spec[f"fit_basis_{h}"] = ("f", (keys, f"D_{h}"))
+            if f"fit_rest_{h}" in arrays:
+                spec[f"fit_rest_{h}"] = ("f", (f"D_{h}",))
     if examples:
         spec["example_weights"] = ("f", ("N", keys))
     if "direct_weights" in arrays:

@@ -56,6 +56,13 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
         help="a neutral take frame (default: automatic)",
     )
     p.add_argument(
+        "--calibration",
+        type=positive_float(3600.0),
+        default=None,
+        help="seconds at the take's start where the actor holds a neutral face: the rest "
+        "face is measured there, as fpc live does (default: over the whole take)",
+    )
+    p.add_argument(
         "--head-target",
         help="also key the head rotation on this object or armature bone (OBJECT or ARM:BONE)",
     )
@@ -140,6 +147,7 @@ def run_capture(args: argparse.Namespace) -> int:
                 helmet=args.helmet,
                 face=args.face,
                 rest_frame=args.rest_frame,
+                calibration_s=args.calibration,
                 gaze=not args.no_gaze,
                 shifted=not args.direct_keypoints,
                 neighbours=args.neighbours or dense.DEFAULT_K,

@@ -54,6 +54,9 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
     add_face_argument(p)
     p.add_argument("--no-gaze", action="store_true", help="leave eyeLook keys to the solve")
     p.add_argument(
+        "--no-filter", action="store_true", help="no temporal filter on the solved weights"
+    )
+    p.add_argument(
         "--calibration",
         type=positive_float(60.0),
         default=1.0,
@@ -179,6 +182,7 @@ def run_live(args: argparse.Namespace) -> int:
                 face=args.face,
                 gaze=not args.no_gaze,
                 calibration_s=args.calibration,
+                temporal_filter=not args.no_filter,
                 schedule_scale=args.schedule_scale,
                 record=args.record,
                 seconds=args.seconds,

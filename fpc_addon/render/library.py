@@ -17,6 +17,7 @@ from ...core.common.regions import HALVES, LANDMARK_COUNT
 from ...core.expression import features as ft
 from ...core.pipeline.errors import PipelineError
 from ...core.pipeline.feature_sets import image_features, landmark_features, load_motion_model
+from ...core.pipeline.solving import fit_rest_offsets
 from ...core.pipeline.takes import fit_offsets, take_codes, take_features, take_motion
 from ...core.rig.poses import augment
 from ...core.solve import landmark_motion
@@ -150,13 +151,17 @@ def solve_inputs(
     progress: ProgressCallback | None = None,
     notify: Callable[[str], None] = lambda _m: None,
     shifted: bool = True,
+    calibration_frames: int | None = None,
 ) -> SolveInputs:
     """Everything the solve needs for ``take`` on ``target`` (rig spec ``rig``, pose
     ``library``, encoder ``bundle``): take codes, library codes and thumbnails.
     ``shifted``: a landmark-model encoder reads the take through the shifted detector
-    (Sec. 5.4; :func:`core.pipeline.takes.take_codes`)."""
+    (Sec. 5.4; :func:`core.pipeline.takes.take_codes`); ``calibration_frames``: the
+    actor's rest face is measured on the take's first frames only, as ``fpc live`` does."""
     exact = bundle.config.features == ft.EXACT
-    motion = take_motion(take, rest_frame) if exact else None
+    if calibration_frames is not None and not exact:
+        raise PipelineError("a calibration window needs the rig's landmark encoder")
+    motion = take_motion(take, rest_frame, calibration_frames) if exact else None
     offsets = None
     try:
         if exact:  # one set of features for the encoder and the landmark fit
@@ -175,7 +180,7 @@ def solve_inputs(
     direct = {}
     if motion is not None and motion.gaze is not None:
         direct = weights_for_rig(motion.gaze, rig.key_names)
-    return SolveInputs(
+    inputs = SolveInputs(
         key_names=list(rig.key_names),
         halves=list(rig.halves),
         take_codes=codes,
@@ -195,3 +200,6 @@ def solve_inputs(
         direct_weights=np.stack(list(direct.values()), 1).astype(np.float32) if direct else None,
         head_euler=None if motion is None else motion.head_euler,
     )
+    if calibration_frames is not None and inputs.fit_basis is not None:
+        inputs.fit_rest = fit_rest_offsets(inputs, frames=calibration_frames)
+    return inputs

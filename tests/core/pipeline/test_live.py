@@ -137,3 +137,18 @@ def test_a_calibration_from_another_source_needs_its_fit_zero(clip_mesh):
         solver.use_calibration(cal)
     with pytest.raises(Exception, match="frame rate must be positive"):
         live.LiveSolver(_rig(clip_mesh), _FlatEncoder(), 0.0)
+
+
+def test_the_offline_calibration_window_is_the_live_calibration(clip_mesh):
+    solver = live.LiveSolver(_rig(clip_mesh), _FlatEncoder(), 25.0)
+    for i, m in enumerate(clip_mesh[:26]):
+        solver.step(m, i / 25.0)
+    online = solver.calibration
+    offline, readings = calibration.calibrate(clip_mesh, frames=25)  # the first second
+    np.testing.assert_array_equal(online.reference, offline.reference)
+    for h in HALVES:
+        np.testing.assert_array_equal(online.rest_landmarks[h], offline.rest_landmarks[h])
+    np.testing.assert_array_equal(online.crop_box, offline.crop_box)
+    assert readings.landmarks.shape == (50, 68, 2)  # all frames, read against the window's head
+    with pytest.raises(Exception, match="not both"):
+        calibration.calibrate(clip_mesh, rest_frame=3, frames=25)

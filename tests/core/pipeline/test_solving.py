@@ -73,3 +73,22 @@ def test_dense_solve_blends_fit_and_matching_and_puts_the_gaze_in():
     # the matching has one all-neutral example: the blend is the fit times its share
     np.testing.assert_allclose(out[:, [0, 2, 3]], solving.FIT_SHARE * fit[:, [0, 2, 3]], atol=1e-6)
     np.testing.assert_allclose(out[:, 1], truth[:, 1], atol=1e-6)
+
+
+def test_a_calibrated_neutral_is_kept_and_saved_with_the_inputs(tmp_path):
+    truth = _truth()
+    truth[:5] = 0.0
+    truth[5:, 2] = np.maximum(truth[5:, 2], 0.3)  # the jaw never closes after the first frames
+    inputs = _inputs(truth, False, rest=20)  # measured from a frame with the jaw open
+    rest = solving.fit_rest_offsets(inputs, frames=5)  # the neutral of the first five frames
+    np.testing.assert_allclose(rest["lower"], inputs.fit_offsets["lower"][0], atol=1e-6)
+    kept = solving.fit_landmark_motion(inputs, ridge=1e-4, sparsity=0.0, choose_rest=False)
+    assert np.abs(kept[:, 2] - truth[:, 2]).mean() > 0.1  # from the open jaw: wrong
+    inputs.fit_rest = rest
+    fit = solving.fit_landmark_motion(inputs, ridge=1e-4, sparsity=0.0, choose_rest=False)
+    np.testing.assert_allclose(fit[:, 2], truth[:, 2], atol=0.02)  # from the window's neutral
+    inputs.save(tmp_path)
+    back = SolveInputs.load(tmp_path)
+    np.testing.assert_array_equal(back.fit_rest["lower"], rest["lower"])
+    again = solving.fit_landmark_motion(back, 1e-4, 0.0, choose_rest=False)
+    np.testing.assert_allclose(again, fit, atol=1e-6)

@@ -73,3 +73,33 @@ def test_live_names_a_missing_camera_or_video(rendered_performance, capsys, tmp_
     assert cli.main([*base, "--camera", "63"]) == 2
     err = capsys.readouterr().err
     assert "camera 63: no camera there, or another program is using it" in err
+
+
+def test_live_is_the_offline_capture_with_the_same_neutral_but_for_the_filter(
+    rendered_performance, tmp_path
+):
+    from fpc.core.solve import export as wx
+    from fpc.fpc_addon.cli import main as cli
+
+    root, blend, frames, keys, truth = rendered_performance
+    common = ["--blend", str(blend), "--video", str(frames / "%05d.png"), "--cache", str(tmp_path)]
+    common += ["--schedule-scale", "0.02", "--calibration", "0.2"]  # 5 frames at 25 fps
+    take = ["--take", str(tmp_path / "perf.fpctake")]
+    for flags, name in (([], "f"), (["--no-filter", "--no-gaze"], "raw")):
+        out = ["--json", str(tmp_path / f"live_{name}.json")]
+        assert cli.main(["live", *common, *flags, *out]) == 0
+        out = ["--json", str(tmp_path / f"off_{name}.json")]
+        assert cli.main(["capture", *common, *take, *flags, *out]) == 0
+
+    def weights(name: str) -> np.ndarray:
+        return wx.read_weights_json(tmp_path / f"{name}.json")[3][5:]  # after the calibration
+
+    # Without the filters (and the gaze, which offline filters on its own), the same numbers.
+    np.testing.assert_allclose(weights("live_raw"), weights("off_raw"), atol=1e-3)
+    # With them: the causal filter (it lags about a frame) against forward and back.
+    online, offline = weights("live_f"), weights("off_f")
+    jaw = keys.index("jawOpen")
+    r = [np.corrcoef(online[lag:, jaw], offline[: len(offline) - lag, jaw])[0, 1] for lag in (0, 1)]
+    assert max(r) > 0.9  # the jaw opens twice a second here: the filters part most there
+    bad = ["capture", *common[:-1], "60", *take, "--json", str(tmp_path / "x.json"), "--overwrite"]
+    assert cli.main(bad) == 2  # a calibration longer than the take
