@@ -36,6 +36,10 @@ class FPC_PT_live(FPCSubPanel, bpy.types.Panel):
         session = entry.task
         box = layout.box()
         box.label(text=session.status_text(), icon="REC" if session.recording else "TIME")
+        if session.total and not session.keys:  # the rig's encoder, trained first
+            box.progress(
+                factor=session.done / session.total, text=f"{session.done}/{session.total}"
+            )
         row = box.row(align=True)
         row.operator("fpc.live_calibrate", icon="USER")
         record = "Stop Recording" if session.recording else "Record"

@@ -17,7 +17,7 @@ import threading
 import time
 from pathlib import Path
 
-from ...core.common.progress import Cancelled, cancel_on_signals
+from ...core.common.progress import Cancelled, cancel_on_signals, cli_progress
 from ...core.pipeline import capture as cap
 from ...core.pipeline import live_run
 from .arguments import add_overwrite, int_range, nonneg_int, positive_float
@@ -33,9 +33,8 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
         description=__doc__.splitlines()[0],
     )
     p.add_argument("--blend", help="the .blend with the rig (default: the open file)")
-    source = p.add_mutually_exclusive_group(required=True)
-    source.add_argument("--camera", type=nonneg_int(64), help="camera number (0: the first)")
-    source.add_argument("--video", help="a video file played as a camera")
+    p.add_argument("--camera", type=nonneg_int(64), help="camera number (0: the first)")
+    p.add_argument("--video", help="a video file played as a camera (instead of --camera)")
     p.add_argument(
         "--realtime",
         action="store_true",
@@ -112,6 +111,8 @@ def run_live(args: argparse.Namespace) -> int:
     """Handler of ``fpc live``: checks the outputs, then :func:`fpc.api.live`."""
     from ... import api
 
+    if (args.camera is None) == (args.video is None):
+        raise CommandError("give one source: --camera N or --video FILE")
     _check_new(args.record, "--record", args.overwrite)
     _check_new(args.json, "--json", args.overwrite)
     if args.json and not args.json.endswith(".json"):
@@ -163,7 +164,8 @@ def run_live(args: argparse.Namespace) -> int:
             if stream:
                 examples, encoder = api.live_rig(
                     args.target, args.encoder, cache=cache, poses=args.poses,
-                    schedule_scale=args.schedule_scale, notify=note,
+                    schedule_scale=args.schedule_scale, progress=cli_progress("live: encoder"),
+                    notify=note,
                 )  # fmt: skip
             else:
                 examples, encoder = None, args.encoder
@@ -184,6 +186,7 @@ def run_live(args: argparse.Namespace) -> int:
                 calibration_s=args.calibration,
                 temporal_filter=not args.no_filter,
                 schedule_scale=args.schedule_scale,
+                progress=cli_progress("live: encoder"),
                 record=args.record,
                 seconds=args.seconds,
                 keep=bool(args.json),

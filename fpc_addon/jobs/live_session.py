@@ -19,6 +19,7 @@ import time
 from collections import deque
 from collections.abc import Callable
 
+from ...core.common.progress import PROGRESS_PREFIX
 from ...core.pipeline.live_run import FRAME_PREFIX, NOTE_PREFIX, RIG_PREFIX, STATS_PREFIX
 from .runner import CLI_LAUNCHER
 from .worker_env import _worker_env, find_worker_python
@@ -184,6 +185,13 @@ class LiveSession:
 
     def _line(self, line: str) -> dict | None:
         """Take one worker line in; returns the frame it carried, if any."""
+        if line.startswith(PROGRESS_PREFIX):  # the rig's encoder, trained before the camera
+            try:
+                data = json.loads(line[len(PROGRESS_PREFIX) :])
+                self.done, self.total = int(data["done"]), int(data["total"])
+                return None
+            except (ValueError, KeyError, TypeError):
+                pass
         for prefix in (FRAME_PREFIX, STATS_PREFIX, RIG_PREFIX, NOTE_PREFIX):
             if line.startswith(prefix):
                 try:
@@ -217,6 +225,8 @@ class LiveSession:
         if not self._launched.is_set():
             return f"{self.label}: finding the worker Python..."
         if not self.keys:
+            if self.total:
+                return f"{self.label}: training the rig's encoder {self.done}/{self.total}"
             note = self.notes[-1] if self.notes else "starting the worker..."
             return f"{self.label}: {note}"
         s = self.stats

@@ -194,3 +194,15 @@ def test_a_video_as_the_camera_through_the_panel(
     jaw = keys.index("jawOpen")
     performed = truth[-len(got) :, jaw]  # the recording ran to the video's end
     assert np.corrcoef(got[:, jaw], performed)[0, 1] > 0.7
+
+
+def test_a_file_load_stops_the_session_and_its_worker(live_scene, tmp_path):
+    from fpc.fpc_addon.jobs import registry
+
+    bpy.ops.fpc.live_start()
+    assert _run_until(lambda: _session() is not None and _session().applied > 3)
+    session = _session()
+    bpy.ops.wm.open_mainfile(filepath=str(tmp_path / "scene.blend"))
+    assert "live" not in registry.JOBS
+    assert session.process.poll() is not None  # the worker ended with it
+    assert "Live capture stopped" in bpy.context.window_manager.fpc_runtime.job_message

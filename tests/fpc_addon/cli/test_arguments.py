@@ -71,7 +71,7 @@ def test_every_numeric_option_is_typed_and_shows_its_range():
 def test_every_command_that_writes_outputs_has_overwrite():
     writers = {
         "render-dataset", "preprocess", "train-motion", "keypoints", "train-expression",
-        "solve", "sample-rig", "capture", "merge-dataset", "dataset-sheet", "demo",
+        "solve", "sample-rig", "capture", "merge-dataset", "dataset-sheet", "demo", "live",
     }  # fmt: skip
     for name, command in _commands().items():
         has = any(a.dest == "overwrite" for a in command._actions)

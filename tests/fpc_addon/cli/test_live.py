@@ -70,6 +70,8 @@ def test_live_names_a_missing_camera_or_video(rendered_performance, capsys, tmp_
     base = ["live", "--blend", str(blend), "--schedule-scale", "0.02", "--cache", str(tmp_path)]
     assert cli.main([*base, "--video", str(tmp_path / "gone.mp4")]) == 2
     assert "gone.mp4: video not found" in capsys.readouterr().err
+    assert cli.main(base) == 2
+    assert "give one source: --camera N or --video FILE" in capsys.readouterr().err
     assert cli.main([*base, "--camera", "63"]) == 2
     err = capsys.readouterr().err
     assert "camera 63: no camera there, or another program is using it" in err
