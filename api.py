@@ -666,6 +666,7 @@ def live(
     examples=None,
     on_start: Callable[[list[str], float], None] | None = None,
     on_frame: Callable | None = None,
+    on_recorded: Callable[[str, int, int, int], None] | None = None,
     commands: Callable[[], list[str]] | None = None,
     on_stats: Callable | None = None,
     progress: ProgressCallback | None = None,
@@ -686,7 +687,8 @@ def live(
     Blender changes (:func:`apply` writes an action). ``examples``: the rig's
     :class:`core.pipeline.live.RigExamples` with ``encoder``, as :func:`live_rig` gave them;
     ``on_start(key_names, fps)`` hears the rig's keys and the source's rate before the
-    first frame."""
+    first frame; ``on_recorded(path, frames, first, last)`` each finished recording (its
+    source frames ``first`` to ``last``; a frame's ``recorded`` says it is in one)."""
     from .core.pipeline.live import LiveSolver
     from .core.pipeline.live_run import run_live
     from .core.take.face_mesh import FaceMeshDetector, FaceMeshUnavailable
@@ -732,12 +734,14 @@ def live(
         solver = LiveSolver(examples, encoder, source.fps, calibration_s, gaze_keys=gaze,
                             temporal_filter=temporal_filter)  # fmt: skip
         stats = run_live(source, detector, solver, take, commands, seconds, on_stats,
-                         on_note=notify)  # fmt: skip
+                         on_note=notify, on_recorded=on_recorded)  # fmt: skip
     finally:
         detector.close()
         recorded = source.close()
     if recorded is not None:
         notify(f"recorded {source.recorded} frames to {recorded}")
+        if on_recorded is not None and source.record_span is not None:
+            on_recorded(str(recorded), source.recorded, *source.record_span)
     m = len(examples.key_names)
     name = Path(video).stem if video is not None else f"camera{camera}"
     result = CaptureResult(

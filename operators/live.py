@@ -62,6 +62,7 @@ class _Driver:
             posed = bone if bone is not None else obj
             self.head_rotation = tuple(posed.rotation_euler)
         self.recordings: list[str] = []
+        self.said = ""  # what the last recording's action was
 
     def _head_posed(self):
         obj, bone, _, _ = local_rotations(self.head, np.zeros((1, 3)))
@@ -93,13 +94,17 @@ class _Driver:
             self._head_posed().rotation_euler = self.head_rotation
 
 
-def frames_to_result(frames: list[dict], keys: list[str], fps: float, name: str, start: int):
+def frames_to_result(
+    frames: list[dict], keys: list[str], fps: float, name: str, start: int, span=None
+):
     """A :class:`fpc.api.CaptureResult` of recorded worker frames: one row per source frame
-    from the first to the last recorded, frames the solve dropped interpolated."""
+    of ``span`` (first, last; default the frames' own), frames the solve dropped
+    interpolated (the ends held)."""
     index = np.array([f["i"] for f in frames], np.float64)
     weights = np.array([f["w"] for f in frames], np.float32)
     head = np.array([f["head"] for f in frames], np.float32)
-    rows = np.arange(int(index[0]), int(index[-1]) + 1, dtype=np.float64)
+    first, last = span if span is not None else (int(index[0]), int(index[-1]))
+    rows = np.arange(int(first), int(last) + 1, dtype=np.float64)
 
     def fill(values: np.ndarray) -> np.ndarray:
         return np.stack([np.interp(rows, index, values[:, j]) for j in range(values.shape[1])], 1)
@@ -115,30 +120,35 @@ def _session() -> LiveSession | None:
     return entry.task if entry is not None else None
 
 
-def _write_recording(scene, session: LiveSession, driver: _Driver) -> str:
-    """The session's recorded frames as a new action on the target; the message."""
-    frames = session.stop_recording()
-    if not frames or not session.keys:
-        return ""
+def _recording_done(session: LiveSession, driver: _Driver, frames, path: str, first, last):
+    """A finished recording (the worker closed its video): its frames as a new action on
+    the target, the video as the Capture panel's take; the message is shown."""
+    scene = bpy.context.scene
     target = bpy.data.objects.get(driver.target_name)
-    if target is None:
-        return "the target rig is gone: the live keys were not written"
-    name = Path(session.record_path).stem
-    result = frames_to_result(frames, session.keys, session.fps or 30.0, name,
-                              scene.frame_start)  # fmt: skip
+    if target is None or scene is None:
+        registry.set_message("WARNING", "the target rig is gone: the live keys were not written")
+        return
+    result = frames_to_result(frames, session.keys, session.fps or 30.0, Path(path).stem,
+                              scene.frame_start, (first, last))  # fmt: skip
     action = api.apply(result, target, driver.head or None)
-    driver.recordings.append(session.record_path)
-    scene.fpc_capture.video = session.record_path  # the take: Capture Video works on it
-    return f"action {action.name!r} on {target.name}: {result.frame_count} frames"
+    driver.recordings.append(path)
+    scene.fpc_capture.video = path  # the take: Capture Video works on it
+    driver.said = (
+        f"action {action.name!r} on {target.name}: {result.frame_count} frames; the video "
+        f"{Path(path).name} is the Capture panel's video"
+    )
+    registry.set_message("INFO", driver.said)
+    if bpy.ops.ed.undo_push.poll():
+        bpy.ops.ed.undo_push(message="Live recording")
 
 
 def _finish(scene, session: LiveSession, driver: _Driver) -> str:
-    """After the worker ended: the last recording's action, the rig's values back, and the
-    offline capture of the recording when asked."""
-    text = _write_recording(scene, session, driver)
+    """After the worker ended (its recordings written): the rig's values back when nothing
+    was recorded, and the offline capture of the last recording when asked."""
     if not driver.recordings:
         driver.restore()
         return "nothing was recorded; the rig is as it was"
+    text = driver.said
     if scene.fpc_live.capture_after and not registry.is_running("capture"):
         recording = driver.recordings[-1]
         if Path(recording).is_file() and bpy.data.is_saved:
@@ -184,6 +194,7 @@ class FPC_OT_live_start(bpy.types.Operator):
             return {"CANCELLED"}
         session = LiveSession(argv, driver.apply, preferred=get_prefs(context).worker_python)
         session.driver = driver
+        session.on_recording = lambda *done: _recording_done(session, driver, *done)
         session.start()
         entry = registry.start(KIND, session, scene,
                                on_finished=lambda sc: _finish(sc, session, driver))  # fmt: skip
@@ -223,8 +234,8 @@ class FPC_OT_live_record(_LiveCommand, bpy.types.Operator):
     def execute(self, context):
         session = _session()
         if session.recording:
-            text = _write_recording(context.scene, session, session.driver)
-            self.report({"INFO"}, text or "nothing was recorded")
+            session.stop_recording()
+            self.report({"INFO"}, "recording stopped: its action follows once the video is closed")
             return {"FINISHED"}
         folder = props_capture.work_folder(context.scene) / "live"
         path = folder / f"{Path(bpy.data.filepath).stem}_{time.strftime('%Y%m%d-%H%M%S')}.mp4"

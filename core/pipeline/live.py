@@ -69,14 +69,16 @@ class RigExamples:
 class LiveFrame:
     """One solved frame: ``time`` (s, when it was read), ``weights`` ``(m,)`` in the rig's
     key order, ``head_euler`` ``(3,)`` degrees (yaw, pitch, roll) from the calibrated
-    head, ``state`` (calibrating, tracking, holding, easing or resting) and whether a face
-    was ``found``."""
+    head, ``state`` (calibrating, tracking, holding, easing or resting), whether a face
+    was ``found``, and whether its image went into a recording (``recorded``, set by the
+    loop that reads the camera)."""
 
     time: float
     weights: np.ndarray
     head_euler: np.ndarray
     state: str
     found: bool
+    recorded: bool = False
 
 
 @dataclass

@@ -25,6 +25,7 @@ RIG_PREFIX = "FPC-LIVE-RIG "
 FRAME_PREFIX = "FPC-LIVE "
 STATS_PREFIX = "FPC-LIVE-STATS "
 NOTE_PREFIX = "FPC-LIVE-NOTE "
+RECORDED_PREFIX = "FPC-LIVE-RECORDED "  # a finished recording: path, frames, first, last
 
 
 @dataclass
@@ -82,6 +83,7 @@ def run_live(
     on_stats: Callable[[LiveStats], None] | None = None,
     stats_every_s: float = 1.0,
     on_note: Callable[[str], None] | None = None,
+    on_recorded: Callable[[str, int, int, int], None] | None = None,
 ) -> LiveStats:
     """Run until the source ends, ``seconds`` pass or a ``stop`` command comes.
 
@@ -89,7 +91,9 @@ def run_live(
     ``on_frame(frame, index)`` gets every solved frame and the source frame's index;
     ``commands()`` returns the commands that came in since its last call; ``on_stats``
     hears the figures every ``stats_every_s`` seconds and at the end; ``on_note`` hears
-    what the commands did. Returns the final :class:`LiveStats`."""
+    what the commands did; ``on_recorded(path, frames, first, last)`` each recording a
+    ``record-stop`` finished (its source frames ``first`` to ``last``). Returns the final
+    :class:`LiveStats`."""
     stats = LiveStats()
     started = last_stats = time.monotonic()
     note = on_note or (lambda _m: None)
@@ -98,7 +102,7 @@ def run_live(
             for command in commands() if commands is not None else ():
                 if command == "stop":
                     return stats
-                _command(command, grabber, solver, note)
+                _command(command, grabber, solver, note, on_recorded)
             if seconds is not None and time.monotonic() - started >= seconds:
                 return stats
             frame = grabber.get(timeout=1.0)
@@ -110,6 +114,7 @@ def run_live(
                 continue
             face = detector.detect(frame.image)
             solved = solver.step(None if face is None else face.points, frame.clock)
+            solved.recorded = frame.recorded
             now = time.monotonic()
             stats.solved += 1
             stats.faces += int(solved.found)
@@ -127,7 +132,7 @@ def run_live(
             on_stats(stats)
 
 
-def _command(command: str, grabber, solver: LiveSolver, note: Callable[[str], None]) -> None:
+def _command(command: str, grabber, solver: LiveSolver, note, on_recorded) -> None:
     word, _, rest = command.strip().partition(" ")
     if word == "calibrate":
         solver.calibrate()
@@ -136,6 +141,11 @@ def _command(command: str, grabber, solver: LiveSolver, note: Callable[[str], No
         note(f"recording to {grabber.record(rest.strip())}")
     elif word == "record-stop":
         path = grabber.stop_recording()
-        note(f"recorded {grabber.recorded} frames to {path}" if path else "no recording to stop")
+        if path is None:
+            note("no recording to stop")
+            return
+        note(f"recorded {grabber.recorded} frames to {path}")
+        if on_recorded is not None and grabber.record_span is not None:
+            on_recorded(str(path), grabber.recorded, *grabber.record_span)
     elif word:
         note(f"unknown command {word!r} (calibrate, record PATH, record-stop, stop)")

@@ -32,12 +32,13 @@ class GrabbedFrame:
     """One frame: ``index`` (0-based, counting every frame read), ``time`` (s,
     ``time.monotonic()`` when it was read), ``image`` ``(H, W, 3)`` uint8 BGR and
     ``clock`` (s, the performance's own time: ``time`` live, ``index / fps`` for a file
-    read as fast as it goes)."""
+    read as fast as it goes); ``recorded``: the frame went into the recording."""
 
     index: int
     time: float
     image: np.ndarray
     clock: float
+    recorded: bool = False  # written to the recording
 
 
 class FrameGrabber:
@@ -71,6 +72,7 @@ class FrameGrabber:
         self._record_path: Path | None = None
         self._record_tmp: Path | None = None
         self.recorded = 0
+        self.record_span: tuple[int, int] | None = None  # first and last frame recorded
         self._thread = threading.Thread(target=self._run, daemon=True, name=f"fpc-grab-{name}")
         self._thread.start()
 
@@ -130,7 +132,7 @@ class FrameGrabber:
                 frame = GrabbedFrame(self.read_count, now, image, clock)
                 self.read_count += 1
                 with self._cond:
-                    self._write(image)
+                    frame.recorded = self._write(image, frame.index)
                     if not self.drop:
                         while self._frames and not self._closing:
                             self._cond.wait(0.1)  # every frame handed over, in order
@@ -167,13 +169,15 @@ class FrameGrabber:
         tmp = path.with_name(f"{path.stem}.partial{path.suffix or '.mp4'}")
         with self._cond:
             self._record_path, self._record_tmp, self.recorded = path, tmp, 0
+            self.record_span = None
         return path
 
-    def _write(self, image: np.ndarray) -> None:
-        """Add ``image`` to the recording, if one is on (called holding the lock)."""
+    def _write(self, image: np.ndarray, index: int) -> bool:
+        """Add frame ``index`` to the recording, if one is on (called holding the lock);
+        whether it was written."""
         tmp = self._record_tmp
         if tmp is None:
-            return
+            return False
         if self._writer is None:
             h, w = image.shape[:2]
             fourcc = cv2.VideoWriter_fourcc(*RECORD_FOURCC)
@@ -181,12 +185,16 @@ class FrameGrabber:
             if not self._writer.isOpened():
                 self.error = f"{tmp}: cannot write the recording there"
                 self._writer, self._record_tmp = None, None
-                return
+                return False
+            self.record_span = (index, index)
         self._writer.write(image)
         self.recorded += 1
+        self.record_span = (self.record_span[0], index)
+        return True
 
     def stop_recording(self) -> Path | None:
-        """End the recording; returns its path (None when none was made)."""
+        """End the recording; returns its path (None when none was made). Its frames are
+        :attr:`recorded`, from index ``record_span[0]`` to ``record_span[1]``."""
         with self._cond:
             writer, tmp, path = self._writer, self._record_tmp, self._record_path
             self._writer = self._record_tmp = self._record_path = None

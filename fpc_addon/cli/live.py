@@ -136,7 +136,15 @@ def run_live(args: argparse.Namespace) -> int:
                     "head": [round(float(x), 2) for x in frame.head_euler],
                     "state": frame.state,
                     "found": frame.found,
+                    "rec": frame.recorded,
                 },
+            )
+
+    def on_recorded(path: str, frames: int, first: int, last: int) -> None:
+        if stream:
+            _emit(
+                live_run.RECORDED_PREFIX,
+                {"path": path, "frames": frames, "first": first, "last": last},
             )
 
     def on_stats(stats) -> None:
@@ -179,6 +187,7 @@ def run_live(args: argparse.Namespace) -> int:
                 encoder=encoder,
                 examples=examples,
                 on_start=on_start,
+                on_recorded=on_recorded,
                 cache=cache,
                 poses=args.poses,
                 face=args.face,

@@ -20,7 +20,13 @@ from collections import deque
 from collections.abc import Callable
 
 from ...core.common.progress import PROGRESS_PREFIX
-from ...core.pipeline.live_run import FRAME_PREFIX, NOTE_PREFIX, RIG_PREFIX, STATS_PREFIX
+from ...core.pipeline.live_run import (
+    FRAME_PREFIX,
+    NOTE_PREFIX,
+    RECORDED_PREFIX,
+    RIG_PREFIX,
+    STATS_PREFIX,
+)
 from .runner import CLI_LAUNCHER
 from .worker_env import _worker_env, find_worker_python
 
@@ -33,7 +39,10 @@ class LiveSession:
 
     ``apply_frame(frame, keys)`` gets the newest frame (the worker's JSON: ``w`` weights
     in ``keys`` order, ``head`` degrees, ``state``, ``found``, ``t`` read time, ``i``
-    source frame index) on Blender's main thread."""
+    source frame index, ``rec`` in a recording) on Blender's main thread;
+    ``on_recording(frames, path, first, last)`` each finished recording: the solved frames
+    of the video ``path`` (source frames ``first`` to ``last``; the solve may have dropped
+    some), also on the main thread."""
 
     label = "Live capture"
     done = 0
@@ -58,9 +67,10 @@ class LiveSession:
         self.state = "starting"
         self.notes: list[str] = []
         self.log: deque = deque(maxlen=200)
-        self.recording = False
+        self.recording = False  # between Record and its stop (the panel's state)
         self.record_path = ""
-        self.recorded: list[dict] = []
+        self.recorded: list[dict] = []  # solved frames of the recording being made
+        self.on_recording: Callable[[list[dict], str, int, int], None] | None = None
         self.applied = 0
         self.latencies: deque = deque(maxlen=300)  # s, frame read to applied in Blender
         self.start_error = ""
@@ -116,18 +126,18 @@ class LiveSession:
         return self.send("calibrate")
 
     def start_recording(self, path: str) -> bool:
-        """Save the raw video to ``path`` and keep every live frame from now on."""
+        """Save the raw video to ``path``; the frames in it are kept for its action."""
         if not self.send(f"record {path}"):
             return False
         self.recording, self.record_path, self.recorded = True, path, []
         return True
 
-    def stop_recording(self) -> list[dict]:
-        """End the recording; returns its frames (the video is finished by the worker)."""
+    def stop_recording(self) -> None:
+        """End the recording; the worker finishes the video and says so (then
+        ``on_recording`` hears it)."""
         if self.recording:
             self.send("record-stop")
         self.recording = False
-        return self.recorded
 
     def request_stop(self) -> None:
         """Ask the worker to end (a clean end: the session then finishes); killed if it
@@ -192,7 +202,7 @@ class LiveSession:
                 return None
             except (ValueError, KeyError, TypeError):
                 pass
-        for prefix in (FRAME_PREFIX, STATS_PREFIX, RIG_PREFIX, NOTE_PREFIX):
+        for prefix in (FRAME_PREFIX, STATS_PREFIX, RIG_PREFIX, NOTE_PREFIX, RECORDED_PREFIX):
             if line.startswith(prefix):
                 try:
                     data = json.loads(line[len(prefix) :])
@@ -200,9 +210,12 @@ class LiveSession:
                     break
                 if prefix == FRAME_PREFIX:
                     self.state = str(data.get("state", ""))
-                    if self.recording:
+                    if data.get("rec"):
                         self.recorded.append(data)
                     return data
+                if prefix == RECORDED_PREFIX:
+                    self._recorded(data)
+                    return None
                 if prefix == STATS_PREFIX:
                     self.stats = data
                 elif prefix == RIG_PREFIX:
@@ -212,6 +225,14 @@ class LiveSession:
                 return None
         self.log.append(line)
         return None
+
+    def _recorded(self, data: dict) -> None:
+        """A finished recording: its frames to ``on_recording``."""
+        first, last = int(data["first"]), int(data["last"])
+        frames = [f for f in self.recorded if first <= f["i"] <= last]
+        self.recorded = [f for f in self.recorded if f["i"] > last]
+        if self.on_recording is not None and frames:
+            self.on_recording(frames, str(data["path"]), first, last)
 
     def latency_ms(self, q: float) -> float:
         """The ``q``-th percentile of frame read to applied in Blender, milliseconds."""

@@ -3,8 +3,9 @@
 ``python fake_live_worker.py live ... --target NAME ... --stream`` prints the rig's keys
 (``--keys a,b,c`` after the fpc arguments), then a frame every 10 ms whose weights ramp
 with the frame index (key j of frame i: ``(i % 50) / 50 * (j + 1) / len(keys)``), and
-follows the commands on stdin: ``record PATH`` starts a "video" (a text file of frame
-indices, written to PATH at ``record-stop`` or the end), ``calibrate`` and ``stop``.
+follows the commands on stdin: ``record PATH`` starts a "video" (a JSON list of frame
+indices, written to PATH at ``record-stop`` or the end, then announced), ``calibrate``
+and ``stop``.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ import threading
 import time
 
 FRAME, RIG, NOTE, STATS = "FPC-LIVE ", "FPC-LIVE-RIG ", "FPC-LIVE-NOTE ", "FPC-LIVE-STATS "
+RECORDED = "FPC-LIVE-RECORDED "
 
 
 def emit(prefix: str, payload: dict) -> None:
@@ -38,12 +40,20 @@ def main() -> int:
     emit(RIG, {"keys": keys, "fps": 25.0})
     recording, frames, state = None, [], "calibrating"
     i = 0
+
+    def finish(path: str) -> None:
+        with open(path, "w") as handle:
+            handle.write(json.dumps(frames))
+        emit(
+            RECORDED, {"path": path, "frames": len(frames), "first": frames[0], "last": frames[-1]}
+        )
+
     while True:
         while not commands.empty():
             word, _, rest = commands.get().partition(" ")
             if word == "stop":
-                if recording:
-                    open(recording, "w").write(json.dumps(frames))
+                if recording and frames:
+                    finish(recording)
                 return 0
             if word == "calibrate":
                 state = "calibrating"
@@ -52,14 +62,13 @@ def main() -> int:
                 recording, frames = rest, []
                 os.makedirs(os.path.dirname(rest), exist_ok=True)
             if word == "record-stop" and recording:
-                open(recording, "w").write(json.dumps(frames))
-                emit(NOTE, {"text": f"recorded {len(frames)} frames to {recording}"})
+                finish(recording)
                 recording = None
         w = [(i % 50) / 50 * (j + 1) / len(keys) for j in range(len(keys))]
-        emit(FRAME, {"i": i, "t": time.monotonic(), "w": w, "head": [i * 0.1, 0.0, 0.0],
-                     "state": state, "found": True})  # fmt: skip
         if recording:
             frames.append(i)
+        emit(FRAME, {"i": i, "t": time.monotonic(), "w": w, "head": [i * 0.1, 0.0, 0.0],
+                     "state": state, "found": True, "rec": bool(recording)})  # fmt: skip
         if i == 5:
             state = "tracking"
         if i % 25 == 0:

@@ -89,19 +89,23 @@ def test_start_record_stop_writes_an_action_and_a_take(live_scene):
     assert bpy.ops.fpc.live_record() == {"FINISHED"}
     assert _run_until(lambda: len(_session().recorded) >= 30)
     assert "recording" in _session().status_text()
-    assert bpy.ops.fpc.live_stop() == {"FINISHED"}
-    assert _run_until(lambda: "live" not in registry.JOBS)
-    runtime = bpy.context.window_manager.fpc_runtime
-    assert runtime.job_level == "INFO", runtime.job_message
-    action = target.data.shape_keys.animation_data.action
-    assert action is not None and action.name.startswith("scene_")
+    assert bpy.ops.fpc.live_record() == {"FINISHED"}  # stop recording; live goes on
+    shape_keys = target.data.shape_keys
+    assert _run_until(lambda: shape_keys.animation_data and shape_keys.animation_data.action)
+    action = shape_keys.animation_data.action
+    assert action.name.startswith("scene_") and "live" in registry.JOBS
     video = Path(scene.fpc_capture.video)
     assert video.is_file() and video.parent.name == "live"  # the take, for Capture Video
     recorded = np.array(eval_json(video))  # the stand-in's "video": the frame indices
     frames = np.arange(scene.frame_start, scene.frame_start + len(recorded))
-    got = read_shape_key_action(target.data.shape_keys, keys, frames)
+    assert (int(action.frame_range[0]), int(action.frame_range[1])) == (frames[0], frames[-1])
+    got = read_shape_key_action(shape_keys, keys, frames)
     expected = (recorded[:, None] % 50) / 50 * (np.arange(len(keys)) + 1) / len(keys)
-    np.testing.assert_allclose(got, expected, atol=2e-4)
+    np.testing.assert_allclose(got, expected, atol=2e-4)  # frame for frame the video's
+    assert bpy.ops.fpc.live_stop() == {"FINISHED"}
+    assert _run_until(lambda: "live" not in registry.JOBS)
+    runtime = bpy.context.window_manager.fpc_runtime
+    assert runtime.job_level == "INFO" and action.name in runtime.job_message
     assert not bpy.ops.fpc.live_stop.poll() and bpy.ops.fpc.live_start.poll()
 
 
