@@ -17,7 +17,7 @@ import bpy
 import numpy as np
 
 from .. import api
-from ..fpc_addon.bpy_io.head import local_rotations
+from ..fpc_addon.bpy_io.head import local_rotations, resolve_head_target
 from ..fpc_addon.jobs import registry
 from ..fpc_addon.jobs import runner as jobs
 from ..fpc_addon.jobs.live_session import LiveSession
@@ -58,14 +58,12 @@ class _Driver:
         self.values = {b.name: b.value for b in blocks}
         self.head_rotation = None
         if head:
-            obj, bone, _, _ = local_rotations(head, np.zeros((1, 3)))
-            posed = bone if bone is not None else obj
-            self.head_rotation = tuple(posed.rotation_euler)
+            self.head_rotation = tuple(self._head_posed().rotation_euler)
         self.recordings: list[str] = []
         self.said = ""  # what the last recording's action was
 
     def _head_posed(self):
-        obj, bone, _, _ = local_rotations(self.head, np.zeros((1, 3)))
+        obj, bone = resolve_head_target(self.head)
         return bone if bone is not None else obj
 
     def apply(self, frame: dict, keys: list[str]) -> None:
@@ -189,11 +187,10 @@ class FPC_OT_live_start(bpy.types.Operator):
             driver = _Driver(
                 scene.fpc_rig.target, props_capture.head_target_name(scene.fpc_capture)
             )
-        except (ValueError, RuntimeError) as exc:
+        except (ValueError, RuntimeError) as exc:  # RigError is a ValueError
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}
         session = LiveSession(argv, driver.apply, preferred=get_prefs(context).worker_python)
-        session.driver = driver
         session.on_recording = lambda *done: _recording_done(session, driver, *done)
         session.start()
         entry = registry.start(KIND, session, scene,

@@ -72,9 +72,9 @@ class LiveSession:
         self.recorded: list[dict] = []  # solved frames of the recording being made
         self.on_recording: Callable[[list[dict], str, int, int], None] | None = None
         self.applied = 0
+        self.last_frame: dict | None = None  # the frame shown last
         self.latencies: deque = deque(maxlen=300)  # s, frame read to applied in Blender
         self.start_error = ""
-        self.driver = None  # what the operators attach: the rig it drives
         self._lines: queue.Queue = queue.Queue()
         self._launched = threading.Event()
         self._stopping = False
@@ -174,6 +174,7 @@ class LiveSession:
                 break
             newest = self._line(line) or newest
         if newest is not None and self.keys:
+            self.last_frame = newest
             self.apply_frame(newest, self.keys)
             self.applied += 1
             self.latencies.append(time.monotonic() - float(newest["t"]))

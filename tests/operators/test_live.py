@@ -121,12 +121,19 @@ def test_stop_without_recording_gives_the_rig_back(live_scene):
     scene, target, keys = live_scene
     blocks = target.data.shape_keys.key_blocks
     blocks[keys[2]].value = 0.25  # the artist's own value
+    head = bpy.data.objects.new("HeadCtl", None)
+    scene.collection.objects.link(head)
+    head.rotation_euler = (0.1, 0.0, 0.0)
+    scene.fpc_capture.head_target = head
     bpy.ops.fpc.live_start()
     assert _run_until(lambda: _session() is not None and _session().applied > 3)
     assert blocks[keys[2]].value != 0.25
+    yaw = np.radians(_session().last_frame["head"][0])  # the head turns about world Z
+    assert head.rotation_euler.z == pytest.approx(yaw, abs=1e-5) and yaw > 0
     bpy.ops.fpc.live_stop()
     assert _run_until(lambda: "live" not in registry.JOBS)
     assert blocks[keys[2]].value == pytest.approx(0.25)
+    assert tuple(head.rotation_euler) == pytest.approx((0.1, 0.0, 0.0))
     assert target.data.shape_keys.animation_data is None or (
         target.data.shape_keys.animation_data.action is None
     )
