@@ -711,8 +711,8 @@ def live(
     detector.detect(np.zeros((height, width, 3), np.uint8))  # MediaPipe sets up its graph
     detector.reset()
     try:
-        source = FrameGrabber.camera(camera, width, height) if video is None else (
-            FrameGrabber.video(video, realtime)
+        source = FrameGrabber.camera(camera, width, height, record) if video is None else (
+            FrameGrabber.video(video, realtime, record)
         )  # fmt: skip
     except LiveSourceError as exc:
         detector.close()
@@ -726,8 +726,6 @@ def live(
         if on_frame is not None:
             on_frame(frame, index)
 
-    if record is not None:
-        source.record(record)
     if on_start is not None:
         on_start(list(examples.key_names), float(source.fps))
     try:

@@ -47,7 +47,8 @@ class FrameGrabber:
     ``fps``: the source's frame rate; ``paced``: wait ``1 / fps`` between frames (a video
     file played as a camera); ``drop``: keep only the newest unread frame (live), else
     every frame is handed over in order (a file processed as fast as it goes); ``camera``:
-    a failed read is a camera that stopped (:attr:`error`), not the end of a file.
+    a failed read is a camera that stopped (:attr:`error`), not the end of a file;
+    ``record``: record from the first frame on (:meth:`record`).
     ``name`` names the source in messages. Use as a context manager, or :meth:`close`."""
 
     def __init__(
@@ -58,6 +59,7 @@ class FrameGrabber:
         paced: bool = False,
         drop: bool = True,
         camera: bool = False,
+        record: str | Path | None = None,
     ) -> None:
         self.capture, self.fps, self.name, self.is_camera = capture, float(fps), name, camera
         self.paced, self.drop = paced, drop
@@ -73,15 +75,19 @@ class FrameGrabber:
         self._record_tmp: Path | None = None
         self.recorded = 0
         self.record_span: tuple[int, int] | None = None  # first and last frame recorded
+        if record is not None:  # from the first frame on
+            self.record(record)
         self._thread = threading.Thread(target=self._run, daemon=True, name=f"fpc-grab-{name}")
         self._thread.start()
 
     # -------------------------------------------------------------- opening
 
     @classmethod
-    def camera(cls, index: int, width: int = 640, height: int = 480) -> FrameGrabber:
+    def camera(
+        cls, index: int, width: int = 640, height: int = 480, record: str | Path | None = None
+    ) -> FrameGrabber:
         """Camera number ``index`` at ``width`` x ``height`` (the driver may pick the
-        nearest size it has)."""
+        nearest size it has), recorded to ``record`` from the first frame."""
         capture = cv2.VideoCapture(int(index))
         if not capture.isOpened():
             capture.release()
@@ -92,12 +98,16 @@ class FrameGrabber:
         capture.set(cv2.CAP_PROP_FRAME_WIDTH, int(width))
         capture.set(cv2.CAP_PROP_FRAME_HEIGHT, int(height))
         fps = capture.get(cv2.CAP_PROP_FPS)
-        return cls(capture, fps if 1.0 <= fps <= 240.0 else 30.0, f"camera {index}", camera=True)
+        fps = fps if 1.0 <= fps <= 240.0 else 30.0
+        return cls(capture, fps, f"camera {index}", camera=True, record=record)
 
     @classmethod
-    def video(cls, path: str | Path, realtime: bool = True) -> FrameGrabber:
+    def video(
+        cls, path: str | Path, realtime: bool = True, record: str | Path | None = None
+    ) -> FrameGrabber:
         """The video file ``path``: at its own frame rate, dropping what the consumer
-        misses (``realtime``), or every frame as fast as the consumer takes them."""
+        misses (``realtime``), or every frame as fast as the consumer takes them; recorded
+        to ``record`` from the first frame."""
         path = Path(path)
         if not path.is_file() and "%" not in path.name:  # %05d.png: an image sequence
             raise LiveSourceError(f"{path}: video not found")
@@ -107,7 +117,7 @@ class FrameGrabber:
             raise LiveSourceError(f"{path}: OpenCV cannot read this video; convert it to .mp4")
         fps = capture.get(cv2.CAP_PROP_FPS)
         fps = fps if 1.0 <= fps <= 240.0 else 25.0
-        return cls(capture, fps, str(path), paced=realtime, drop=realtime)
+        return cls(capture, fps, str(path), paced=realtime, drop=realtime, record=record)
 
     # -------------------------------------------------------------- reading
 

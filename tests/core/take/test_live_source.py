@@ -34,7 +34,7 @@ class _Capture:
 def test_a_busy_consumer_gets_the_newest_frame_and_the_rest_are_counted():
     with FrameGrabber(_Capture(40), fps=200.0, name="cam", paced=True) as grabber:
         first = grabber.get()
-        time.sleep(0.1)  # the solve is busy: about 20 frames come meanwhile
+        time.sleep(0.2)  # the solve is busy: about 40 frames come meanwhile
         newest = grabber.get()
         assert newest.index > first.index + 5 and newest.image[0, 0, 0] == newest.index
         while grabber.get(timeout=1.0) is not None:
@@ -56,15 +56,16 @@ def test_a_file_read_as_fast_as_it_goes_hands_over_every_frame_in_order():
 
 def test_a_camera_unplugged_mid_take_keeps_the_recording_up_to_there(tmp_path):
     capture = _Capture(12)
-    grabber = FrameGrabber(capture, fps=25.0, name="camera 0", drop=False, camera=True)
-    path = grabber.record(tmp_path / "take.mp4")
+    path = tmp_path / "take.mp4"
+    grabber = FrameGrabber(capture, 25.0, "camera 0", drop=False, camera=True, record=path)
     while grabber.get(timeout=2.0) is not None:
         pass
     assert grabber.ended and "camera 0 stopped delivering frames (unplugged?)" in grabber.error
     assert grabber.close() == path and capture.released
     assert not list(tmp_path.glob("*.partial*"))
     video = cv2.VideoCapture(str(path))
-    assert int(video.get(cv2.CAP_PROP_FRAME_COUNT)) == grabber.recorded > 0
+    assert int(video.get(cv2.CAP_PROP_FRAME_COUNT)) == grabber.recorded == 12  # all of them
+    assert grabber.record_span == (0, 11)
     video.release()
 
 
