@@ -357,6 +357,7 @@ def prepare(
     elif not hasattr(encoder, "encode"):
         encoder = EncoderBundle.load(encoder)
     spec = rig_spec_from_object(target)
+    frames = _calibration_frames(calibration_s, take, rest_frame)
     inputs = solve_inputs(
         bpy.context.scene,
         target,
@@ -370,10 +371,12 @@ def prepare(
         progress=progress,
         notify=notify,
         shifted=shifted,
-        calibration_frames=_calibration_frames(calibration_s, take, rest_frame),
+        calibration_frames=frames,
     )
     if not gaze:
         inputs.direct_names, inputs.direct_weights = [], None
+        if inputs.fit_rest is not None:  # the neutral's offsets, with the lids' own motion
+            inputs.fit_rest = _solving.fit_rest_offsets(inputs, frames=frames)
     return inputs
 
 
