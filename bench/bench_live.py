@@ -26,6 +26,11 @@ from pathlib import Path
 
 import numpy as np
 
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+
+from run_all import machine_line  # noqa: E402
+
 SIZE = (640, 480)
 
 
@@ -147,7 +152,7 @@ def main(argv: list[str] | None = None) -> int:
             },
         }
     report = {
-        "machine": sys.platform,
+        "machine": machine_line(),
         "minutes": args.minutes,
         "video": f"{SIZE[0]}x{SIZE[1]} at {args.fps:g} fps",
         "stats": stats,
@@ -163,6 +168,7 @@ def main(argv: list[str] | None = None) -> int:
     }
     (args.out / "live.json").write_text(json.dumps(report, indent=1))
     lm = report["latency_applied_ms"]
+    print(f"machine: {report['machine']}")
     print(f"live, {args.minutes:g} min of {report['video']} played as a camera:")
     print(
         f"  {stats['fps']} fps sustained, {stats['dropped']} of {stats['read']} frames dropped, "
