@@ -16,7 +16,7 @@ widths (gaze), inter-ocular distances of the rest face (fit offsets).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -39,10 +39,12 @@ class Calibration:
     straight-ahead gaze and ``rest_openness`` ``(2,)`` the open lids' gap, in eye widths
     (None without irises); ``fit_zero``: half -> ``(D,)`` the landmark fit's offsets of the
     face taken as neutral (:func:`core.pipeline.solving.fit_rest_offsets`; None: the solve
-    chooses it over the take)."""
+    chooses it over the take); ``rest_frames``: half -> the frame the rest face is, among
+    those calibrated on."""
 
     rest_landmarks: dict[str, np.ndarray]
     crop_box: np.ndarray
+    rest_frames: dict[str, int] = field(default_factory=dict)
     reference: np.ndarray | None = None
     gaze_zero: np.ndarray | None = None
     rest_openness: np.ndarray | None = None
@@ -123,6 +125,7 @@ def face_calibration(landmarks: np.ndarray, rest_frame: int | None = None) -> Ca
     return Calibration(
         rest_landmarks={h: filled[rest[h]].astype(np.float32) for h in HALVES},
         crop_box=crop_box_from_landmarks(reference),
+        rest_frames=rest,
     )
 
 
@@ -142,8 +145,7 @@ def calibrate(
     readings = read_frames(mesh, reference)
     cal = face_calibration(readings.landmarks[window], rest_frame)
     cal.reference = reference
-    filled, _ = ft.fill_missing(readings.landmarks[window])
-    upper = rest_frames(filled, rest_frame)[UPPER]
+    upper = cal.rest_frames[UPPER]
     iris, openness = readings.iris[window], readings.openness[window]
     rest_open = openness[upper]
     if np.isfinite(iris[upper]).all() and np.isfinite(rest_open).all():
