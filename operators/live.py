@@ -143,10 +143,12 @@ def _recording_done(session: LiveSession, driver: _Driver, frames, path: str, fi
 def _finish(scene, session: LiveSession, driver: _Driver) -> str:
     """After the worker ended (its recordings written): the rig's values back when nothing
     was recorded, and the offline capture of the last recording when asked."""
+    problems = [n[len("error: ") :] for n in session.notes if n.startswith("error: ")]
+    stopped = f"{problems[-1]}; " if problems else ""  # a camera unplugged, say
     if not driver.recordings:
         driver.restore()
-        return "nothing was recorded; the rig is as it was"
-    text = driver.said
+        return f"{stopped}nothing was recorded; the rig is as it was"
+    text = stopped + driver.said
     if scene.fpc_live.capture_after and not registry.is_running("capture"):
         recording = driver.recordings[-1]
         if Path(recording).is_file() and bpy.data.is_saved:

@@ -5,7 +5,7 @@
 with the frame index (key j of frame i: ``(i % 50) / 50 * (j + 1) / len(keys)``), and
 follows the commands on stdin: ``record PATH`` starts a "video" (a JSON list of frame
 indices, written to PATH at ``record-stop`` or the end, then announced), ``calibrate``
-and ``stop``.
+and ``stop``. ``--unplug-after N``: the camera stops delivering at frame N.
 """
 
 from __future__ import annotations
@@ -29,6 +29,7 @@ def emit(prefix: str, payload: dict) -> None:
 def main() -> int:
     argv = sys.argv[1:]
     keys = argv[argv.index("--keys") + 1].split(",")
+    unplug = int(argv[argv.index("--unplug-after") + 1]) if "--unplug-after" in argv else -1
     commands: queue.Queue = queue.Queue()
 
     def read() -> None:
@@ -64,6 +65,11 @@ def main() -> int:
             if word == "record-stop" and recording:
                 finish(recording)
                 recording = None
+        if i == unplug:  # the camera stops: the recording so far is kept, the worker ends
+            emit(NOTE, {"text": "error: camera 0 stopped delivering frames (unplugged?)"})
+            if recording and frames:
+                finish(recording)
+            return 0
         w = [(i % 50) / 50 * (j + 1) / len(keys) for j in range(len(keys))]
         if recording:
             frames.append(i)

@@ -14,6 +14,7 @@ import pytest
 bpy = pytest.importorskip("bpy")
 
 FAKE = Path(__file__).with_name("fake_live_worker.py")
+EXTRA: list[str] = []  # more arguments for the stand-in worker
 
 
 @pytest.fixture
@@ -33,7 +34,7 @@ def live_scene(registered, tmp_path, monkeypatch):
     )  # the worker: the stand-in, told the rig's first keys
 
     def session(argv, apply_frame, preferred=""):
-        return fake([*argv, "--keys", ",".join(keys)], apply_frame)
+        return fake([*argv, "--keys", ",".join(keys), *EXTRA], apply_frame)
 
     monkeypatch.setattr(live_ops, "LiveSession", session)
     return bpy.context.scene, target, keys
@@ -217,3 +218,22 @@ def test_a_file_load_stops_the_session_and_its_worker(live_scene, tmp_path):
     assert "live" not in registry.JOBS
     assert session.process.poll() is not None  # the worker ended with it
     assert "Live capture stopped" in bpy.context.window_manager.fpc_runtime.job_message
+
+
+def test_a_camera_unplugged_mid_take_keeps_the_recording(live_scene, monkeypatch):
+    from fpc.fpc_addon.jobs import registry
+
+    scene, target, keys = live_scene
+    monkeypatch.setattr(sys.modules[__name__], "EXTRA", ["--unplug-after", "60"])
+    bpy.ops.fpc.live_start()
+    assert _run_until(lambda: _session() is not None and _session().applied > 3)
+    bpy.ops.fpc.live_record()
+    assert _run_until(lambda: "live" not in registry.JOBS)  # the camera went away
+    runtime = bpy.context.window_manager.fpc_runtime
+    assert runtime.job_level == "INFO"
+    assert runtime.job_message.startswith(
+        "Live capture finished: camera 0 stopped delivering frames (unplugged?); action"
+    )
+    recorded = eval_json(Path(scene.fpc_capture.video))
+    action = target.data.shape_keys.animation_data.action
+    assert recorded[-1] == 59 and action.frame_range[1] - action.frame_range[0] + 1 == len(recorded)
