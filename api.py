@@ -695,11 +695,11 @@ def live(
     from .core.pipeline.live import LiveSolver
     from .core.pipeline.live_run import run_live
     from .core.take.face_mesh import FaceMeshDetector, FaceMeshUnavailable
-    from .core.take.live_source import FrameGrabber, LiveSourceError
+    from .core.take.live_source import FrameGrabber, LiveSourceError, video_exists
 
     if (camera is None) == (video is None):
         raise FPCError("give one source: camera=N or video=FILE")
-    if video is not None and not Path(video).is_file() and "%" not in Path(video).name:
+    if video is not None and not video_exists(video):  # before the encoder's training
         raise FPCError(f"{video}: video not found")
     open_blend(blend)
     target = target_rig(rig)

@@ -29,40 +29,10 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
+from bench_long_take import write_take  # noqa: E402
 from run_all import machine_line  # noqa: E402
 
 SIZE = (640, 480)
-
-
-def write_video(path: Path, seconds: float, fps: float = 25.0) -> Path:
-    """A 640x480 mp4 of the shipped clip, forward and back, ``seconds`` long (reused)."""
-    import cv2
-
-    from fpc.fpc_addon.demo_real import SAMPLE_VIDEO
-
-    count = int(round(seconds * fps))
-    if path.is_file():
-        check = cv2.VideoCapture(str(path))
-        if int(check.get(cv2.CAP_PROP_FRAME_COUNT)) == count:
-            return path
-    source = cv2.VideoCapture(str(SAMPLE_VIDEO))
-    clip = []
-    while (frame := source.read())[0]:
-        image = frame[1]
-        h = SIZE[1]
-        w = round(image.shape[1] * h / image.shape[0])
-        canvas = np.zeros((SIZE[1], SIZE[0], 3), np.uint8)
-        pad = (SIZE[0] - w) // 2
-        canvas[:, pad : pad + w] = cv2.resize(image, (w, h))
-        clip.append(canvas)
-    cycle = clip + clip[-2:0:-1]
-    tmp = path.with_name(path.stem + ".partial.mp4")
-    writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), fps, SIZE)
-    for t in range(count):
-        writer.write(cycle[t % len(cycle)])
-    writer.release()
-    tmp.replace(path)
-    return path
 
 
 def rss_mb() -> float:
@@ -89,9 +59,9 @@ def main(argv: list[str] | None = None) -> int:
     blend = args.out / "sample_rig.blend"
     save_sample_rig(blend)
     bpy.ops.wm.open_mainfile(filepath=str(blend))
-    video = write_video(
-        args.out / f"live_{args.minutes:g}min_{args.fps:g}fps.mp4", args.minutes * 60.0, args.fps
-    )
+    frames = int(round(args.minutes * 60.0 * args.fps))
+    video = write_take(args.out / f"live_{args.minutes:g}min_{args.fps:g}fps.mp4", frames,
+                       args.fps, SIZE)  # fmt: skip
     target = api.target_rig()
     examples, encoder = api.live_rig(target, cache=args.out / "cache")
     blocks = target.data.shape_keys.key_blocks

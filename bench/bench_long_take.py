@@ -25,8 +25,9 @@ from pathlib import Path
 SIZE = (1920, 1080)
 
 
-def looped_frames(count: int):
-    """``count`` BGR 1080p frames of the shipped clip, played forward and back."""
+def looped_frames(count: int, size: tuple[int, int] = SIZE):
+    """``count`` BGR frames of the shipped clip, played forward and back, scaled into
+    ``size`` (width, height; default 1080p), letterboxed."""
     import cv2
     import numpy as np
 
@@ -39,12 +40,12 @@ def looped_frames(count: int):
         if not ok:
             break
         clip.append(frame)
-    height = SIZE[1]
+    height = size[1]
     width = round(clip[0].shape[1] * height / clip[0].shape[0])
-    pad = (SIZE[0] - width) // 2
+    pad = (size[0] - width) // 2
     big = []
     for frame in clip:
-        canvas = np.zeros((SIZE[1], SIZE[0], 3), np.uint8)
+        canvas = np.zeros((size[1], size[0], 3), np.uint8)
         canvas[:, pad : pad + width] = cv2.resize(frame, (width, height), cv2.INTER_LINEAR)
         big.append(canvas)
     cycle = big + big[-2:0:-1]
@@ -52,8 +53,9 @@ def looped_frames(count: int):
         yield cycle[t % len(cycle)]
 
 
-def write_take(path: Path, frames: int, fps: float) -> Path:
-    """A 1080p mp4 of ``frames`` looped frames (kept and reused when it is complete)."""
+def write_take(path: Path, frames: int, fps: float, size: tuple[int, int] = SIZE) -> Path:
+    """An mp4 of ``frames`` looped frames at ``size`` (default 1080p; kept and reused when
+    it is complete)."""
     import cv2
 
     if path.is_file():
@@ -61,8 +63,8 @@ def write_take(path: Path, frames: int, fps: float) -> Path:
         if int(check.get(cv2.CAP_PROP_FRAME_COUNT)) == frames:
             return path
     tmp = path.with_suffix(".partial.mp4")
-    writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), fps, SIZE)
-    for frame in looped_frames(frames):
+    writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), fps, size)
+    for frame in looped_frames(frames, size):
         writer.write(frame)
     writer.release()
     os.replace(tmp, path)

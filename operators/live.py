@@ -17,6 +17,7 @@ import bpy
 import numpy as np
 
 from .. import api
+from ..core.take.live_source import video_exists
 from ..fpc_addon.bpy_io.head import local_rotations, resolve_head_target
 from ..fpc_addon.jobs import registry
 from ..fpc_addon.jobs import runner as jobs
@@ -39,7 +40,7 @@ def live_argv(scene, blend_path: str) -> list[str]:
         argv += ["--camera", str(s.camera), "--width", str(s.width), "--height", str(s.height)]
     else:
         video = bpy.path.abspath(s.video)
-        if not Path(video).is_file() and "%" not in Path(video).name:  # %05d.png: a sequence
+        if not video_exists(video):
             raise ValueError(f"{video}: video not found; choose the Live panel's video")
         argv += ["--video", video, "--realtime"]
     take = getattr(scene, "fpc_take", None)

@@ -94,6 +94,14 @@ def read_frames(mesh: np.ndarray, reference: np.ndarray) -> FrameReadings:
     )
 
 
+def check_rest_frame(rest_frame: int | None, frame_count: int) -> None:
+    """Raise :class:`PipelineError` when a user's rest frame is outside the take."""
+    if rest_frame is not None and not 0 <= rest_frame < frame_count:
+        raise PipelineError(
+            f"--rest-frame {rest_frame} is outside the take's frames 0..{frame_count - 1}"
+        )
+
+
 def rest_frames(landmarks: np.ndarray, rest_frame: int | None = None) -> dict[str, int]:
     """Half -> the frame of ``landmarks (T, 68, 2)`` used as the actor's rest face:
     ``rest_frame`` for both when given, else
@@ -101,10 +109,7 @@ def rest_frames(landmarks: np.ndarray, rest_frame: int | None = None) -> dict[st
     width; upper: open eyes at median brow height). A talking take's median face has the
     mouth half open, so the median is no rest face."""
     if rest_frame is not None:
-        if not 0 <= rest_frame < len(landmarks):
-            raise PipelineError(
-                f"--rest-frame {rest_frame} is outside the take's frames 0..{len(landmarks) - 1}"
-            )
+        check_rest_frame(rest_frame, len(landmarks))
         return {h: int(rest_frame) for h in HALVES}
     try:
         return auto_rest_frames(landmarks)

@@ -28,6 +28,12 @@ NOTE_PREFIX = "FPC-LIVE-NOTE "
 RECORDED_PREFIX = "FPC-LIVE-RECORDED "  # a finished recording: path, frames, first, last
 
 
+def percentile_ms(seconds, q: float) -> float:
+    """The ``q``-th percentile (0-100) of latencies given in seconds, in milliseconds
+    (0 when there are none)."""
+    return float(np.percentile(list(seconds), q) * 1000.0) if len(seconds) else 0.0
+
+
 @dataclass
 class LiveStats:
     """What a live run measured: frames ``read`` from the source, ``solved``, ``dropped``
@@ -49,7 +55,7 @@ class LiveStats:
 
     def latency_ms(self, q: float) -> float:
         """The ``q``-th percentile (0-100) of the recent latencies, milliseconds."""
-        return float(np.percentile(self.latencies, q) * 1000.0) if self.latencies else 0.0
+        return percentile_ms(self.latencies, q)
 
     def line(self) -> str:
         """One line for a console: rate, latency, drops and faces."""

@@ -16,6 +16,7 @@ from .calibration import (
     Calibration,
     FrameReadings,
     calibrate,
+    check_rest_frame,
     face_calibration,
     face_features,
 )
@@ -122,14 +123,6 @@ def open_take(path: str | Path, fps: float):
     if str(path).endswith(".npy"):
         return LandmarkTake(path, fps)
     return Take.open(path)
-
-
-def check_rest_frame(rest_frame: int | None, frame_count: int) -> None:
-    """Raise :class:`PipelineError` when a user's rest frame is outside the take."""
-    if rest_frame is not None and not 0 <= rest_frame < frame_count:
-        raise PipelineError(
-            f"--rest-frame {rest_frame} is outside the take's frames 0..{frame_count - 1}"
-        )
 
 
 def take_features(

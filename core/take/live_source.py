@@ -27,6 +27,13 @@ class LiveSourceError(RuntimeError):
     """A camera or video that cannot be read, with the fix in its message."""
 
 
+def video_exists(path: str | Path) -> bool:
+    """Whether ``path`` is a video file, or an image-sequence pattern (``%05d.png``) that
+    OpenCV reads as one."""
+    path = Path(path)
+    return path.is_file() or "%" in path.name
+
+
 @dataclass
 class GrabbedFrame:
     """One frame: ``index`` (0-based, counting every frame read), ``time`` (s,
@@ -109,7 +116,7 @@ class FrameGrabber:
         misses (``realtime``), or every frame as fast as the consumer takes them; recorded
         to ``record`` from the first frame."""
         path = Path(path)
-        if not path.is_file() and "%" not in path.name:  # %05d.png: an image sequence
+        if not video_exists(path):
             raise LiveSourceError(f"{path}: video not found")
         capture = cv2.VideoCapture(str(path))
         if not capture.isOpened():

@@ -26,8 +26,9 @@ from ...core.pipeline.live_run import (
     RECORDED_PREFIX,
     RIG_PREFIX,
     STATS_PREFIX,
+    percentile_ms,
 )
-from .runner import CLI_LAUNCHER
+from .runner import CLI_LAUNCHER, wait_or_kill
 from .worker_env import _worker_env, find_worker_python
 
 STOP_GRACE_S = 5.0  # a stopped worker that has not ended by then is killed
@@ -152,14 +153,7 @@ class LiveSession:
     def stop(self, timeout: float = 10.0) -> None:
         """Stop the worker and wait for it (killed after ``timeout`` seconds)."""
         self.request_stop()
-        self._launched.wait(timeout)
-        process = self.process
-        if process is not None and process.poll() is None:
-            try:
-                process.wait(timeout=timeout)
-            except subprocess.TimeoutExpired:
-                process.kill()
-                process.wait()
+        wait_or_kill(self, timeout)
 
     # ------------------------------------------------------------ the timer
 
@@ -237,10 +231,7 @@ class LiveSession:
 
     def latency_ms(self, q: float) -> float:
         """The ``q``-th percentile of frame read to applied in Blender, milliseconds."""
-        if not self.latencies:
-            return 0.0
-        ordered = sorted(self.latencies)
-        return 1000.0 * ordered[min(len(ordered) - 1, int(q / 100.0 * len(ordered)))]
+        return percentile_ms(self.latencies, q)
 
     def status_text(self) -> str:
         """``Live capture: tracking, 30 fps, 45 ms p95, 2 dropped`` for the panel."""

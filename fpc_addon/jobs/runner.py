@@ -27,6 +27,19 @@ CLI_LAUNCHER = ("-m", "fpc.fpc_addon.cli")  # what a worker runs: ``python -m ..
 CANCEL_GRACE_S = 30.0  # a cancelled worker saves its state; killed if it takes longer
 
 
+def wait_or_kill(task, timeout: float) -> None:
+    """Wait for ``task``'s worker (once launched, ``task._launched``) to end after it was
+    asked to; killed after ``timeout`` seconds. :class:`Job` and the live session share it."""
+    task._launched.wait(timeout)
+    process = task.process
+    if process is not None and process.poll() is None:
+        try:
+            process.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait()
+
+
 @dataclass
 class Job:
     """A worker process and what it last reported.
@@ -141,14 +154,7 @@ class Job:
     def stop(self, timeout: float = 10.0) -> None:
         """Stop the worker and wait for it (killed after ``timeout`` seconds)."""
         self.cancel()
-        self._launched.wait(timeout)
-        process = self.process
-        if process is not None and process.poll() is None:
-            try:
-                process.wait(timeout=timeout)
-            except subprocess.TimeoutExpired:
-                process.kill()
-                process.wait()
+        wait_or_kill(self, timeout)
 
     def last_error(self) -> str:
         """Why the job failed: the worker's last ``fpc: error:`` line, its last output
