@@ -695,7 +695,8 @@ def live(
     from .core.pipeline.live import LiveSolver
     from .core.pipeline.live_run import run_live
     from .core.take.face_mesh import FaceMeshDetector, FaceMeshUnavailable
-    from .core.take.live_source import FrameGrabber, LiveSourceError, video_exists
+    from .core.take.live_source import FrameGrabber, LiveSourceError
+    from .core.take.video import video_exists
 
     if (camera is None) == (video is None):
         raise FPCError("give one source: camera=N or video=FILE")

@@ -17,7 +17,7 @@ import bpy
 import numpy as np
 
 from .. import api
-from ..core.take.live_source import video_exists
+from ..core.take.video import video_exists
 from ..fpc_addon.bpy_io.head import local_rotations, resolve_head_target
 from ..fpc_addon.jobs import registry
 from ..fpc_addon.jobs import runner as jobs

@@ -19,19 +19,14 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from .video import video_exists
+
 RECORD_FOURCC = "mp4v"  # OpenCV writes it without extra codecs; .mp4 and .avi both read back
 FIRST_FRAME_TIMEOUT_S = 10.0
 
 
 class LiveSourceError(RuntimeError):
     """A camera or video that cannot be read, with the fix in its message."""
-
-
-def video_exists(path: str | Path) -> bool:
-    """Whether ``path`` is a video file, or an image-sequence pattern (``%05d.png``) that
-    OpenCV reads as one."""
-    path = Path(path)
-    return path.is_file() or "%" in path.name
 
 
 @dataclass

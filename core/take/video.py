@@ -32,6 +32,13 @@ IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".exr", ".we
 DEFAULT_SEQUENCE_FPS = 25.0
 
 
+def video_exists(path: str | Path) -> bool:
+    """Whether ``path`` is a video file, or an image-sequence pattern (``%05d.png``) that
+    OpenCV reads as one (no OpenCV needed: Blender's own Python asks too)."""
+    path = Path(path)
+    return path.is_file() or "%" in path.name
+
+
 class VideoError(ValueError):
     """A take that cannot be read: missing, not a video, or without frames."""
 
