@@ -448,6 +448,44 @@ def score_rig(out: Path, rig: str, renders) -> dict:
     return report
 
 
+def take_landmark_motion(take_path: Path) -> np.ndarray:
+    """``(T, F)`` what the solve reads of each frame of a take: both halves' landmark
+    motion from the take's rest face (:func:`fpc.core.pipeline.takes.fit_offsets`) and the
+    gaze weights measured from the irises."""
+    from fpc.core.common.regions import HALVES
+    from fpc.core.pipeline import takes
+    from fpc.core.take.store import Take
+
+    motion = takes.take_motion(Take.open(take_path))
+    offsets = takes.fit_offsets(motion)
+    parts = [offsets[h] for h in HALVES]
+    if motion.gaze:
+        parts.append(np.stack([motion.gaze[k] for k in sorted(motion.gaze)], 1))
+    return np.hstack(parts).astype(np.float64)
+
+
+def landmark_ceiling(out: Path, renders) -> dict | None:
+    """Scores of :func:`groundtruth_scores.linear_read` over all renders: what a linear
+    read of the takes' landmarks reaches when trained on the other actors' renders (None
+    with fewer than two actors). It does not depend on the capture rig."""
+    if len({actor for _, actor, _ in renders}) < 2:
+        return None
+    features, truths, actors, names = [], [], [], None
+    for name, actor, _ in renders:
+        perf = pf.Performance.load(out / "renders" / f"{name}.truth.npz")
+        x = take_landmark_motion(out / "takes" / f"{name}.fpctake")
+        n = min(len(x), len(perf))
+        features.append(x[:n])
+        truths.append(perf.weights[:n])
+        actors += [actor] * n
+        names = perf.key_names
+    truth = np.concatenate(truths)
+    read = gs.linear_read(np.concatenate(features), truth, actors)
+    rep = gs.score(truth, read, names)
+    rep.pop("per_key")
+    return rep
+
+
 # ---------------------------------------------------------------------------------------
 # printing
 
@@ -504,6 +542,17 @@ def print_rig(rig: str, rep: dict) -> None:
         )
     if rep["unmapped_keys"]:
         print(f"truth keys the rig lacks (solved as 0): {', '.join(rep['unmapped_keys'])}")
+    ceiling = rep.get("landmark_ceiling")
+    if ceiling:
+        print(
+            "landmark ceiling (a linear read of the take's landmarks trained on the other "
+            f"actors): median r {_f(ceiling['median_r'], '5.3f')}, groups "
+            + " / ".join(
+                f"{g} {_f(v['median_r'])}" for g, v in ceiling["groups"].items() if v["keys"]
+            )
+            + f"; weight error ratio {_f(ceiling['mae_ratio'])}, false activation "
+            f"{_f(ceiling['false_activation'], '6.4f')}"
+        )
     print("bars of issue 18:")
     for b in rep["bars"]:
         print(
@@ -608,7 +657,9 @@ def main(argv: list[str] | None = None) -> int:
         report["timing"][f"capture_{rig}"] = capture_renders(out, rig, blends[rig], renders)
         report["rigs"][rig] = score_rig(out, rig, renders)
         report["timing"][f"capture_{rig}_s"] = round(time.perf_counter() - t0, 1)
+    ceiling = landmark_ceiling(out, renders)
     for rig in rigs:
+        report["rigs"][rig]["landmark_ceiling"] = ceiling
         print_rig(rig, report["rigs"][rig])
     report["total_s"] = round(time.perf_counter() - t_start, 1)
     print(f"\ntimings: {json.dumps(report['timing'])}; total {report['total_s']:.1f} s")

@@ -15,6 +15,10 @@ them). Every figure is a plain float (NaN where it is undefined), so a report is
 - **Head pose**: mean absolute error per axis after removing the median offset of the
   solved angles from the truth (a capture's angles are relative to its median head).
 - **Jitter**: RMS of the second time difference of the weights, solved and truth.
+- **Landmark ceiling** (:func:`linear_read`): what the take's landmarks carry at all. A
+  ridge regression from each frame's landmark motion to the true weights, trained on the
+  other actors' renders (leave one actor out), is scored like a solve. No solve that
+  reads only these landmarks linearly should be expected to do better.
 """
 
 from __future__ import annotations
@@ -48,6 +52,10 @@ BARS: tuple[tuple[str, str, str, float], ...] = (
     ("head pose mean error, pitch (deg)", "head_mae_pitch", "<=", 2.0),
     ("head pose mean error, roll (deg)", "head_mae_roll", "<=", 2.0),
 )
+
+# Ridge of the landmark ceiling's regression, per frame and unit of feature variance: the
+# best of 1e-7..0.3 on the four default renders (median r 0.53..0.63, docs/benchmarks.md).
+LINEAR_READ_RIDGE = 0.03
 
 # ARKit keys whose Left/Right is a direction, not a side of the face.
 DIRECTION_KEYS = ("mouthleft", "mouthright", "jawleft", "jawright")
@@ -210,3 +218,34 @@ def bars(report: dict) -> list[dict]:
         out.append({"bar": label, "field": field, "value": value, "op": op,
                     "threshold": threshold, "pass": ok})  # fmt: skip
     return out
+
+
+def linear_read(
+    features: np.ndarray,
+    truth: np.ndarray,
+    groups: Sequence[object],
+    ridge: float = LINEAR_READ_RIDGE,
+) -> np.ndarray:
+    """Weights ``(T, m)`` in [0, 1] predicted for each frame of ``features (T, F)`` by a
+    ridge regression (with intercept) to ``truth (T, m)`` fitted on the frames of the
+    other ``groups`` (one label per frame, e.g. the actor): leave one group out. The
+    ridge is ``ridge * frames * mean feature variance``, so it does not depend on the
+    features' units. A single group has nothing to train on: ValueError."""
+    x = np.asarray(features, np.float64)
+    y = np.asarray(truth, np.float64)
+    g = np.asarray(groups)
+    if x.ndim != 2 or y.ndim != 2 or len(x) != len(y) or len(g) != len(x):
+        raise ValueError(f"features {x.shape}, truth {y.shape} and {len(g)} groups disagree")
+    labels = list(dict.fromkeys(g.tolist()))
+    if len(labels) < 2:
+        raise ValueError("a leave-one-group-out read needs at least two groups")
+    out = np.zeros_like(y)
+    for label in labels:
+        test = g == label
+        xt, yt = x[~test], y[~test]
+        mu, ym = xt.mean(0), yt.mean(0)
+        xc = xt - mu
+        lam = ridge * len(xt) * max(float(xc.var(0).mean()), 1e-12)
+        coef = np.linalg.solve(xc.T @ xc + lam * np.eye(x.shape[1]), xc.T @ (yt - ym))
+        out[test] = (x[test] - mu) @ coef + ym
+    return np.clip(out, 0.0, 1.0)

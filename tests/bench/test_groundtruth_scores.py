@@ -179,3 +179,35 @@ def test_split_sweeps_cover_every_key_once():
     keys = [f"k{i}" for i in range(10)]
     parts = [pf.split_sweeps(keys, 3, i) for i in range(3)]
     assert sorted(sum(parts, [])) == sorted(keys)
+
+
+def test_linear_read_recovers_a_linear_map_and_leaves_each_group_out():
+    rng = np.random.default_rng(3)
+    x = rng.normal(size=(300, 6))
+    mix = rng.normal(size=(6, 2))
+    truth = 0.5 + 0.02 * x @ mix  # inside [0, 1]: the read clips
+    groups = np.repeat(["a", "b", "c"], 100)
+    read = gs.linear_read(x, truth, groups, ridge=1e-9)
+    assert read.shape == truth.shape
+    assert np.abs(read - truth).max() < 1e-3  # the map holds for every actor
+    # a group whose truth no other group shares is not learned: it is left out
+    shifted = truth.copy()
+    shifted[groups == "c"] = 0.9
+    read = gs.linear_read(x, shifted, groups, ridge=1e-9)
+    c = groups == "c"
+    assert np.abs(read[c] - truth[c]).max() < 1e-3  # what a and b teach, not c's own 0.9
+
+
+def test_linear_read_ridge_is_unit_free_and_bad_input_is_refused():
+    rng = np.random.default_rng(4)
+    x = rng.normal(size=(120, 3))
+    truth = np.clip(0.5 + 0.2 * x[:, :1], 0, 1)
+    groups = np.repeat([0, 1], 60)
+    a = gs.linear_read(x, truth, groups, ridge=0.1)
+    b = gs.linear_read(1000.0 * x, truth, groups, ridge=0.1)
+    np.testing.assert_allclose(a, b, atol=1e-9)
+    assert np.abs(a - 0.5).max() < np.abs(truth - 0.5).max()  # a large ridge shrinks
+    with pytest.raises(ValueError, match="two groups"):
+        gs.linear_read(x, truth, np.zeros(120))
+    with pytest.raises(ValueError, match="disagree"):
+        gs.linear_read(x[:10], truth, groups)
