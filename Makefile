@@ -19,7 +19,7 @@ BLENDER_LTS := 4.2.0 4.5.17
 # Blender's own extension builder, inside the bpy wheel.
 BLENDER_EXT = $(firstword $(wildcard $(VENV)/lib/python3.11/site-packages/bpy/*/scripts/addons_core/bl_pkg/cli/blender_ext.py))
 
-.PHONY: venv test test-blender test-worker wheels extension demo readme-picture bench lint clean
+.PHONY: venv test test-main lts-venvs test-blender test-worker wheels extension demo readme-picture bench lint clean
 
 venv: $(STAMP)
 
@@ -42,13 +42,16 @@ $(STAMP): $(REQUIREMENTS)
 	.venv-bpy-$*/bin/python -m pip install --no-deps --no-build-isolation -e .
 	touch $@
 
-test-blender: $(BPY_VENV)/.fpc-installed
-	OMP_NUM_THREADS=2 $(BPY_VENV)/bin/python -m pytest -q -m "worker or not worker" $(BLENDER_TESTS)
+test-blender: test-blender-$(BPY)
+
+test-blender-%: .venv-bpy-%/.fpc-installed
+	OMP_NUM_THREADS=1 .venv-bpy-$*/bin/python -m pytest -q -p no:cacheprovider \
+		-m "worker or not worker" $(BLENDER_TESTS)
 
 # A zip install with Install Worker running a take, an encoder and a solve end to end
 # (builds a worker environment with pip: about a minute; its own pytest marker).
 test-worker: $(STAMP)
-	OMP_NUM_THREADS=2 $(PY) -m pytest -q -m worker tests/extension/test_worker.py
+	OMP_NUM_THREADS=1 $(PY) -m pytest -q -p no:cacheprovider -m worker tests/extension/test_worker.py
 
 # The OpenCV wheels the manifest lists, for Blender's own Python (pip download).
 wheels: $(STAMP)
@@ -59,10 +62,21 @@ extension: wheels
 	mkdir -p dist
 	$(PY) $(BLENDER_EXT) build --split-platforms --source-dir . --output-dir dist
 
-test: $(STAMP) $(foreach v,$(BLENDER_LTS),.venv-bpy-$(v)/.fpc-installed)
-	OMP_NUM_THREADS=2 $(PY) -m pytest -q tests
-	$(MAKE) --no-print-directory test-worker
-	for v in $(BLENDER_LTS); do $(MAKE) --no-print-directory test-blender BPY=$$v || exit 1; done
+# Two at a time on 2 cores: bpy 5.0's suite while the LTS environments are built, then the
+# worker end to end beside the LTS runs. Each run's output is printed when it ends.
+test: $(STAMP)
+	@echo "make test: bpy 5.0 suite, with the LTS environments built beside it"
+	$(MAKE) --no-print-directory -j2 --output-sync=target test-main lts-venvs
+	@echo "make test: worker end to end and bpy $(BLENDER_LTS), two at a time"
+	$(MAKE) --no-print-directory -j2 --output-sync=target test-worker \
+		$(foreach v,$(BLENDER_LTS),test-blender-$(v))
+
+test-main: $(STAMP)
+	OMP_NUM_THREADS=2 $(PY) -m pytest -q -p no:cacheprovider tests
+
+# One after the other: each editable install writes fpc.egg-info into the source tree.
+lts-venvs: $(STAMP)
+	for v in $(BLENDER_LTS); do $(MAKE) --no-print-directory .venv-bpy-$$v/.fpc-installed || exit 1; done
 
 demo: $(STAMP)
 	$(VENV)/bin/fpc demo --out $(DEMO_OUT)
