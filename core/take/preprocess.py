@@ -76,9 +76,20 @@ HELMET_SAMPLES = 48  # frames examined in helmet mode when --every is not given
 _PARTIAL_FORMAT = "fpc-take-detections"
 _PARTIAL_VERSION = 1
 _SAVE_EVERY_S = 2.0
+# The resume file holds every frame so far, so each save costs more as the take grows: it
+# waits long enough that saving takes at most this share of the run. Uncompressed, since
+# compressing the mesh took 6.3 s for 18,000 frames against 0.7 s (docs/benchmarks.md).
+_SAVE_SHARE = 0.1
 
 
 # ----------------------------------------------------------------------------- making
+
+
+def save_due(since_save_s: float, save_cost_s: float) -> bool:
+    """Whether the resume file is saved again, ``since_save_s`` seconds after the last
+    save, which took ``save_cost_s``: every :data:`_SAVE_EVERY_S` at least, and no more
+    often than keeps saving to :data:`_SAVE_SHARE` of the run."""
+    return since_save_s > max(_SAVE_EVERY_S, save_cost_s / _SAVE_SHARE)
 
 
 def _signature(
@@ -148,11 +159,11 @@ def _detect(
             "mesh": np.array(meshes, np.float32).reshape(-1, face_mesh.NUM_POINTS, 3),
             "faces": np.array(faces, np.int16),
         }
-        fileio.save_npz(partial, arrays, _PARTIAL_FORMAT, _PARTIAL_VERSION)
+        fileio.save_npz(partial, arrays, _PARTIAL_FORMAT, _PARTIAL_VERSION, compress=False)
 
     progress = Progress(max(source.info.frame_count, 1), on_update, should_cancel)
     progress.done = resumed
-    last_save = time.monotonic()
+    last_save, save_cost = time.monotonic(), 0.0
     # The detector searches near the last face first; restore it so that a resumed
     # run finds exactly what an uninterrupted one would.
     found_boxes = [b for b, d in zip(boxes, detected, strict=True) if d]
@@ -179,9 +190,11 @@ def _detect(
                 prior = found.box
             progress.total = max(progress.total, index + 1)
             progress.step(1, f"faces {sum(detected)}/{sum(examined)}")
-            if time.monotonic() - last_save > _SAVE_EVERY_S:
+            if save_due(time.monotonic() - last_save, save_cost):
+                started = time.monotonic()
                 save()
                 last_save = time.monotonic()
+                save_cost = last_save - started
     except (Cancelled, KeyboardInterrupt):
         save()
         raise

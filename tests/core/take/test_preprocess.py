@@ -14,7 +14,7 @@ from fpc.core.common.fileio import DamagedFileError, FormatError
 from fpc.core.common.progress import Cancelled
 from fpc.core.take import face_masks
 from fpc.core.take.face_detect import FaceModelError
-from fpc.core.take.preprocess import set_overrides
+from fpc.core.take.preprocess import save_due, set_overrides
 from fpc.core.take.store import DETECTED, FILLED, MISSING, Take, TakeError, iter_faces
 from fpc.fpc_addon.cli import main as cli
 
@@ -350,3 +350,10 @@ def test_rerunning_over_a_take_of_an_earlier_version_keeps_its_overrides(clip, t
         Take.open(out)
     take = preprocess_haar(video, out)
     assert take.meta["version"] == 2 and take.overrides["crop"] == [10.0, 10.0, 90.0, 90.0]
+
+
+def test_the_resume_file_is_saved_often_while_cheap_and_rarely_when_large():
+    assert not save_due(1.9, 0.01)  # at least two seconds apart
+    assert save_due(2.1, 0.01)
+    assert not save_due(5.0, 0.7)  # a 0.7 s save waits 7 s: 10 % of the run at most
+    assert save_due(7.1, 0.7)
