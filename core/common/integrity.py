@@ -54,7 +54,9 @@ def _feed(h, value: Any) -> None:
         if value.dtype.hasobject:
             raise TypeError("object arrays have no checksum")
         _token(h, b"a", f"{value.dtype.str}{value.shape}".encode())
-        _token(h, b"b", np.ascontiguousarray(value).tobytes())
+        data = np.ascontiguousarray(value)  # hashed where it lies: no copy of a take's mesh
+        h.update(b"b" + data.nbytes.to_bytes(8, "little"))
+        h.update(data.reshape(-1).view(np.uint8) if data.size else b"")
     elif _is_tensor(value):
         _feed_tensor(h, value)
     elif isinstance(value, bool | np.bool_):

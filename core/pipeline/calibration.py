@@ -79,19 +79,27 @@ def read_frames(mesh: np.ndarray, reference: np.ndarray) -> FrameReadings:
     """:class:`FrameReadings` of face-mesh frames ``(T, 478, 3)`` px against ``reference``."""
     from ..solve import gaze
     from ..take.face_mesh import to_ibug68
-    from ..take.head_pose import HeadPoseError, estimate_head_pose, frontalise
+    from ..take.head_pose import CHUNK_FRAMES, HeadPoseError, estimate_head_pose, frontalise
 
     try:
         pose = estimate_head_pose(mesh, reference=reference)
     except HeadPoseError as exc:
         raise PipelineError(f"head pose: {exc}") from exc
-    front = frontalise(mesh, pose)
-    return FrameReadings(
-        landmarks=to_ibug68(front).astype(np.float32),
+    count = len(mesh)
+    out = FrameReadings(
+        landmarks=np.empty((count, 68, 2), np.float32),
         head_euler=pose.euler.astype(np.float32),
-        iris=gaze.iris_offsets(front, pose.reference),
-        openness=gaze.eye_openness(front),
+        iris=np.empty((count, 2, 2)),
+        openness=np.empty((count, 2)),
     )
+    # The frontalised mesh is float64, 11.5 kB a frame: it is read a chunk at a time.
+    for a in range(0, count, CHUNK_FRAMES):
+        b = min(a + CHUNK_FRAMES, count)
+        front = frontalise(mesh[a:b], pose.frames(a, b))
+        out.landmarks[a:b] = to_ibug68(front)
+        out.iris[a:b] = gaze.iris_offsets(front, pose.reference)
+        out.openness[a:b] = gaze.eye_openness(front)
+    return out
 
 
 def check_rest_frame(rest_frame: int | None, frame_count: int) -> None:

@@ -54,7 +54,9 @@ DEFAULT_KERNEL = "inverse"
 DEFAULT_MIN_CUTOFF = 1.0  # Hz: cutoff of the One-Euro filter at rest
 DEFAULT_BETA = 4.0  # Hz per (weight unit / s): how fast the cutoff opens with speed
 DEFAULT_D_CUTOFF = 2.0  # Hz: low pass of the speed estimate
-_MAX_ELEMENTS = 1 << 24  # float64 elements per working array in knn_regress (128 MiB)
+# float64 elements per working array in knn_regress (32 MiB; the distances take about
+# four at once, so a long take's solve stays within about 128 MiB more than a short one's)
+_MAX_ELEMENTS = 1 << 22
 _HIT_TOL = 1e-9  # exact hit: nearest distance below this times the examples' spread
 
 
@@ -119,7 +121,7 @@ def knn_regress(
         weights: ``(N, m)`` example weights.
         k: neighbours per query, >= 1.
         chunk: queries per block; peak extra memory is about
-            ``8 * min(chunk, 2^24 / max(N, k d)) * max(N, k d)`` bytes (at most ~128 MiB
+            ``8 * min(chunk, 2^22 / max(N, k d)) * max(N, k d)`` bytes (at most 32 MiB
             per working array).
         kernel: ``"gaussian"`` or ``"inverse"``.
     """

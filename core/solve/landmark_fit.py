@@ -24,6 +24,7 @@ ITERATIONS = 300
 REST_CANDIDATES = 32  # frames tried as the actor's neutral by :func:`best_rest_frame`
 REST_SAMPLE = 150  # frames the candidates are scored on
 REST_ITERATIONS = 80
+CHUNK_FRAMES = 4096  # frames fitted at once
 
 
 class LandmarkFitError(ValueError):
@@ -63,23 +64,28 @@ def fit_weights(
     ``browDown`` plus more raise). Keys whose basis row is zero (e.g. the other half's
     keys) get weight 0."""
     y, b = _checked(offsets, basis, ridge, sparsity)
-    gram = b @ b.T + ridge * np.eye(len(b))
-    rhs = y @ b.T - sparsity  # (T, m)
     if prior is not None:
         p = np.asarray(prior, np.float64)
         if p.shape != (len(y), len(b)) or not np.isfinite(p).all():
             raise LandmarkFitError(f"prior must be finite and {(len(y), len(b))}, got {p.shape}")
-        rhs = rhs + ridge * p
+    gram = b @ b.T + ridge * np.eye(len(b))
     step = 1.0 / max(float(np.linalg.eigvalsh(gram).max()), 1e-12)
-    w = np.zeros((len(y), len(b)))
-    z, t = w.copy(), 1.0
-    for _ in range(int(iterations)):
-        w_next = np.clip(z - step * (z @ gram - rhs), 0.0, 1.0)
-        t_next = (1.0 + np.sqrt(1.0 + 4.0 * t * t)) / 2.0
-        z = w_next + ((t - 1.0) / t_next) * (w_next - w)
-        w, t = w_next, t_next
-    w[:, ~np.any(b != 0, axis=1)] = 0.0
-    return w.astype(np.float32)
+    out = np.empty((len(y), len(b)), np.float32)
+    # Frames are independent: a long take is fitted a block at a time, in bounded memory.
+    for a in range(0, len(y), CHUNK_FRAMES):
+        rhs = y[a : a + CHUNK_FRAMES] @ b.T - sparsity  # (frames, m)
+        if prior is not None:
+            rhs = rhs + ridge * p[a : a + CHUNK_FRAMES]
+        w = np.zeros_like(rhs)
+        z, t = w.copy(), 1.0
+        for _ in range(int(iterations)):
+            w_next = np.clip(z - step * (z @ gram - rhs), 0.0, 1.0)
+            t_next = (1.0 + np.sqrt(1.0 + 4.0 * t * t)) / 2.0
+            z = w_next + ((t - 1.0) / t_next) * (w_next - w)
+            w, t = w_next, t_next
+        out[a : a + CHUNK_FRAMES] = w
+    out[:, ~np.any(b != 0, axis=1)] = 0.0
+    return out
 
 
 def best_rest_frame(

@@ -36,7 +36,7 @@ checked in one place; each function is short.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -135,6 +135,19 @@ class HeadPose:
 
     def __len__(self) -> int:
         return len(self.scale)
+
+    def frames(self, start: int, stop: int) -> HeadPose:
+        """The pose of frames ``start:stop`` only (the same reference and model)."""
+        part = slice(start, stop)
+        return replace(
+            self,
+            rotation=self.rotation[part],
+            euler=self.euler[part],
+            translation=self.translation[part],
+            scale=self.scale[part],
+            residual=self.residual[part],
+            valid=self.valid[part],
+        )
 
 
 # ---------------------------------------------------------------------------------------

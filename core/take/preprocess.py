@@ -80,9 +80,39 @@ _SAVE_EVERY_S = 2.0
 # waits long enough that saving takes at most this share of the run. Uncompressed, since
 # compressing the mesh took 6.3 s for 18,000 frames against 0.7 s (docs/benchmarks.md).
 _SAVE_SHARE = 0.1
+_MAX_PREALLOCATED = 1 << 20  # frames; a longer take grows its buffers
 
 
 # ----------------------------------------------------------------------------- making
+
+
+class FrameBuffer:
+    """Per-frame arrays of one shape and dtype, appended one frame at a time into one
+    preallocated block (grown by half when full), so a take's frames cost their bytes
+    only: no Python object per frame, and :meth:`view` needs no copy."""
+
+    def __init__(self, frame_shape: tuple[int, ...], dtype, capacity: int) -> None:
+        self._data = np.empty((max(int(capacity), 16), *frame_shape), dtype)
+        self._count = 0
+
+    def __len__(self) -> int:
+        return self._count
+
+    def append(self, value) -> None:
+        if self._count == len(self._data):
+            grown = np.empty((len(self._data) * 3 // 2, *self._data.shape[1:]), self._data.dtype)
+            grown[: self._count] = self._data
+            self._data = grown
+        self._data[self._count] = value
+        self._count += 1
+
+    def extend(self, values: np.ndarray) -> None:
+        for value in values:
+            self.append(value)
+
+    def view(self) -> np.ndarray:
+        """The frames so far, ``(count, *frame_shape)``: a view, valid until the next append."""
+        return self._data[: self._count]
 
 
 def save_due(since_save_s: float, save_cost_s: float) -> bool:
@@ -128,37 +158,33 @@ def _detect(
     """
     source = open_video(video, fps=fps)
     partial = folder / _PARTIAL
-    examined: list[bool] = []
-    detected: list[bool] = []
-    points: list[np.ndarray] = []
-    boxes: list[np.ndarray] = []
-    meshes: list[np.ndarray] = []
-    faces: list[int] = []
     with_mesh = finder.landmark_source == "mesh"
+    # room for the frames the header claims (untouched pages cost no memory), within reason
+    capacity = min(source.info.frame_count, _MAX_PREALLOCATED) + 16
+    columns = {
+        "examined": FrameBuffer((), bool, capacity),
+        "detected": FrameBuffer((), bool, capacity),
+        "landmarks": FrameBuffer((LANDMARK_COUNT, 2), np.float32, capacity),
+        "boxes": FrameBuffer((4,), np.float32, capacity),
+        "mesh": FrameBuffer((face_mesh.NUM_POINTS, 3), np.float32, capacity if with_mesh else 0),
+        "faces": FrameBuffer((), np.int16, capacity),
+    }
     if partial.is_file():
         saved = _read_partial(partial)
         if saved is not None and str(saved["signature"]) == signature:
-            examined = saved["examined"].tolist()
-            detected = saved["detected"].tolist()
-            points = list(saved["landmarks"])
-            boxes = list(saved["boxes"])
-            meshes = list(saved["mesh"]) if with_mesh else []
-            # saved before faces were counted: one where a face was found
-            faces = saved["faces"].tolist() if "faces" in saved else [int(d) for d in detected]
-            if (with_mesh and len(meshes) != len(examined)) or len(faces) != len(examined):
-                examined, detected, points, boxes, meshes, faces = [], [], [], [], [], []
+            frames = len(saved["examined"])
+            if "faces" not in saved:  # saved before faces were counted: one where found
+                saved["faces"] = saved["detected"].astype(np.int16)
+            if (not with_mesh or len(saved["mesh"]) == frames) and len(saved["faces"]) == frames:
+                for name, column in columns.items():
+                    if name != "mesh" or with_mesh:
+                        column.extend(saved[name])
+    examined, detected = columns["examined"], columns["detected"]
     resumed = len(examined)
 
     def save() -> None:
-        arrays = {
-            "signature": np.array(signature),
-            "examined": np.array(examined, bool),
-            "detected": np.array(detected, bool),
-            "landmarks": np.array(points, np.float32).reshape(-1, LANDMARK_COUNT, 2),
-            "boxes": np.array(boxes, np.float32).reshape(-1, 4),
-            "mesh": np.array(meshes, np.float32).reshape(-1, face_mesh.NUM_POINTS, 3),
-            "faces": np.array(faces, np.int16),
-        }
+        arrays = {"signature": np.array(signature)}
+        arrays.update({name: column.view() for name, column in columns.items()})
         fileio.save_npz(partial, arrays, _PARTIAL_FORMAT, _PARTIAL_VERSION, compress=False)
 
     progress = Progress(max(source.info.frame_count, 1), on_update, should_cancel)
@@ -166,12 +192,13 @@ def _detect(
     last_save, save_cost = time.monotonic(), 0.0
     # The detector searches near the last face first; restore it so that a resumed
     # run finds exactly what an uninterrupted one would.
-    found_boxes = [b for b, d in zip(boxes, detected, strict=True) if d]
-    prior = found_boxes[-1] if found_boxes else None
+    found_boxes = columns["boxes"].view()[detected.view()]
+    prior = found_boxes[-1].copy() if len(found_boxes) else None
     if prior is not None:
         finder.chooser.resume(prior)  # the same actor as before the interruption
     nan = np.full((LANDMARK_COUNT, 2), np.nan, np.float32)
     nan_mesh = np.full((face_mesh.NUM_POINTS, 3), np.nan, np.float32)
+    faces_found, frames_examined = int(detected.view().sum()), int(examined.view().sum())
     try:
         for index, frame in source.scan(every, skip_before=resumed):
             if index < resumed:
@@ -181,15 +208,17 @@ def _detect(
                 found = finder.find(frame, prior)
             examined.append(frame is not None)
             detected.append(found is not None)
-            faces.append(finder.chooser.last if frame is not None else 0)
-            points.append(found.landmarks if found is not None else nan)
-            boxes.append(found.box if found is not None else nan[0].repeat(2))
+            columns["faces"].append(finder.chooser.last if frame is not None else 0)
+            columns["landmarks"].append(found.landmarks if found is not None else nan)
+            columns["boxes"].append(found.box if found is not None else nan[0].repeat(2))
             if with_mesh:
-                meshes.append(found.mesh if found is not None else nan_mesh)
+                columns["mesh"].append(found.mesh if found is not None else nan_mesh)
             if found is not None:
                 prior = found.box
+                faces_found += 1
+            frames_examined += frame is not None
             progress.total = max(progress.total, index + 1)
-            progress.step(1, f"faces {sum(detected)}/{sum(examined)}")
+            progress.step(1, f"faces {faces_found}/{frames_examined}")
             if save_due(time.monotonic() - last_save, save_cost):
                 started = time.monotonic()
                 save()
@@ -198,15 +227,15 @@ def _detect(
     except (Cancelled, KeyboardInterrupt):
         save()
         raise
-    if not examined:
+    if not len(examined):
         raise TakeError(f"{video}: the video has zero frames; check the file")
     return (
         len(examined),
-        np.array(examined, bool),
-        np.array(detected, bool),
-        np.array(points, np.float32).reshape(-1, LANDMARK_COUNT, 2),
-        np.array(meshes, np.float32).reshape(-1, face_mesh.NUM_POINTS, 3) if with_mesh else None,
-        np.array(faces, int),
+        examined.view(),
+        detected.view(),
+        columns["landmarks"].view(),
+        columns["mesh"].view() if with_mesh else None,
+        columns["faces"].view().astype(int),
     )
 
 
@@ -232,16 +261,17 @@ def _read_partial(partial: Path) -> dict[str, np.ndarray] | None:
 
 
 def _fill(
-    raw: np.ndarray, detected: np.ndarray, max_gap: int | None
+    raw: np.ndarray, detected: np.ndarray, max_gap: int | None, in_place: bool = False
 ) -> tuple[np.ndarray, np.ndarray]:
     """Interpolate landmarks (T, 68, 2) of undetected frames from detected neighbours.
 
     A frame is filled when a detection lies within ``max_gap`` frames on each side
     (or on one side at the ends of the take); ``max_gap=None``: always. Returns
-    (landmarks with NaN where not filled, status (T,))."""
+    (landmarks with NaN where not filled, status (T,)); ``in_place``: into ``raw`` itself
+    (a filled frame reads only detected ones, so the order does not matter)."""
     count = len(detected)
     have = np.flatnonzero(detected)
-    out = raw.copy()
+    out = raw if in_place else raw.copy()
     status = np.full(count, MISSING, np.int8)
     status[detected] = DETECTED
     frames = np.arange(count)
@@ -272,7 +302,8 @@ def _layout(
     examined: np.ndarray,
     raw_mesh: np.ndarray | None = None,
 ) -> dict[str, np.ndarray]:
-    """Crops, crop-px landmarks, status and packed masks from raw detections + settings."""
+    """Crops, crop-px landmarks, status and packed masks from raw detections + settings.
+    ``raw_mesh`` ``(T, 478, 3)`` float32 is filled in place and becomes ``mesh_points``."""
     count = len(detected)
     mode, margin, fps = meta["mode"], float(meta["margin"]), float(meta["fps"])
     overrides = meta.get("overrides") or {}
@@ -331,9 +362,11 @@ def _layout(
     }
     arrays.update({f"mask_{r}": v for r, v in packed.items()})
     if raw_mesh is not None:  # filled like the 68 points (same status), NaN where MISSING
-        mesh, _ = _fill(raw_mesh, detected, max_gap)
+        # in place: the mesh is most of a take's bytes (5.7 kB a frame), and it is the
+        # detection's own buffer, which nothing reads again
+        mesh, _ = _fill(raw_mesh, detected, max_gap, in_place=True)
         mesh[status == MISSING] = np.nan
-        arrays["mesh_points"] = mesh.astype(np.float32)
+        arrays["mesh_points"] = mesh.astype(np.float32, copy=False)
     return arrays
 
 
@@ -474,6 +507,7 @@ def preprocess_take(
     meta["summary"]["seconds"] = round(time.monotonic() - started, 3)
     _write(folder, meta, arrays)
     (folder / _PARTIAL).unlink(missing_ok=True)
+    del arrays, raw, raw_mesh  # the detections' buffers go before the take is read back
     return Take.open(folder)
 
 

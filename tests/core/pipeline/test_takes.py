@@ -226,3 +226,26 @@ def test_a_damaged_landmarks_npy_is_a_clean_refusal(tmp_path):
     np.save(path, np.array(["a", "b"]))
     with pytest.raises(FormatError, match="not one numeric array"):
         LandmarkTake(path, 25.0)
+
+
+def test_frames_are_read_a_chunk_at_a_time_as_if_whole(monkeypatch):
+    """read_frames frontalises a chunk at a time (the float64 mesh is 11.5 kB a frame):
+    chunks of 3 over 10 frames give what one pass over the whole take gives."""
+    from fpc.core.solve import gaze
+    from fpc.core.take.face_mesh import to_ibug68
+
+    mesh, _ = _rotated_take(_cloud(1))
+    mesh[4] = np.nan  # a frame without a face, inside a chunk
+    reference = hp.take_reference(mesh)
+    whole = hp.estimate_head_pose(mesh, reference=reference)
+    front = hp.frontalise(mesh, whole)
+    monkeypatch.setattr(hp, "CHUNK_FRAMES", 3)
+    readings = calibration.read_frames(mesh, reference)
+    np.testing.assert_array_equal(readings.landmarks, to_ibug68(front))
+    np.testing.assert_array_equal(readings.iris, gaze.iris_offsets(front, whole.reference))
+    np.testing.assert_array_equal(readings.openness, gaze.eye_openness(front))
+    np.testing.assert_array_equal(readings.head_euler, whole.euler.astype(np.float32))
+    assert np.isnan(readings.landmarks[4]).all() and np.isfinite(readings.landmarks[5]).all()
+    part = whole.frames(3, 6)
+    assert len(part) == 3 and part.reference is whole.reference
+    np.testing.assert_array_equal(part.rotation, whole.rotation[3:6])

@@ -357,3 +357,18 @@ def test_the_resume_file_is_saved_often_while_cheap_and_rarely_when_large():
     assert save_due(2.1, 0.01)
     assert not save_due(5.0, 0.7)  # a 0.7 s save waits 7 s: 10 % of the run at most
     assert save_due(7.1, 0.7)
+
+
+def test_frame_buffer_grows_and_views_its_frames_without_copies():
+    from fpc.core.take.preprocess import FrameBuffer
+
+    buf = FrameBuffer((2, 3), np.float32, capacity=0)  # at least 16 frames of room
+    for t in range(40):  # grown twice, by half each time
+        buf.append(np.full((2, 3), t, np.float32))
+    view = buf.view()
+    assert len(buf) == 40 and view.shape == (40, 2, 3) and view.dtype == np.float32
+    np.testing.assert_array_equal(view[:, 0, 0], np.arange(40))
+    assert view.base is not None  # a view of the block, not a copy
+    flags = FrameBuffer((), bool, capacity=4)
+    flags.extend(np.array([True, False, True]))
+    np.testing.assert_array_equal(flags.view(), [True, False, True])
