@@ -199,7 +199,7 @@ def preprocess(
             made = Take.open(folder)
             if (
                 Path(made.meta["video"]) == video.resolve()
-                and made.mesh_points is not None
+                and made.has_mesh
                 and made.mode == ("helmet" if helmet else "free")
                 and made.meta.get("face", "largest") == str(face)
             ):

@@ -66,20 +66,61 @@ class Take:
     (square, may extend past the frame); ``landmarks`` (T, 68, 2) float32 in 256-crop
     px (NaN where MISSING); ``mesh_points`` (T, 478, 3) float32 source px of the face mesh
     (NaN where MISSING), or None for takes made without it. Masks: :meth:`masks_at`.
+
+    The mesh is most of a take's bytes (5.7 kB a frame: 2 GB for an hour at 60 fps), so a
+    take opened from its folder reads it from ``take.npz`` each time ``mesh_points`` is
+    asked for, and does not hold it (:attr:`has_mesh` says whether there is one).
     """
 
     def __init__(self, folder: Path, meta: dict, arrays: dict[str, np.ndarray]) -> None:
         self.folder = folder
         self.meta = meta
-        self.status = arrays["status"].astype(np.int8)
-        self.detected = arrays["detected"].astype(bool)
-        self.examined = arrays["examined"].astype(bool)
-        self.raw_landmarks = arrays["raw_landmarks"].astype(np.float32)
-        self.crop_boxes = arrays["crop_boxes"].astype(np.float32)
-        self.landmarks = arrays["landmarks"].astype(np.float32)
+        # copy=False: a take's arrays are most of its memory (the mesh 5.7 kB a frame)
+        self.status = arrays["status"].astype(np.int8, copy=False)
+        self.detected = arrays["detected"].astype(bool, copy=False)
+        self.examined = arrays["examined"].astype(bool, copy=False)
+        self.raw_landmarks = arrays["raw_landmarks"].astype(np.float32, copy=False)
+        self.crop_boxes = arrays["crop_boxes"].astype(np.float32, copy=False)
+        self.landmarks = arrays["landmarks"].astype(np.float32, copy=False)
         mesh = arrays.get("mesh_points")
-        self.mesh_points = None if mesh is None else mesh.astype(np.float32)
+        self._mesh = None if mesh is None else mesh.astype(np.float32, copy=False)
+        self._mesh_file: tuple[Path, tuple[int, ...], tuple[int, int]] | None = None
         self._packed = {r: arrays[f"mask_{r}"] for r in MASK_REGIONS}
+
+    @property
+    def has_mesh(self) -> bool:
+        """Whether the take has face-mesh points (without reading them)."""
+        return self._mesh is not None or self._mesh_file is not None
+
+    @property
+    def mesh_points(self) -> np.ndarray | None:
+        """``(T, 478, 3)`` float32 source px of the face mesh, None without one; read from
+        ``take.npz`` when the take was opened from its folder (the class docstring)."""
+        if self._mesh is not None or self._mesh_file is None:
+            return self._mesh
+        npz, shape, stamp = self._mesh_file
+        try:
+            now = npz.stat()
+            if (now.st_size, now.st_mtime_ns) != stamp:
+                raise OSError("changed since the take was opened")
+            with open(npz, "rb") as handle, np.load(handle, allow_pickle=False) as data:
+                mesh = data["mesh_points"]
+        except (OSError, ValueError, KeyError) as exc:
+            raise TakeError(
+                f"{npz}: cannot read the face mesh again ({exc}); open the take again"
+            ) from exc
+        if mesh.shape != shape:
+            raise TakeError(
+                f"{npz}: the face mesh changed since the take was opened; open it again"
+            )
+        return mesh.astype(np.float32, copy=False)
+
+    def _read_mesh_later(self, npz: Path, stamp: tuple[int, int]) -> None:
+        """Let go of the mesh (checked with the rest of ``npz`` when opened); read it again
+        from ``npz`` when asked for, while the file's ``(size, mtime_ns)`` is ``stamp``."""
+        if self._mesh is not None:
+            self._mesh_file = (npz, self._mesh.shape, stamp)
+            self._mesh = None
 
     @classmethod
     def open(cls, path: str | Path) -> Take:
@@ -94,6 +135,7 @@ class Take:
         npz = folder / "take.npz"
         if not npz.is_file():
             raise TakeError(f"{npz}: file missing; {TAKE_FIX}")
+        stat = npz.stat()  # before reading: the mesh is read again from this very file
         arrays = fileio.load_npz(
             npz, TAKE_ARRAYS_FORMAT, TAKE_VERSION, TAKE_FIX, checksum=meta.get("arrays", "")
         )
@@ -111,7 +153,9 @@ class Take:
         dims = fileio.check_arrays(npz, arrays, spec, TAKE_FIX)
         if dims["T"] != meta.get("frame_count"):
             raise fileio.damaged(npz, "its frame count does not match take.json", TAKE_FIX)
-        return cls(folder, meta, arrays)
+        take = cls(folder, meta, arrays)
+        take._read_mesh_later(npz, (stat.st_size, stat.st_mtime_ns))
+        return take
 
     @property
     def fps(self) -> float:

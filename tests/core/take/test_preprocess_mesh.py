@@ -56,6 +56,16 @@ def test_mesh_take_has_real_landmarks_and_mesh_points(renders, tmp_path):
     # the crop comes from eyes and nose: it does not grow with the jaw
     sides = take.crop_boxes[:, 2] - take.crop_boxes[:, 0]
     assert sides.max() - sides.min() <= 0.03 * sides.mean()
+    # the opened take reads its mesh from take.npz when asked, and notices a changed file
+    from fpc.core.take.store import Take, TakeError
+
+    opened = Take.open(tmp_path / "t.fpctake")
+    assert opened.has_mesh and opened._mesh is None  # not held between uses
+    np.testing.assert_array_equal(opened.mesh_points, take.mesh_points)
+    npz = tmp_path / "t.fpctake" / "take.npz"
+    npz.write_bytes(npz.read_bytes() + b"\0")
+    with pytest.raises(TakeError, match="take.npz: cannot read the face mesh again.*open the"):
+        _ = opened.mesh_points
 
 
 def test_a_stretch_without_a_face_is_filled_when_short_and_reported_when_long(renders, tmp_path):
