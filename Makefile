@@ -19,7 +19,7 @@ BLENDER_LTS := 4.2.0 4.5.17
 # Blender's own extension builder, inside the bpy wheel.
 BLENDER_EXT = $(firstword $(wildcard $(VENV)/lib/python3.11/site-packages/bpy/*/scripts/addons_core/bl_pkg/cli/blender_ext.py))
 
-.PHONY: venv test test-main lts-venvs test-blender test-worker wheels extension demo readme-picture bench lint clean
+.PHONY: venv test test-main lts-venvs lts-venvs-then-worker test-blender test-worker wheels extension demo readme-picture bench lint clean
 
 venv: $(STAMP)
 
@@ -62,14 +62,18 @@ extension: wheels
 	mkdir -p dist
 	$(PY) $(BLENDER_EXT) build --split-platforms --source-dir . --output-dir dist
 
-# Two at a time on 2 cores: bpy 5.0's suite while the LTS environments are built, then the
-# worker end to end beside the LTS runs. Each run's output is printed when it ends.
+# Two at a time on 2 cores: bpy 5.0's suite beside the LTS environments' build and the
+# worker end to end, then the LTS suites side by side. Each job's output is printed when
+# it ends.
 test: $(STAMP)
-	@echo "make test: bpy 5.0 suite, with the LTS environments built beside it"
-	$(MAKE) --no-print-directory -j2 --output-sync=target test-main lts-venvs
-	@echo "make test: worker end to end and bpy $(BLENDER_LTS), two at a time"
-	$(MAKE) --no-print-directory -j2 --output-sync=target test-worker \
+	@echo "make test: bpy 5.0 suite; beside it the LTS environments, then the worker test"
+	$(MAKE) --no-print-directory -j2 --output-sync=target test-main lts-venvs-then-worker
+	@echo "make test: bpy $(BLENDER_LTS) side by side"
+	$(MAKE) --no-print-directory -j2 --output-sync=target \
 		$(foreach v,$(BLENDER_LTS),test-blender-$(v))
+
+lts-venvs-then-worker: lts-venvs
+	$(MAKE) --no-print-directory test-worker
 
 test-main: $(STAMP)
 	OMP_NUM_THREADS=2 $(PY) -m pytest -q -p no:cacheprovider tests
