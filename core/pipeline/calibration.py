@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..common.regions import HALVES, LOWER, UPPER
+from ..common.regions import HALVES, LANDMARK_COUNT, LOWER, UPPER
 from ..expression import features as ft
 from ..take.face_masks import crop_box_from_landmarks, to_crop
 from ..take.landmark_geometry import LandmarkGeometryError, align_to_reference, auto_rest_frames
@@ -87,7 +87,7 @@ def read_frames(mesh: np.ndarray, reference: np.ndarray) -> FrameReadings:
         raise PipelineError(f"head pose: {exc}") from exc
     count = len(mesh)
     out = FrameReadings(
-        landmarks=np.empty((count, 68, 2), np.float32),
+        landmarks=np.empty((count, LANDMARK_COUNT, 2), np.float32),
         head_euler=pose.euler.astype(np.float32),
         iris=np.empty((count, 2, 2)),
         openness=np.empty((count, 2)),

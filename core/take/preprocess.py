@@ -98,17 +98,24 @@ class FrameBuffer:
     def __len__(self) -> int:
         return self._count
 
-    def append(self, value) -> None:
-        if self._count == len(self._data):
-            grown = np.empty((len(self._data) * 3 // 2, *self._data.shape[1:]), self._data.dtype)
-            grown[: self._count] = self._data
+    def _room_for(self, count: int) -> None:
+        if count > len(self._data):
+            size = max(count, len(self._data) * 3 // 2)
+            grown = np.empty((size, *self._data.shape[1:]), self._data.dtype)
+            grown[: self._count] = self._data[: self._count]
             self._data = grown
+
+    def append(self, value) -> None:
+        self._room_for(self._count + 1)
         self._data[self._count] = value
         self._count += 1
 
     def extend(self, values: np.ndarray) -> None:
-        for value in values:
-            self.append(value)
+        """Append ``values`` ``(n, *frame_shape)``, e.g. a resumed run's saved frames."""
+        end = self._count + len(values)
+        self._room_for(end)
+        self._data[self._count : end] = values
+        self._count = end
 
     def view(self) -> np.ndarray:
         """The frames so far, ``(count, *frame_shape)``: a view, valid until the next append."""
@@ -592,8 +599,9 @@ def set_overrides(
     if margin is not None:
         meta["margin"] = float(margin)
     arrays = _layout(meta, take.raw_landmarks, take.detected, take.examined)
-    if take.mesh_points is not None:  # the mesh does not depend on crops or masks
-        arrays["mesh_points"] = take.mesh_points
+    mesh = take.mesh_points  # read from take.npz once; it does not depend on crops or masks
+    if mesh is not None:
+        arrays["mesh_points"] = mesh
     meta["summary"] = {**take.summary, **_summary(arrays["status"], take.detected, take.examined)}
     _write(take.folder, meta, arrays)
     return Take.open(take.folder)

@@ -372,3 +372,6 @@ def test_frame_buffer_grows_and_views_its_frames_without_copies():
     flags = FrameBuffer((), bool, capacity=4)
     flags.extend(np.array([True, False, True]))
     np.testing.assert_array_equal(flags.view(), [True, False, True])
+    flags.extend(np.arange(40) % 2 == 0)  # past its room: grown to fit at once
+    assert len(flags) == 43 and flags.view()[:3].tolist() == [True, False, True]
+    assert flags.view()[3:].sum() == 20
