@@ -30,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .core.common.memory import release_freed_memory
 from .core.common.progress import Cancelled, ProgressCallback
 from .core.pipeline import capture as _capture
 from .core.pipeline import solving as _solving
@@ -601,7 +602,9 @@ def capture(
         shifted=shifted,
         notify=say,
     )
+    release_freed_memory()  # the face mesh read by prepare: 5.7 kB a frame
     result = solve(inputs, method="dense", neighbours=neighbours, temporal_filter=temporal_filter)
+    release_freed_memory()  # the solve's blocks, before the F-curves are written
     timings["solve_s"] = time.monotonic() - t0
     result.take, result.notes, result.timings = made, notes, timings
     result.target = target

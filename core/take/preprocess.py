@@ -45,6 +45,7 @@ from pathlib import Path
 import numpy as np
 
 from ..common import fileio, integrity
+from ..common.memory import release_freed_memory
 from ..common.outputs import check_writable
 from ..common.progress import Cancelled, Progress
 from ..common.regions import LANDMARK_COUNT
@@ -515,6 +516,7 @@ def preprocess_take(
     _write(folder, meta, arrays)
     (folder / _PARTIAL).unlink(missing_ok=True)
     del arrays, raw, raw_mesh  # the detections' buffers go before the take is read back
+    release_freed_memory()
     return Take.open(folder)
 
 
