@@ -16,9 +16,11 @@ import json
 import os
 import tempfile
 import threading
+import time
 import uuid
 import warnings
-from collections.abc import Callable, Iterator
+import zipfile
+from collections.abc import Callable, Collection, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
@@ -26,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from . import integrity
+from .frame_arrays import FrameArray, NpzFrames
 
 
 class FormatError(ValueError):
@@ -214,20 +217,43 @@ HEADER_ARRAY = "__fpc__"  # the npz member holding {"format", "version", "checks
 
 
 def save_npz(
-    path: str | Path, arrays: dict[str, np.ndarray], fmt: str, version: int, compress: bool = True
+    path: str | Path, arrays: dict[str, Any], fmt: str, version: int, compress: bool = True
 ) -> str:
     """Write ``arrays`` as an npz (atomically) with a header member: format, version and
     the :func:`integrity.digest` of the arrays. Returns that digest (a JSON file that
-    refers to the npz stores it too)."""
-    arrays = {k: np.asarray(v) for k, v in arrays.items()}
+    refers to the npz stores it too). A :class:`~.frame_arrays.FrameArray` value is
+    written a block at a time into an uncompressed member (``np.load`` reads it as any
+    other), so an array longer than memory can be stored."""
+    arrays = {k: v if isinstance(v, FrameArray) else np.asarray(v) for k, v in arrays.items()}
     if HEADER_ARRAY in arrays:
         raise ValueError(f"{HEADER_ARRAY!r} is reserved")
     checksum = integrity.digest(arrays)
     header = json.dumps({"format": fmt, "version": version, "checksum": checksum})
     members = {HEADER_ARRAY: np.frombuffer(header.encode(), np.uint8), **arrays}
-    save = np.savez_compressed if compress else np.savez
-    atomic_write(path, lambda f: save(f, **members))
+    atomic_write(path, lambda f: _write_npz(f, members, compress))
     return checksum
+
+
+def _write_npz(handle, members: dict[str, Any], compress: bool) -> None:
+    """What ``np.savez(_compressed)`` writes, with :class:`FrameArray` members streamed."""
+    method = zipfile.ZIP_DEFLATED if compress else zipfile.ZIP_STORED
+    with zipfile.ZipFile(handle, "w", method, allowZip64=True) as archive:
+        for name, value in members.items():
+            if not isinstance(value, FrameArray):
+                with archive.open(name + ".npy", "w", force_zip64=True) as member:
+                    np.lib.format.write_array(member, value, allow_pickle=False)
+                continue
+            info = zipfile.ZipInfo(name + ".npy", time.localtime()[:6])
+            info.compress_type = zipfile.ZIP_STORED  # float frames hardly compress
+            with archive.open(info, "w", force_zip64=True) as member:
+                header = {
+                    "descr": np.lib.format.dtype_to_descr(value.dtype),
+                    "fortran_order": False,
+                    "shape": value.shape,
+                }
+                np.lib.format.write_array_header_2_0(member, header)
+                for _, block in value.blocks():
+                    member.write(block.tobytes())
 
 
 def load_npz(
@@ -236,16 +262,21 @@ def load_npz(
     version: int,
     fix: str = DEFAULT_FIX,
     checksum: str | None = None,
-) -> dict[str, np.ndarray]:
+    lazy: Collection[str] = (),
+) -> dict[str, Any]:
     """The arrays of an npz written by :func:`save_npz`, checked against its own header and,
     when given, the ``checksum`` another file recorded for it. Anything unreadable or not
-    matching is :class:`DamagedFileError` (``<path>: damaged (...); <fix>``)."""
+    matching is :class:`DamagedFileError` (``<path>: damaged (...); <fix>``). Members named
+    in ``lazy`` come back as :class:`~.frame_arrays.NpzFrames`, read a block at a time
+    (for the checksum too) and not held."""
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"{path}: file not found; {fix}")
     try:
+        stamp = (path.stat().st_size, path.stat().st_mtime_ns)
         with open(path, "rb") as handle, np.load(handle, allow_pickle=False) as data:
-            arrays = {k: data[k] for k in data.files}
+            arrays = {k: data[k] for k in data.files if k not in lazy}
+            arrays.update({k: NpzFrames(path, k, stamp) for k in data.files if k in lazy})
         header = json.loads(arrays.pop(HEADER_ARRAY).tobytes().decode("utf-8"))
     except KeyError as exc:
         raise damaged(path, "no FPC header", fix) from exc
@@ -258,6 +289,8 @@ def load_npz(
         actual = integrity.digest(arrays)
     except TypeError as exc:
         raise damaged(path, str(exc), fix) from exc
+    except (OSError, ValueError, zipfile.BadZipFile) as exc:  # a lazy member's bytes
+        raise damaged(path, f"unreadable: {type(exc).__name__}", fix) from exc
     if actual != header.get("checksum"):
         raise damaged(path, "its arrays do not match their checksum", fix)
     if checksum is not None and actual != checksum:

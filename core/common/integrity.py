@@ -1,7 +1,8 @@
 """Checksums of what FPC stores, and what a damaged file becomes.
 
 :func:`digest` is one SHA-256 over a value tree: dicts (keys in sorted order), lists and
-tuples (alike), numpy arrays and torch tensors (dtype, shape and raw C-order bytes),
+tuples (alike), numpy arrays, :class:`~.frame_arrays.FrameArray` (hashed as the whole
+array) and torch tensors (dtype, shape and raw C-order bytes),
 strings, numbers, booleans and None. Every format stores ``"sha256:<hex>"`` of its
 content (the JSON minus its ``checksum`` entry; the arrays of an npz; the dict of a
 torch file) and refuses a file whose content no longer gives it. See
@@ -19,6 +20,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from .frame_arrays import FrameArray
 
 CHECKSUM_KEY = "checksum"
 PREFIX = "sha256:"
@@ -57,6 +60,11 @@ def _feed(h, value: Any) -> None:
         data = np.ascontiguousarray(value)  # hashed where it lies: no copy of a take's mesh
         h.update(b"b" + data.nbytes.to_bytes(8, "little"))
         h.update(data.reshape(-1).view(np.uint8) if data.size else b"")
+    elif isinstance(value, FrameArray):  # as the whole array, a block at a time
+        _token(h, b"a", f"{value.dtype.str}{value.shape}".encode())
+        h.update(b"b" + value.nbytes.to_bytes(8, "little"))
+        for _, block in value.blocks():
+            h.update(block.reshape(-1).view(np.uint8) if block.size else b"")
     elif _is_tensor(value):
         _feed_tensor(h, value)
     elif isinstance(value, bool | np.bool_):

@@ -20,12 +20,17 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..common.frame_arrays import as_frames
 from ..common.regions import HALVES, LANDMARK_COUNT, LOWER, UPPER
 from ..expression import features as ft
 from ..take.face_masks import crop_box_from_landmarks, to_crop
 from ..take.landmark_geometry import LandmarkGeometryError, align_to_reference, auto_rest_frames
 from .errors import PipelineError
 from .feature_sets import LANDMARK_CROP
+
+# Frames whose features or fit offsets are computed at once: a long take's per-frame
+# temporaries (several kB a frame) stay bounded, and the results do not depend on it.
+BLOCK_FRAMES = 4096
 
 
 @dataclass
@@ -64,9 +69,10 @@ class FrameReadings:
     openness: np.ndarray
 
 
-def head_reference(mesh: np.ndarray) -> np.ndarray:
-    """The head's reference shape ``(478, 3)`` px of face-mesh frames ``(T, 478, 3)``:
-    their median face in their median pose (:func:`core.take.head_pose.median_reference`)."""
+def head_reference(mesh) -> np.ndarray:
+    """The head's reference shape ``(478, 3)`` px of face-mesh frames ``(T, 478, 3)`` (an
+    array or a :class:`~core.common.frame_arrays.FrameArray`): their median face in their
+    median pose (:func:`core.take.head_pose.median_reference`)."""
     from ..take.head_pose import HeadPoseError, take_reference
 
     try:
@@ -75,30 +81,34 @@ def head_reference(mesh: np.ndarray) -> np.ndarray:
         raise PipelineError(f"head pose: {exc}") from exc
 
 
-def read_frames(mesh: np.ndarray, reference: np.ndarray) -> FrameReadings:
-    """:class:`FrameReadings` of face-mesh frames ``(T, 478, 3)`` px against ``reference``."""
+def read_frames(mesh, reference: np.ndarray) -> FrameReadings:
+    """:class:`FrameReadings` of face-mesh frames ``(T, 478, 3)`` px against ``reference``.
+    ``mesh``: an array or a :class:`~core.common.frame_arrays.FrameArray`, read a block of
+    frames at a time (each frame's pose depends on that frame alone), so the float64
+    frontalised mesh (11.5 kB a frame) never exists for the whole take."""
     from ..solve import gaze
     from ..take.face_mesh import to_ibug68
-    from ..take.head_pose import CHUNK_FRAMES, HeadPoseError, estimate_head_pose, frontalise
+    from ..take.head_pose import HeadPoseError, estimate_head_pose, frontalise
 
-    try:
-        pose = estimate_head_pose(mesh, reference=reference)
-    except HeadPoseError as exc:
-        raise PipelineError(f"head pose: {exc}") from exc
-    count = len(mesh)
+    frames = as_frames(mesh)
+    count = len(frames)
     out = FrameReadings(
         landmarks=np.empty((count, LANDMARK_COUNT, 2), np.float32),
-        head_euler=pose.euler.astype(np.float32),
+        head_euler=np.empty((count, 3), np.float32),
         iris=np.empty((count, 2, 2)),
         openness=np.empty((count, 2)),
     )
-    # The frontalised mesh is float64, 11.5 kB a frame: it is read a chunk at a time.
-    for a in range(0, count, CHUNK_FRAMES):
-        b = min(a + CHUNK_FRAMES, count)
-        front = frontalise(mesh[a:b], pose.frames(a, b))
-        out.landmarks[a:b] = to_ibug68(front)
-        out.iris[a:b] = gaze.iris_offsets(front, pose.reference)
-        out.openness[a:b] = gaze.eye_openness(front)
+    try:
+        for a, block in frames.blocks():
+            b = a + len(block)
+            pose = estimate_head_pose(block, reference=reference)
+            front = frontalise(block, pose)
+            out.head_euler[a:b] = pose.euler
+            out.landmarks[a:b] = to_ibug68(front)
+            out.iris[a:b] = gaze.iris_offsets(front, pose.reference)
+            out.openness[a:b] = gaze.eye_openness(front)
+    except HeadPoseError as exc:
+        raise PipelineError(f"head pose: {exc}") from exc
     return out
 
 
@@ -131,7 +141,11 @@ def face_calibration(landmarks: np.ndarray, rest_frame: int | None = None) -> Ca
     once aligned to the lower rest face (:func:`core.expression.features.crop_landmarks`)."""
     filled, _ = ft.fill_missing(landmarks)
     rest = rest_frames(filled, rest_frame)
-    aligned = align_to_reference(filled, filled[rest[LOWER]])
+    aligned = np.empty(filled.shape, np.float64)
+    for a in range(0, len(filled), BLOCK_FRAMES):  # each frame alone: bounded temporaries
+        aligned[a : a + BLOCK_FRAMES] = align_to_reference(
+            filled[a : a + BLOCK_FRAMES], filled[rest[LOWER]]
+        )
     reference = np.nanmedian(aligned, axis=0)
     if not np.isfinite(reference).all():
         raise PipelineError("the rest face has no landmarks; choose another --rest-frame")
@@ -145,7 +159,8 @@ def face_calibration(landmarks: np.ndarray, rest_frame: int | None = None) -> Ca
 def calibrate(
     mesh: np.ndarray, rest_frame: int | None = None, frames: int | None = None
 ) -> tuple[Calibration, FrameReadings]:
-    """The :class:`Calibration` of face-mesh frames ``(T, 478, 3)`` px (NaN where no face),
+    """The :class:`Calibration` of face-mesh frames ``(T, 478, 3)`` px (NaN where no face;
+    an array or a :class:`~core.common.frame_arrays.FrameArray`),
     and all frames read against it: the head's reference, the rest faces and crop of the
     frontalised landmarks, and the gaze's zero: the median iris offsets over frames with
     both eyes open, with the lids of the upper rest face (None where that face has no
@@ -154,7 +169,8 @@ def calibrate(
     if frames is not None and rest_frame is not None:
         raise PipelineError("give a rest frame or a calibration window, not both")
     window = slice(0, frames)
-    reference = head_reference(mesh[window])
+    mesh = as_frames(mesh)
+    reference = head_reference(mesh if frames is None else mesh.read(0, frames))
     readings = read_frames(mesh, reference)
     cal = face_calibration(readings.landmarks[window], rest_frame)
     cal.reference = reference
@@ -195,13 +211,38 @@ def face_features(landmarks: np.ndarray, cal: Calibration) -> dict[str, ft.Featu
     return out
 
 
+def face_codes(
+    landmarks: np.ndarray, cal: Calibration, encode, block: int | None = None
+) -> dict[str, np.ndarray]:
+    """Half -> ``(T, c)`` codes ``encode(features, half)`` of :func:`face_features` of
+    landmark frames ``(T, 68, 2)`` (finite), ``block`` frames at a time: the features (2.6
+    kB a frame and half) are never held for a whole take, and each frame's depend on that
+    frame alone. ``block``: default :data:`BLOCK_FRAMES`."""
+    block = block or BLOCK_FRAMES
+    parts: dict[str, list[np.ndarray]] = {h: [] for h in HALVES}
+    for a in range(0, max(len(landmarks), 1), block):
+        feats = face_features(landmarks[a : a + block], cal)
+        for half in HALVES:
+            parts[half].append(np.asarray(encode(feats[half], half)))
+    return {h: np.concatenate(v) for h, v in parts.items()}
+
+
 def fit_offsets(landmarks: np.ndarray, cal: Calibration) -> dict[str, np.ndarray]:
     """Half -> ``(T, D)`` the landmark motion of frames ``(T, 68, 2)`` from that half's rest
     face (:func:`core.solve.landmark_motion.motion_offsets`), the input of
-    :mod:`core.solve.landmark_fit`."""
+    :mod:`core.solve.landmark_fit`; :data:`BLOCK_FRAMES` frames at a time (each frame's
+    offsets depend on that frame alone)."""
     from ..solve.landmark_motion import LandmarkMotionError, motion_offsets
 
+    count = len(landmarks)
+    out: dict[str, np.ndarray] = {}
     try:
-        return {h: motion_offsets(landmarks, cal.rest_landmarks[h])[h] for h in HALVES}
+        for a in range(0, max(count, 1), BLOCK_FRAMES):
+            for h in HALVES:
+                part = motion_offsets(landmarks[a : a + BLOCK_FRAMES], cal.rest_landmarks[h])[h]
+                if h not in out:
+                    out[h] = np.empty((count, part.shape[1]), part.dtype)
+                out[h][a : a + len(part)] = part
     except LandmarkMotionError as exc:
         raise PipelineError(f"rest face: {exc}; give another --rest-frame") from exc
+    return out

@@ -98,7 +98,8 @@ def fit_rest_offsets(
     out = {}
     for half in HALVES:
         offsets, basis = _half_fit(inputs, half, slice(0, frames))
-        out[half] = offsets[landmark_fit.best_rest_frame(offsets, basis, ridge, sparsity)]
+        best = landmark_fit.best_rest_frame(offsets, basis, ridge, sparsity)
+        out[half] = offsets[best].copy()  # a row, not a view that keeps the take's offsets
     return out
 
 
@@ -122,14 +123,20 @@ def fit_landmark_motion(
         rest_offsets = inputs.fit_rest
     if rest_offsets is None and choose_rest and inputs.frame_count:
         rest_offsets = fit_rest_offsets(inputs, ridge, sparsity)
-    for half in HALVES:
-        offsets, basis = _half_fit(inputs, half)
-        if rest_offsets is not None:
-            offsets -= np.asarray(rest_offsets[half], np.float64)
-        keys = np.any(basis != 0, axis=1)
-        pulled = None if prior is None else np.where(keys, prior, 0.0)
-        fitted = landmark_fit.fit_weights(offsets, basis, ridge, sparsity=sparsity, prior=pulled)
-        out[:, keys] = fitted[:, keys]
+    # Frames are fitted alone, so a long take goes a block at a time (its float64 offsets
+    # are 0.9 kB a frame).
+    for a in range(0, inputs.frame_count, landmark_fit.CHUNK_FRAMES):
+        frames = slice(a, a + landmark_fit.CHUNK_FRAMES)
+        for half in HALVES:
+            offsets, basis = _half_fit(inputs, half, frames)
+            if rest_offsets is not None:
+                offsets -= np.asarray(rest_offsets[half], np.float64)
+            keys = np.any(basis != 0, axis=1)
+            pulled = None if prior is None else np.where(keys, prior[frames], 0.0)
+            fitted = landmark_fit.fit_weights(
+                offsets, basis, ridge, sparsity=sparsity, prior=pulled
+            )
+            out[frames, keys] = fitted[:, keys]
     return out
 
 

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from ..common.fileio import FormatError
+from ..common.frame_arrays import as_frames
 from ..common.regions import HALVES, LANDMARK_COUNT
 from ..expression import features as ft
 from ..solve.dense import DenseSolveError, filter_weights
@@ -18,6 +19,7 @@ from .calibration import (
     calibrate,
     check_rest_frame,
     face_calibration,
+    face_codes,
     face_features,
 )
 from .calibration import fit_offsets as calibrated_offsets
@@ -49,8 +51,10 @@ def take_motion(
     """:class:`TakeMotion` of ``take``, calibrated on the whole take or on its first
     ``calibration_frames`` (:func:`core.pipeline.calibration.calibrate`; gaze zero-phase
     filtered)."""
-    mesh = getattr(take, "mesh_points", None)
-    if mesh is None or not np.isfinite(mesh).any():
+    mesh = getattr(take, "mesh_frames", None)  # a stored take's mesh, a block at a time
+    if mesh is None:
+        mesh = getattr(take, "mesh_points", None)
+    if mesh is None or not as_frames(mesh).any_finite():
         if calibration_frames is not None:
             raise PipelineError(f"{take.folder}: a calibration window needs a face-mesh take")
         return TakeMotion(np.asarray(take.landmarks, np.float32))
@@ -125,16 +129,12 @@ def open_take(path: str | Path, fps: float):
     return Take.open(path)
 
 
-def take_features(
-    take,
-    rest_frame: int | None = None,
-    motion: TakeMotion | None = None,
-    notify: Notify = _silent,
-) -> tuple[dict[str, ft.Features], int]:
-    """Half -> landmark features of every frame relative to that half's rest frame, and the
-    number of frames filled in. The landmarks (:func:`take_motion`) are aligned frame by
-    frame to the rest face on the eye corners and nose, then cropped with one box. A take
-    whose landmarks were only estimated gets a warning through ``notify``."""
+def _calibrated_landmarks(
+    take, rest_frame: int | None, motion: TakeMotion | None, notify: Notify
+) -> tuple[np.ndarray, Calibration, int]:
+    """The take's landmarks (:func:`take_motion`) with frames without a face filled in,
+    their calibration and the number of frames filled; warns through ``notify`` of
+    estimated landmarks and a damaged video."""
     if getattr(take, "landmark_source", "") == "estimated":
         notify(
             f"warning: {take.folder}: the take's landmarks were estimated from the face "
@@ -149,7 +149,36 @@ def take_features(
     landmarks, filled = ft.fill_missing(motion.landmarks)
     if motion.calibration is None:
         motion.calibration = face_calibration(landmarks, rest_frame)
-    return face_features(landmarks, motion.calibration), filled
+    return landmarks, motion.calibration, filled
+
+
+def take_features(
+    take,
+    rest_frame: int | None = None,
+    motion: TakeMotion | None = None,
+    notify: Notify = _silent,
+) -> tuple[dict[str, ft.Features], int]:
+    """Half -> landmark features of every frame relative to that half's rest frame, and the
+    number of frames filled in. The landmarks (:func:`take_motion`) are aligned frame by
+    frame to the rest face on the eye corners and nose, then cropped with one box. A take
+    whose landmarks were only estimated gets a warning through ``notify``."""
+    landmarks, cal, filled = _calibrated_landmarks(take, rest_frame, motion, notify)
+    return face_features(landmarks, cal), filled
+
+
+def take_landmark_codes(
+    take,
+    bundle,
+    rest_frame: int | None = None,
+    motion: TakeMotion | None = None,
+    notify: Notify = _silent,
+) -> tuple[dict[str, np.ndarray], int]:
+    """Half -> ``(T, c)`` codes of :func:`take_features` under the landmark encoder
+    ``bundle``, and the number of frames filled in; encoded a block of frames at a time
+    (:func:`core.pipeline.calibration.face_codes`), so a long take's features are never
+    all held."""
+    landmarks, cal, filled = _calibrated_landmarks(take, rest_frame, motion, notify)
+    return face_codes(landmarks, cal, bundle.encode), filled
 
 
 def fit_offsets(motion: TakeMotion, rest_frame: int | None = None) -> dict[str, np.ndarray]:
@@ -189,8 +218,7 @@ def take_codes(
             "(this one uses motion-model keypoints); give a preprocessed .fpctake"
         )
     if kind == ft.EXACT:
-        feats, filled = take_features(take, rest_frame, motion, notify)
-        return {h: bundle.encode(feats[h], h) for h in HALVES}, filled
+        return take_landmark_codes(take, bundle, rest_frame, motion, notify)
     model = load_motion_model(bundle.config.motion_model)
     frames, feats = take_motion_features(take, model, shifted)
     rest = None

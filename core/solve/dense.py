@@ -54,9 +54,10 @@ DEFAULT_KERNEL = "inverse"
 DEFAULT_MIN_CUTOFF = 1.0  # Hz: cutoff of the One-Euro filter at rest
 DEFAULT_BETA = 4.0  # Hz per (weight unit / s): how fast the cutoff opens with speed
 DEFAULT_D_CUTOFF = 2.0  # Hz: low pass of the speed estimate
-# float64 elements per working array in knn_regress (32 MiB; the distances take about
-# four at once, so a long take's solve stays within about 128 MiB more than a short one's)
-_MAX_ELEMENTS = 1 << 22
+# float64 elements per working array in knn_regress (8 MiB; the distances take about four
+# at once, so a long take's solve needs about 32 MiB more than a short one's; 1,138
+# examples: 16,000 queries in 0.34 s against 0.42 s with 32 MiB blocks, docs/benchmarks.md)
+_MAX_ELEMENTS = 1 << 20
 _HIT_TOL = 1e-9  # exact hit: nearest distance below this times the examples' spread
 
 
@@ -67,7 +68,7 @@ class DenseSolveError(ValueError):
 # ----------------------------------------------------------------------------- checks
 
 
-def _array(name: str, value: object, ndim: int, dtype: type = np.float64) -> np.ndarray:
+def _array(name: str, value: object, ndim: int, dtype: type | None = np.float64) -> np.ndarray:
     arr = np.asarray(value, dtype)
     if arr.ndim != ndim:
         raise DenseSolveError(f"{name} must be {ndim}-D, got shape {arr.shape}")
@@ -121,11 +122,11 @@ def knn_regress(
         weights: ``(N, m)`` example weights.
         k: neighbours per query, >= 1.
         chunk: queries per block; peak extra memory is about
-            ``8 * min(chunk, 2^22 / max(N, k d)) * max(N, k d)`` bytes (at most 32 MiB
+            ``8 * min(chunk, 2^20 / max(N, k d)) * max(N, k d)`` bytes (at most 8 MiB
             per working array).
         kernel: ``"gaussian"`` or ``"inverse"``.
     """
-    q = _array("query", query, 2)
+    q = _array("query", query, 2, dtype=None)  # float64 a block at a time, below
     c = _array("codes", codes, 2)
     w = _array("weights", weights, 2)
     if isinstance(k, bool) or not isinstance(k, int | np.integer) or k < 1:
@@ -152,13 +153,12 @@ def knn_regress(
     # Centre on the examples: smaller norms, less cancellation in |q|^2 + |c|^2 - 2 q.c.
     mean = c.mean(0)
     c = c - mean
-    q = q - mean
     spread = float(np.sqrt((c**2).sum(1).mean()))
     tol = _HIT_TOL * (spread if spread > 0 else 1.0)
     cc = (c**2).sum(1)
     rows = int(max(1, min(chunk, _MAX_ELEMENTS // max(n, k * dim, 1))))
     for start in range(0, len(q), rows):
-        qb = q[start : start + rows]
+        qb = np.asarray(q[start : start + rows], np.float64) - mean
         if k < n:
             d2 = (qb**2).sum(1)[:, None] + cc[None, :] - 2.0 * (qb @ c.T)
             idx = np.argpartition(d2, k - 1, axis=1)[:, :k]

@@ -36,9 +36,11 @@ checked in one place; each function is short.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
+
+from ..common.frame_arrays import as_frames
 
 N_POINTS = 478
 N_MESH_POINTS = 468  # the face mesh; 468-477 are the refined irises
@@ -135,19 +137,6 @@ class HeadPose:
 
     def __len__(self) -> int:
         return len(self.scale)
-
-    def frames(self, start: int, stop: int) -> HeadPose:
-        """The pose of frames ``start:stop`` only (the same reference and model)."""
-        part = slice(start, stop)
-        return replace(
-            self,
-            rotation=self.rotation[part],
-            euler=self.euler[part],
-            translation=self.translation[part],
-            scale=self.scale[part],
-            residual=self.residual[part],
-            valid=self.valid[part],
-        )
 
 
 # ---------------------------------------------------------------------------------------
@@ -280,13 +269,17 @@ def _robust_similarity(
 # references
 
 
+def _check_shape(shape: tuple[int, ...]) -> None:
+    if len(shape) == 2:
+        raise HeadPoseError(f"points must be (T, {N_POINTS}, 3); for one frame pass points[None]")
+    if len(shape) != 3 or shape[2] != 3 or shape[1] < N_MESH_POINTS:
+        raise HeadPoseError(f"points must be (T, {N_POINTS}, 3), got shape {shape}")
+
+
 def _check_points(points: np.ndarray, dtype=np.float64) -> np.ndarray:
     """``points`` as an array of ``dtype`` (None: as given, no copy), shape checked."""
     p = np.asarray(points, dtype=dtype)
-    if p.ndim == 2:
-        raise HeadPoseError(f"points must be (T, {N_POINTS}, 3); for one frame pass points[None]")
-    if p.ndim != 3 or p.shape[2] != 3 or p.shape[1] < N_MESH_POINTS:
-        raise HeadPoseError(f"points must be (T, {N_POINTS}, 3), got shape {p.shape}")
+    _check_shape(p.shape)
     return p
 
 
@@ -354,19 +347,25 @@ def median_reference(
 
 
 def take_reference(
-    points: np.ndarray, anchors: Sequence[int] = STABLE_INDICES, depth_scale: float = 1.0
+    points, anchors: Sequence[int] = STABLE_INDICES, depth_scale: float = 1.0
 ) -> np.ndarray:
     """The reference :func:`estimate_head_pose` measures ``points (T, 478, 3)`` against when
     it is given none: :func:`median_reference` of at most :data:`MAX_REFERENCE_FRAMES`
     frames with a face, spread over the take (z times ``depth_scale`` while fitting),
-    ``(478, 3)`` px."""
-    p = _check_points(points, dtype=None)
-    idx = _check_anchors(anchors, p.shape[1])
+    ``(478, 3)`` px. ``points``: an array or a :class:`~core.common.frame_arrays.FrameArray`
+    (read in two passes, never whole)."""
+    frames = as_frames(points)
+    _check_shape(frames.shape)
+    idx = _check_anchors(anchors, frames.shape[1])
     depth = np.array([1.0, 1.0, float(depth_scale)])
-    found = np.flatnonzero(np.isfinite(p[:, idx]).all(axis=(1, 2)))
+    found = np.flatnonzero(
+        np.concatenate(
+            [np.isfinite(b[:, idx]).all(axis=(1, 2)) for _, b in frames.blocks()] or [[]]
+        ).astype(bool)
+    )
     if len(found) > MAX_REFERENCE_FRAMES:
         found = found[np.linspace(0, len(found) - 1, MAX_REFERENCE_FRAMES).round().astype(int)]
-    return median_reference(np.asarray(p[found], np.float64) * depth, idx) / depth
+    return median_reference(np.asarray(frames.frames(found), np.float64) * depth, idx) / depth
 
 
 def level_reference(reference: np.ndarray) -> np.ndarray:

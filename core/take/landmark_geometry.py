@@ -63,7 +63,8 @@ def auto_rest_frames(landmarks: np.ndarray) -> dict[str, int]:
     valid = np.isfinite(lm).all(axis=(1, 2)) & (iod > 1e-9)
     if not valid.any():
         raise LandmarkGeometryError("no frame has all 68 landmarks: cannot pick a rest frame")
-    lm, left, axis, iod = lm[valid], left[valid], axis[valid], iod[valid]
+    if not valid.all():  # (a copy of every frame otherwise: 1 kB each)
+        lm, left, axis, iod = lm[valid], left[valid], axis[valid], iod[valid]
     ex = axis / iod[:, None]
     ey = np.stack([-ex[:, 1], ex[:, 0]], 1)  # image y is down: ey points down the face
 

@@ -33,6 +33,7 @@ which share the take's settings; reading a take is :mod:`.store`.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import math
@@ -45,6 +46,7 @@ from pathlib import Path
 import numpy as np
 
 from ..common import fileio, integrity
+from ..common.frame_arrays import FrameArray, FrameSpool, MappedFrames, RawFrames
 from ..common.memory import release_freed_memory
 from ..common.outputs import check_writable
 from ..common.progress import Cancelled, Progress
@@ -68,8 +70,9 @@ from .store import (
     TakeError,
     take_dir,
 )
+from .take_folder import MESH_SPOOL_NAME as _MESH_SPOOL
 from .take_folder import PARTIAL_NAME as _PARTIAL
-from .take_folder import existing_overrides
+from .take_folder import discard_partial, existing_overrides
 from .video import VideoError, fingerprint, open_video, short_read_note
 
 DETECTORS = ("auto", "mesh", "haar")
@@ -82,6 +85,7 @@ _SAVE_EVERY_S = 2.0
 # compressing the mesh took 6.3 s for 18,000 frames against 0.7 s (docs/benchmarks.md).
 _SAVE_SHARE = 0.1
 _MAX_PREALLOCATED = 1 << 20  # frames; a longer take grows its buffers
+_MESH_FRAME = (face_mesh.NUM_POINTS, 3)
 
 
 # ----------------------------------------------------------------------------- making
@@ -161,8 +165,8 @@ def _detect(
     """Run the detector on every ``every``-th frame, resuming from a partial file.
 
     Returns (frame count, examined (T,), detected (T,), raw landmarks (T, 68, 2), face-mesh
-    points (T, 478, 3) or None when the detector gives no mesh, faces seen (T,)), NaN
-    where not detected.
+    points (T, 478, 3) float32 in the spool file (:class:`RawFrames`) or None when the
+    detector gives no mesh, faces seen (T,)), NaN where not detected.
     """
     source = open_video(video, fps=fps)
     partial = folder / _PARTIAL
@@ -174,24 +178,39 @@ def _detect(
         "detected": FrameBuffer((), bool, capacity),
         "landmarks": FrameBuffer((LANDMARK_COUNT, 2), np.float32, capacity),
         "boxes": FrameBuffer((4,), np.float32, capacity),
-        "mesh": FrameBuffer((face_mesh.NUM_POINTS, 3), np.float32, capacity if with_mesh else 0),
         "faces": FrameBuffer((), np.int16, capacity),
     }
-    if partial.is_file():
-        saved = _read_partial(partial)
-        if saved is not None and str(saved["signature"]) == signature:
-            frames = len(saved["examined"])
-            if "faces" not in saved:  # saved before faces were counted: one where found
-                saved["faces"] = saved["detected"].astype(np.int16)
-            if (not with_mesh or len(saved["mesh"]) == frames) and len(saved["faces"]) == frames:
-                for name, column in columns.items():
-                    if name != "mesh" or with_mesh:
-                        column.extend(saved[name])
+    saved = _read_partial(partial) if partial.is_file() else None
+    frames = len(saved["examined"]) if saved is not None else 0
+    if saved is not None:
+        if "faces" not in saved:  # saved before faces were counted: one where found
+            saved["faces"] = saved["detected"].astype(np.int16)
+        # the mesh frames are in the spool file, or (an older resume file) in the npz
+        mesh_ok = not with_mesh or len(saved["mesh"]) in (0, frames)
+        if str(saved["signature"]) != signature or len(saved["faces"]) != frames or not mesh_ok:
+            saved, frames = None, 0
+    # The face mesh (5.7 kB a frame) goes to a file as it comes, never held for the take.
+    spool = None
+    if with_mesh:
+        in_spool = frames if saved is not None and not len(saved["mesh"]) else 0
+        try:
+            spool = FrameSpool(folder / _MESH_SPOOL, np.float32, _MESH_FRAME, keep=in_spool)
+        except ValueError:  # fewer mesh frames than the resume file counts: start over
+            saved, frames = None, 0
+            spool = FrameSpool(folder / _MESH_SPOOL, np.float32, _MESH_FRAME)
+        if saved is not None and len(saved["mesh"]):
+            spool.extend(saved["mesh"])
+    if saved is not None:
+        for name, column in columns.items():
+            column.extend(saved[name])
     examined, detected = columns["examined"], columns["detected"]
     resumed = len(examined)
+    no_mesh = np.empty((0, *_MESH_FRAME), np.float32)
 
     def save() -> None:
-        arrays = {"signature": np.array(signature)}
+        if spool is not None:
+            spool.sync()  # the mesh frames first: the resume file never counts more
+        arrays = {"signature": np.array(signature), "mesh": no_mesh}
         arrays.update({name: column.view() for name, column in columns.items()})
         fileio.save_npz(partial, arrays, _PARTIAL_FORMAT, _PARTIAL_VERSION, compress=False)
 
@@ -219,8 +238,8 @@ def _detect(
             columns["faces"].append(finder.chooser.last if frame is not None else 0)
             columns["landmarks"].append(found.landmarks if found is not None else nan)
             columns["boxes"].append(found.box if found is not None else nan[0].repeat(2))
-            if with_mesh:
-                columns["mesh"].append(found.mesh if found is not None else nan_mesh)
+            if spool is not None:
+                spool.append(found.mesh if found is not None else nan_mesh)
             if found is not None:
                 prior = found.box
                 faces_found += 1
@@ -235,6 +254,10 @@ def _detect(
     except (Cancelled, KeyboardInterrupt):
         save()
         raise
+    finally:
+        mesh = spool.frames() if spool is not None else None
+        if spool is not None:
+            spool.close()
     if not len(examined):
         raise TakeError(f"{video}: the video has zero frames; check the file")
     return (
@@ -242,7 +265,7 @@ def _detect(
         examined.view(),
         detected.view(),
         columns["landmarks"].view(),
-        columns["mesh"].view() if with_mesh else None,
+        mesh,
         columns["faces"].view().astype(int),
     )
 
@@ -268,22 +291,23 @@ def _read_partial(partial: Path) -> dict[str, np.ndarray] | None:
     return saved
 
 
-def _fill(
-    raw: np.ndarray, detected: np.ndarray, max_gap: int | None, in_place: bool = False
-) -> tuple[np.ndarray, np.ndarray]:
-    """Interpolate landmarks (T, 68, 2) of undetected frames from detected neighbours.
+def _fill_plan(
+    detected: np.ndarray, max_gap: int | None
+) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
+    """Which undetected frames are filled, and from what: ``(status (T,), (frames, before,
+    after, weight))``: frame ``frames[i]`` becomes ``(1 - w) * before + w * after`` of the
+    detected frames ``before[i]`` and ``after[i]``; ``before == after`` where it is copied
+    from one side only.
 
     A frame is filled when a detection lies within ``max_gap`` frames on each side
-    (or on one side at the ends of the take); ``max_gap=None``: always. Returns
-    (landmarks with NaN where not filled, status (T,)); ``in_place``: into ``raw`` itself
-    (a filled frame reads only detected ones, so the order does not matter)."""
+    (or on one side at the ends of the take); ``max_gap=None``: always."""
     count = len(detected)
     have = np.flatnonzero(detected)
-    out = raw if in_place else raw.copy()
     status = np.full(count, MISSING, np.int8)
     status[detected] = DETECTED
     frames = np.arange(count)
     after = np.searchsorted(have, frames)
+    rows: list[tuple[int, int, int, float]] = []
     for t in np.flatnonzero(~detected):
         j = after[t]
         prev_t = have[j - 1] if j > 0 else None
@@ -291,16 +315,61 @@ def _fill(
         near_prev = prev_t is not None and (max_gap is None or t - prev_t <= max_gap)
         near_next = next_t is not None and (max_gap is None or next_t - t <= max_gap)
         if prev_t is not None and next_t is not None and (near_prev and near_next):
-            w = (t - prev_t) / (next_t - prev_t)
-            out[t] = (1 - w) * raw[prev_t] + w * raw[next_t]
+            rows.append((t, prev_t, next_t, (t - prev_t) / (next_t - prev_t)))
         elif near_prev and next_t is None:
-            out[t] = raw[prev_t]
+            rows.append((t, prev_t, prev_t, 0.0))
         elif near_next and prev_t is None:
-            out[t] = raw[next_t]
+            rows.append((t, next_t, next_t, 0.0))
         else:
             continue
         status[t] = FILLED
+    columns = list(zip(*rows, strict=True)) or [(), (), (), ()]
+    plan = tuple(
+        np.asarray(c, dtype) for c, dtype in zip(columns, (int, int, int, float), strict=True)
+    )
+    return status, plan  # type: ignore[return-value]
+
+
+def _filled(frame: Callable[[int], np.ndarray], before: int, after: int, weight: float):
+    """One filled frame of :func:`_fill_plan`: copied, or interpolated between two."""
+    if before == after:
+        return frame(before)
+    return (1 - weight) * frame(before) + weight * frame(after)
+
+
+def _fill(
+    raw: np.ndarray, detected: np.ndarray, max_gap: int | None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Interpolate landmarks (T, 68, 2) of undetected frames from detected neighbours
+    (:func:`_fill_plan`). Returns (landmarks with NaN where not filled, status (T,))."""
+    status, plan = _fill_plan(detected, max_gap)
+    out = raw.copy()
+    for t, before, after, weight in zip(*plan, strict=True):
+        out[t] = _filled(raw.__getitem__, before, after, weight)
     return out, status
+
+
+def _filled_mesh(raw: RawFrames, status: np.ndarray, plan) -> FrameArray:
+    """The detector's mesh frames with the plan's frames filled and NaN where MISSING, a
+    block at a time (a filled frame reads only detected ones, which are never changed)."""
+    targets, befores, afters, weights = plan
+    # A helmet take fills most frames from two detections far apart: read each once.
+    outside = functools.lru_cache(maxsize=8)(raw.frame)
+
+    def fill_block(start: int, block: np.ndarray) -> np.ndarray:
+        stop = start + len(block)
+        out = block.copy()
+
+        def frame(index: int) -> np.ndarray:
+            return block[index - start] if start <= index < stop else outside(int(index))
+
+        lo, hi = np.searchsorted(targets, [start, stop])
+        for i in range(lo, hi):
+            out[targets[i] - start] = _filled(frame, befores[i], afters[i], weights[i])
+        out[status[start:stop] == MISSING] = np.nan
+        return out
+
+    return MappedFrames(raw, fill_block)
 
 
 def _layout(
@@ -308,10 +377,11 @@ def _layout(
     raw: np.ndarray,
     detected: np.ndarray,
     examined: np.ndarray,
-    raw_mesh: np.ndarray | None = None,
-) -> dict[str, np.ndarray]:
+    raw_mesh: RawFrames | None = None,
+) -> dict[str, np.ndarray | FrameArray]:
     """Crops, crop-px landmarks, status and packed masks from raw detections + settings.
-    ``raw_mesh`` ``(T, 478, 3)`` float32 is filled in place and becomes ``mesh_points``."""
+    ``raw_mesh`` ``(T, 478, 3)`` float32 (the detector's spool) is filled like the 68
+    points and becomes ``mesh_points``, read a block at a time when it is written."""
     count = len(detected)
     mode, margin, fps = meta["mode"], float(meta["margin"]), float(meta["fps"])
     overrides = meta.get("overrides") or {}
@@ -370,11 +440,7 @@ def _layout(
     }
     arrays.update({f"mask_{r}": v for r, v in packed.items()})
     if raw_mesh is not None:  # filled like the 68 points (same status), NaN where MISSING
-        # in place: the mesh is most of a take's bytes (5.7 kB a frame), and it is the
-        # detection's own buffer, which nothing reads again
-        mesh, _ = _fill(raw_mesh, detected, max_gap, in_place=True)
-        mesh[status == MISSING] = np.nan
-        arrays["mesh_points"] = mesh.astype(np.float32, copy=False)
+        arrays["mesh_points"] = _filled_mesh(raw_mesh, status, _fill_plan(detected, max_gap)[1])
     return arrays
 
 
@@ -452,8 +518,9 @@ def preprocess_take(
         )
     except (face_mesh.FaceMeshUnavailable, FaceChoiceError) as exc:
         raise TakeError(str(exc)) from exc
-    # take.npz holds about 8 kB a frame with the face mesh: a full disk is met up front
-    check_writable(folder, str(folder), source.info.frame_count * 8_000, folder=True)
+    # take.npz holds about 8 kB a frame with the face mesh, and the detector's mesh spool
+    # (5.7 kB a frame) lies beside it until it is written: a full disk is met up front
+    check_writable(folder, str(folder), source.info.frame_count * 14_000, folder=True)
     created = not folder.exists()
     folder.mkdir(parents=True, exist_ok=True)
     signature = _signature(video, mode, every, finder, [str(m) for m in face_models], face)
@@ -471,7 +538,7 @@ def preprocess_take(
     finally:
         finder.close()
     if not detected.any():
-        (folder / _PARTIAL).unlink(missing_ok=True)
+        discard_partial(folder)
         if created:
             shutil.rmtree(folder, ignore_errors=True)
         raise TakeError(
@@ -514,7 +581,7 @@ def preprocess_take(
     meta["summary"] = _summary(arrays["status"], detected, examined)
     meta["summary"]["seconds"] = round(time.monotonic() - started, 3)
     _write(folder, meta, arrays)
-    (folder / _PARTIAL).unlink(missing_ok=True)
+    discard_partial(folder)  # the resume file and the mesh spool, now in take.npz
     del arrays, raw, raw_mesh  # the detections' buffers go before the take is read back
     release_freed_memory()
     return Take.open(folder)
@@ -601,7 +668,7 @@ def set_overrides(
     if margin is not None:
         meta["margin"] = float(margin)
     arrays = _layout(meta, take.raw_landmarks, take.detected, take.examined)
-    mesh = take.mesh_points  # read from take.npz once; it does not depend on crops or masks
+    mesh = take.mesh_frames  # copied a block at a time; it does not depend on crops or masks
     if mesh is not None:
         arrays["mesh_points"] = mesh
     meta["summary"] = {**take.summary, **_summary(arrays["status"], take.detected, take.examined)}

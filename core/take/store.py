@@ -13,12 +13,14 @@ detections), ``MISSING`` (no detection near enough: the frame is skipped by
 
 from __future__ import annotations
 
+import zipfile
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 
 import numpy as np
 
 from ..common import fileio, regions
+from ..common.frame_arrays import FrameArray, InMemoryFrames, NpzFrames
 from ..common.optional import cv2
 from ..common.regions import LANDMARK_COUNT
 from . import face_masks
@@ -38,6 +40,25 @@ MASK_REGIONS = (regions.MOUTH, regions.LEFT_EYE, regions.RIGHT_EYE, regions.FACE
 
 class TakeError(ValueError):
     """A take that cannot be made or read; the message names the file and the fix."""
+
+
+class _TakeMesh(FrameArray):
+    """A take's face mesh in its ``take.npz``: a read that fails (the file changed or was
+    damaged since the take was opened) is a :class:`TakeError` naming the file."""
+
+    def __init__(self, source: NpzFrames) -> None:
+        super().__init__(source.dtype, source.shape)
+        self.source = source
+
+    def _blocks(self, size: int) -> Iterator[np.ndarray]:
+        try:
+            for _, block in self.source.blocks(size):
+                yield block
+        except (OSError, ValueError, zipfile.BadZipFile) as exc:
+            raise TakeError(
+                f"{self.source.path}: cannot read the face mesh again ({exc}); open the take "
+                "again"
+            ) from exc
 
 
 def take_dir(path: str | Path) -> Path:
@@ -68,14 +89,14 @@ class Take:
     (NaN where MISSING), or None for takes made without it. Masks: :meth:`masks_at`.
 
     The mesh is most of a take's bytes (5.7 kB a frame: 2 GB for an hour at 60 fps), so a
-    take opened from its folder reads it from ``take.npz`` each time ``mesh_points`` is
-    asked for, and does not hold it (:attr:`has_mesh` says whether there is one).
+    take opened from its folder reads it from ``take.npz`` a block at a time when asked
+    (:attr:`mesh_frames`) and never holds it; :attr:`mesh_points` reads it whole.
     """
 
     def __init__(self, folder: Path, meta: dict, arrays: dict[str, np.ndarray]) -> None:
         self.folder = folder
         self.meta = meta
-        # copy=False: a take's arrays are most of its memory (the mesh 5.7 kB a frame)
+        # copy=False: a take's arrays are most of its memory
         self.status = arrays["status"].astype(np.int8, copy=False)
         self.detected = arrays["detected"].astype(bool, copy=False)
         self.examined = arrays["examined"].astype(bool, copy=False)
@@ -83,44 +104,33 @@ class Take:
         self.crop_boxes = arrays["crop_boxes"].astype(np.float32, copy=False)
         self.landmarks = arrays["landmarks"].astype(np.float32, copy=False)
         mesh = arrays.get("mesh_points")
-        self._mesh = None if mesh is None else mesh.astype(np.float32, copy=False)
-        self._mesh_file: tuple[Path, tuple[int, ...], tuple[int, int]] | None = None
+        if isinstance(mesh, NpzFrames):
+            self._mesh: FrameArray | None = _TakeMesh(mesh)
+        elif mesh is not None:
+            self._mesh = InMemoryFrames(np.asarray(mesh).astype(np.float32, copy=False))
+        else:
+            self._mesh = None
         self._packed = {r: arrays[f"mask_{r}"] for r in MASK_REGIONS}
 
     @property
     def has_mesh(self) -> bool:
         """Whether the take has face-mesh points (without reading them)."""
-        return self._mesh is not None or self._mesh_file is not None
+        return self._mesh is not None
+
+    @property
+    def mesh_frames(self) -> FrameArray | None:
+        """The face mesh ``(T, 478, 3)`` float32 source px as blocks of frames
+        (:mod:`core.common.frame_arrays`), None without one; a take opened from its folder
+        reads them from ``take.npz`` on each pass, while the file is the one it opened."""
+        return self._mesh
 
     @property
     def mesh_points(self) -> np.ndarray | None:
-        """``(T, 478, 3)`` float32 source px of the face mesh, None without one; read from
-        ``take.npz`` when the take was opened from its folder (the class docstring)."""
-        if self._mesh is not None or self._mesh_file is None:
-            return self._mesh
-        npz, shape, stamp = self._mesh_file
-        try:
-            now = npz.stat()
-            if (now.st_size, now.st_mtime_ns) != stamp:
-                raise OSError("changed since the take was opened")
-            with open(npz, "rb") as handle, np.load(handle, allow_pickle=False) as data:
-                mesh = data["mesh_points"]
-        except (OSError, ValueError, KeyError) as exc:
-            raise TakeError(
-                f"{npz}: cannot read the face mesh again ({exc}); open the take again"
-            ) from exc
-        if mesh.shape != shape:
-            raise TakeError(
-                f"{npz}: the face mesh changed since the take was opened; open it again"
-            )
-        return mesh.astype(np.float32, copy=False)
-
-    def _read_mesh_later(self, npz: Path, stamp: tuple[int, int]) -> None:
-        """Let go of the mesh (checked with the rest of ``npz`` when opened); read it again
-        from ``npz`` when asked for, while the file's ``(size, mtime_ns)`` is ``stamp``."""
-        if self._mesh is not None:
-            self._mesh_file = (npz, self._mesh.shape, stamp)
-            self._mesh = None
+        """``(T, 478, 3)`` float32 source px of the face mesh, read whole; None without one.
+        For a long take, :attr:`mesh_frames` reads it a block at a time."""
+        if isinstance(self._mesh, InMemoryFrames):
+            return self._mesh.array
+        return None if self._mesh is None else self._mesh.read()
 
     @classmethod
     def open(cls, path: str | Path) -> Take:
@@ -135,10 +145,10 @@ class Take:
         npz = folder / "take.npz"
         if not npz.is_file():
             raise TakeError(f"{npz}: file missing; {TAKE_FIX}")
-        stat = npz.stat()  # before reading: the mesh is read again from this very file
         arrays = fileio.load_npz(
-            npz, TAKE_ARRAYS_FORMAT, TAKE_VERSION, TAKE_FIX, checksum=meta.get("arrays", "")
-        )
+            npz, TAKE_ARRAYS_FORMAT, TAKE_VERSION, TAKE_FIX, checksum=meta.get("arrays", ""),
+            lazy=("mesh_points",),
+        )  # fmt: skip
         spec = {
             "status": ("i", ("T",)),
             "detected": ("b", ("T",)),
@@ -153,9 +163,9 @@ class Take:
         dims = fileio.check_arrays(npz, arrays, spec, TAKE_FIX)
         if dims["T"] != meta.get("frame_count"):
             raise fileio.damaged(npz, "its frame count does not match take.json", TAKE_FIX)
-        take = cls(folder, meta, arrays)
-        take._read_mesh_later(npz, (stat.st_size, stat.st_mtime_ns))
-        return take
+        if "mesh_points" in arrays and arrays["mesh_points"].dtype != np.float32:
+            raise fileio.damaged(npz, "its face mesh is not float32", TAKE_FIX)
+        return cls(folder, meta, arrays)
 
     @property
     def fps(self) -> float:

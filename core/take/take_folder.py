@@ -14,6 +14,13 @@ from .store import TAKE_FIX, TAKE_FORMAT, TAKE_VERSION, TakeError
 from .video import fingerprint
 
 PARTIAL_NAME = "detect.partial.npz"  # the detection resume file of an unfinished run
+MESH_SPOOL_NAME = "detect.partial.mesh"  # its face-mesh frames, appended as they come
+
+
+def discard_partial(folder: Path) -> None:
+    """Remove an unfinished run's detections (the resume file and its mesh frames)."""
+    for name in (PARTIAL_NAME, MESH_SPOOL_NAME):
+        (folder / name).unlink(missing_ok=True)
 
 
 def _read_meta(folder: Path) -> dict | None:
@@ -74,7 +81,7 @@ def existing_overrides(folder: Path, video: Path, video_fingerprint: str, overwr
         return {}
     except fileio.FormatError as exc:
         if overwrite:  # another kind of take.json: made again from the video
-            (folder / PARTIAL_NAME).unlink(missing_ok=True)
+            discard_partial(folder)
             return {}
         raise TakeError(f"{exc}; pass --overwrite to make the take again from the video") from exc
     if meta is None:
@@ -87,5 +94,5 @@ def existing_overrides(folder: Path, video: Path, video_fingerprint: str, overwr
             "pass --overwrite to replace it (its crop and mask overrides are dropped) or "
             "choose another --out"
         )
-    (folder / PARTIAL_NAME).unlink(missing_ok=True)  # nothing of the other video is resumed
+    discard_partial(folder)  # nothing of the other video is resumed
     return {}

@@ -18,7 +18,7 @@ from ...core.expression import features as ft
 from ...core.pipeline.errors import PipelineError
 from ...core.pipeline.feature_sets import image_features, landmark_features, load_motion_model
 from ...core.pipeline.solving import fit_rest_offsets
-from ...core.pipeline.takes import fit_offsets, take_codes, take_features, take_motion
+from ...core.pipeline.takes import fit_offsets, take_codes, take_landmark_codes, take_motion
 from ...core.rig.poses import augment
 from ...core.solve import landmark_motion
 from ...core.solve.gaze import weights_for_rig
@@ -164,9 +164,8 @@ def solve_inputs(
     motion = take_motion(take, rest_frame, calibration_frames) if exact else None
     offsets = None
     try:
-        if exact:  # one set of features for the encoder and the landmark fit
-            feats, filled = take_features(take, rest_frame, motion, notify)
-            codes = {h: bundle.encode(feats[h], h) for h in HALVES}
+        if exact:  # one set of landmarks for the encoder and the landmark fit
+            codes, filled = take_landmark_codes(take, bundle, rest_frame, motion, notify)
             offsets = fit_offsets(motion, rest_frame)
         else:
             codes, filled = take_codes(take, bundle, rest_frame, notify, shifted=shifted)

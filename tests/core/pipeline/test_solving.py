@@ -92,3 +92,24 @@ def test_a_calibrated_neutral_is_kept_and_saved_with_the_inputs(tmp_path):
     np.testing.assert_array_equal(back.fit_rest["lower"], rest["lower"])
     again = solving.fit_landmark_motion(back, 1e-4, 0.0, choose_rest=False)
     np.testing.assert_allclose(again, fit, atol=1e-6)
+
+
+def test_the_landmark_fit_and_the_matching_do_not_depend_on_the_block_size(monkeypatch):
+    """A long take is fitted and matched a block of frames at a time: tiny blocks give
+    the weights of one block, and the rest offsets are a copy, not a view of the take's."""
+    from fpc.core.solve import dense, landmark_fit
+
+    inputs = _inputs(_truth(), direct=True)
+    rng = np.random.default_rng(4)
+    inputs.take_codes = {h: rng.normal(size=(60, 2)).astype(np.float32) for h in ("upper", "lower")}
+    inputs.library_codes = {
+        h: rng.normal(size=(9, 2)).astype(np.float32) for h in ("upper", "lower")
+    }
+    inputs.library_weights = rng.random((9, 4)).astype(np.float32)
+    inputs.library_names = [f"p{i}" for i in range(9)]
+    whole = solving.blend_weights(inputs, k=3)
+    rest = solving.fit_rest_offsets(inputs)
+    assert all(v.base is None for v in rest.values())
+    monkeypatch.setattr(landmark_fit, "CHUNK_FRAMES", 7)
+    monkeypatch.setattr(dense, "_MAX_ELEMENTS", 20)  # 2 queries a block against 9 examples
+    np.testing.assert_array_equal(solving.blend_weights(inputs, k=3), whole)

@@ -228,24 +228,54 @@ def test_a_damaged_landmarks_npy_is_a_clean_refusal(tmp_path):
         LandmarkTake(path, 25.0)
 
 
-def test_frames_are_read_a_chunk_at_a_time_as_if_whole(monkeypatch):
-    """read_frames frontalises a chunk at a time (the float64 mesh is 11.5 kB a frame):
-    chunks of 3 over 10 frames give what one pass over the whole take gives."""
+def test_frames_are_read_a_block_at_a_time_as_if_whole(monkeypatch, tmp_path):
+    """read_frames reads a block of frames at a time (the float64 frontalised mesh is
+    11.5 kB a frame): blocks of 3 over 10 frames, in memory or from an npz member, give
+    what one pass over the whole take gives, and so does the reference."""
+    from fpc.core.common import fileio, frame_arrays
     from fpc.core.solve import gaze
     from fpc.core.take.face_mesh import to_ibug68
 
     mesh, _ = _rotated_take(_cloud(1))
-    mesh[4] = np.nan  # a frame without a face, inside a chunk
+    mesh[4] = np.nan  # a frame without a face, inside a block
+    mesh = mesh.astype(np.float32)
     reference = hp.take_reference(mesh)
     whole = hp.estimate_head_pose(mesh, reference=reference)
     front = hp.frontalise(mesh, whole)
-    monkeypatch.setattr(hp, "CHUNK_FRAMES", 3)
-    readings = calibration.read_frames(mesh, reference)
-    np.testing.assert_array_equal(readings.landmarks, to_ibug68(front))
-    np.testing.assert_array_equal(readings.iris, gaze.iris_offsets(front, whole.reference))
-    np.testing.assert_array_equal(readings.openness, gaze.eye_openness(front))
-    np.testing.assert_array_equal(readings.head_euler, whole.euler.astype(np.float32))
-    assert np.isnan(readings.landmarks[4]).all() and np.isfinite(readings.landmarks[5]).all()
-    part = whole.frames(3, 6)
-    assert len(part) == 3 and part.reference is whole.reference
-    np.testing.assert_array_equal(part.rotation, whole.rotation[3:6])
+    monkeypatch.setattr(frame_arrays, "BLOCK_FRAMES", 3)
+    fileio.save_npz(tmp_path / "m.npz", {"mesh": mesh}, "test", 1)
+    stored = fileio.load_npz(tmp_path / "m.npz", "test", 1, lazy=("mesh",))["mesh"]
+    assert isinstance(stored, frame_arrays.NpzFrames)
+    for source in (mesh, stored):
+        np.testing.assert_array_equal(hp.take_reference(source), reference)
+        readings = calibration.read_frames(source, reference)
+        np.testing.assert_array_equal(readings.landmarks, to_ibug68(front))
+        np.testing.assert_array_equal(readings.iris, gaze.iris_offsets(front, whole.reference))
+        np.testing.assert_array_equal(readings.openness, gaze.eye_openness(front))
+        np.testing.assert_array_equal(readings.head_euler, whole.euler.astype(np.float32))
+        assert np.isnan(readings.landmarks[4]).all() and np.isfinite(readings.landmarks[5]).all()
+
+
+def test_codes_fit_offsets_and_calibration_do_not_depend_on_the_block_size(monkeypatch):
+    """A long take's features, fit offsets and calibration crop are computed a block of
+    frames at a time: blocks of 3 over 10 frames give what one block gives."""
+    lm, _ = _expressive_take()
+    lm = lm + np.random.default_rng(3).normal(0, 0.3, lm.shape).astype(np.float32)
+
+    def encode(feats, half):  # any function of each frame's features alone
+        return np.concatenate([kp.reshape(len(kp), -1) for kp, _ in feats.values()], 1)
+
+    whole_cal = calibration.face_calibration(lm)
+    whole_codes = calibration.face_codes(lm, whole_cal, encode, block=len(lm))
+    whole_offsets = calibration.fit_offsets(lm, whole_cal)
+    monkeypatch.setattr(calibration, "BLOCK_FRAMES", 3)
+    cal = calibration.face_calibration(lm)
+    np.testing.assert_array_equal(cal.crop_box, whole_cal.crop_box)
+    codes = calibration.face_codes(lm, cal, encode)
+    offsets = calibration.fit_offsets(lm, cal)
+    feats = calibration.face_features(lm, cal)
+    for half in ("upper", "lower"):
+        np.testing.assert_array_equal(codes[half], whole_codes[half])
+        np.testing.assert_array_equal(codes[half], encode(feats[half], half))
+        np.testing.assert_array_equal(offsets[half], whole_offsets[half])
+        assert offsets[half].shape[0] == len(lm)

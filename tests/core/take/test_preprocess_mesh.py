@@ -57,15 +57,78 @@ def test_mesh_take_has_real_landmarks_and_mesh_points(renders, tmp_path):
     sides = take.crop_boxes[:, 2] - take.crop_boxes[:, 0]
     assert sides.max() - sides.min() <= 0.03 * sides.mean()
     # the opened take reads its mesh from take.npz when asked, and notices a changed file
+    from fpc.core.common.frame_arrays import InMemoryFrames
     from fpc.core.take.store import Take, TakeError
 
     opened = Take.open(tmp_path / "t.fpctake")
-    assert opened.has_mesh and opened._mesh is None  # not held between uses
+    assert opened.has_mesh and not isinstance(opened.mesh_frames, InMemoryFrames)  # not held
     np.testing.assert_array_equal(opened.mesh_points, take.mesh_points)
+    blocks = [block.copy() for _, block in opened.mesh_frames.blocks(7)]
+    assert [len(b) for b in blocks] == [7, 7, 7, 7, 2]
+    np.testing.assert_array_equal(np.concatenate(blocks), take.mesh_points)
     npz = tmp_path / "t.fpctake" / "take.npz"
     npz.write_bytes(npz.read_bytes() + b"\0")
     with pytest.raises(TakeError, match="take.npz: cannot read the face mesh again.*open the"):
         _ = opened.mesh_points
+
+
+def test_the_mesh_goes_to_a_spool_file_and_a_cancelled_run_resumes_from_it(renders, tmp_path):
+    """Detection writes the face mesh to ``detect.partial.mesh`` as it comes (never held
+    for the whole take); a cancelled run keeps it beside the resume file, the rerun
+    resumes from it, and a spool with fewer frames than the resume file counts starts over."""
+    from fpc.core.common.progress import Cancelled
+    from fpc.core.take.preprocess import preprocess_take
+
+    video = _sequence(tmp_path / "v", renders)
+    fresh = preprocess_take(video, tmp_path / "fresh.fpctake", fps=FPS)
+    out = tmp_path / "t.fpctake"
+    calls = []
+    with pytest.raises(Cancelled):
+        preprocess_take(
+            video, out, fps=FPS, should_cancel=lambda: calls.append(1) or len(calls) >= 10
+        )
+    spool = out / "detect.partial.mesh"
+    done = len(np.load(out / "detect.partial.npz")["examined"])
+    assert 5 <= done < FRAMES and spool.stat().st_size == done * 478 * 3 * 4
+    seen = []
+    take = preprocess_take(video, out, fps=FPS, on_update=lambda d, t, m: seen.append(d))
+    assert seen[0] == done + 1 and not spool.exists()
+    assert not (out / "detect.partial.npz").exists()
+    np.testing.assert_array_equal(take.mesh_points[:done], fresh.mesh_points[:done])
+    # the face mesh's own tracker starts afresh at the resumed frame: a few px at most
+    np.testing.assert_allclose(take.mesh_points, fresh.mesh_points, atol=4.0)
+    # the resume file counts more mesh frames than the spool holds: detection starts over
+    import shutil
+
+    shutil.rmtree(out)
+    calls.clear()
+    with pytest.raises(Cancelled):
+        preprocess_take(
+            video, out, fps=FPS, should_cancel=lambda: calls.append(1) or len(calls) >= 10
+        )
+    with open(spool, "r+b") as handle:
+        handle.truncate(4 * 478 * 3 * 4)
+    seen.clear()
+    take = preprocess_take(video, out, fps=FPS, on_update=lambda d, t, m: seen.append(d))
+    assert seen[0] == 1
+    np.testing.assert_array_equal(take.mesh_points, fresh.mesh_points)
+
+
+def test_a_helmet_take_fills_its_mesh_between_the_frames_it_examines(renders, tmp_path):
+    """Helmet mode examines every 7th frame; the mesh of every other frame is the linear
+    blend of the two examined frames around it (the last ones: a copy of the last)."""
+    from fpc.core.take.preprocess import preprocess_take
+
+    take = preprocess_take(
+        _sequence(tmp_path / "v", renders), tmp_path / "h.fpctake", fps=FPS, helmet=True, every=7
+    )
+    mesh = take.mesh_points
+    seen = np.flatnonzero(take.detected)
+    assert seen.tolist() == list(range(0, FRAMES, 7)) and np.isfinite(mesh).all()
+    t, before, after = 10, 7, 14
+    w = (t - before) / (after - before)
+    np.testing.assert_allclose(mesh[t], (1 - w) * mesh[before] + w * mesh[after], rtol=1e-6)
+    np.testing.assert_array_equal(mesh[29], mesh[28])
 
 
 def test_a_stretch_without_a_face_is_filled_when_short_and_reported_when_long(renders, tmp_path):
