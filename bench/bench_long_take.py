@@ -5,8 +5,9 @@ process and its growth per frame between the lengths, measured side by side.
 The clip (75 frames, 360x288) is played forward and back and scaled into a 1920x1080
 frame (letterboxed). A short warm-up capture trains the sample rig's encoder first, so the
 measured runs all read it from the cache. The default is the issue's hour at 25 fps
-(90,000 frames: about 40 minutes on 2 cores and a few GB of disk); ``--minutes 2 6`` gives
-a quick look at the growth.
+(90,000 frames on 2 cores: about 17 minutes to write the video once, 1.5 GB, kept for the
+next run; about 20 minutes to capture it, with 0.6 GB of take); ``--minutes 2 6`` gives a
+quick look at the growth.
 
 usage: python bench/bench_long_take.py --out DIR [--minutes 60 ...] [--fps 25]
 """

@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from . import integrity
-from .frame_arrays import FrameArray, NpzFrames
+from .frame_arrays import FrameArray, JsonRows, NpzFrames
 
 
 class FormatError(ValueError):
@@ -184,9 +184,32 @@ def check_content(
 
 def write_json(path: str | Path, data: dict) -> Path:
     """Write a versioned ``data`` dict (with ``format``/``version``) as indented JSON with
-    its ``checksum``, atomically. Read it back with :func:`read_json`."""
-    plain = json.loads(json.dumps(data))  # exactly what reading back gives
-    return atomic_write_json(path, integrity.with_checksum(plain))
+    its ``checksum``, atomically. Read it back with :func:`read_json`. A
+    :class:`~.frame_arrays.JsonRows` value is written one row a line, a block of rows at a
+    time, and never held as Python lists."""
+    tables = {k: v for k, v in data.items() if isinstance(v, JsonRows)}
+    plain = json.loads(json.dumps({k: v for k, v in data.items() if k not in tables}))
+    if not tables:  # exactly what reading back gives
+        return atomic_write_json(path, integrity.with_checksum(plain))
+    content = {k: tables[k] if k in tables else plain[k] for k in data}
+    content[integrity.CHECKSUM_KEY] = integrity.digest(content)
+    return atomic_write(path, lambda f: _write_json_rows(f, content))
+
+
+def _write_json_rows(handle, content: dict) -> None:
+    """``content`` as a JSON object, its :class:`JsonRows` one row a line (UTF-8)."""
+    handle.write(b"{\n")
+    for i, (key, value) in enumerate(content.items()):
+        handle.write(f"  {json.dumps(key)}: ".encode())
+        if isinstance(value, JsonRows):
+            lines = (f"\n    {json.dumps(row)}" for row in value.rows())
+            handle.write(b"[")
+            handle.writelines((("," if j else "") + line).encode() for j, line in enumerate(lines))
+            handle.write(b"\n  ]" if len(value) else b"]")
+        else:
+            handle.write(json.dumps(value, indent=2).replace("\n", "\n  ").encode())
+        handle.write(b",\n" if i < len(content) - 1 else b"\n")
+    handle.write(b"}\n")
 
 
 def read_json(

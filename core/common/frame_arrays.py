@@ -10,7 +10,9 @@ the detector to the solve through a fixed amount of memory.
 - :class:`NpzFrames`: one member of an npz on disk, read sequentially (stored or
   deflated), checked against the file's ``(size, mtime)`` before every pass;
 - :class:`RawFrames`: a headerless file of C-order frames (a detector's spool);
-- :class:`MappedFrames`: another frame array with a function applied to each block.
+- :class:`MappedFrames`: another frame array with a function applied to each block;
+- :class:`JsonRows`: a table of per-frame numbers that a JSON file holds as a list of
+  lists, written and hashed a block of rows at a time.
 """
 
 from __future__ import annotations
@@ -271,6 +273,33 @@ class FrameSpool:
 
     def frames(self) -> RawFrames:
         """What was appended, as a :class:`RawFrames` (pending frames written first)."""
-        self._flush()
-        self._file.flush()
+        if not self._file.closed:
+            self._flush()
+            self._file.flush()
         return RawFrames(self.path, self.dtype, self.frame_shape, self.count)
+
+
+class JsonRows:
+    """A table ``(T, m)`` that :func:`core.common.fileio.write_json` writes as a list of T
+    lists of numbers a block of rows at a time (an hour of weights as Python lists would
+    take 1 GB), each rounded to ``decimals`` when given; :func:`core.common.integrity.digest`
+    hashes it as that list of lists, so the file reads back with the same checksum."""
+
+    def __init__(self, table: np.ndarray, decimals: int | None = None) -> None:
+        self.table = np.asarray(table)
+        if self.table.ndim != 2:
+            raise ValueError(f"a JSON table must be (T, m), got {self.table.shape}")
+        self.decimals = decimals
+
+    def __len__(self) -> int:
+        return len(self.table)
+
+    def rows(self, size: int | None = None) -> Iterator[list]:
+        """The rows as Python lists, converted ``size`` (default :data:`BLOCK_FRAMES`) at
+        a time."""
+        size = size or BLOCK_FRAMES
+        for a in range(0, len(self.table), size):
+            part = self.table[a : a + size]
+            if self.decimals is not None:
+                part = np.round(part, self.decimals)
+            yield from part.tolist()

@@ -2,7 +2,8 @@
 
 :func:`digest` is one SHA-256 over a value tree: dicts (keys in sorted order), lists and
 tuples (alike), numpy arrays, :class:`~.frame_arrays.FrameArray` (hashed as the whole
-array) and torch tensors (dtype, shape and raw C-order bytes),
+array), :class:`~.frame_arrays.JsonRows` (as its list of lists) and torch tensors
+(dtype, shape and raw C-order bytes),
 strings, numbers, booleans and None. Every format stores ``"sha256:<hex>"`` of its
 content (the JSON minus its ``checksum`` entry; the arrays of an npz; the dict of a
 torch file) and refuses a file whose content no longer gives it. See
@@ -21,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from .frame_arrays import FrameArray
+from .frame_arrays import FrameArray, JsonRows
 
 CHECKSUM_KEY = "checksum"
 PREFIX = "sha256:"
@@ -65,6 +66,10 @@ def _feed(h, value: Any) -> None:
         h.update(b"b" + value.nbytes.to_bytes(8, "little"))
         for _, block in value.blocks():
             h.update(block.reshape(-1).view(np.uint8) if block.size else b"")
+    elif isinstance(value, JsonRows):  # as the list of lists it is written as
+        _token(h, b"l", len(value).to_bytes(8, "little"))
+        for row in value.rows():
+            _feed(h, row)
     elif _is_tensor(value):
         _feed_tensor(h, value)
     elif isinstance(value, bool | np.bool_):

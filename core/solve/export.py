@@ -16,7 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..common.fileio import FormatError, atomic_write_text, damaged, read_json, write_json
+from ..common.fileio import FormatError, atomic_write, damaged, read_json, write_json
+from ..common.frame_arrays import JsonRows
 
 WEIGHTS_FORMAT = "fpc-weights"
 WEIGHTS_VERSION = 2  # 2: checksum
@@ -39,13 +40,19 @@ def write_weights_csv(
 ) -> Path:
     """Write ``weights (T, m)`` as CSV; frames are ``frame_start ... frame_start + T - 1``."""
     weights = _check(key_names, weights)
-    buf = io.StringIO()
-    writer = csv.writer(buf, lineterminator="\n")
-    writer.writerow(["frame", "time_s", *key_names])
-    for i, row in enumerate(weights):
-        frame = frame_start + i
-        writer.writerow([frame, f"{(frame - frame_start) / fps:.6f}", *(f"{w:.6f}" for w in row)])
-    return atomic_write_text(path, buf.getvalue())
+
+    def write(handle) -> None:  # a row at a time: an hour of weights is 40 MB of text
+        text = io.TextIOWrapper(handle, encoding="utf-8", newline="")
+        writer = csv.writer(text, lineterminator="\n")
+        writer.writerow(["frame", "time_s", *key_names])
+        for i, row in enumerate(weights):
+            frame = frame_start + i
+            cells = (f"{w:.6f}" for w in row)
+            writer.writerow([frame, f"{(frame - frame_start) / fps:.6f}", *cells])
+        text.flush()
+        text.detach()  # the handle stays open for atomic_write's fsync
+
+    return atomic_write(path, write)
 
 
 def read_weights_csv(path: str | Path) -> tuple[list[str], np.ndarray, np.ndarray]:
@@ -84,13 +91,13 @@ def write_weights_json(
         "key_names": list(key_names),
         "frame_start": int(frame_start),
         "fps": float(fps),
-        "weights": np.round(weights, 6).tolist(),
+        "weights": JsonRows(weights, 6),  # written a block of frames at a time
     }
     if head_euler is not None:
         head = np.asarray(head_euler, np.float64)
         if head.shape != (len(weights), 3):
             raise ValueError(f"head_euler {head.shape} does not match {len(weights)} frames")
-        data["head_euler_deg"] = np.round(np.nan_to_num(head), 3).tolist()
+        data["head_euler_deg"] = JsonRows(np.nan_to_num(head), 3)
     return write_json(path, data)
 
 

@@ -255,9 +255,9 @@ def _detect(
         save()
         raise
     finally:
-        mesh = spool.frames() if spool is not None else None
         if spool is not None:
             spool.close()
+    mesh = spool.frames() if spool is not None else None
     if not len(examined):
         raise TakeError(f"{video}: the video has zero frames; check the file")
     return (

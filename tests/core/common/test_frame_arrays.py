@@ -93,3 +93,24 @@ def test_a_spool_appends_keeps_what_a_resume_counts_and_refuses_less(tmp_path):
     np.testing.assert_array_equal(frames.frame(649), whole[649])
     with pytest.raises(ValueError, match="holds 650 frames, not 651"):
         FrameSpool(path, np.float32, (4, 3), keep=651)
+
+
+def test_a_json_table_is_written_a_row_a_line_and_reads_back_with_its_checksum(tmp_path):
+    """write_json writes a JsonRows table a block of rows at a time, one row a line; the
+    file reads back (and checks) as the same dict with plain lists would have been."""
+    from fpc.core.common.frame_arrays import JsonRows
+
+    table = np.array([[0.1234567, -0.0, 1.0], [2.5, np.nan, 3e-7], [1, 2, 3]], np.float64)
+    rows = JsonRows(table, decimals=6)
+    data = {"format": "t", "version": 1, "rows": rows, "empty": JsonRows(np.zeros((0, 2)))}
+    path = fileio.write_json(tmp_path / "a.json", data)
+    back = fileio.read_json(path, "t", 1)
+    expected = np.round(table, 6).tolist()
+    assert back["rows"][0] == expected[0] and back["rows"][2] == expected[2]
+    assert np.isnan(back["rows"][1][1]) and back["empty"] == []
+    plain = {"format": "t", "version": 1, "rows": expected, "empty": []}
+    assert back["checksum"] == integrity.digest(plain) == integrity.digest(data)
+    lines = path.read_text().splitlines()
+    assert "    [0.123457, -0.0, 1.0]," in lines and len(lines) == 11
+    with pytest.raises(ValueError, match=r"must be \(T, m\)"):
+        JsonRows(np.zeros(3))
