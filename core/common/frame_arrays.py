@@ -59,7 +59,8 @@ class FrameArray:
             raise ValueError(f"{self}: gave {start} frames, not {len(self)}")
 
     def frames(self, indices: Sequence[int] | np.ndarray) -> np.ndarray:
-        """A copy of the frames ``indices`` (in the order given), read in one pass."""
+        """A copy of the frames ``indices`` (in the order given), read in one pass that
+        stops after the last of them."""
         indices = np.asarray(indices, np.int64).reshape(-1)
         out = np.empty((len(indices), *self.shape[1:]), self.dtype)
         if not len(indices):
@@ -72,6 +73,8 @@ class FrameArray:
             a, b = np.searchsorted(sorted_indices, [start, start + len(block)])
             if a < b:
                 out[order[a:b]] = block[sorted_indices[a:b] - start]
+            if b == len(sorted_indices):  # the rest of the frames is not read
+                break
         return out
 
     def read(self, start: int = 0, stop: int | None = None) -> np.ndarray:

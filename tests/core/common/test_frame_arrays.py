@@ -54,6 +54,10 @@ def test_an_npz_member_is_written_and_read_a_block_at_a_time(tmp_path, compress)
     np.testing.assert_array_equal(loaded["k"], np.arange(3))
     np.testing.assert_array_equal(np.concatenate([b for _, b in lazy.blocks(300)]), whole * 2)
     np.testing.assert_array_equal(lazy.frames([999, 5]), whole[[999, 5]] * 2)
+    read = []
+    counted = MappedFrames(lazy, lambda start, block: read.append(start) or block)
+    np.testing.assert_array_equal(counted.read(0, 3), whole[:3] * 2)
+    assert read == [0]  # the first block only
     plain = tmp_path / "plain.npz"
     np.savez_compressed(plain, m=whole)
     np.testing.assert_array_equal(NpzFrames(plain, "m").read(), whole)
