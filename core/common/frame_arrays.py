@@ -17,6 +17,7 @@ the detector to the solve through a fixed amount of memory.
 
 from __future__ import annotations
 
+import os
 import zipfile
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
@@ -24,6 +25,20 @@ from pathlib import Path
 import numpy as np
 
 BLOCK_FRAMES = 512  # frames a block; 2.9 MB of float32 face mesh
+
+
+def _frame_bytes(frame_shape: Sequence[int], dtype: np.dtype) -> int:
+    return int(np.prod(frame_shape, dtype=np.int64)) * dtype.itemsize
+
+
+def _read_frames(handle, count: int, dtype: np.dtype, frame_shape: tuple, what: str):
+    """``count`` frames read from ``handle`` where it stands (read-only); ValueError naming
+    ``what`` when the file ends first."""
+    size = count * _frame_bytes(frame_shape, dtype)
+    data = handle.read(size)
+    if len(data) != size:
+        raise ValueError(f"{what} ends before the frames it should hold")
+    return np.frombuffer(data, dtype).reshape(count, *frame_shape)
 
 
 class FrameArray:
@@ -39,7 +54,7 @@ class FrameArray:
 
     @property
     def nbytes(self) -> int:
-        return int(np.prod(self.shape, dtype=np.int64)) * self.dtype.itemsize
+        return len(self) * _frame_bytes(self.shape[1:], self.dtype)
 
     def __len__(self) -> int:
         return self.shape[0]
@@ -134,14 +149,11 @@ class NpzFrames(FrameArray):
         return _NpyMember(self.path, self.name, self.stamp)
 
     def _blocks(self, size: int) -> Iterator[np.ndarray]:
-        frame_bytes = int(np.prod(self.shape[1:], dtype=np.int64)) * self.dtype.itemsize
+        what = f"{self.path}: {self.name}"
         with self._member() as (handle, _, _):
             for a in range(0, len(self), size):
                 n = min(size, len(self) - a)
-                data = handle.read(n * frame_bytes)
-                if len(data) != n * frame_bytes:
-                    raise ValueError(f"{self.path}: {self.name} ends after {a} frames")
-                yield np.frombuffer(data, self.dtype).reshape(n, *self.shape[1:])
+                yield _read_frames(handle, n, self.dtype, self.shape[1:], what)
 
     def __repr__(self) -> str:
         return f"NpzFrames({self.path}, {self.name!r})"
@@ -186,25 +198,18 @@ class RawFrames(FrameArray):
     def __init__(self, path: str | Path, dtype, frame_shape: Sequence[int], count: int) -> None:
         self.path = Path(path)
         super().__init__(dtype, (count, *frame_shape))
-        self._frame_bytes = int(np.prod(frame_shape, dtype=np.int64)) * self.dtype.itemsize
 
     def _blocks(self, size: int) -> Iterator[np.ndarray]:
         with open(self.path, "rb") as handle:
             for a in range(0, len(self), size):
                 n = min(size, len(self) - a)
-                block = np.fromfile(
-                    handle, self.dtype, n * (self._frame_bytes // self.dtype.itemsize)
-                )
-                if block.size * self.dtype.itemsize != n * self._frame_bytes:
-                    raise ValueError(f"{self.path}: ends after {a} frames")
-                yield block.reshape(n, *self.shape[1:])
+                yield _read_frames(handle, n, self.dtype, self.shape[1:], str(self.path))
 
     def frame(self, index: int) -> np.ndarray:
-        """One frame, read where it lies."""
+        """One frame, read where it lies (read-only)."""
         with open(self.path, "rb") as handle:
-            handle.seek(int(index) * self._frame_bytes)
-            count = self._frame_bytes // self.dtype.itemsize
-            return np.fromfile(handle, self.dtype, count).reshape(self.shape[1:])
+            handle.seek(int(index) * _frame_bytes(self.shape[1:], self.dtype))
+            return _read_frames(handle, 1, self.dtype, self.shape[1:], str(self.path))[0]
 
 
 class MappedFrames(FrameArray):
@@ -231,7 +236,7 @@ class FrameSpool:
         ValueError when it holds fewer."""
         self.path = Path(path)
         self.dtype, self.frame_shape = np.dtype(dtype), tuple(frame_shape)
-        self._frame_bytes = int(np.prod(self.frame_shape, dtype=np.int64)) * self.dtype.itemsize
+        self._frame_bytes = _frame_bytes(self.frame_shape, self.dtype)
         have = self.path.stat().st_size if keep and self.path.is_file() else 0
         if keep and have < keep * self._frame_bytes:
             raise ValueError(f"{self.path}: holds {have // self._frame_bytes} frames, not {keep}")
@@ -263,8 +268,6 @@ class FrameSpool:
 
     def sync(self) -> None:
         """Write the pending frames and flush them to disk."""
-        import os
-
         self._flush()
         self._file.flush()
         os.fsync(self._file.fileno())

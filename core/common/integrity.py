@@ -43,6 +43,12 @@ def _token(h, tag: bytes, payload: bytes) -> None:
     h.update(tag + len(payload).to_bytes(8, "little") + payload)
 
 
+def _array_head(h, dtype: np.dtype, shape: tuple, nbytes: int) -> None:
+    """What precedes an array's raw bytes: its dtype and shape, then their length."""
+    _token(h, b"a", f"{dtype.str}{shape}".encode())
+    h.update(b"b" + nbytes.to_bytes(8, "little"))
+
+
 def _feed(h, value: Any) -> None:
     if isinstance(value, dict):
         items = sorted(value.items(), key=lambda kv: (type(kv[0]).__name__, str(kv[0])))
@@ -57,13 +63,11 @@ def _feed(h, value: Any) -> None:
     elif isinstance(value, np.ndarray):
         if value.dtype.hasobject:
             raise TypeError("object arrays have no checksum")
-        _token(h, b"a", f"{value.dtype.str}{value.shape}".encode())
         data = np.ascontiguousarray(value)  # hashed where it lies: no copy of a take's mesh
-        h.update(b"b" + data.nbytes.to_bytes(8, "little"))
+        _array_head(h, value.dtype, value.shape, data.nbytes)
         h.update(data.reshape(-1).view(np.uint8) if data.size else b"")
     elif isinstance(value, FrameArray):  # as the whole array, a block at a time
-        _token(h, b"a", f"{value.dtype.str}{value.shape}".encode())
-        h.update(b"b" + value.nbytes.to_bytes(8, "little"))
+        _array_head(h, value.dtype, value.shape, value.nbytes)
         for _, block in value.blocks():
             h.update(block.reshape(-1).view(np.uint8) if block.size else b"")
     elif isinstance(value, JsonRows):  # as the list of lists it is written as

@@ -358,11 +358,10 @@ def take_reference(
     _check_shape(frames.shape)
     idx = _check_anchors(anchors, frames.shape[1])
     depth = np.array([1.0, 1.0, float(depth_scale)])
-    found = np.flatnonzero(
-        np.concatenate(
-            [np.isfinite(b[:, idx]).all(axis=(1, 2)) for _, b in frames.blocks()] or [[]]
-        ).astype(bool)
-    )
+    has_face = np.zeros(len(frames), bool)
+    for a, block in frames.blocks():
+        has_face[a : a + len(block)] = np.isfinite(block[:, idx]).all(axis=(1, 2))
+    found = np.flatnonzero(has_face)
     if len(found) > MAX_REFERENCE_FRAMES:
         found = found[np.linspace(0, len(found) - 1, MAX_REFERENCE_FRAMES).round().astype(int)]
     return median_reference(np.asarray(frames.frames(found), np.float64) * depth, idx) / depth
