@@ -331,13 +331,18 @@ def prepare(
     thumbnail_size: int = THUMBNAIL_SIZE,
     fps: float = 24.0,
     calibration_s: float | None = None,
+    cache: str | Path | None = None,
     progress: ProgressCallback | None = None,
+    should_cancel: Callable[[], bool] | None = None,
     notify: Notify = _silent,
 ) -> SolveInputs:
     """Everything the solve needs for ``take`` (a :class:`Take` or its folder) on ``rig``:
     take and library codes from ``encoder`` (an EncoderBundle, a path, or None: the rig's
     cached encoder, :func:`rig_encoder`). ``thumbnails``: a folder for the library's
     ``thumbnail_size`` px thumbnails (for picking keyframes; None renders none).
+    ``cache``: the rig's cache folder (default beside the saved .blend): the rig's encoder
+    and, for a landmark-model encoder, the keypoints of the rig's renders, rendered once
+    per rig and model (without a saved file or ``cache``, they are rendered every time).
     ``gaze``: the eyeLook keys come from the irises; ``fps``: the rate of a ``.npy``
     landmark take (a take folder has its own); ``calibration_s``: the actor's rest face is
     measured on the take's first seconds only (they hold a neutral face there), as
@@ -354,9 +359,12 @@ def prepare(
         take = open_take(take, fps)
     target = target_rig(rig)
     if encoder is None:
-        encoder = rig_encoder(target, poses=poses, progress=progress, notify=notify)
-    elif not hasattr(encoder, "encode"):
+        encoder = rig_encoder(target, cache, poses=poses, progress=progress, notify=notify)
+    elif isinstance(encoder, str | Path):  # a path (a str has an .encode too)
         encoder = EncoderBundle.load(encoder)
+    keypoint_cache = None
+    if cache is not None or bpy.data.filepath:
+        keypoint_cache = _cache_dir(cache)
     spec = rig_spec_from_object(target)
     frames = _calibration_frames(calibration_s, take, rest_frame)
     inputs = solve_inputs(
@@ -373,6 +381,8 @@ def prepare(
         notify=notify,
         shifted=shifted,
         calibration_frames=frames,
+        keypoint_cache=keypoint_cache,
+        should_cancel=should_cancel,
     )
     if not gaze:
         inputs.direct_names, inputs.direct_weights = [], None
@@ -600,6 +610,9 @@ def capture(
         calibration_s=calibration_s,
         gaze=gaze,
         shifted=shifted,
+        cache=cache,
+        progress=_stage(progress, "render"),
+        should_cancel=should_cancel,
         notify=say,
     )
     release_freed_memory()  # the face mesh read by prepare: 5.7 kB a frame
@@ -640,7 +653,7 @@ def live_rig(
             target, cache, poses=library, schedule_scale=schedule_scale, progress=progress,
             should_cancel=should_cancel, notify=notify,
         )  # fmt: skip
-    elif not hasattr(encoder, "encode"):
+    elif isinstance(encoder, str | Path):  # a path (a str has an .encode too)
         encoder = EncoderBundle.load(encoder)
     if encoder.config.features != "exact":
         raise FPCError("live capture reads the face mesh: it needs the rig's landmark encoder")

@@ -15,6 +15,12 @@ face-mesh 68 landmarks, the real-capture path). Columns:
    recording, Pearson r with what an independent detector (dlib, :mod:`judge`) measures:
    jaw / blink / brow / smile (the real-capture measure); the talking GRID clips apart.
 
+For Ours, issue 22's equal footing part by part: each held-out recording prepared as
+``fpc capture`` prepares it, then solved with the library poses alone, with the augmented
+examples, and with the direct fit (the default); the same for the face-mesh path; and the
+seconds of ``fpc capture`` on a rig whose caches are warm, face mesh against the
+landmark model (shifted detector, then direct keypoints).
+
 The 16 shared clips are split alternately (sorted by name) into 8 training and 8
 held-out recordings. Motion models train on renders of 6 ICT identities, the 8 training
 takes and 15 sample faces (the ``cpu`` preset, ``--iterations`` steps each); encoders on
@@ -35,6 +41,7 @@ import argparse
 import json
 import os
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -60,7 +67,9 @@ from fpc.core.pipeline.feature_sets import (  # noqa: E402
     dataset_features,
     landmark_features,
 )
+from fpc.core.pipeline.solving import FIT_SHARE, solve_dense  # noqa: E402
 from fpc.core.rig.dataset import Dataset  # noqa: E402
+from fpc.core.solve.inputs import SolveInputs  # noqa: E402
 
 ROWS = {"ours": "Ours", "no-seg": "No Seg", "no-extra": "No Extra Loss", "fomm": "First Order"}
 NAMES = {**ROWS, "supervised": "Supervised"}
@@ -69,6 +78,18 @@ TRAIN_IDS, HELD_IDS = 6, 2
 VIDEO_SUFFIXES = (".mp4", ".mpg", ".flv", ".avi", ".mov", ".mkv", ".webm")
 HALVES = tuple(HALF_REGIONS)
 SIGNALS = tuple(REPORT_NAMES.values())
+# Bump when `fpc capture`'s solve changes, so that cached solves are not reused across it
+# (2: the landmark-model path on equal footing, issue 22).
+SOLVE_PATH_VERSION = 2
+# Issue 22's equal footing part by part: the dense solve of one prepared take with the
+# library poses alone, with the augmented examples, and with the direct fit too.
+FOOTING = (
+    ("library poses only", False, 0.0),
+    ("+ augmented examples", True, 0.0),
+    ("+ direct fit (the default)", True, FIT_SHARE),
+)
+SPEED_STEP = 3  # every third held-out clip is timed on each path (short and long ones)
+SPEED_REPEATS = 2
 
 
 def split_clips(videos: list[Path]) -> tuple[list[Path], list[Path]]:
@@ -226,7 +247,7 @@ def capture_scores(out: Path, name: str, blend: Path, clips: list[Path], takes, 
     from fpc.core.solve.export import read_weights_json
     from fpc.fpc_addon.cli import main as cli
 
-    folder = out / "solves" / name
+    folder = out / "solves" / f"{name}-v{SOLVE_PATH_VERSION}"
     folder.mkdir(parents=True, exist_ok=True)
     scores = {}
     for video in clips:
@@ -245,6 +266,66 @@ def capture_scores(out: Path, name: str, blend: Path, clips: list[Path], takes, 
             weights, names, judge.cached_video_landmarks(video, out / "judge" / f"{video.stem}.npy")
         )
     return scores
+
+
+def footing_scores(out: Path, name: str, blend: Path, clips: list[Path], takes, judge, encoder):
+    """Each clip prepared once as ``fpc capture`` prepares it (``api.prepare`` with the
+    rig's cache in ``out/cache``; ``encoder`` None: the rig's face-mesh encoder), then
+    solved with each part of :data:`FOOTING`: part -> clip -> r, and clip -> seconds of
+    the preparations made in this run."""
+    from dataclasses import replace
+
+    from fpc import api
+
+    api.open_blend(blend)
+    target = api.target_rig(None)
+    folder = out / "footing" / f"{name}-v{SOLVE_PATH_VERSION}"
+    scores: dict[str, dict] = {part: {} for part, _, _ in FOOTING}
+    seconds = {}
+    for video in clips:
+        saved = folder / video.stem
+        if not (saved / "solve_inputs.json").is_file():
+            t0 = time.monotonic()
+            inputs = api.prepare(takes[video.stem], target, encoder, cache=out / "cache")
+            seconds[video.stem] = time.monotonic() - t0
+            inputs.save(saved)
+        inputs = SolveInputs.load(saved)
+        bare = replace(inputs, example_codes=None, example_weights=None, fit_basis=None)
+        lms = judge.cached_video_landmarks(video, out / "judge" / f"{video.stem}.npy")
+        for part, examples, share in FOOTING:
+            solved = solve_dense(inputs if examples else bare, fit_share=share).weights
+            scores[part][video.stem] = score(np.asarray(solved), inputs.key_names, lms)
+    return scores, seconds
+
+
+def capture_speed(out: Path, blend: Path, clips: list[Path], encoder: Path) -> dict:
+    """Seconds of ``fpc capture`` of each clip as a new user runs it (the video
+    preprocessed into a new take each time) on a rig whose caches are warm (the face-mesh
+    encoder; the landmark model's keypoints of the rig): the face-mesh path, then
+    ``encoder`` with the shifted detector and with direct keypoints, in turn, each
+    :data:`SPEED_REPEATS` times (the cores are shared: the fastest run counts). Returns
+    clip -> path -> seconds."""
+    from fpc.fpc_addon.cli import main as cli
+
+    paths = {
+        "face mesh": [],
+        "landmark model": ["--encoder", str(encoder)],
+        "landmark model, direct keypoints": ["--encoder", str(encoder), "--direct-keypoints"],
+    }
+    times: dict[str, dict[str, float]] = {}
+    for video in clips:
+        times[video.stem] = {}
+        for path, extra in [*paths.items()] * SPEED_REPEATS:
+            with tempfile.TemporaryDirectory() as tmp:
+                argv = ["capture", "--blend", str(blend), "--video", str(video)]
+                argv += ["--take", str(Path(tmp) / "take.fpctake"), "--cache", str(out / "cache")]
+                argv += ["--json", str(Path(tmp) / "weights.json"), *extra]
+                t0 = time.monotonic()
+                if cli.main(argv) != 0:
+                    raise SystemExit(f"fpc capture of {video.name} ({path}) failed")
+                seconds = time.monotonic() - t0
+                times[video.stem][path] = min(seconds, times[video.stem].get(path, seconds))
+    return times
 
 
 def mean_scores(scores: dict, clips=None) -> dict:
@@ -313,11 +394,12 @@ def main(argv: list[str] | None = None) -> int:
     for row in args.rows.split(","):
         t0 = time.monotonic()
         if row == "supervised":
-            key = "exact"
+            key = f"exact v{SOLVE_PATH_VERSION}"
         else:
             model_path = train_motion(out, row, path_a, train_takes, args)
             encoder = train_encoder(out, row, model_path, path_a, train_takes, args)
             key = read_status(model_path)["checksum"] + f" {encoder.stat().st_mtime_ns}"
+            key += f" v{SOLVE_PATH_VERSION}"
         cached = out / "rows" / f"{row}.json"
         if cached.is_file() and json.loads(cached.read_text()).get("key") == key:
             results[row] = json.loads(cached.read_text())
@@ -334,8 +416,12 @@ def main(argv: list[str] | None = None) -> int:
         cached.parent.mkdir(exist_ok=True)
         cached.write_text(json.dumps(res, indent=1))
         print(f"  {NAMES[row]}: done in {time.monotonic() - t0:.0f} s", flush=True)
-    (out / "table1.json").write_text(json.dumps(results, indent=1))
-    _print(results, talking, args)
+    speed = None
+    if "ours" in results:  # timed afresh on every run (its caches are warm by now)
+        encoder = out / "models" / "ours_encoder.pt"
+        speed = capture_speed(out, blend, held[::SPEED_STEP], encoder)
+    (out / "table1.json").write_text(json.dumps({**results, "speed": speed}, indent=1))
+    _print(results, talking, args, speed)
     return 0
 
 
@@ -360,10 +446,15 @@ def motion_row(out, row, model_path, encoder, blend, clips, takes, judge, worn_o
             out, "ours_direct", blend, held, takes, judge, [*with_encoder, "--direct-keypoints"]
         )
         res["seen"] = capture_scores(out, row, blend, training, takes, judge, with_encoder)
+        # Issue 22: what each part of equal footing adds, on both paths.
+        res["footing"], res["footing_seconds"] = footing_scores(
+            out, row, blend, held, takes, judge, encoder
+        )
+        res["footing_mesh"], _ = footing_scores(out, "supervised", blend, held, takes, judge, None)
     return res
 
 
-def _print(results: dict, talking: set[str], args) -> None:
+def _print(results: dict, talking: set[str], args, speed: dict | None) -> None:
     print(
         f"\nTable 1 (ICT rig; motion models {args.iterations} steps, cpu preset; encoders "
         f"at {args.schedule_scale} of the paper's schedule)"
@@ -390,6 +481,28 @@ def _print(results: dict, talking: set[str], args) -> None:
             f"renders and {found['transfer']:.0%} of the transfers; eq. 11 on those)"
         )
     ours = results.get("ours")
+    if ours and "footing" in ours:
+        head = " ".join(f"{s:>5s}" for s in SIGNALS)
+        print(f"\nEqual footing (issue 22): held-out recordings, mean r {head}")
+        for path, parts in (
+            ("landmark model", ours["footing"]),
+            ("face mesh", ours["footing_mesh"]),
+        ):
+            for part, _, _ in FOOTING:
+                print(f"  {path + ', ' + part:50s} {fmt_r(mean_scores(parts[part]))}")
+        made = list((ours.get("footing_seconds") or {}).values())
+        if made:
+            print(
+                f"  landmark model's prepare of a clip (`api.prepare`, the rig's keypoints "
+                f"read or rendered): {min(made):.1f}-{max(made):.1f} s"
+            )
+    if speed:
+        paths = list(next(iter(speed.values())))
+        print("\nfpc capture from the video on a rig with warm caches, seconds (x face mesh):")
+        print(f"  {'clip':24s} " + " | ".join(f"{p:>32s}" for p in paths))
+        for clip, times in speed.items():
+            cells = [f"{times[p]:22.1f} s ({times[p] / times[paths[0]]:4.2f}x)" for p in paths]
+            print(f"  {clip:24s} " + " | ".join(cells))
     if ours and sup:
         print("\nOurs on real recordings, mean r " + " ".join(f"{s:>5s}" for s in SIGNALS))
         print(f"{'  held out, shifted detector':44s} {fmt_r(mean_scores(ours['recordings']))}")

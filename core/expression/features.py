@@ -98,12 +98,32 @@ def relative_to_median(features: Features) -> Features:
     encoder the expression (on the sample rig, held-out eq. 11 of the full-face model
     went from 0.14 to 0.01). A sequence needs enough varied frames for this to hold.
     """
+    return relative_to(features, median_features(features))
+
+
+def median_features(features: Features) -> Features:
+    """The per-point median over the sequence: region -> ``(kp (1, k, 2), jac (1, k, 2, 2))``."""
+    return {
+        region: (
+            np.nanmedian(np.asarray(kp, np.float32), axis=0, keepdims=True),
+            np.nanmedian(np.asarray(jac, np.float32), axis=0, keepdims=True),
+        )
+        for region, (kp, jac) in features.items()
+    }
+
+
+def relative_to(features: Features, reference: Features) -> Features:
+    """Keypoints relative to one reference face ``reference`` (region -> ``(kp (1, k, 2),
+    jac (1, k, 2, 2))``, e.g. :func:`median_features` of a longer sequence of the same
+    identity): ``kp - kp_ref`` and ``jac @ inv(jac_ref)`` per region."""
     out: Features = {}
     for region, (kp, jac) in features.items():
-        kp = np.asarray(kp, np.float32)
-        jac = np.asarray(jac, np.float32)
+        ref_kp, ref_jac = reference[region]
         out[region] = _relative(
-            kp, jac, np.nanmedian(kp, axis=0, keepdims=True), np.nanmedian(jac, 0, keepdims=True)
+            np.asarray(kp, np.float32),
+            np.asarray(jac, np.float32),
+            np.asarray(ref_kp, np.float32),
+            np.asarray(ref_jac, np.float32),
         )
     return out
 

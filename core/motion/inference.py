@@ -32,7 +32,10 @@ class MotionModel:
     """A trained multi-region motion model in eval mode."""
 
     def __init__(self, net: MotionNetwork, iteration: int = 0, path: str | Path | None = None):
-        self.net = net.eval()
+        # Channels-last convolutions: the shifted detector took 15-20 % less time a frame
+        # on 2 CPU cores (docs/benchmarks.md, "Equal footing"), with the same keypoints
+        # to 3e-6.
+        self.net = net.eval().to(memory_format=torch.channels_last)
         self.config: MotionConfig = net.config
         self.iteration = iteration
         self.path = Path(path) if path else None
@@ -127,8 +130,7 @@ class MotionModel:
         for part in self._chunks(len(images), batch_size):
             x = self.prepare(images[part])  # one chunk at a time: bounded memory
             if shifted:
-                src = ref.expand(len(x), -1, -1, -1)
-                x = self._transfer_chunk(src, x, None, self._chunk_masks(masks, part, len(x)))
+                x = self._transfer_chunk(ref, x, None, self._chunk_masks(masks, part, len(x)))
             for region, model in self.net.models.items():
                 kp = model.detector(x)
                 out[region][0].append(kp["value"].float().cpu().numpy())
@@ -160,10 +162,14 @@ class MotionModel:
 
     def _transfer_chunk(self, src, drv, ref, masks) -> torch.Tensor:
         """Merged output ``(B, 3, S, S)`` in [0, 1] for prepared tensors (``ref``: the
-        driving's reference for relative motion, or None for absolute motion)."""
+        driving's reference for relative motion, or None for absolute motion). ``src`` is
+        one source per driving frame, or one for all, detected and encoded once."""
         preds = {}
+        count = len(drv)
         for region, model in self.net.models.items():
             kp_s, kp_d = model.detector(src), model.detector(drv)
+            if len(src) == 1:
+                kp_s = {k: v.expand(count, *v.shape[1:]) for k, v in kp_s.items()}
             if ref is not None:
                 kp_r = model.detector(ref)
                 kp_r = {k: v.expand(len(drv), *v.shape[1:]) for k, v in kp_r.items()}
@@ -200,7 +206,7 @@ class MotionModel:
         results = []
         for part in self._chunks(len(driving), batch_size):
             drv = self.prepare(driving[part])
-            src = single.expand(len(drv), -1, -1, -1) if one_source else self.prepare(source[part])
+            src = single if one_source else self.prepare(source[part])
             merged = self._transfer_chunk(src, drv, ref, self._chunk_masks(masks, part, len(drv)))
             results.append((merged * 255 + 0.5).byte().permute(0, 2, 3, 1).cpu().numpy())
         return np.concatenate(results)

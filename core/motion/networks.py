@@ -167,10 +167,17 @@ class Generator(nn.Module):
         self.final = nn.Conv2d(block_expansion, num_channels, 7, padding=3)
 
     def forward(self, source: torch.Tensor, kp_driving: dict, kp_source: dict) -> dict:
-        """-> ``{"prediction": (B,3,H,W), "deformed": (B,3,H,W), "occlusion", "deformation"}``."""
+        """-> ``{"prediction": (B,3,H,W), "deformed": (B,3,H,W), "occlusion", "deformation"}``.
+
+        ``source`` is ``(B, 3, H, W)``, or one image ``(1, 3, H, W)`` for all ``B`` driving
+        keypoints (the shifted detector's one reference frame): it is then encoded once."""
         out = self.first(source)
         for block in self.down:
             out = block(out)
+        batch = len(kp_driving["value"])
+        if len(source) == 1 and batch > 1:
+            source = source.expand(batch, -1, -1, -1)
+            out = out.expand(batch, -1, -1, -1)
         motion = self.dense_motion(source, kp_driving, kp_source)
         out = _warp(out, motion["deformation"])
         occlusion = motion["occlusion"]

@@ -3,7 +3,7 @@ motion model's keypoints of rendered images, and Sec. 5.3's actor examples."""
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 
 import numpy as np
@@ -42,15 +42,45 @@ def image_features(
     model, images: np.ndarray, landmarks: np.ndarray, batch: int = 16
 ) -> ft.Features:
     """Motion-model features of one fixed-camera sequence of rendered images ``(N, H, W, 3)``
-    with their landmarks ``(N, 68, 2)``: cropped with one box (as a helmet take), background
-    blacked out, ``model.keypoints``, then relative to the sequence's median."""
-    from ..take.face_masks import prepare_sequence
+    with their landmarks ``(N, 68, 2)``: :func:`sequence_keypoints`, then relative to the
+    sequence's median."""
+    return ft.relative_to_median(sequence_keypoints(model, images, landmarks, batch))
 
-    crops, _masks = prepare_sequence(images, landmarks)
-    feats = ft.features_from_motion_model(
-        model, (crops[i : i + batch] for i in range(0, len(crops), batch))
-    )
-    return ft.relative_to_median(feats)
+
+def sequence_keypoints(
+    model,
+    images: Iterable[np.ndarray],
+    landmarks: np.ndarray,
+    batch: int = 16,
+    progress: Callable[[int], None] | None = None,
+) -> ft.Features:
+    """Absolute motion-model features of one fixed-camera sequence: ``images`` (any
+    iterable of ``(H, W, 3)`` uint8, read one at a time) with their ``landmarks (N, 68,
+    2)`` px, cropped with one box (that of the median landmarks, as a helmet take),
+    background blacked out, ``model.keypoints`` ``batch`` frames at a time.
+    ``progress(done)`` hears the frames read."""
+    from ..take.face_masks import crop_box_from_landmarks, prepare_face
+
+    landmarks = np.asarray(landmarks, np.float32)
+    if not len(landmarks):
+        raise PipelineError("an empty sequence has no crop box")
+    if hasattr(images, "__len__") and len(images) != len(landmarks):
+        raise PipelineError(f"{len(images)} images but {len(landmarks)} landmark sets")
+    box = crop_box_from_landmarks(np.median(landmarks, axis=0))
+
+    def batches() -> Iterator[np.ndarray]:
+        crops: list[np.ndarray] = []
+        for i, image in enumerate(images):
+            crops.append(prepare_face(image, landmarks[i], crop_box=box).image)
+            if len(crops) == batch:
+                yield np.stack(crops)
+                crops = []
+            if progress is not None:
+                progress(i + 1)
+        if crops:
+            yield np.stack(crops)
+
+    return ft.features_from_motion_model(model, batches())
 
 
 def dataset_features(dataset, kind: str, model=None) -> list[ft.Features]:

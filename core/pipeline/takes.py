@@ -13,6 +13,7 @@ from ..common.frame_arrays import as_frames
 from ..common.regions import HALVES, LANDMARK_COUNT
 from ..expression import features as ft
 from ..solve.dense import DenseSolveError, filter_weights
+from ..solve.keypoint_motion import keypoint_offsets, keypoint_spread
 from .calibration import (
     Calibration,
     FrameReadings,
@@ -219,18 +220,34 @@ def take_codes(
         )
     if kind == ft.EXACT:
         return take_landmark_codes(take, bundle, rest_frame, motion, notify)
+    codes, filled, _offsets = take_keypoint_codes(take, bundle, rest_frame, shifted)
+    return codes, filled
+
+
+def take_keypoint_codes(
+    take, bundle, rest_frame: int | None = None, shifted: bool = True
+) -> tuple[dict[str, np.ndarray], int, dict[str, np.ndarray]]:
+    """A landmark-model encoder's view of a take: upper/lower codes ``(T, c)``, the number
+    of frames filled in, and the keypoint motion the direct fit explains, half ->
+    ``(T, 2 K)`` (:func:`core.solve.keypoint_motion.keypoint_offsets`). Frames without a
+    face are interpolated from their neighbours; the rest is ``rest_frame`` (the nearest
+    frame with a face) or the take's median face. See :func:`take_codes`."""
     model = load_motion_model(bundle.config.motion_model)
-    frames, feats = take_motion_features(take, model, shifted)
+    frames, raw = take_motion_features(take, model, shifted)
     rest = None
     if rest_frame is not None:
         rest = int(np.argmin(np.abs(frames - rest_frame)))  # nearest frame with a face
-    feats = ft.relative_to_rest(feats, rest)
-    codes = {}
+    feats = ft.relative_to_rest(raw, rest)
+    regions = {h: list(bundle.config.regions[h]) for h in HALVES}
+    offsets = keypoint_offsets(feats, regions, keypoint_spread(raw))
     t = np.arange(take.frame_count)
-    for half in HALVES:
-        c = bundle.encode(feats, half)
-        codes[half] = np.stack([np.interp(t, frames, c[:, j]) for j in range(c.shape[1])], 1)
-    return codes, take.frame_count - len(frames)
+
+    def every_frame(x: np.ndarray) -> np.ndarray:
+        return np.stack([np.interp(t, frames, x[:, j]) for j in range(x.shape[1])], 1)
+
+    codes = {h: every_frame(bundle.encode(feats, h)) for h in HALVES}
+    offsets = {h: every_frame(v).astype(np.float32) for h, v in offsets.items()}
+    return codes, take.frame_count - len(frames), offsets
 
 
 def take_motion_features(take, model, shifted: bool = True, batch: int = 16):

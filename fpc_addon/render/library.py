@@ -4,27 +4,31 @@ The Blender half of :mod:`core.pipeline`; the CLI, the operators' worker and the
 
 from __future__ import annotations
 
-import tempfile
 from collections.abc import Callable
 from pathlib import Path
 
 import bpy
 import numpy as np
 
-from ...core.common.images import read_png
 from ...core.common.progress import Progress, ProgressCallback
 from ...core.common.regions import HALVES, LANDMARK_COUNT
 from ...core.expression import features as ft
 from ...core.pipeline.errors import PipelineError
-from ...core.pipeline.feature_sets import image_features, landmark_features, load_motion_model
+from ...core.pipeline.feature_sets import landmark_features
 from ...core.pipeline.solving import fit_rest_offsets
-from ...core.pipeline.takes import fit_offsets, take_codes, take_landmark_codes, take_motion
+from ...core.pipeline.takes import (
+    fit_offsets,
+    take_keypoint_codes,
+    take_landmark_codes,
+    take_motion,
+)
 from ...core.rig.poses import augment
 from ...core.solve import landmark_motion
 from ...core.solve.gaze import weights_for_rig
 from ...core.solve.inputs import THUMBNAIL_SIZE, SolveInputs
 from .framing import framings_for, project_points
 from .landmark_positions import landmark_world_positions
+from .motion_library import rig_keypoints, solve_parts
 from .scene import SceneRenderer, render_poses
 
 DENSE_EXAMPLES = 1000  # augmented poses encoded for the dense solve (projection only)
@@ -85,14 +89,22 @@ def library_codes(
     thumbnail_size: int = THUMBNAIL_SIZE,
     progress: ProgressCallback | None = None,
     rig=None,
-    examples: int = DENSE_EXAMPLES,
+    examples: int | None = None,
+    keypoint_cache: Path | None = None,
+    notify: Callable[[str], None] = lambda _m: None,
+    should_cancel: Callable[[], bool] | None = None,
 ):
     """Codes of every library pose on ``target``: half -> ``(M, c)``, thumbnail paths
     relative to ``cache_dir`` (rendered small with Workbench; existing ones are reused),
-    and the dense solve's examples ``(half -> (M + examples, c), weights)`` or None: with
-    exact landmarks, ``examples`` Sec. 4.3 augmented poses of the library (``rig``: their
-    halves and mirror pairs) are projected on ``target`` too (no render)."""
+    and the dense solve's examples ``(half -> (1 + M + examples, c), weights, fit basis)``
+    or None: with ``rig`` (its halves and mirror pairs), ``examples`` (default
+    :data:`DENSE_EXAMPLES`) Sec. 4.3 augmented poses of the library and each key alone,
+    on ``target`` too. Exact landmarks are
+    projected (no render). A landmark-model encoder reads renders instead
+    (:func:`.motion_library.rig_keypoints`, kept in ``keypoint_cache``; ``progress``
+    hears each render)."""
     key_names = list(library.key_names)
+    examples = DENSE_EXAMPLES if examples is None else examples
     thumbs: list[str] = []
     landmarks = None
     if cache_dir is not None and thumbnail_size > 0:
@@ -127,15 +139,21 @@ def library_codes(
         if rig is None:
             return lib_codes, thumbs, None
         return lib_codes, thumbs, (codes, poses, key_basis(target, rig, key_names))
-    else:
-        model = load_motion_model(bundle.config.motion_model)
-        with tempfile.TemporaryDirectory() as tmp:
-            lms = render_poses(
-                [target], library.weights, key_names, tmp, size=256, name_pattern="{:05d}.png"
-            )[0]
-            images = np.stack([read_png(Path(tmp) / f"{j:05d}.png") for j in range(len(library))])
-        feats = image_features(model, images, lms)
-    return {h: bundle.encode(feats, h) for h in HALVES}, thumbs, None
+    # A landmark model reads renders: the library, and with ``rig`` the examples and each
+    # key alone, rendered once per rig and model (cached in ``keypoint_cache``).
+    found = rig_keypoints(
+        target,
+        rig,
+        library,
+        bundle.config.motion_model,
+        keypoint_cache,
+        examples if rig is not None else 0,
+        progress,
+        notify,
+        should_cancel,
+    )
+    lib_codes, parts = solve_parts(found, bundle, None if rig is None else list(rig.halves))
+    return lib_codes, thumbs, parts
 
 
 def solve_inputs(
@@ -152,25 +170,39 @@ def solve_inputs(
     notify: Callable[[str], None] = lambda _m: None,
     shifted: bool = True,
     calibration_frames: int | None = None,
+    keypoint_cache: Path | None = None,
+    should_cancel: Callable[[], bool] | None = None,
 ) -> SolveInputs:
     """Everything the solve needs for ``take`` on ``target`` (rig spec ``rig``, pose
-    ``library``, encoder ``bundle``): take codes, library codes and thumbnails.
+    ``library``, encoder ``bundle``): take codes, library codes and thumbnails, the dense
+    solve's examples and fit, the head pose and the gaze.
     ``shifted``: a landmark-model encoder reads the take through the shifted detector
-    (Sec. 5.4; :func:`core.pipeline.takes.take_codes`); ``calibration_frames``: the
-    actor's rest face is measured on the take's first frames only, as ``fpc live`` does."""
+    (Sec. 5.4; :func:`core.pipeline.takes.take_codes`), and the rig's renders through
+    the model once per rig and model, kept in ``keypoint_cache``
+    (:mod:`.motion_library`); ``calibration_frames``: the actor's rest face is measured
+    on the take's first frames only, as ``fpc live`` does."""
     exact = bundle.config.features == ft.EXACT
     if calibration_frames is not None and not exact:
         raise PipelineError("a calibration window needs the rig's landmark encoder")
-    motion = take_motion(take, rest_frame, calibration_frames) if exact else None
-    offsets = None
     try:
         if exact:  # one set of landmarks for the encoder and the landmark fit
+            motion = take_motion(take, rest_frame, calibration_frames)
             codes, filled = take_landmark_codes(take, bundle, rest_frame, motion, notify)
             offsets = fit_offsets(motion, rest_frame)
-        else:
-            codes, filled = take_codes(take, bundle, rest_frame, notify, shifted=shifted)
+        else:  # the keypoints' own motion for the fit; head pose and gaze from the mesh
+            codes, filled, offsets = take_keypoint_codes(take, bundle, rest_frame, shifted)
+            motion = take_motion(take, rest_frame)
         lib_codes, thumbs, examples = library_codes(
-            target, library, bundle, cache_dir, thumbnail_size, progress, rig
+            target,
+            library,
+            bundle,
+            cache_dir,
+            thumbnail_size,
+            progress,
+            rig,
+            keypoint_cache=keypoint_cache,
+            notify=notify,
+            should_cancel=should_cancel,
         )
     except ft.FeatureError as exc:
         raise PipelineError(f"{take.folder}: {exc}") from exc

@@ -252,3 +252,90 @@ def test_the_panel_the_cli_and_the_api_give_the_same_weights(
     panel = api.action_weights(action)
     order = [result.key_names.index(k) for k in panel.key_names]
     np.testing.assert_allclose(panel.weights, result.weights[:, order], atol=1e-5)
+
+
+class _CoarseKeypoints:
+    """Stands in for core.motion's model: keypoints from 8x8 block means of the images
+    (any size), the shifted detector's arguments accepted and ignored."""
+
+    def keypoints(self, images, shifted=False, reference=None, masks=None):
+        from fpc.core.common.regions import KEYPOINTS_PER_REGION
+
+        images = np.asarray(images, np.float32)
+        b, side = len(images), images.shape[1] // 8
+        blocks = images[:, : 8 * side, : 8 * side].reshape(b, 8, side, 8, side, 3)
+        small = blocks.mean(axis=(2, 4, 5)).reshape(b, -1) / 255.0
+        out = {}
+        for region, k in KEYPOINTS_PER_REGION.items():
+            kp = np.resize(small, (b, 2 * k)).reshape(b, k, 2) + np.arange(2 * k).reshape(k, 2)
+            jac = np.tile(np.eye(2, dtype=np.float32), (b, k, 1, 1))
+            out[region] = (kp.astype(np.float32), jac)
+        return out
+
+
+def test_capture_with_a_landmark_model_encoder_on_equal_footing(
+    rendered_performance, captured, tmp_path, monkeypatch
+):
+    """``encoder=`` a landmark-model encoder's path (issue 22): the same dense solve as the
+    face-mesh path (examples, the direct fit in keypoint space, gaze and head pose from the
+    mesh), the rig read through the model once and cached, so a second capture renders
+    nothing."""
+    from fpc import api
+    from fpc.core.pipeline import takes, training
+    from fpc.fpc_addon.bpy_io.poses import resolve_pose_library
+    from fpc.fpc_addon.bpy_io.rig import shape_key_names
+    from fpc.fpc_addon.cli import main as cli
+    from fpc.fpc_addon.render import library as library_module
+    from fpc.fpc_addon.render import motion_library
+
+    root, blend, frames, keys, _truth = rendered_performance
+    for module in (training, takes, motion_library):
+        monkeypatch.setattr(module, "load_motion_model", lambda path: _CoarseKeypoints())
+    monkeypatch.setattr(library_module, "DENSE_EXAMPLES", 8)
+    monkeypatch.setattr(motion_library, "RENDER_SIZE", 64)  # faster; crops are 256 px
+    model = tmp_path / "m.pt"
+    model.write_bytes(b"a landmark model")
+    data, encoder = tmp_path / "data", tmp_path / "motion_enc.pt"
+    render = ["render-dataset", "--blend", str(blend), "--out", str(data)]
+    assert cli.main([*render, "--samples", "30", "--size", "32"]) == 0
+    train = ["train-expression", "--data", str(data), "--features", "motion", str(model)]
+    assert cli.main([*train, "--out", str(encoder), "--schedule-scale", "0.005"]) == 0
+    rendered = []
+    real_render = motion_library.render_poses
+
+    def counting(objects, weights, *args, **kwargs):
+        rendered.append(len(weights))
+        return real_render(objects, weights, *args, **kwargs)
+
+    monkeypatch.setattr(motion_library, "render_poses", counting)
+    api.open_blend(blend)
+    library, _ = resolve_pose_library("builtin", shape_key_names(api.target_rig(None)))
+    library.names, library.weights = library.names[:10], library.weights[:10]
+    cache, notes = tmp_path / "cache", []
+
+    def capture():
+        return api.capture(
+            frames,
+            blend=blend,
+            take=root / "api.fpctake",  # the face-mesh capture's take
+            cache=cache,
+            poses=library,
+            encoder=str(encoder),  # a path, as `fpc capture --encoder` passes it
+            apply_to_rig=False,
+            notify=notes.append,
+        )
+
+    result = capture()
+    assert rendered == [1 + len(keys) + 10 + 8]  # neutral, each key, the library, examples
+    inputs = result.inputs
+    assert inputs.example_codes["upper"].shape[0] == 1 + 10 + 8
+    assert inputs.fit_basis["lower"].shape == (len(keys), 2 * 24)  # the mouth's keypoints
+    assert inputs.fit_offsets["upper"].shape == (24, 2 * 2 * 12)  # both eyes' keypoints
+    assert inputs.head_euler is not None and inputs.head_euler.shape == (24, 3)
+    assert result.weights.shape == (24, len(keys)) and np.isfinite(result.weights).all()
+    assert any("rendering" in n and "once per rig and model" in n for n in notes)
+    (kept,) = cache.glob("keypoints-*.npz")
+    notes.clear()
+    again = capture()
+    assert len(rendered) == 1 and any(str(kept) in n for n in notes)
+    np.testing.assert_array_equal(again.weights, result.weights)

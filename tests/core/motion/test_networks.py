@@ -109,6 +109,21 @@ def test_generator_shapes_and_deformed_source_is_source_for_identity_motion():
     np.testing.assert_allclose(out["deformed"].detach().numpy(), src.numpy(), atol=1e-4)
 
 
+def test_one_source_for_a_batch_is_encoded_once_with_the_same_output():
+    """The shifted detector's single reference frame: one source for all driving keypoints
+    gives what the source repeated per frame gives."""
+    torch.manual_seed(0)
+    gen = Generator(3, 4, 16, 2, 1, DenseMotionNetwork(3, 4, 16, 2, 0.5)).eval()
+    src = torch.rand(1, 3, 32, 32)
+    kp_s = _kp(3, 3, (torch.rand(1, 3, 2) - 0.5).expand(3, -1, -1))
+    kp_d = _kp(3, 3, torch.rand(3, 3, 2) - 0.5)
+    with torch.no_grad():
+        once = gen(src, kp_d, kp_s)["prediction"]
+        repeated = gen(src.expand(3, -1, -1, -1).contiguous(), kp_d, kp_s)["prediction"]
+    assert once.shape == (3, 3, 32, 32)
+    np.testing.assert_allclose(once.numpy(), repeated.numpy(), atol=1e-5)
+
+
 def test_motion_network_has_four_region_models_with_paper_keypoints():
     cfg = make_config(
         "cpu", image_size=32, kp_block_expansion=4, dm_block_expansion=4, gen_block_expansion=4

@@ -279,3 +279,45 @@ def test_codes_fit_offsets_and_calibration_do_not_depend_on_the_block_size(monke
         np.testing.assert_array_equal(codes[half], encode(feats[half], half))
         np.testing.assert_array_equal(offsets[half], whole_offsets[half])
         assert offsets[half].shape[0] == len(lm)
+
+
+def test_keypoint_codes_and_offsets_of_a_landmark_model_take(monkeypatch):
+    """A landmark-model take: codes and the fit's keypoint offsets (relative to the rest
+    frame, over the keypoints' spread) on every frame, the frame without a face
+    interpolated from its neighbours."""
+    eye = np.array([[[1.0, 0.0], [-1.0, 0.0]]] * 3)  # spread 1 on every frame
+    mouth = np.array([[[0.0, 1.0], [0.0, -1.0]]] * 3)
+    eye[1, 0, 0] += 0.3  # frame 1 raises the brow; frame 3 opens the mouth
+    mouth[2, 1, 1] -= 0.6
+
+    def jac(kp):
+        return np.tile(np.eye(2, dtype=np.float32), (*kp.shape[:2], 1, 1))
+
+    raw = {"left_eye": (eye, jac(eye)), "mouth": (mouth, jac(mouth))}
+    faces = np.array([0, 1, 3])  # take frame 2 has no face
+    monkeypatch.setattr(takes, "load_motion_model", lambda path: "model")
+    monkeypatch.setattr(takes, "take_motion_features", lambda take, model, shifted: (faces, raw))
+    regions = {"upper": ["left_eye"], "lower": ["mouth"]}
+
+    def encode(feats, half):  # the first coordinate of the half's region, as a code
+        return feats[regions[half][0]][0][:, :1, 0] * 10.0
+
+    bundle = SimpleNamespace(
+        config=SimpleNamespace(motion_model="m.pt", regions=regions), encode=encode
+    )
+    take = SimpleNamespace(frame_count=4)
+    codes, filled, offsets = takes.take_keypoint_codes(take, bundle, rest_frame=0)
+    assert filled == 1
+    np.testing.assert_allclose(codes["upper"][:, 0], [0.0, 3.0, 1.5, 0.0], atol=1e-6)
+    # The unit: the median over the face frames of their RMS distance from the centroid.
+    spread = float(np.median([_rms(eye[i], mouth[i]) for i in range(3)]))
+    up = offsets["upper"] * spread
+    np.testing.assert_allclose(up[:, 0], [0.0, 0.3, 0.15, 0.0], atol=1e-6)
+    low = offsets["lower"] * spread
+    np.testing.assert_allclose(low[:, 3], [0.0, 0.0, -0.3, -0.6], atol=1e-6)
+    assert offsets["upper"].shape == (4, 4) and offsets["lower"].dtype == np.float32
+
+
+def _rms(*parts: np.ndarray) -> float:
+    p = np.concatenate(parts)
+    return float(np.sqrt(((p - p.mean(0)) ** 2).sum(1).mean()))

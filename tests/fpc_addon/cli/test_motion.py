@@ -279,11 +279,11 @@ def test_direct_keypoints_turns_the_shifted_detector_off(command, monkeypatch):
     class Stop(Exception):
         pass
 
-    def fake_take_codes(take, bundle, rest_frame=None, notify=None, shifted=True):
+    def fake_take_keypoint_codes(take, bundle, rest_frame=None, shifted=True):
         seen.append(shifted)
         raise Stop
 
-    monkeypatch.setattr(library, "take_codes", fake_take_codes)
+    monkeypatch.setattr(library, "take_keypoint_codes", fake_take_keypoint_codes)
     bundle = SimpleNamespace(config=SimpleNamespace(features=ft.MOTION))
     solve = ["--encoder", "e.pt", "--take", "t.fpctake", "--out", "o.blend"]
     base = solve if command == "solve" else ["--video", "v"]

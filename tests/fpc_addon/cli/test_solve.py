@@ -228,6 +228,81 @@ def test_train_expression_on_motion_model_features(workspace, tmp_path, monkeypa
         EncoderBundle.load(old)
 
 
+def test_landmark_model_reads_the_rig_once_per_rig_and_model(workspace, tmp_path, monkeypatch):
+    """Equal footing (issue 22): the library, the augmented examples and each key alone are
+    rendered and read by the landmark model once, then come from the rig's cache; another
+    model renders again, and a damaged cache file is set aside and rendered again."""
+    import bpy
+
+    from fpc.core.common.integrity import DamagedFileWarning
+    from fpc.core.expression.encoder import EncoderBundle
+    from fpc.core.pipeline import training
+    from fpc.fpc_addon.bpy_io.poses import resolve_pose_library
+    from fpc.fpc_addon.bpy_io.rig import rig_spec_from_object, shape_key_names
+    from fpc.fpc_addon.cli import main as cli
+    from fpc.fpc_addon.render import library as library_module
+    from fpc.fpc_addon.render import motion_library
+
+    _, blend, data, _ = workspace
+    monkeypatch.setattr(training, "load_motion_model", lambda path: _FakeMotionModel())
+    monkeypatch.setattr(motion_library, "load_motion_model", lambda path: _FakeMotionModel())
+    monkeypatch.setattr(motion_library, "RENDER_SIZE", 64)  # faster; crops are 256 px
+    model = tmp_path / "m.pt"
+    model.write_bytes(b"model one")
+    encoder = tmp_path / "motion_enc.pt"
+    args = ["train-expression", "--data", str(data), "--features", "motion", str(model)]
+    assert cli.main([*args, "--out", str(encoder), "--schedule-scale", "0.005"]) == 0
+    bundle = EncoderBundle.load(encoder)
+    rendered = []
+
+    def counting(objects, weights, *a, **k):
+        rendered.append(len(weights))
+        return real_render(objects, weights, *a, **k)
+
+    real_render = motion_library.render_poses
+    monkeypatch.setattr(motion_library, "render_poses", counting)
+    bpy.ops.wm.open_mainfile(filepath=str(blend))
+    target = bpy.data.objects["FPC_Head_00"]
+    keys = shape_key_names(target)
+    spec = rig_spec_from_object(target)
+    library, _ = resolve_pose_library("builtin", keys)
+    library.names, library.weights = library.names[:10], library.weights[:10]
+    cache = tmp_path / "cache"
+
+    def codes():
+        return library_module.library_codes(
+            target, library, bundle, None, 0, rig=spec, examples=6, keypoint_cache=cache
+        )
+
+    lib_codes, _thumbs, (ex_codes, ex_weights, basis) = codes()
+    m = len(keys)
+    assert rendered == [1 + m + 10 + 6]  # the neutral, each key, the library, the examples
+    assert {h: c.shape[0] for h, c in lib_codes.items()} == {"upper": 10, "lower": 10}
+    assert ex_weights.shape == (1 + 10 + 6, m) and not ex_weights[0].any()
+    np.testing.assert_array_equal(ex_weights[1:11], library.weights)
+    np.testing.assert_array_equal(ex_codes["upper"][1:11], lib_codes["upper"])
+    # The fake model's eye regions have 12 keypoints each, its mouth 24.
+    assert basis["upper"].shape == (m, 2 * 2 * 12) and basis["lower"].shape == (m, 2 * 24)
+    lower = np.array([h == "lower" for h in spec.halves])
+    assert not basis["upper"][lower].any() and not basis["lower"][~lower].any()
+    (cached,) = cache.glob("keypoints-*.npz")
+
+    again, _, (ex_again, _, basis_again) = codes()
+    assert rendered == [1 + m + 10 + 6]  # nothing rendered: read from the cache
+    np.testing.assert_array_equal(again["lower"], lib_codes["lower"])
+    np.testing.assert_array_equal(basis_again["upper"], basis["upper"])
+
+    model.write_bytes(b"model two")  # another model: its own keypoints
+    codes()
+    assert len(rendered) == 2 and len(list(cache.glob("keypoints-*.npz"))) == 2
+    cached.write_bytes(cached.read_bytes()[:-40])  # cut short
+    model.write_bytes(b"model one")
+    with pytest.warns(DamagedFileWarning, match="moved it to"):
+        codes()
+    assert len(rendered) == 3 and cached.is_file()
+    assert cached.with_name(cached.name + ".damaged").is_file()
+
+
 def test_cancelled_train_expression_keeps_a_resumable_state(workspace, tmp_path):
     """SIGTERM (the panel's Cancel) stops training at a safe point with its state saved."""
     import json
