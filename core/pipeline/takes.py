@@ -213,11 +213,6 @@ def take_codes(
     """
     check_rest_frame(rest_frame, take.frame_count)
     kind = bundle.config.features
-    if isinstance(take, LandmarkTake) and kind != ft.EXACT:
-        raise PipelineError(
-            f"{take.folder}: a landmarks take needs an encoder trained on exact landmarks "
-            "(this one uses motion-model keypoints); give a preprocessed .fpctake"
-        )
     if kind == ft.EXACT:
         return take_landmark_codes(take, bundle, rest_frame, motion, notify)
     codes, filled, _offsets = take_keypoint_codes(take, bundle, rest_frame, shifted)
@@ -232,6 +227,12 @@ def take_keypoint_codes(
     ``(T, 2 K)`` (:func:`core.solve.keypoint_motion.keypoint_offsets`). Frames without a
     face are interpolated from their neighbours; the rest is ``rest_frame`` (the nearest
     frame with a face) or the take's median face. See :func:`take_codes`."""
+    check_rest_frame(rest_frame, take.frame_count)
+    if isinstance(take, LandmarkTake):
+        raise PipelineError(
+            f"{take.folder}: a landmarks take needs an encoder trained on exact landmarks "
+            "(this one uses motion-model keypoints); give a preprocessed .fpctake"
+        )
     model = load_motion_model(bundle.config.motion_model)
     frames, raw = take_motion_features(take, model, shifted)
     rest = None

@@ -99,10 +99,9 @@ def library_codes(
     and the dense solve's examples ``(half -> (1 + M + examples, c), weights, fit basis)``
     or None: with ``rig`` (its halves and mirror pairs), ``examples`` (default
     :data:`DENSE_EXAMPLES`) Sec. 4.3 augmented poses of the library and each key alone,
-    on ``target`` too. Exact landmarks are
-    projected (no render). A landmark-model encoder reads renders instead
-    (:func:`.motion_library.rig_keypoints`, kept in ``keypoint_cache``; ``progress``
-    hears each render)."""
+    on ``target`` too. Exact landmarks are projected (no render). A landmark-model
+    encoder reads renders instead (:func:`.motion_library.rig_keypoints`, kept in
+    ``keypoint_cache``; ``progress`` hears each render)."""
     key_names = list(library.key_names)
     examples = DENSE_EXAMPLES if examples is None else examples
     thumbs: list[str] = []

@@ -321,3 +321,11 @@ def test_keypoint_codes_and_offsets_of_a_landmark_model_take(monkeypatch):
 def _rms(*parts: np.ndarray) -> float:
     p = np.concatenate(parts)
     return float(np.sqrt(((p - p.mean(0)) ** 2).sum(1).mean()))
+
+
+def test_a_landmarks_take_with_a_landmark_model_encoder_names_the_fix(tmp_path):
+    path = tmp_path / "perf.npy"
+    np.save(path, np.stack([_face()] * 3).astype(np.float32))
+    bundle = SimpleNamespace(config=SimpleNamespace(motion_model="m.pt", regions={}))
+    with pytest.raises(PipelineError, match="needs an encoder trained on exact landmarks"):
+        takes.take_keypoint_codes(LandmarkTake(path, 25.0), bundle)
