@@ -52,13 +52,11 @@ def sequence_keypoints(
     images: Iterable[np.ndarray],
     landmarks: np.ndarray,
     batch: int = 16,
-    progress: Callable[[int], None] | None = None,
 ) -> ft.Features:
     """Absolute motion-model features of one fixed-camera sequence: ``images`` (any
     iterable of ``(H, W, 3)`` uint8, read one at a time) with their ``landmarks (N, 68,
     2)`` px, cropped with one box (that of the median landmarks, as a helmet take),
-    background blacked out, ``model.keypoints`` ``batch`` frames at a time.
-    ``progress(done)`` hears the frames read."""
+    background blacked out, ``model.keypoints`` ``batch`` frames at a time."""
     from ..take.face_masks import crop_box_from_landmarks, prepare_face
 
     landmarks = np.asarray(landmarks, np.float32)
@@ -75,8 +73,6 @@ def sequence_keypoints(
             if len(crops) == batch:
                 yield np.stack(crops)
                 crops = []
-            if progress is not None:
-                progress(i + 1)
         if crops:
             yield np.stack(crops)
 

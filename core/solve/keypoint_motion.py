@@ -3,10 +3,11 @@
 The counterpart of :mod:`core.solve.landmark_motion` for a motion model's keypoints
 (issue 22's equal footing): a frame's motion is its keypoints' displacement from a rest
 face, the half's regions (``upper``: both eye regions, ``lower``: the mouth, as the
-encoder reads them) in a row, over the *spread* of the sequence's rest keypoints (their
-RMS distance from their centroid, all regions). The crops of a take and of the rig's
-renders frame the face alike, but a model's keypoint layout is its own; the spread makes
-the units that of the layout, so the take and the rig's basis agree whatever the crop.
+encoder reads them) in a row, over the *spread* of the keypoints (their RMS distance from
+their centroid, all regions: the median over a take's frames, the rig's neutral render).
+The crops of a take and of the rig's renders frame the face alike, but a model's keypoint
+layout is its own; the spread makes the units that of the layout, so the take and the
+rig's basis agree whatever the crop.
 
 The rig's side is :func:`key_basis`: each key alone at weight 1, rendered and read by the
 model, against the rendered neutral. Both sides are keypoints from ``features`` already
