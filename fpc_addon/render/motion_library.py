@@ -29,6 +29,7 @@ from ...core.common.images import read_png
 from ...core.common.progress import Progress, ProgressCallback
 from ...core.common.regions import HALVES
 from ...core.expression import features as ft
+from ...core.pipeline.errors import PipelineError
 from ...core.pipeline.feature_sets import load_motion_model, sequence_keypoints
 from ...core.rig.poses import augment
 from ...core.solve import keypoint_motion
@@ -64,6 +65,8 @@ class RigKeypoints:
 
 def model_digest(path: str | Path) -> str:
     """SHA-256 of the motion-model checkpoint file at ``path``."""
+    if not Path(path).is_file():
+        raise PipelineError(f"{path}: motion model not found; train one with `fpc train-motion`")
     h = hashlib.sha256()
     with open(path, "rb") as handle:
         for block in iter(lambda: handle.read(1 << 20), b""):

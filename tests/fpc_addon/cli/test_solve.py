@@ -237,6 +237,7 @@ def test_landmark_model_reads_the_rig_once_per_rig_and_model(workspace, tmp_path
     from fpc.core.common.integrity import DamagedFileWarning
     from fpc.core.expression.encoder import EncoderBundle
     from fpc.core.pipeline import training
+    from fpc.core.pipeline.errors import PipelineError
     from fpc.fpc_addon.bpy_io.poses import resolve_pose_library
     from fpc.fpc_addon.bpy_io.rig import rig_spec_from_object, shape_key_names
     from fpc.fpc_addon.cli import main as cli
@@ -301,6 +302,9 @@ def test_landmark_model_reads_the_rig_once_per_rig_and_model(workspace, tmp_path
         codes()
     assert len(rendered) == 3 and cached.is_file()
     assert cached.with_name(cached.name + ".damaged").is_file()
+    model.unlink()
+    with pytest.raises(PipelineError, match=r"m\.pt: motion model not found; train one"):
+        codes()
 
 
 def test_cancelled_train_expression_keeps_a_resumable_state(workspace, tmp_path):
