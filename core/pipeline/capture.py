@@ -76,7 +76,6 @@ def cache_key(
 ) -> str:
     """A short hash of everything the cached encoder depends on: the rig's keys, its
     identities and their rest landmarks (to 0.01 px), the pose library and the recipe."""
-    h = hashlib.sha1()
     meta = {
         "version": CAPTURE_ENCODER_VERSION,
         "keys": list(key_names),
@@ -85,9 +84,17 @@ def cache_key(
         "schedule_scale": float(schedule_scale),
         "seed": int(seed),
     }
+    return rig_cache_key(meta, neutral_landmarks, library_weights)
+
+
+def rig_cache_key(meta: dict, landmarks: np.ndarray, weights: np.ndarray) -> str:
+    """12 hex digits of SHA-1 over ``meta`` (JSON, sorted keys), ``landmarks`` rounded to
+    0.01 px and ``weights`` to 1e-4: the name of a file cached per rig (its encoder, its
+    landmark-model keypoints), which a change to any of them replaces."""
+    h = hashlib.sha1()
     h.update(json.dumps(meta, sort_keys=True).encode())
-    h.update(np.round(np.asarray(neutral_landmarks, np.float64), 2).tobytes())
-    h.update(np.round(np.asarray(library_weights, np.float64), 4).tobytes())
+    h.update(np.round(np.asarray(landmarks, np.float64), 2).tobytes())
+    h.update(np.round(np.asarray(weights, np.float64), 4).tobytes())
     return h.hexdigest()[:12]
 
 

@@ -29,13 +29,18 @@ def landmark_features(landmarks: np.ndarray, rest_frame: int | None = None) -> f
     return ft.relative_to_rest(feats, rest_frame)
 
 
+def motion_model_file(path: str | Path) -> Path:
+    """``path`` as a Path, checked to be a file (a landmark model's checkpoint)."""
+    if not Path(path).is_file():
+        raise PipelineError(f"{path}: motion model not found; train one with `fpc train-motion`")
+    return Path(path)
+
+
 def load_motion_model(path: str | Path):
     """The trained landmark model at ``path`` (:class:`core.motion.inference.MotionModel`)."""
     from ..motion.inference import MotionModel
 
-    if not Path(path).is_file():
-        raise PipelineError(f"{path}: motion model not found; train one with `fpc train-motion`")
-    return MotionModel.load(path)
+    return MotionModel.load(motion_model_file(path))
 
 
 def image_features(

@@ -208,6 +208,12 @@ def builtin_library() -> PoseLibrary:
     return library_from_dict(json.loads(text), "builtin pose library")
 
 
+def single_key_poses(keys: int) -> np.ndarray:
+    """``(1 + keys, keys)`` float32 weights: the neutral, then each key alone at 1 (the
+    poses a key basis is measured from)."""
+    return np.vstack([np.zeros((1, keys), np.float32), np.eye(keys, dtype=np.float32)])
+
+
 def augment(
     library: np.ndarray,
     rig: RigSpec,

@@ -22,7 +22,7 @@ from ...core.pipeline.takes import (
     take_landmark_codes,
     take_motion,
 )
-from ...core.rig.poses import augment
+from ...core.rig.poses import augment, single_key_poses
 from ...core.solve import landmark_motion
 from ...core.solve.gaze import weights_for_rig
 from ...core.solve.inputs import THUMBNAIL_SIZE, SolveInputs
@@ -76,8 +76,7 @@ def key_basis(target, rig, key_names: list[str], framing=None) -> dict[str, np.n
     """Half -> ``(m, D)``: each key's landmark motion at weight 1 on ``target`` from its
     neutral (projected, no render; :func:`core.solve.landmark_motion.key_basis`); rows of
     the other half's keys are zero."""
-    single = np.vstack([np.zeros((1, len(key_names)), np.float32), np.eye(len(key_names))])
-    lms = project_landmarks([target], single, key_names, 256, framing)[0]
+    lms = project_landmarks([target], single_key_poses(len(key_names)), key_names, 256, framing)[0]
     return landmark_motion.key_basis(lms, list(rig.halves))
 
 
@@ -138,15 +137,15 @@ def library_codes(
         if rig is None:
             return lib_codes, thumbs, None
         return lib_codes, thumbs, (codes, poses, key_basis(target, rig, key_names))
-    # A landmark model reads renders: the library, and with ``rig`` the examples and each
-    # key alone, rendered once per rig and model (cached in ``keypoint_cache``).
+    # A landmark model reads renders: each key alone, the library and, with ``rig``, the
+    # examples, rendered once per rig and model (cached in ``keypoint_cache``).
     found = rig_keypoints(
         target,
         rig,
         library,
         bundle.config.motion_model,
         keypoint_cache,
-        examples if rig is not None else 0,
+        examples,
         progress,
         notify,
         should_cancel,

@@ -14,7 +14,6 @@ that need the same file at once take turns (one renders, the other waits).
 from __future__ import annotations
 
 import hashlib
-import json
 import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -29,9 +28,13 @@ from ...core.common.images import read_png
 from ...core.common.progress import Progress, ProgressCallback
 from ...core.common.regions import HALVES
 from ...core.expression import features as ft
-from ...core.pipeline.errors import PipelineError
-from ...core.pipeline.feature_sets import load_motion_model, sequence_keypoints
-from ...core.rig.poses import augment
+from ...core.pipeline.capture import rig_cache_key
+from ...core.pipeline.feature_sets import (
+    load_motion_model,
+    motion_model_file,
+    sequence_keypoints,
+)
+from ...core.rig.poses import augment, single_key_poses
 from ...core.solve import keypoint_motion
 from .scene import render_poses
 
@@ -65,10 +68,8 @@ class RigKeypoints:
 
 def model_digest(path: str | Path) -> str:
     """SHA-256 of the motion-model checkpoint file at ``path``."""
-    if not Path(path).is_file():
-        raise PipelineError(f"{path}: motion model not found; train one with `fpc train-motion`")
     h = hashlib.sha256()
-    with open(path, "rb") as handle:
+    with open(motion_model_file(path), "rb") as handle:
         for block in iter(lambda: handle.read(1 << 20), b""):
             h.update(block)
     return h.hexdigest()
@@ -80,13 +81,9 @@ def cache_key(
     """A short hash of what the cached keypoints depend on: the model file, the rig's keys,
     its projected landmarks in the neutral and single-key poses (to 0.01 px) and every
     pose rendered (to 1e-4)."""
-    h = hashlib.sha1()
     meta = {"version": KEYPOINTS_VERSION, "model": model_sha, "keys": list(key_names)}
     meta |= {"size": RENDER_SIZE}
-    h.update(json.dumps(meta, sort_keys=True).encode())
-    h.update(np.round(np.asarray(landmarks, np.float64), 2).tobytes())
-    h.update(np.round(np.asarray(poses, np.float64), 4).tobytes())
-    return h.hexdigest()[:12]
+    return rig_cache_key(meta, landmarks, poses)
 
 
 def rig_keypoints(
@@ -111,7 +108,7 @@ def rig_keypoints(
     extra = np.zeros((0, m), np.float32)
     if examples > 0 and rig is not None:
         extra = augment(library.weights, rig, examples, seed=EXAMPLE_SEED)[0]
-    single = np.vstack([np.zeros((1, m), np.float32), np.eye(m, dtype=np.float32)])
+    single = single_key_poses(m)
     poses = np.vstack([single, library.weights, extra]).astype(np.float32)
     sizes = {"keys": m, "library": len(library.weights)}
     if cache_dir is None:
