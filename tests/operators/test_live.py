@@ -190,6 +190,14 @@ def test_a_video_as_the_camera_through_the_panel(
         live_ops, "live_argv",
         lambda *a: [*quick(*a), "--schedule-scale", "0.02", "--calibration", "0.1"],
     )  # fmt: skip  # a small encoder, a short calibration: the take is 24 frames
+    spans = []  # the source frames each recording covers, as the worker said
+    done = live_ops._recording_done
+
+    def recording_done(session, driver, frames, path, first, last):
+        spans.append((first, last))
+        return done(session, driver, frames, path, first, last)
+
+    monkeypatch.setattr(live_ops, "_recording_done", recording_done)
     assert bpy.ops.fpc.live_start() == {"FINISHED"}
     assert _run_until(lambda: _session() is not None and bool(_session().keys), timeout=120)
     assert bpy.ops.fpc.live_record() == {"FINISHED"}
@@ -202,9 +210,11 @@ def test_a_video_as_the_camera_through_the_panel(
     action = shape_keys.animation_data.action
     first, last = (int(x) for x in action.frame_range)
     got = read_shape_key_action(shape_keys, keys, np.arange(first, last + 1))
-    assert len(got) >= 12
+    assert len(got) >= 12 and len(spans) == 1
+    first, last = spans[0]
+    assert last - first + 1 == len(got)  # one row per source frame, dropped ones filled
     jaw = keys.index("jawOpen")
-    performed = truth[-len(got) :, jaw]  # the recording ran to the video's end
+    performed = truth[first : last + 1, jaw]  # frames dropped under load do not shift it
     assert np.corrcoef(got[:, jaw], performed)[0, 1] > 0.7
 
 
