@@ -46,6 +46,8 @@ def resize(images: torch.Tensor, size: int | tuple[int, int]) -> torch.Tensor:
     if tuple(images.shape[-2:]) == tuple(size):
         return images
     shrink = size[0] < images.shape[-2]
+    if shrink and images.dtype == torch.bfloat16:
+        images = images.float()  # the anti-aliased kernel has no bf16 (CPU autocast)
     return F.interpolate(images, size=size, mode="bilinear", align_corners=False, antialias=shrink)
 
 

@@ -12,7 +12,10 @@ long the input; outputs are numpy arrays (float32 keypoints, uint8 images).
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Iterator
+import contextlib
+import os
+from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -27,11 +30,72 @@ from .train import choose_device
 
 Features = dict[str, tuple[np.ndarray, np.ndarray]]
 
+PRECISIONS = ("auto", "fp32", "bf16")
+PRECISION_ENV = "FPC_MOTION_PRECISION"  # fp32 / bf16: what ``auto`` means (default fp32)
+
+
+def native_bf16() -> bool:
+    """Whether this CPU has bf16 instructions (AVX-512 BF16 or AMX): emulated bf16 is
+    slower than float32."""
+    probes = ("_is_avx512_bf16_supported", "_is_amx_tile_supported")
+    return any(bool(getattr(torch.cpu, name, lambda: False)()) for name in probes)
+
+
+def inference_precision(precision: str = "auto") -> str:
+    """``fp32`` or ``bf16``: what the model's convolutions compute in. ``auto``:
+    :data:`PRECISION_ENV` when set, else fp32. bf16 (autocast; keypoints, Jacobians and
+    flows stay float32) reads a take about 1.3x faster on a CPU with native bf16, but it
+    moves a trained model's keypoints of real takes by 4-16 % of their spread, five times
+    what a change of one grey level in the input does (docs/benchmarks.md, "Equal
+    footing"): it is for those who ask for it."""
+    if precision == "auto":
+        precision = os.environ.get(PRECISION_ENV, "").strip().lower() or "fp32"
+    if precision not in PRECISIONS or precision == "auto":
+        raise ValueError(
+            f"unknown motion model precision {precision!r} ({PRECISION_ENV}?); choose fp32 "
+            "or bf16"
+        )
+    return precision
+
+
+def map_in_streams(fn: Callable, items: Iterable, streams: int | None = None) -> Iterator:
+    """``fn(item)`` for each of ``items``, in order, computed on ``streams`` threads
+    (default: torch's thread count) with one torch thread each, then restored. On a few
+    CPU cores the small convolutions of the cpu preset use two 1-thread streams better
+    than one 2-thread stream (1.2x on 2 cores, the same numbers: docs/benchmarks.md).
+    Items are read ahead by at most ``streams`` (bounded memory)."""
+    threads = torch.get_num_threads()
+    streams = threads if streams is None else streams
+    if streams <= 1:
+        yield from map(fn, items)
+        return
+    pending: list[Future] = []
+    torch.set_num_threads(1)
+    pool = ThreadPoolExecutor(streams, thread_name_prefix="fpc-keypoints")
+    try:
+        for item in items:
+            pending.append(pool.submit(fn, item))
+            if len(pending) > streams:
+                yield pending.pop(0).result()
+        while pending:
+            yield pending.pop(0).result()
+    finally:
+        for future in pending:
+            future.cancel()
+        pool.shutdown(wait=True)
+        torch.set_num_threads(threads)
+
 
 class MotionModel:
     """A trained multi-region motion model in eval mode."""
 
-    def __init__(self, net: MotionNetwork, iteration: int = 0, path: str | Path | None = None):
+    def __init__(
+        self,
+        net: MotionNetwork,
+        iteration: int = 0,
+        path: str | Path | None = None,
+        precision: str = "auto",
+    ):
         # Channels-last convolutions: the shifted detector took 15-20 % less time a frame
         # on 2 CPU cores (docs/benchmarks.md, "Equal footing"), with the same keypoints
         # to 3e-6.
@@ -40,16 +104,27 @@ class MotionModel:
         self.iteration = iteration
         self.path = Path(path) if path else None
         self.device = next(net.parameters()).device
+        self.precision = inference_precision(precision)
 
     @classmethod
-    def load(cls, path: str | Path, device: str | torch.device = "auto") -> MotionModel:
-        """Load a checkpoint written by ``fpc train-motion``."""
+    def load(
+        cls, path: str | Path, device: str | torch.device = "auto", precision: str = "auto"
+    ) -> MotionModel:
+        """Load a checkpoint written by ``fpc train-motion``; ``precision``: see
+        :func:`inference_precision`."""
         device = choose_device(device) if isinstance(device, str) else device
         data = load_checkpoint(path, device)
         cfg = MotionConfig.from_dict(data["config"])
         net = MotionNetwork(cfg).to(device)
         net.load_state_dict(data["model"])
-        return cls(net, int(data["iteration"]), path)
+        return cls(net, int(data["iteration"]), path, precision)
+
+    def _computing(self) -> contextlib.AbstractContextManager:
+        """Autocast to bf16 where :attr:`precision` says so (the convolutions; keypoints,
+        Jacobians and warps stay float32)."""
+        if self.precision == "bf16":
+            return torch.autocast(self.device.type, dtype=torch.bfloat16)
+        return contextlib.nullcontext()
 
     @property
     def regions(self) -> tuple[str, ...]:
@@ -129,10 +204,11 @@ class MotionModel:
         out: dict[str, tuple[list, list]] = {r: ([], []) for r in self.regions}
         for part in self._chunks(len(images), batch_size):
             x = self.prepare(images[part])  # one chunk at a time: bounded memory
-            if shifted:
-                x = self._transfer_chunk(ref, x, None, self._chunk_masks(masks, part, len(x)))
-            for region, model in self.net.models.items():
-                kp = model.detector(x)
+            with self._computing():
+                if shifted:
+                    x = self._transfer_chunk(ref, x, None, self._chunk_masks(masks, part, len(x)))
+                kps = {region: model.detector(x) for region, model in self.net.models.items()}
+            for region, kp in kps.items():
                 out[region][0].append(kp["value"].float().cpu().numpy())
                 out[region][1].append(kp["jacobian"].float().cpu().numpy())
         return {r: (np.concatenate(v[0]), np.concatenate(v[1])) for r, v in out.items()}
@@ -207,7 +283,10 @@ class MotionModel:
         for part in self._chunks(len(driving), batch_size):
             drv = self.prepare(driving[part])
             src = single if one_source else self.prepare(source[part])
-            merged = self._transfer_chunk(src, drv, ref, self._chunk_masks(masks, part, len(drv)))
+            with self._computing():
+                merged = self._transfer_chunk(
+                    src, drv, ref, self._chunk_masks(masks, part, len(drv))
+                ).float()
             results.append((merged * 255 + 0.5).byte().permute(0, 2, 3, 1).cpu().numpy())
         return np.concatenate(results)
 

@@ -54,12 +54,12 @@ class KeypointDetector(nn.Module):
     def forward(self, image: torch.Tensor) -> dict[str, torch.Tensor]:
         """``image (B, 3, H, W)`` -> ``{"value": (B,K,2), "jacobian": (B,K,2,2), "heatmap": (B,K,h,w)}``."""
         features = self.predictor(self.down(image))
-        logits = self.kp(features)
+        logits = self.kp(features).float()  # keypoints in float32 under autocast too
         b, k, h, w = logits.shape
         heatmap = F.softmax(logits.view(b, k, -1) / self.temperature, dim=2).view(b, k, h, w)
-        grid = coordinate_grid(h, w, image.device, image.dtype)
+        grid = coordinate_grid(h, w, image.device, heatmap.dtype)
         value = (heatmap.unsqueeze(-1) * grid).sum(dim=(2, 3))
-        jac_map = self.jacobian(features).view(b, k, 4, h, w)
+        jac_map = self.jacobian(features).float().view(b, k, 4, h, w)
         jacobian = (heatmap.unsqueeze(2) * jac_map).sum(dim=(3, 4)).view(b, k, 2, 2)
         return {"value": value, "jacobian": jacobian, "heatmap": heatmap}
 
@@ -114,9 +114,9 @@ class DenseMotionNetwork(nn.Module):
             repeated, motions.reshape(b * (k + 1), h, w, 2), align_corners=False
         ).view(b, k + 1, c, h, w)
         features = self.hourglass(torch.cat([heat, deformed], dim=2).view(b, -1, h, w))
-        mask = F.softmax(self.mask(features), dim=1)
+        mask = F.softmax(self.mask(features).float(), dim=1)  # the flow in float32 always
         deformation = (motions * mask.unsqueeze(-1)).sum(dim=1)
-        occlusion = torch.sigmoid(self.occlusion(features))
+        occlusion = torch.sigmoid(self.occlusion(features).float())
         return {"deformation": deformation, "occlusion": occlusion, "mask": mask}
 
 

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -251,27 +252,36 @@ def take_keypoint_codes(
     return codes, take.frame_count - len(frames), offsets
 
 
-def take_motion_features(take, model, shifted: bool = True, batch: int = 16):
+def take_motion_features(
+    take, model, shifted: bool = True, batch: int = 16, streams: int | None = None
+):
     """Landmark-model keypoints of every take frame with a face: ``(frames (N,), features)``.
 
     Frames are cropped as the take is, with each frame's background hull and region
     masks from its own landmarks (:func:`core.motion.data.iter_take_frames`). ``shifted``
     (Sec. 5.4): the frames are first transferred onto themselves from the take's first
     face frame by the merged model, so the keypoints are read in the generator's output
-    domain, where the encoder's training features come from.
+    domain, where the encoder's training features come from. On a CPU the batches run in
+    ``streams`` parallel streams (default one per torch thread;
+    :func:`core.motion.inference.map_in_streams`).
     """
     from ..motion.data import iter_take_frames
+    from ..motion.inference import map_in_streams
 
-    frames, parts, reference = [], [], None
-    for idx, images, masks in iter_take_frames(take, batch=batch):
-        if reference is None:
-            reference = images[0]
-        frames.append(idx)
-        parts.append(
-            ft.features_from_motion_model(
-                model, [(images, masks)], shifted=shifted, reference=reference
-            )
-        )
-    if not parts:
+    batches = iter_take_frames(take, batch=batch)
+    first = next(batches, None)
+    if first is None:
         raise PipelineError(f"{take.folder}: no frame of the take has a face")
-    return np.concatenate(frames), ft.concatenate(parts)
+    reference = first[1][0]
+
+    def features(part: tuple) -> tuple[np.ndarray, ft.Features]:
+        idx, images, masks = part
+        pairs = [(images, masks)]
+        return idx, ft.features_from_motion_model(
+            model, pairs, shifted=shifted, reference=reference
+        )
+
+    if getattr(getattr(model, "device", None), "type", "cpu") != "cpu":
+        streams = 1  # a GPU runs one stream
+    parts = list(map_in_streams(features, itertools.chain([first], batches), streams))
+    return np.concatenate([p[0] for p in parts]), ft.concatenate([p[1] for p in parts])

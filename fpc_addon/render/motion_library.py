@@ -76,13 +76,17 @@ def model_digest(path: str | Path) -> str:
 
 
 def cache_key(
-    model_sha: str, key_names: list[str], landmarks: np.ndarray, poses: np.ndarray
+    model_sha: str,
+    key_names: list[str],
+    landmarks: np.ndarray,
+    poses: np.ndarray,
+    precision: str = "fp32",
 ) -> str:
     """A short hash of what the cached keypoints depend on: the model file, the rig's keys,
-    its projected landmarks in the neutral and single-key poses (to 0.01 px) and every
-    pose rendered (to 1e-4)."""
+    its projected landmarks in the neutral and single-key poses (to 0.01 px), every pose
+    rendered (to 1e-4) and the model's ``precision`` (fp32 keeps the keys it had)."""
     meta = {"version": KEYPOINTS_VERSION, "model": model_sha, "keys": list(key_names)}
-    meta |= {"size": RENDER_SIZE}
+    meta |= {"size": RENDER_SIZE} | ({} if precision == "fp32" else {"precision": precision})
     return rig_cache_key(meta, landmarks, poses)
 
 
@@ -115,7 +119,10 @@ def rig_keypoints(
         model = load_motion_model(model_path)
         return RigKeypoints(_render(target, model, poses, key_names, progress), poses, **sizes)
     landmarks = project_landmarks([target], single, key_names, RENDER_SIZE)[0]
-    key = cache_key(model_digest(model_path), key_names, landmarks, poses)
+    from ...core.motion.inference import inference_precision
+
+    precision = inference_precision()  # as load_motion_model will load it
+    key = cache_key(model_digest(model_path), key_names, landmarks, poses, precision)
     path = Path(cache_dir) / f"keypoints-{key}.npz"
     fix = "it is rendered again"
 

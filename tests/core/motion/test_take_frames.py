@@ -101,3 +101,14 @@ def test_take_keypoints_through_the_shifted_detector(helmet_take):
         np.testing.assert_allclose(shifted[region][0], want[region][0], atol=1e-5)
         np.testing.assert_allclose(plain[region][0], model.keypoints(images)[region][0], atol=1e-5)
         assert not np.allclose(shifted[region][0], plain[region][0], atol=1e-4)
+    threads = torch.get_num_threads()
+    runs = {}
+    try:
+        for count in (1, 2):  # one stream; two streams of one thread each
+            torch.set_num_threads(count)
+            runs[count] = take_motion_features(helmet_take, model, shifted=True, batch=5)
+    finally:
+        torch.set_num_threads(threads)
+    np.testing.assert_array_equal(runs[2][0], runs[1][0])
+    for region in R.REGIONS:
+        np.testing.assert_allclose(runs[2][1][region][0], runs[1][1][region][0], atol=1e-5)

@@ -150,3 +150,19 @@ def test_numpy_projection_skips_muted_shape_keys(rig):
     fast = library.project_landmarks([obj], w, keys)
     slow = library._project_evaluated([obj], w, keys, 256, frame_camera(obj))
     np.testing.assert_allclose(fast, slow, atol=1e-3)
+
+
+def test_the_rigs_keypoint_cache_is_keyed_on_the_models_precision():
+    """bf16 keypoints are cached apart from fp32 ones; fp32 keeps the key it had before
+    the precision was part of it (the meta without a precision entry)."""
+    from fpc.core.pipeline.capture import rig_cache_key
+    from fpc.fpc_addon.render import motion_library as ml
+
+    landmarks, poses = np.zeros((3, 68, 2)), _poses(["a", "b"], 3)
+    args = ("0123abcd", ["a", "b"], landmarks, poses)
+    before = rig_cache_key(
+        {"version": ml.KEYPOINTS_VERSION, "model": "0123abcd", "keys": ["a", "b"],
+         "size": ml.RENDER_SIZE}, landmarks, poses,
+    )  # fmt: skip
+    assert ml.cache_key(*args) == ml.cache_key(*args, "fp32") == before
+    assert ml.cache_key(*args, "bf16") != before
