@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..common.regions import HALVES
-from ..solve import dense, gaze
+from ..solve import blinks, dense, gaze
 from ..solve.inputs import SolveInputs
 from .calibration import (
     Calibration,
@@ -123,6 +123,8 @@ class LiveSolver:
         self._gaze_filter = dense.OneEuro(self.fps)
         self._gaze_state: tuple[np.ndarray, np.ndarray] | None = None
         self._gaze_names: list[str] = []
+        self._closures = np.zeros((0, 2))  # the lid closures of the frames before (blinks)
+        self._blink_names = gaze.match_key_names(blinks.BLINK_KEYS, rig.key_names)
         self._shown = np.zeros(len(rig.key_names), np.float32)
         self._head = np.zeros(3, np.float32)
         self._lost_since: float | None = None
@@ -184,6 +186,10 @@ class LiveSolver:
 
     def _calibration_of(self, meshes: np.ndarray) -> Calibration:
         cal, readings = calibrate(meshes)
+        self._closures = np.zeros((0, 2))  # the blinks' history: the calibration's frames
+        if cal.rest_openness is not None:
+            closures = blinks.lid_closure(readings.openness, cal.rest_openness)
+            self._closures = closures[-blinks.window_frames(self.fps) :]
         inputs = self._inputs(readings, cal, self._gaze(readings, cal, stream=False))
         if inputs.fit_basis is not None:
             cal.fit_zero = fit_rest_offsets(inputs)
@@ -216,8 +222,27 @@ class LiveSolver:
         smooth = self._gaze_filter.step(np.array([weights[k][-1] for k in names]))
         return {k: np.clip(smooth[j : j + 1], 0.0, 1.0) for j, k in enumerate(names)}
 
+    def _blinks(self, readings: FrameReadings, cal: Calibration) -> dict[str, np.ndarray]:
+        """Rig key -> ``(1,)`` blink floor of the frame (:mod:`core.solve.blinks`), against
+        the closures of the frames before it, as the offline capture reads it."""
+        if not self._blink_names or cal.rest_openness is None:
+            return {}
+        closure = blinks.lid_closure(readings.openness, cal.rest_openness)
+        floor = blinks.blink_floor(closure, self.fps, self._closures)
+        keep = blinks.window_frames(self.fps)
+        self._closures = np.vstack([self._closures, closure])[-keep:]
+        return {
+            self._blink_names[name]: floor[:, eye]
+            for eye, name in enumerate(blinks.BLINK_KEYS)
+            if name in self._blink_names
+        }
+
     def _inputs(
-        self, readings: FrameReadings, cal: Calibration, direct: dict[str, np.ndarray]
+        self,
+        readings: FrameReadings,
+        cal: Calibration,
+        direct: dict[str, np.ndarray],
+        floor: dict[str, np.ndarray] | None = None,
     ) -> SolveInputs:
         feats = face_features(readings.landmarks, cal)
         codes = {h: self.encoder.encode(feats[h], h) for h in HALVES}
@@ -238,11 +263,13 @@ class LiveSolver:
             direct_weights=np.stack(list(direct.values()), 1).astype(np.float32)
             if direct
             else None,
+            floor_names=list(floor or {}),
+            floor_weights=np.stack(list(floor.values()), 1).astype(np.float32) if floor else None,
         )
 
     def _solve(self, readings: FrameReadings) -> np.ndarray:
         cal = self.calibration
-        inputs = self._inputs(readings, cal, self._gaze(readings, cal))
+        inputs = self._inputs(readings, cal, self._gaze(readings, cal), self._blinks(readings, cal))
         rest = cal.fit_zero if inputs.fit_basis is not None else None
         raw = blend_weights(inputs, self.neighbours, self.fit_share, rest_offsets=rest)
         smooth = self._weights_filter.step(raw[0]) if self.temporal_filter else raw[0]

@@ -13,6 +13,7 @@ from ..common.fileio import FormatError
 from ..common.frame_arrays import as_frames
 from ..common.regions import HALVES, LANDMARK_COUNT
 from ..expression import features as ft
+from ..solve.blinks import blink_weights
 from ..solve.dense import DenseSolveError, filter_weights
 from ..solve.keypoint_motion import keypoint_offsets, keypoint_spread
 from .calibration import (
@@ -38,13 +39,16 @@ class TakeMotion:
     position removed, :mod:`core.take.head_pose`) where the take has a mesh, else the
     take's own landmarks; NaN where no face. ``head_euler`` (T, 3) degrees (yaw, pitch,
     roll) relative to the take's median head, ``gaze`` ARKit eyeLook name -> (T,) weights
-    in [0, 1] (:mod:`core.solve.gaze`); both None without a mesh. ``calibration``: what
-    the frames were read against (:mod:`core.pipeline.calibration`), None until known."""
+    in [0, 1] (:mod:`core.solve.gaze`), ``blinks`` ARKit eyeBlink name -> (T,) least
+    weights of the fast lid closures (:mod:`core.solve.blinks`); all None without a mesh.
+    ``calibration``: what the frames were read against (:mod:`core.pipeline.calibration`),
+    None until known."""
 
     landmarks: np.ndarray
     head_euler: np.ndarray | None = None
     gaze: dict[str, np.ndarray] | None = None
     calibration: Calibration | None = None
+    blinks: dict[str, np.ndarray] | None = None
 
 
 def take_motion(
@@ -61,9 +65,9 @@ def take_motion(
             raise PipelineError(f"{take.folder}: a calibration window needs a face-mesh take")
         return TakeMotion(np.asarray(take.landmarks, np.float32))
     cal, readings = calibrate(mesh, rest_frame, calibration_frames)
-    return TakeMotion(
-        readings.landmarks, readings.head_euler, frame_gaze(readings, cal, take.fps), cal
-    )
+    gaze = frame_gaze(readings, cal, take.fps)
+    blinks = blink_weights(readings.openness, cal.rest_openness, take.fps)
+    return TakeMotion(readings.landmarks, readings.head_euler, gaze, cal, blinks)
 
 
 def frame_gaze(

@@ -32,6 +32,8 @@ class SolveInputs:
     rest face and ``(m, D)`` each key's offset on the target (:mod:`core.solve.landmark_fit`).
     ``direct_names`` / ``direct_weights`` ``(T, len(names))``: rig keys measured directly
     on the take (gaze from the irises), which replace the solve's values for those keys;
+    ``floor_names`` / ``floor_weights`` ``(T, len(names))``: rig keys given a least value
+    measured on the take (blinks from the lid gap, :mod:`core.solve.blinks`);
     ``head_euler`` ``(T, 3)`` degrees (yaw, pitch, roll) of the actor's head, or None;
     ``fit_rest``: half -> ``(D,)`` the fit's offsets of the actor's neutral when a
     calibration chose it (None: the solve chooses it over the take).
@@ -56,6 +58,8 @@ class SolveInputs:
     fit_basis: dict[str, np.ndarray] | None = None
     direct_names: list[str] = field(default_factory=list)
     direct_weights: np.ndarray | None = None
+    floor_names: list[str] = field(default_factory=list)
+    floor_weights: np.ndarray | None = None
     head_euler: np.ndarray | None = None
     fit_rest: dict[str, np.ndarray] | None = None
 
@@ -87,6 +91,8 @@ class SolveInputs:
                 arrays |= {f"fit_rest_{h}": v for h, v in self.fit_rest.items()}
         if self.direct_weights is not None:
             arrays["direct_weights"] = self.direct_weights
+        if self.floor_weights is not None:
+            arrays["floor_weights"] = self.floor_weights
         if self.head_euler is not None:
             arrays["head_euler"] = self.head_euler
         checksum = save_npz(
@@ -104,6 +110,7 @@ class SolveInputs:
             "take_name": self.take_name,
             "thumbnails": self.thumbnails,
             "direct_names": self.direct_names,
+            "floor_names": self.floor_names,
             "arrays": checksum,
         }
         return write_json(folder / "solve_inputs.json", meta)
@@ -147,6 +154,8 @@ class SolveInputs:
             fit_basis={h: arrays[f"fit_basis_{h}"] for h in halves} if fit else None,
             direct_names=list(meta.get("direct_names", [])),
             direct_weights=arrays.get("direct_weights"),
+            floor_names=list(meta.get("floor_names", [])),
+            floor_weights=arrays.get("floor_weights"),
             head_euler=arrays.get("head_euler"),
             fit_rest={h: arrays[f"fit_rest_{h}"] for h in halves}
             if fit and all(f"fit_rest_{h}" in arrays for h in halves)
@@ -154,8 +163,13 @@ class SolveInputs:
         )
 
     def with_direct(self, weights: np.ndarray) -> np.ndarray:
-        """``weights (T, m)`` with the directly measured keys put in (a copy)."""
+        """``weights (T, m)`` with the directly measured keys put in and the floor keys
+        raised to their floor (a copy)."""
         out = np.array(weights, np.float32)
+        if self.floor_weights is not None:
+            for j, name in enumerate(self.floor_names):
+                k = self.key_names.index(name)
+                out[:, k] = np.maximum(out[:, k], self.floor_weights[:, j])
         if self.direct_weights is not None:
             for j, name in enumerate(self.direct_names):
                 out[:, self.key_names.index(name)] = self.direct_weights[:, j]
@@ -188,6 +202,8 @@ def _array_spec(meta: dict, examples: bool, fit: bool, arrays: dict) -> dict:
         spec["example_weights"] = ("f", ("N", keys))
     if "direct_weights" in arrays:
         spec["direct_weights"] = ("f", ("T", len(meta.get("direct_names", []))))
+    if "floor_weights" in arrays:
+        spec["floor_weights"] = ("f", ("T", len(meta.get("floor_names", []))))
     if "head_euler" in arrays:
         spec["head_euler"] = ("f", ("T", 3))
     return spec

@@ -206,9 +206,11 @@ def solve_inputs(
         raise PipelineError(f"{take.folder}: {exc}") from exc
     if filled:
         notify(f"note: {filled} take frames without a face were interpolated")
-    direct = {}
+    direct, floor = {}, {}
     if motion is not None and motion.gaze is not None:
         direct = weights_for_rig(motion.gaze, rig.key_names)
+    if motion is not None and motion.blinks is not None:
+        floor = weights_for_rig(motion.blinks, rig.key_names)
     inputs = SolveInputs(
         key_names=list(rig.key_names),
         halves=list(rig.halves),
@@ -227,6 +229,8 @@ def solve_inputs(
         fit_basis=examples[2] if examples else None,
         direct_names=list(direct),
         direct_weights=np.stack(list(direct.values()), 1).astype(np.float32) if direct else None,
+        floor_names=list(floor),
+        floor_weights=np.stack(list(floor.values()), 1).astype(np.float32) if floor else None,
         head_euler=None if motion is None else motion.head_euler,
     )
     if calibration_frames is not None and inputs.fit_basis is not None:

@@ -9,7 +9,7 @@ import pytest
 from fpc.core.common.regions import HALVES, REGIONS
 from fpc.core.expression import features as ft
 from fpc.core.pipeline import calibration, live, solving
-from fpc.core.solve import dense, gaze
+from fpc.core.solve import blinks, dense, gaze
 
 
 def test_one_euro_stream_is_the_whole_take_filter_and_resets_to_a_value():
@@ -95,6 +95,42 @@ def test_live_frames_are_the_offline_solve_through_a_causal_filter(clip_mesh):
     online = np.array([f.weights for f in got[first:]])
     np.testing.assert_allclose(online, offline, atol=1e-5)
     np.testing.assert_allclose(got[-1].head_euler, readings.head_euler[-1], atol=1e-4)
+
+
+def test_live_blinks_are_the_offline_floor(clip_mesh):
+    """A 3-frame blink of the right eye put in: the live eyeBlink reaches the lid gap's
+    floor (:mod:`core.solve.blinks`), frame by frame as the offline take reads it."""
+    mesh = clip_mesh.copy()
+    upper, lower = zip(*gaze._LID_PAIRS[gaze.RIGHT], strict=True)
+    mesh[40:43, list(upper)] = mesh[40:43, list(lower)]  # the right lids meet
+    rig = _rig(clip_mesh)
+    rig.key_names[:2] = ["eyeBlink_R", "eyeBlink_L"]
+    solver = live.LiveSolver(rig, _FlatEncoder(), 25.0, gaze_keys=False)
+    got = [solver.step(m, i / 25.0) for i, m in enumerate(mesh)]
+    first = next(i for i, f in enumerate(got) if f.state == live.TRACKING)
+    assert first < 40
+    cal = solver.calibration
+    # offline: the whole take's floor (its calibration frames come first), then the rest
+    whole = calibration.read_frames(mesh, cal.reference)
+    floor = blinks.blink_weights(whole.openness, cal.rest_openness, 25.0)
+    floor = {
+        "eyeBlink_R": floor["eyeBlinkRight"][first:],
+        "eyeBlink_L": floor["eyeBlinkLeft"][first:],
+    }
+    readings = calibration.read_frames(mesh[first:], cal.reference)
+    inputs = solver._inputs(readings, cal, {}, floor)
+    raw = solving.blend_weights(inputs, rest_offsets=cal.fit_zero)
+    offline = inputs.with_direct(np.clip(dense.one_euro(raw, 25.0), 0, 1))
+    online = np.array([f.weights for f in got[first:]])
+    np.testing.assert_allclose(online, offline, atol=1e-5)
+    # the shut eye's floor, by hand: its rise over the median of the 10 frames before
+    closure = 1.0 - readings.openness[:, 0] / cal.rest_openness[0]
+    t = 40 - first
+    assert closure[t] == pytest.approx(1.0)
+    rise = 1.0 - np.median(closure[t - 10 : t])
+    want = np.clip((rise - blinks.FLOOR) / (blinks.DEPTH - blinks.FLOOR), 0, 1)
+    assert floor["eyeBlink_R"][t] == pytest.approx(want, abs=1e-6) and want > 0.4
+    assert (online[t : t + 3, 0] >= floor["eyeBlink_R"][t : t + 3] - 1e-6).all()
 
 
 def test_a_lost_face_holds_then_eases_to_rest(clip_mesh):
