@@ -54,7 +54,7 @@ def solve(
         result = gp.solve_take(inputs, keyframes, sigma_upper, sigma_lower, smoothing)
     except kf.KeyframeError as exc:
         raise PipelineError(str(exc)) from exc
-    result.weights = inputs.with_direct(result.weights)
+    result.weights = inputs.with_direct(inputs.with_floor(result.weights))
     return result
 
 
@@ -151,8 +151,9 @@ def blend_weights(
     """Raw weights ``(T, m)`` of every frame, before any filter: the nearest examples in
     latent space (:func:`core.solve.dense.dense_solve`, ``k`` neighbours per half), blended
     with the direct landmark fit (:func:`fit_landmark_motion`, share ``fit_share``) where
-    the inputs have it. The one solve of a frame, offline (:func:`solve_dense`) and live
-    (:mod:`core.pipeline.live`)."""
+    the inputs have it, and the floor keys raised to their floor (blinks,
+    :meth:`SolveInputs.with_floor`). The one solve of a frame, offline
+    (:func:`solve_dense`) and live (:mod:`core.pipeline.live`)."""
     codes, weights = inputs.examples()
     try:
         out = dense.dense_solve(inputs.take_codes, codes, weights, inputs.halves, k=k)
@@ -161,7 +162,7 @@ def blend_weights(
             out = (1.0 - fit_share) * out + fit_share * fit
     except (dense.DenseSolveError, landmark_fit.LandmarkFitError) as exc:
         raise PipelineError(f"dense solve: {exc}") from exc
-    return out
+    return inputs.with_floor(out)
 
 
 def solve_dense(

@@ -6,7 +6,8 @@ out at 0.3 on renders with known truth (docs/benchmarks.md, "Blinks kept"). A bl
 fast, though: the lid gap drops far below what it was a moment before. So each eye's
 closure (1 - gap / rest gap) is compared with its median over the previous
 :data:`WINDOW_S` seconds; the rise above it, mapped from :data:`FLOOR` (nothing) to
-:data:`DEPTH` (weight 1), is the least eyeBlink the frame gets. Slow changes (a
+:data:`DEPTH` (weight 1), is the least eyeBlink of the frame's solve (before the
+temporal filter, which keeps most of a 3-frame peak). Slow changes (a
 squint, a look down, the head turning) move the median with them and add nothing.
 The window looks back only, so the live solve reads the same values frame by frame.
 """
@@ -18,8 +19,8 @@ from numpy.lib.stride_tricks import sliding_window_view
 
 # Chosen on the ground-truth renders and the 16 shared clips together, on both rigs
 # (docs/benchmarks.md, "Blinks kept"). The face mesh reads a shut eye as 0.7-0.95
-# closed, so a blink gives 0.4-0.75 on its own; a shallower DEPTH (0.9) followed the
-# renders' blinks better but the real clips' lid closure less.
+# closed, so a blink gives 0.4-0.75 before the filter; a shallower DEPTH (0.9) followed
+# the renders' blinks better but the real clips' lid closure less.
 WINDOW_S = 0.4  # the baseline: median closure over this many seconds before the frame
 FLOOR = 0.2  # a rise in closure up to this adds nothing (lid noise, speech)
 DEPTH = 1.2  # a rise this large would be weight 1

@@ -162,14 +162,18 @@ class SolveInputs:
             else None,
         )
 
-    def with_direct(self, weights: np.ndarray) -> np.ndarray:
-        """``weights (T, m)`` with the directly measured keys put in and the floor keys
-        raised to their floor (a copy)."""
+    def with_floor(self, weights: np.ndarray) -> np.ndarray:
+        """``weights (T, m)`` with the floor keys raised to their floor (a copy)."""
         out = np.array(weights, np.float32)
         if self.floor_weights is not None:
             for j, name in enumerate(self.floor_names):
                 k = self.key_names.index(name)
                 out[:, k] = np.maximum(out[:, k], self.floor_weights[:, j])
+        return out
+
+    def with_direct(self, weights: np.ndarray) -> np.ndarray:
+        """``weights (T, m)`` with the directly measured keys put in (a copy)."""
+        out = np.array(weights, np.float32)
         if self.direct_weights is not None:
             for j, name in enumerate(self.direct_names):
                 out[:, self.key_names.index(name)] = self.direct_weights[:, j]

@@ -81,11 +81,13 @@ def test_the_floor_raises_a_key_and_survives_a_save(tmp_path):
     floor = np.array([[0.0], [0.9], [0.1], [0.0], [0.0]], np.float32)
     inputs = _inputs(floor)
     solved = np.full((5, 3), 0.3, np.float32)
-    out = inputs.with_direct(solved)
+    out = inputs.with_floor(solved)
     np.testing.assert_allclose(out[:, 0], [0.3, 0.9, 0.3, 0.3, 0.3])  # max, never lower
-    np.testing.assert_allclose(out[:, 1], 0.3)
-    np.testing.assert_allclose(out[:, 2], 0.25)  # direct keys replace
+    np.testing.assert_allclose(out[:, 1:], 0.3)
     assert solved[1, 0] == pytest.approx(0.3)  # a copy
+    direct = inputs.with_direct(out)
+    np.testing.assert_allclose(direct[:, 2], 0.25)  # direct keys replace
+    np.testing.assert_allclose(direct[:, :2], out[:, :2])
     inputs.save(tmp_path)
     again = SolveInputs.load(tmp_path)
     assert again.floor_names == ["eyeBlink_L"]
