@@ -21,7 +21,7 @@ import numpy as np
 
 from ..common.regions import HALVES
 from ..solve import blinks, dense, gaze
-from ..solve.inputs import SolveInputs
+from ..solve.inputs import SolveInputs, key_columns
 from .calibration import (
     Calibration,
     FrameReadings,
@@ -124,7 +124,6 @@ class LiveSolver:
         self._gaze_state: tuple[np.ndarray, np.ndarray] | None = None
         self._gaze_names: list[str] = []
         self._closures = np.zeros((0, 2))  # the lid closures of the frames before (blinks)
-        self._blink_names = gaze.match_key_names(blinks.BLINK_KEYS, rig.key_names)
         self._shown = np.zeros(len(rig.key_names), np.float32)
         self._head = np.zeros(3, np.float32)
         self._lost_since: float | None = None
@@ -225,17 +224,13 @@ class LiveSolver:
     def _blinks(self, readings: FrameReadings, cal: Calibration) -> dict[str, np.ndarray]:
         """Rig key -> ``(1,)`` blink floor of the frame (:mod:`core.solve.blinks`), against
         the closures of the frames before it, as the offline capture reads it."""
-        if not self._blink_names or cal.rest_openness is None:
+        if cal.rest_openness is None:
             return {}
         closure = blinks.lid_closure(readings.openness, cal.rest_openness)
         floor = blinks.blink_floor(closure, self.fps, self._closures)
         keep = blinks.window_frames(self.fps)
         self._closures = np.vstack([self._closures, closure])[-keep:]
-        return {
-            self._blink_names[name]: floor[:, eye]
-            for eye, name in enumerate(blinks.BLINK_KEYS)
-            if name in self._blink_names
-        }
+        return gaze.weights_for_rig(blinks.named(floor), self.rig.key_names)
 
     def _inputs(
         self,
@@ -260,11 +255,9 @@ class LiveSolver:
             fit_offsets=fit_offsets(readings.landmarks, cal) if rig.fit_basis else None,
             fit_basis=rig.fit_basis,
             direct_names=list(direct),
-            direct_weights=np.stack(list(direct.values()), 1).astype(np.float32)
-            if direct
-            else None,
+            direct_weights=key_columns(direct),
             floor_names=list(floor or {}),
-            floor_weights=np.stack(list(floor.values()), 1).astype(np.float32) if floor else None,
+            floor_weights=key_columns(floor or {}),
         )
 
     def _solve(self, readings: FrameReadings) -> np.ndarray:

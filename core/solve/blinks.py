@@ -58,10 +58,11 @@ def blink_floor(
     from ``floor`` to ``depth``. ``history`` ``(n, 2)``: the closures just before the
     first frame (a live stream's past); without it the first frame stands in for them."""
     c = np.asarray(closure, np.float64).reshape(-1, 2)
+    if not len(c):
+        return np.zeros((0, 2), np.float32)
     n = window_frames(fps, window_s)
-    if history is None or not len(history):
-        history = np.repeat(c[:1], n, axis=0) if len(c) else np.zeros((n, 2))
-    past = np.vstack([np.asarray(history, np.float64).reshape(-1, 2)[-n:], c])
+    before = np.zeros((0, 2)) if history is None else np.asarray(history, np.float64)
+    past = np.vstack([before.reshape(-1, 2)[-n:], c])
     if len(past) < n + len(c):  # a short history: its first frame stands in for the rest
         past = np.vstack([np.repeat(past[:1], n + len(c) - len(past), axis=0), past])
     windows = sliding_window_view(past[:-1], n, axis=0)  # (T, 2, n): the n frames before
@@ -77,5 +78,9 @@ def blink_weights(
     of :func:`lid_closure`), or None without a rest gap (no irises at the rest face)."""
     if rest_openness is None or not np.all(np.isfinite(rest_openness)):
         return None
-    weights = blink_floor(lid_closure(openness, rest_openness), fps)
-    return {name: weights[:, eye] for eye, name in enumerate(BLINK_KEYS)}
+    return named(blink_floor(lid_closure(openness, rest_openness), fps))
+
+
+def named(floor: np.ndarray) -> dict[str, np.ndarray]:
+    """``floor (T, 2)`` (:func:`blink_floor`) as ARKit eyeBlink name -> ``(T,)``."""
+    return {name: floor[:, eye] for eye, name in enumerate(BLINK_KEYS)}

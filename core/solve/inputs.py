@@ -19,6 +19,13 @@ SOLVE_INPUTS_VERSION = 2  # 2: checksums of the JSON and of arrays.npz
 SOLVE_INPUTS_FIX = "make them again with `fpc solve-prepare` (or the Solve panel's Prepare)"
 
 
+def key_columns(weights: dict[str, np.ndarray]) -> np.ndarray | None:
+    """Rig key -> ``(T,)`` weights as ``(T, len(weights))`` float32 columns in the dict's
+    order (:attr:`SolveInputs.direct_weights`, :attr:`SolveInputs.floor_weights`), or
+    None for no keys."""
+    return np.stack(list(weights.values()), 1).astype(np.float32) if weights else None
+
+
 @dataclass
 class SolveInputs:
     """Everything the keyframe UI and the GP need, cached in a folder next to the take.

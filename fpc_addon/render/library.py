@@ -25,7 +25,7 @@ from ...core.pipeline.takes import (
 from ...core.rig.poses import augment, single_key_poses
 from ...core.solve import landmark_motion
 from ...core.solve.gaze import weights_for_rig
-from ...core.solve.inputs import THUMBNAIL_SIZE, SolveInputs
+from ...core.solve.inputs import THUMBNAIL_SIZE, SolveInputs, key_columns
 from .framing import framings_for, project_points
 from .landmark_positions import landmark_world_positions
 from .motion_library import rig_keypoints, solve_parts
@@ -228,9 +228,9 @@ def solve_inputs(
         fit_offsets=offsets if examples else None,
         fit_basis=examples[2] if examples else None,
         direct_names=list(direct),
-        direct_weights=np.stack(list(direct.values()), 1).astype(np.float32) if direct else None,
+        direct_weights=key_columns(direct),
         floor_names=list(floor),
-        floor_weights=np.stack(list(floor.values()), 1).astype(np.float32) if floor else None,
+        floor_weights=key_columns(floor),
         head_euler=None if motion is None else motion.head_euler,
     )
     if calibration_frames is not None and inputs.fit_basis is not None:

@@ -37,6 +37,10 @@ def test_a_fast_closure_is_a_blink_and_a_slow_one_is_not():
     np.testing.assert_allclose(blinks.blink_floor(shut, 25.0)[10:], min(by_default, 1.0))
 
 
+def test_no_frames_give_no_floor():
+    assert blinks.blink_floor(np.zeros((0, 2)), 25.0).shape == (0, 2)
+
+
 def test_frame_by_frame_with_its_history_reads_the_whole_take_s_values():
     c = _take()
     whole = blinks.blink_floor(c, 25.0)
