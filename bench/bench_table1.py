@@ -67,7 +67,7 @@ from fpc.core.pipeline.feature_sets import (  # noqa: E402
     dataset_features,
     landmark_features,
 )
-from fpc.core.pipeline.solving import FIT_SHARE, solve_dense  # noqa: E402
+from fpc.core.pipeline.solving import solve_dense  # noqa: E402
 from fpc.core.rig.dataset import Dataset  # noqa: E402
 from fpc.core.solve.inputs import SolveInputs  # noqa: E402
 
@@ -79,14 +79,14 @@ VIDEO_SUFFIXES = (".mp4", ".mpg", ".flv", ".avi", ".mov", ".mkv", ".webm")
 HALVES = tuple(HALF_REGIONS)
 SIGNALS = tuple(REPORT_NAMES.values())
 # Bump when `fpc capture`'s solve changes, so that cached solves are not reused across it
-# (2: the landmark-model path on equal footing, issue 22).
-SOLVE_PATH_VERSION = 2
+# (2: the landmark-model path on equal footing, issue 22; 3: the jaw's own fit share).
+SOLVE_PATH_VERSION = 3
 # Issue 22's equal footing part by part: the dense solve of one prepared take with the
 # library poses alone, with the augmented examples, and with the direct fit too.
 FOOTING = (
     ("library poses only", False, 0.0),
     ("+ augmented examples", True, 0.0),
-    ("+ direct fit (the default)", True, FIT_SHARE),
+    ("+ direct fit (the default)", True, None),
 )
 SPEED_STEP = 3  # every third held-out clip is timed on each path (short and long ones)
 SPEED_REPEATS = 2

@@ -31,7 +31,7 @@ from .calibration import (
     read_frames,
 )
 from .errors import PipelineError
-from .solving import FIT_SHARE, blend_weights, fit_rest_offsets
+from .solving import blend_weights, fit_rest_offsets
 
 CALIBRATION_S = 1.0  # seconds of the actor's neutral face a calibration reads
 HOLD_S = 0.5  # a lost face's last pose holds this long ...
@@ -108,7 +108,7 @@ class LiveSolver:
         ease_s: float = EASE_S,
         gaze_keys: bool = True,
         neighbours: int = dense.DEFAULT_K,
-        fit_share: float = FIT_SHARE,
+        fit_share: float | None = None,
         temporal_filter: bool = True,
     ) -> None:
         if not fps > 0:

@@ -10,6 +10,7 @@ import numpy as np
 from ..common.regions import HALVES
 from ..solve import dense, gp, landmark_fit
 from ..solve import keyframes as kf
+from ..solve.gaze import split_side
 from ..solve.inputs import SolveInputs
 from .errors import PipelineError
 
@@ -66,6 +67,24 @@ METHODS = ("dense", "gp")
 # the fit alone was best on exact landmarks of unseen identities but lost the jaw on real
 # recordings (r 0.73 against 0.93 with FPC's own lip gap); half and half served both.
 FIT_SHARE = 0.5
+# Keys (ARKit base names) whose fit share differs, measured key by key in
+# docs/benchmarks.md ("Each key's share of the fit"):
+# - jawOpen: on real faces the fit spreads a lip opening over mouthUpperUp, mouthLowerDown
+#   and mouthClose, which the matching, trained on many identities, reads as the jaw
+#   (16 shared clips, jawOpen against the lip gap: ICT 0.90 -> 0.93, sample head 0.90 ->
+#   0.92; the renders with known weights unchanged);
+# - the squints, the sneer and the upper lip's shrug: the matching guesses them from neighbours that have them
+#   (cheekSquint 0.08 on average on the sample head, 0.13 error on renders), where the
+#   fit, which sees them hardly at all, keeps them near 0. Chosen on both rigs and in
+#   every leave-one-actor-out split of the renders; the keys the real-recording judge
+#   measures (brows, blinks, smile, pucker, press) keep FIT_SHARE, which serves them best.
+KEY_FIT_SHARES: dict[str, float] = {
+    "jawOpen": 0.25,
+    "eyeSquint": 1.0,
+    "cheekSquint": 1.0,
+    "noseSneer": 1.0,
+    "mouthShrugUpper": 1.0,
+}
 
 
 _ALL = slice(None)
@@ -140,26 +159,39 @@ def fit_landmark_motion(
     return out
 
 
+def fit_shares(key_names: list[str], fit_share: float | None = None) -> np.ndarray:
+    """``(m,)`` the landmark fit's share of each key in the dense solve: ``fit_share`` for
+    every key, or with None :data:`FIT_SHARE`, and :data:`KEY_FIT_SHARES` for the keys
+    named there (by base name, whatever the case, separators or side suffix)."""
+    if fit_share is not None:
+        if not 0.0 <= fit_share <= 1.0:
+            raise PipelineError(f"the fit's share must be in [0, 1], not {fit_share}")
+        return np.full(len(key_names), float(fit_share))
+    table = {split_side(name)[0]: share for name, share in KEY_FIT_SHARES.items()}
+    return np.array([table.get(split_side(n)[0], FIT_SHARE) for n in key_names], np.float64)
+
+
 def blend_weights(
     inputs: SolveInputs,
     k: int = dense.DEFAULT_K,
-    fit_share: float = FIT_SHARE,
+    fit_share: float | None = None,
     ridge: float = landmark_fit.DEFAULT_RIDGE,
     sparsity: float = landmark_fit.DEFAULT_SPARSITY,
     rest_offsets: dict[str, np.ndarray] | None = None,
 ) -> np.ndarray:
     """Raw weights ``(T, m)`` of every frame, before any filter: the nearest examples in
     latent space (:func:`core.solve.dense.dense_solve`, ``k`` neighbours per half), blended
-    with the direct landmark fit (:func:`fit_landmark_motion`, share ``fit_share``) where
-    the inputs have it, and the floor keys raised to their floor (blinks,
-    :meth:`SolveInputs.with_floor`). The one solve of a frame, offline
+    with the direct landmark fit (:func:`fit_landmark_motion`, each key's share from
+    :func:`fit_shares`) where the inputs have it, and the floor keys raised to their floor
+    (blinks, :meth:`SolveInputs.with_floor`). The one solve of a frame, offline
     (:func:`solve_dense`) and live (:mod:`core.pipeline.live`)."""
     codes, weights = inputs.examples()
+    shares = fit_shares(inputs.key_names, fit_share).astype(np.float32)
     try:
         out = dense.dense_solve(inputs.take_codes, codes, weights, inputs.halves, k=k)
-        if inputs.fit_basis is not None and inputs.fit_offsets is not None and fit_share > 0:
+        if inputs.fit_basis is not None and inputs.fit_offsets is not None and shares.any():
             fit = fit_landmark_motion(inputs, ridge, sparsity, rest_offsets=rest_offsets)
-            out = (1.0 - fit_share) * out + fit_share * fit
+            out = (1.0 - shares) * out + shares * fit
     except (dense.DenseSolveError, landmark_fit.LandmarkFitError) as exc:
         raise PipelineError(f"dense solve: {exc}") from exc
     return inputs.with_floor(out)
@@ -171,14 +203,15 @@ def solve_dense(
     k: int = dense.DEFAULT_K,
     temporal_filter: bool = True,
     radius_s: float = 0.5,
-    fit_share: float = FIT_SHARE,
+    fit_share: float | None = None,
     ridge: float = landmark_fit.DEFAULT_RIDGE,
     sparsity: float = landmark_fit.DEFAULT_SPARSITY,
 ) -> gp.SolveResult:
     """Weights of every frame (:func:`blend_weights`), One-Euro filtered forward and back
     at the take's fps (blinks and plosives kept), then ``keyframes`` (the user's picks)
     override the result within ``radius_s`` seconds of each. Keys measured directly on
-    the take (gaze) replace the result for those keys."""
+    the take (gaze) replace the result for those keys. ``fit_share``: the landmark fit's
+    share of every key (0: matching alone, 1: the fit alone; None: :func:`fit_shares`)."""
     out = blend_weights(inputs, k, fit_share, ridge, sparsity)
     try:
         if temporal_filter and inputs.frame_count > 2:

@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from fpc.core.pipeline import solving
+from fpc.core.pipeline.errors import PipelineError
 from fpc.core.solve.inputs import SolveInputs
 
 KEYS = ["browInnerUp", "eyeLookUpLeft", "jawOpen", "mouthSmileLeft"]
@@ -70,9 +72,23 @@ def test_dense_solve_blends_fit_and_matching_and_puts_the_gaze_in():
     inputs = _inputs(truth, True)
     fit = solving.fit_landmark_motion(inputs)
     out = solving.solve_dense(inputs, temporal_filter=False).weights
-    # the matching has one all-neutral example: the blend is the fit times its share
-    np.testing.assert_allclose(out[:, [0, 2, 3]], solving.FIT_SHARE * fit[:, [0, 2, 3]], atol=1e-6)
+    # the matching has one all-neutral example: the blend is the fit times its share,
+    # half for the brow and the smile, a quarter for the jaw (KEY_FIT_SHARES)
+    np.testing.assert_allclose(out[:, [0, 3]], 0.5 * fit[:, [0, 3]], atol=1e-6)
+    np.testing.assert_allclose(out[:, 2], 0.25 * fit[:, 2], atol=1e-6)
     np.testing.assert_allclose(out[:, 1], truth[:, 1], atol=1e-6)
+    alone = solving.solve_dense(inputs, temporal_filter=False, fit_share=1.0).weights
+    np.testing.assert_allclose(alone[:, [0, 2, 3]], fit[:, [0, 2, 3]], atol=1e-6)
+
+
+def test_fit_shares_per_key_by_base_name():
+    names = ["jawOpen", "mouthSmile_L", "browInnerUp", "eyeBlinkLeft", "eyeSquint_R"]
+    np.testing.assert_array_equal(solving.fit_shares(names), [0.25, 0.5, 0.5, 0.5, 1.0])
+    np.testing.assert_array_equal(solving.fit_shares(names, 0.0), [0.0] * 5)
+    np.testing.assert_array_equal(solving.fit_shares(["Jaw_Open", "JAW"]), [0.25, 0.5])
+    for bad in (-0.1, 1.5, float("nan")):
+        with pytest.raises(PipelineError, match="share"):
+            solving.fit_shares(names, bad)
 
 
 def test_a_calibrated_neutral_is_kept_and_saved_with_the_inputs(tmp_path):
