@@ -519,6 +519,15 @@ def print_rig(rig: str, rep: dict) -> None:
         f"{100 * rep['zero_entries']:.0f}% of entries; jitter {rep['jitter']:.4f} "
         f"(truth {rep['truth_jitter']:.4f}, x{rep['jitter_ratio']:.2f})"
     )
+    fast = rep.get("fast_events", {})
+    print(
+        "fast events, depth solved / truth: "
+        + "; ".join(
+            f"{label} {e['count']}: {_f(e['solved_depth'])} / {_f(e['truth_depth'])} "
+            f"(kept {_f(e['kept'])})"
+            for label, e in fast.items()
+        )
+    )
     print(
         "head pose mean abs error, deg (all frames / head segments), offset removed: "
         + ", ".join(

@@ -10,7 +10,8 @@ keys in this process, as Blender's timer does. The offline capture of the same v
 (:func:`fpc.api.capture`) is solved beside it twice: with the same neutral (its rest face
 from the first second, as live: then only the filter differs) and with its default (the
 rest face chosen over the whole take). Per key that moves (std > 0.02) the Pearson r of
-live against offline is reported at lag 0-2 frames (the causal filter's delay).
+live against offline is reported at lag 0-2 frames (the causal filter's delay), and with
+each key at its own best lag of the three (keys have their own filter settings).
 
 usage: python bench/bench_live.py --out DIR [--minutes 1] [--fps 30]
 """
@@ -108,6 +109,8 @@ def main(argv: list[str] | None = None) -> int:
             a, b = offline[calibrated : len(offline) - lag], live_full[calibrated + lag :]
             by_lag[lag] = np.array([np.corrcoef(a[:, j], b[:, j])[0, 1] for j in moving])
         best = max(by_lag, key=lambda k: np.median(by_lag[k]))
+        # each key at its own filter's delay (the jaw's faster filter lags less)
+        own = np.max(np.stack(list(by_lag.values())), 0)
         comparisons[name] = {
             "keys_moving": int(len(moving)),
             "r": {
@@ -119,6 +122,15 @@ def main(argv: list[str] | None = None) -> int:
                 names[j]: round(float(r), 3)
                 for j, r in zip(moving, by_lag[best], strict=False)
                 if r < 0.95
+            },
+            "own_lag": {
+                "median": float(np.median(own)),
+                "min": float(own.min()),
+                "below_0.95": {
+                    names[j]: round(float(r), 3)
+                    for j, r in zip(moving, own, strict=False)
+                    if r < 0.95
+                },
             },
         }
     report = {
@@ -157,6 +169,11 @@ def main(argv: list[str] | None = None) -> int:
             )
         below = c["below_0.95_at_best_lag"]
         print(f"    keys below 0.95 at lag {c['best_lag']}: {len(below)} {below}")
+        o = c["own_lag"]
+        print(
+            f"    each key at its best lag (0-2): median r {o['median']:.3f}, min {o['min']:.3f}; "
+            f"below 0.95: {len(o['below_0.95'])} {o['below_0.95']}"
+        )
     return 0
 
 

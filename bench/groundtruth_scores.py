@@ -15,6 +15,8 @@ them). Every figure is a plain float (NaN where it is undefined), so a report is
 - **Head pose**: mean absolute error per axis after removing the median offset of the
   solved angles from the truth (a capture's angles are relative to its median head).
 - **Jitter**: RMS of the second time difference of the weights, solved and truth.
+- **Fast events kept** (:func:`fast_events`): the peak of each short blink and the
+  depth of each short lip closure in the truth, against the solve's at the same frames.
 - **Landmark ceiling** (:func:`linear_read`): what the take's landmarks carry at all. A
   ridge regression from each frame's landmark motion to the true weights, trained on the
   other actors' renders (leave one actor out), is scored like a solve. No solve that
@@ -126,6 +128,71 @@ def jitter(weights: np.ndarray, breaks: Sequence[int] = ()) -> float:
     return float(np.sqrt(np.mean(d**2)))
 
 
+# A fast event lasts at most this many frames either side of its extreme frame (3-frame
+# blinks, plosive lip closures at 25 fps), and stands out of its surroundings on both
+# sides by at least its depth in the truth: a blink by 0.3, a lip closure in speech by 0.1
+# (the replayed captures open the jaw to 0.1-0.4 between closures).
+EVENT_HALF_WIDTH = 4
+EVENT_DEPTHS = {"blinks": 0.3, "closures": 0.1}
+
+
+def _pieces(n: int, breaks: Sequence[int]) -> list[tuple[int, int]]:
+    edges = [0, *sorted(int(b) for b in breaks if 0 < b < n), n]
+    return list(zip(edges[:-1], edges[1:], strict=True))
+
+
+def _events(t: np.ndarray, s: np.ndarray, sign: float, depth: float, breaks: Sequence[int]) -> dict:
+    """Fast events of one key: frames where ``sign * t`` is a peak (the highest within 2
+    frames) that rises above the lowest of the :data:`EVENT_HALF_WIDTH` frames before
+    and of those after by ``depth`` or more. Returns the count and the mean
+    depth (peak over its surroundings) of the truth and of the solve at those frames."""
+    depths_t, depths_s = [], []
+    h = EVENT_HALF_WIDTH
+    for a, b in _pieces(len(t), breaks):
+        x, y = sign * t[a:b], sign * s[a:b]
+        last = -h
+        for i in range(h, len(x) - h):
+            if x[i] < x[i - 2 : i + 3].max() or i - last <= 2:  # a plateau counts once
+                continue
+            around_t = max(x[i - h : i].min(), x[i + 1 : i + h + 1].min())
+            if x[i] - around_t < depth:
+                continue
+            around_s = max(y[i - h : i].min(), y[i + 1 : i + h + 1].min())
+            depths_t.append(x[i] - around_t)
+            depths_s.append(y[i] - around_s)
+            last = i
+    if not depths_t:
+        return {"count": 0, "truth_depth": float("nan"), "solved_depth": float("nan"),
+                "kept": float("nan")}  # fmt: skip
+    dt, ds = float(np.mean(depths_t)), float(np.mean(depths_s))
+    return {"count": len(depths_t), "truth_depth": dt, "solved_depth": ds, "kept": ds / dt}
+
+
+def fast_events(
+    truth: np.ndarray, solved: np.ndarray, names: Sequence[str], breaks: Sequence[int] = ()
+) -> dict[str, dict]:
+    """Short blinks (peaks of each eyeBlink key) and short lip closures (dips of jawOpen)
+    of the truth, and how deep the solve makes them at the same frames: ``{"blinks":
+    {count, truth_depth, solved_depth, kept}, "closures": {...}}``; ``kept`` is the
+    solve's mean depth over the truth's (1: every event as deep as the truth)."""
+    t = np.asarray(truth, np.float64)
+    s = np.asarray(solved, np.float64)
+    base = [split_side(n)[0].lower() for n in names]
+    out = {}
+    for label, key, sign in (("blinks", "eyeblink", 1.0), ("closures", "jawopen", -1.0)):
+        cols = [j for j, b in enumerate(base) if b == key]
+        depth = EVENT_DEPTHS[label]
+        parts = [_events(t[:, j], s[:, j], sign, depth, breaks) for j in cols]
+        count = sum(p["count"] for p in parts)
+        if count == 0:
+            out[label] = _events(np.zeros(0), np.zeros(0), sign, depth, ())
+            continue
+        dt = sum(p["count"] * p["truth_depth"] for p in parts if p["count"]) / count
+        ds = sum(p["count"] * p["solved_depth"] for p in parts if p["count"]) / count
+        out[label] = {"count": count, "truth_depth": dt, "solved_depth": ds, "kept": ds / dt}
+    return out
+
+
 def head_pose_errors(truth: np.ndarray, solved: np.ndarray) -> dict[str, float]:
     """Mean absolute error per axis (degrees) after removing the median of ``solved -
     truth`` per axis; also that offset and the error before removing it."""
@@ -200,6 +267,7 @@ def score(
         "groups": groups,
         "per_key": per_key,
     }
+    report["fast_events"] = fast_events(t, s, names, breaks)
     report["jitter_ratio"] = (
         report["jitter"] / report["truth_jitter"] if report["truth_jitter"] > 0 else float("nan")
     )

@@ -31,7 +31,7 @@ from .calibration import (
     read_frames,
 )
 from .errors import PipelineError
-from .solving import blend_weights, fit_rest_offsets
+from .solving import blend_weights, filter_settings, fit_rest_offsets
 
 CALIBRATION_S = 1.0  # seconds of the actor's neutral face a calibration reads
 HOLD_S = 0.5  # a lost face's last pose holds this long ...
@@ -119,7 +119,7 @@ class LiveSolver:
         self.temporal_filter = temporal_filter
         self.calibration: Calibration | None = None
         self._collecting: _Collecting | None = _Collecting()
-        self._weights_filter = dense.OneEuro(self.fps)
+        self._weights_filter = dense.OneEuro(self.fps, *filter_settings(rig.key_names))
         self._gaze_filter = dense.OneEuro(self.fps)
         self._gaze_state: tuple[np.ndarray, np.ndarray] | None = None
         self._gaze_names: list[str] = []

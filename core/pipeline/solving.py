@@ -87,6 +87,26 @@ KEY_FIT_SHARES: dict[str, float] = {
 }
 
 
+# Keys (ARKit base names) with their own One-Euro settings (min_cutoff Hz, beta, d_cutoff
+# Hz), offline and live; the others use core.solve.dense's defaults. jawOpen: a faster
+# speed estimate lets short lip closures through (on the renders' replayed speech their
+# depth went from 0.34 to 0.49 of the truth's, jawOpen r unchanged, its jitter still below
+# the truth's; real clips' jaw r 0.929 -> 0.935), where the same setting on every key
+# costs the brows and blinks on real faces (docs/benchmarks.md, "Lip closures kept").
+KEY_FILTERS: dict[str, tuple[float, float, float]] = {"jawOpen": (1.0, 8.0, 8.0)}
+
+
+def filter_settings(key_names: list[str]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(min_cutoff, beta, d_cutoff)``, each ``(m,)``: the temporal filter's settings
+    of each key (:data:`KEY_FILTERS` by base name, else the One-Euro defaults), for
+    :func:`core.solve.dense.filter_weights` and :class:`core.solve.dense.OneEuro`."""
+    default = (dense.DEFAULT_MIN_CUTOFF, dense.DEFAULT_BETA, dense.DEFAULT_D_CUTOFF)
+    table = {split_side(name)[0]: value for name, value in KEY_FILTERS.items()}
+    rows = np.array([table.get(split_side(n)[0], default) for n in key_names], np.float64)
+    rows = rows.reshape(len(key_names), 3)
+    return rows[:, 0], rows[:, 1], rows[:, 2]
+
+
 _ALL = slice(None)
 
 
@@ -208,14 +228,14 @@ def solve_dense(
     sparsity: float = landmark_fit.DEFAULT_SPARSITY,
 ) -> gp.SolveResult:
     """Weights of every frame (:func:`blend_weights`), One-Euro filtered forward and back
-    at the take's fps (blinks and plosives kept), then ``keyframes`` (the user's picks)
+    at the take's fps (blinks and plosives kept; :func:`filter_settings`), then ``keyframes`` (the user's picks)
     override the result within ``radius_s`` seconds of each. Keys measured directly on
     the take (gaze) replace the result for those keys. ``fit_share``: the landmark fit's
     share of every key (0: matching alone, 1: the fit alone; None: :func:`fit_shares`)."""
     out = blend_weights(inputs, k, fit_share, ridge, sparsity)
     try:
         if temporal_filter and inputs.frame_count > 2:
-            out = dense.filter_weights(out, inputs.fps)
+            out = dense.filter_weights(out, inputs.fps, *filter_settings(inputs.key_names))
         if keyframes:
             picks = [
                 (key.frame, half, np.asarray(pick.weights, np.float32))

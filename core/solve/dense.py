@@ -241,12 +241,15 @@ class OneEuro:
     def __init__(
         self,
         fps: float,
-        min_cutoff: float = DEFAULT_MIN_CUTOFF,
-        beta: float = DEFAULT_BETA,
-        d_cutoff: float = DEFAULT_D_CUTOFF,
+        min_cutoff: float | np.ndarray = DEFAULT_MIN_CUTOFF,
+        beta: float | np.ndarray = DEFAULT_BETA,
+        d_cutoff: float | np.ndarray = DEFAULT_D_CUTOFF,
     ) -> None:
-        self.fps, self.min_cutoff, self.beta = float(fps), float(min_cutoff), float(beta)
-        self._a_d = float(_alpha(d_cutoff, fps))
+        self.fps = float(fps)
+        # a number for every key, or ``(m,)``: each key its own setting
+        self.min_cutoff = np.asarray(min_cutoff, np.float64)
+        self.beta = np.asarray(beta, np.float64)
+        self._a_d = _alpha(d_cutoff, fps)
         self._prev: np.ndarray | None = None
         self._speed: np.ndarray | None = None
 
@@ -273,11 +276,12 @@ class OneEuro:
 def one_euro(
     x: np.ndarray,
     fps: float,
-    min_cutoff: float = DEFAULT_MIN_CUTOFF,
-    beta: float = DEFAULT_BETA,
-    d_cutoff: float = DEFAULT_D_CUTOFF,
+    min_cutoff: float | np.ndarray = DEFAULT_MIN_CUTOFF,
+    beta: float | np.ndarray = DEFAULT_BETA,
+    d_cutoff: float | np.ndarray = DEFAULT_D_CUTOFF,
 ) -> np.ndarray:
-    """One causal One-Euro pass along axis 0 of ``x (T, m)`` (float64), each column alone.
+    """One causal One-Euro pass along axis 0 of ``x (T, m)`` (float64), each column alone
+    (the settings are numbers, or ``(m,)`` arrays: one per column).
 
     Per frame ``i`` (``Te = 1 / fps`` s; ``a(f) = 1 / (1 + 1 / (2 pi f Te))``):
     speed ``dx_i = (x_i - y_{i-1}) / Te``; smoothed speed
@@ -297,9 +301,9 @@ def one_euro(
 def filter_weights(
     weights: np.ndarray,
     fps: float,
-    min_cutoff: float = DEFAULT_MIN_CUTOFF,
-    beta: float = DEFAULT_BETA,
-    d_cutoff: float = DEFAULT_D_CUTOFF,
+    min_cutoff: float | np.ndarray = DEFAULT_MIN_CUTOFF,
+    beta: float | np.ndarray = DEFAULT_BETA,
+    d_cutoff: float | np.ndarray = DEFAULT_D_CUTOFF,
     zero_phase: bool = True,
 ) -> np.ndarray:
     """One-Euro filter of each key's weight curve, ``(T, m)`` -> ``(T, m)`` float32.
@@ -310,16 +314,25 @@ def filter_weights(
         min_cutoff: cutoff in Hz when the weight is still (lower: less jitter).
         beta: cutoff increase in Hz per weight-unit/s of speed (higher: less lag on fast
             moves such as blinks and plosives).
-        d_cutoff: cutoff in Hz of the speed estimate.
+        d_cutoff: cutoff in Hz of the speed estimate (higher: a short event, such as a
+            lip closure, opens the cutoff before it is over).
         zero_phase: run the filter forward, then backward over its output (no lag; a
             bit more smoothing); False: one causal pass (lags by a few frames).
+
+    ``min_cutoff``, ``beta`` and ``d_cutoff`` are numbers, or ``(m,)`` arrays: each key
+    its own setting.
     """
     w = _array("weights", weights, 2)
     _finite("weights", w)
+    settings = {"min_cutoff": min_cutoff, "beta": beta, "d_cutoff": d_cutoff}
+    for name, v in settings.items():
+        a = np.asarray(v, np.float64)
+        if a.ndim > 1 or (a.ndim == 1 and a.shape != (w.shape[1],)):
+            raise DenseSolveError(f"{name} must be a number or one per key ({w.shape[1]},)")
     for name, v in (("fps", fps), ("min_cutoff", min_cutoff), ("d_cutoff", d_cutoff)):
-        if not np.isfinite(v) or v <= 0:
+        if not np.all(np.isfinite(v)) or np.any(np.asarray(v) <= 0):
             raise DenseSolveError(f"{name} must be positive, got {v}")
-    if not np.isfinite(beta) or beta < 0:
+    if not np.all(np.isfinite(beta)) or np.any(np.asarray(beta) < 0):
         raise DenseSolveError(f"beta must be >= 0, got {beta}")
     y = one_euro(w, fps, min_cutoff, beta, d_cutoff)
     if zero_phase:

@@ -211,3 +211,28 @@ def test_linear_read_ridge_is_unit_free_and_bad_input_is_refused():
         gs.linear_read(x, truth, np.zeros(120))
     with pytest.raises(ValueError, match="disagree"):
         gs.linear_read(x[:10], truth, groups)
+
+
+def test_fast_events_measure_short_blinks_and_lip_closures():
+    names = ["eyeBlink_L", "jawOpen", "mouthSmile_L"]
+    t = np.zeros((40, 3))
+    t[10:13, 0] = 1.0  # a 3-frame blink
+    t[:, 1] = 0.6
+    t[25, 1] = 0.0  # a 1-frame closure from 0.6
+    t[30:40, 2] = np.linspace(0, 1, 10)  # a slow smile is no event
+    s = t.copy()
+    s[10:13, 0] = 0.5  # half the blink
+    s[25, 1] = 0.3  # half the closure
+    ev = gs.fast_events(t, s, names)
+    assert ev["blinks"]["count"] == 1  # the plateau counts once
+    assert ev["blinks"]["truth_depth"] == pytest.approx(1.0)
+    assert ev["blinks"]["kept"] == pytest.approx(0.5)
+    assert ev["closures"]["count"] == 1
+    assert ev["closures"]["truth_depth"] == pytest.approx(0.6)
+    assert ev["closures"]["solved_depth"] == pytest.approx(0.3)
+    # a break between takes splits the series: an event needs its frames on both sides
+    assert gs.fast_events(t, s, names, breaks=[12])["blinks"]["count"] == 0
+    # a slow rise is not an event, and no event gives NaN
+    still = gs.fast_events(t[:, 2:], s[:, 2:], ["eyeBlink_L"])
+    assert still["blinks"]["count"] == 0 and math.isnan(still["blinks"]["kept"])
+    assert gs.score(t, s, names)["fast_events"]["closures"]["kept"] == pytest.approx(0.5)

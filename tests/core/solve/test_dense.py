@@ -9,6 +9,7 @@ import pytest
 
 from fpc.core.solve.dense import (
     DenseSolveError,
+    OneEuro,
     apply_keyframes,
     dense_solve,
     estimate_lag,
@@ -223,6 +224,41 @@ def test_filter_keeps_constants_and_checks_input():
         filter_weights(np.array([[0.0], [np.nan]]), FPS)
     with pytest.raises(DenseSolveError, match="2-D"):
         filter_weights(np.zeros(5), FPS)
+
+
+def test_each_key_its_own_filter_setting():
+    rng = np.random.default_rng(5)
+    x = rng.uniform(0.0, 1.0, (80, 3))
+    mc, beta, dc = np.array([1.0, 2.0, 1.0]), np.array([4.0, 0.0, 8.0]), np.array([2.0, 2.0, 8.0])
+    both = filter_weights(x, FPS, mc, beta, dc)
+    for j in range(3):  # the same as filtering each column alone with its setting
+        alone = filter_weights(x[:, [j]], FPS, mc[j], beta[j], dc[j])
+        np.testing.assert_allclose(both[:, j], alone[:, 0], atol=1e-6)
+    stream = OneEuro(FPS, mc, beta, dc)  # the live filter takes them too
+    causal = np.stack([stream.step(row) for row in x])
+    np.testing.assert_allclose(
+        causal, filter_weights(x, FPS, mc, beta, dc, zero_phase=False), atol=1e-6
+    )
+    with pytest.raises(DenseSolveError, match="one per key"):
+        filter_weights(x, FPS, min_cutoff=np.ones(2))
+    with pytest.raises(DenseSolveError, match="d_cutoff must be positive"):
+        filter_weights(x, FPS, d_cutoff=np.array([2.0, 0.0, 2.0]))
+
+
+def test_a_faster_speed_estimate_keeps_a_short_lip_closure():
+    """A 2-frame closure of 0.15 in speech (the jaw at 0.2 around it): the jaw's own
+    setting (core.pipeline.solving.KEY_FILTERS) keeps more of its depth."""
+    from fpc.core.pipeline.solving import filter_settings
+
+    jaw = np.full(120, 0.2)
+    jaw[60:62] = 0.05
+    mc, beta, dc = filter_settings(["jawOpen", "browInnerUp"])
+    assert (mc[1], beta[1], dc[1]) == (1.0, 4.0, 2.0)  # the defaults for the rest
+    x = np.stack([jaw, jaw], 1)
+    out = filter_weights(x, FPS, mc, beta, dc)
+    depth = 0.2 - out[55:67].min(0)
+    assert depth[0] > 1.2 * depth[1]  # 0.12 against 0.10 at 30 fps
+    assert depth[0] > 0.75 * 0.15
 
 
 # ------------------------------------------------------------------------- keyframes
