@@ -33,6 +33,7 @@ from ..core.common.regions import HALF_REGIONS, REGION_LANDMARKS
 from ..core.expression.matching import matching_accuracy, neutral_normalised
 from ..core.expression.training import Schedule, train_expression_encoders
 from ..core.pipeline.feature_sets import dataset_features, landmark_features
+from ..core.pipeline.solving import filter_settings
 from ..core.rig.dataset import Dataset
 from ..core.rig.poses import augment
 from ..core.solve import dense
@@ -230,7 +231,9 @@ def _dense_figures(
         "examples": count,
         "library_only_mae": _mae(lib_only, weights_true),
         "augmented_mae": _mae(augmented, weights_true),
-        "augmented_filtered_mae": _mae(dense.filter_weights(augmented, FPS), weights_true),
+        "augmented_filtered_mae": _mae(
+            dense.filter_weights(augmented, FPS, *filter_settings(keys)), weights_true
+        ),
     }
 
 

@@ -73,11 +73,12 @@ FIT_SHARE = 0.5
 #   and mouthClose, which the matching, trained on many identities, reads as the jaw
 #   (16 shared clips, jawOpen against the lip gap: ICT 0.90 -> 0.93, sample head 0.90 ->
 #   0.92; the renders with known weights unchanged);
-# - the squints, the sneer and the upper lip's shrug: the matching guesses them from neighbours that have them
-#   (cheekSquint 0.08 on average on the sample head, 0.13 error on renders), where the
-#   fit, which sees them hardly at all, keeps them near 0. Chosen on both rigs and in
-#   every leave-one-actor-out split of the renders; the keys the real-recording judge
-#   measures (brows, blinks, smile, pucker, press) keep FIT_SHARE, which serves them best.
+# - the squints, the sneer and the upper lip's shrug: the matching guesses them from
+#   neighbours that have them (cheekSquint 0.08 on average on the sample head, 0.13 error
+#   on renders), where the fit, which sees them hardly at all, keeps them near 0. Chosen
+#   on both rigs and in every leave-one-actor-out split of the renders; the keys the
+#   real-recording judge measures (brows, blinks, smile, pucker, press) keep FIT_SHARE,
+#   which serves them best.
 KEY_FIT_SHARES: dict[str, float] = {
     "jawOpen": 0.25,
     "eyeSquint": 1.0,
@@ -228,8 +229,9 @@ def solve_dense(
     sparsity: float = landmark_fit.DEFAULT_SPARSITY,
 ) -> gp.SolveResult:
     """Weights of every frame (:func:`blend_weights`), One-Euro filtered forward and back
-    at the take's fps (blinks and plosives kept; :func:`filter_settings`), then ``keyframes`` (the user's picks)
-    override the result within ``radius_s`` seconds of each. Keys measured directly on
+    at the take's fps (blinks and plosives kept; :func:`filter_settings`), then
+    ``keyframes`` (the user's picks) override the result within ``radius_s`` seconds of
+    each. Keys measured directly on
     the take (gaze) replace the result for those keys. ``fit_share``: the landmark fit's
     share of every key (0: matching alone, 1: the fit alone; None: :func:`fit_shares`)."""
     out = blend_weights(inputs, k, fit_share, ridge, sparsity)
