@@ -141,12 +141,14 @@ def _pieces(n: int, breaks: Sequence[int]) -> list[tuple[int, int]]:
     return list(zip(edges[:-1], edges[1:], strict=True))
 
 
-def _events(t: np.ndarray, s: np.ndarray, sign: float, depth: float, breaks: Sequence[int]) -> dict:
+def _event_depths(
+    t: np.ndarray, s: np.ndarray, sign: float, depth: float, breaks: Sequence[int]
+) -> list[tuple[float, float]]:
     """Fast events of one key: frames where ``sign * t`` is a peak (the highest within 2
     frames) that rises above the lowest of the :data:`EVENT_HALF_WIDTH` frames before
-    and of those after by ``depth`` or more. Returns the count and the mean
-    depth (peak over its surroundings) of the truth and of the solve at those frames."""
-    depths_t, depths_s = [], []
+    and of those after by ``depth`` or more. Returns each event's ``(truth depth, solved
+    depth)``: its peak over its surroundings, in the truth and in the solve."""
+    out = []
     h = EVENT_HALF_WIDTH
     for a, b in _pieces(len(t), breaks):
         x, y = sign * t[a:b], sign * s[a:b]
@@ -158,14 +160,9 @@ def _events(t: np.ndarray, s: np.ndarray, sign: float, depth: float, breaks: Seq
             if x[i] - around_t < depth:
                 continue
             around_s = max(y[i - h : i].min(), y[i + 1 : i + h + 1].min())
-            depths_t.append(x[i] - around_t)
-            depths_s.append(y[i] - around_s)
+            out.append((x[i] - around_t, y[i] - around_s))
             last = i
-    if not depths_t:
-        return {"count": 0, "truth_depth": float("nan"), "solved_depth": float("nan"),
-                "kept": float("nan")}  # fmt: skip
-    dt, ds = float(np.mean(depths_t)), float(np.mean(depths_s))
-    return {"count": len(depths_t), "truth_depth": dt, "solved_depth": ds, "kept": ds / dt}
+    return out
 
 
 def fast_events(
@@ -173,23 +170,27 @@ def fast_events(
 ) -> dict[str, dict]:
     """Short blinks (peaks of each eyeBlink key) and short lip closures (dips of jawOpen)
     of the truth, and how deep the solve makes them at the same frames: ``{"blinks":
-    {count, truth_depth, solved_depth, kept}, "closures": {...}}``; ``kept`` is the
-    solve's mean depth over the truth's (1: every event as deep as the truth)."""
+    {count, truth_depth, solved_depth, kept}, "closures": {...}}``, the depths averaged
+    over the events (NaN without any); ``kept`` is the solve's mean depth over the
+    truth's (1: every event as deep as the truth)."""
     t = np.asarray(truth, np.float64)
     s = np.asarray(solved, np.float64)
     base = [split_side(n)[0].lower() for n in names]
     out = {}
     for label, key, sign in (("blinks", "eyeblink", 1.0), ("closures", "jawopen", -1.0)):
-        cols = [j for j, b in enumerate(base) if b == key]
-        depth = EVENT_DEPTHS[label]
-        parts = [_events(t[:, j], s[:, j], sign, depth, breaks) for j in cols]
-        count = sum(p["count"] for p in parts)
-        if count == 0:
-            out[label] = _events(np.zeros(0), np.zeros(0), sign, depth, ())
-            continue
-        dt = sum(p["count"] * p["truth_depth"] for p in parts if p["count"]) / count
-        ds = sum(p["count"] * p["solved_depth"] for p in parts if p["count"]) / count
-        out[label] = {"count": count, "truth_depth": dt, "solved_depth": ds, "kept": ds / dt}
+        depths = [
+            pair
+            for j, b in enumerate(base)
+            if b == key
+            for pair in _event_depths(t[:, j], s[:, j], sign, EVENT_DEPTHS[label], breaks)
+        ]
+        dt, ds = np.mean(depths, 0) if depths else (float("nan"), float("nan"))
+        out[label] = {
+            "count": len(depths),
+            "truth_depth": float(dt),
+            "solved_depth": float(ds),
+            "kept": float(ds / dt) if depths else float("nan"),
+        }
     return out
 
 

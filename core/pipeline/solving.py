@@ -102,10 +102,17 @@ def filter_settings(key_names: list[str]) -> tuple[np.ndarray, np.ndarray, np.nd
     of each key (:data:`KEY_FILTERS` by base name, else the One-Euro defaults), for
     :func:`core.solve.dense.filter_weights` and :class:`core.solve.dense.OneEuro`."""
     default = (dense.DEFAULT_MIN_CUTOFF, dense.DEFAULT_BETA, dense.DEFAULT_D_CUTOFF)
-    table = {split_side(name)[0]: value for name, value in KEY_FILTERS.items()}
-    rows = np.array([table.get(split_side(n)[0], default) for n in key_names], np.float64)
+    rows = np.array(by_base_name(key_names, KEY_FILTERS, default), np.float64)
     rows = rows.reshape(len(key_names), 3)
     return rows[:, 0], rows[:, 1], rows[:, 2]
+
+
+def by_base_name(key_names: list[str], table: dict, default) -> list:
+    """Each of ``key_names``' value in ``table`` (keyed by ARKit names), matched by base
+    name whatever the case, separators or side suffix (``jaw_open``, ``eyeSquintLeft``),
+    else ``default``."""
+    bases = {split_side(name)[0]: value for name, value in table.items()}
+    return [bases.get(split_side(n)[0], default) for n in key_names]
 
 
 _ALL = slice(None)
@@ -188,8 +195,7 @@ def fit_shares(key_names: list[str], fit_share: float | None = None) -> np.ndarr
         if not 0.0 <= fit_share <= 1.0:
             raise PipelineError(f"the fit's share must be in [0, 1], not {fit_share}")
         return np.full(len(key_names), float(fit_share))
-    table = {split_side(name)[0]: share for name, share in KEY_FIT_SHARES.items()}
-    return np.array([table.get(split_side(n)[0], FIT_SHARE) for n in key_names], np.float64)
+    return np.array(by_base_name(key_names, KEY_FIT_SHARES, FIT_SHARE), np.float64)
 
 
 def blend_weights(
