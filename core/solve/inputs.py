@@ -171,19 +171,20 @@ class SolveInputs:
 
     def with_floor(self, weights: np.ndarray) -> np.ndarray:
         """``weights (T, m)`` with the floor keys raised to their floor (a copy)."""
-        out = np.array(weights, np.float32)
-        if self.floor_weights is not None:
-            for j, name in enumerate(self.floor_names):
-                k = self.key_names.index(name)
-                out[:, k] = np.maximum(out[:, k], self.floor_weights[:, j])
-        return out
+        return self._merged(weights, self.floor_names, self.floor_weights, np.maximum)
 
     def with_direct(self, weights: np.ndarray) -> np.ndarray:
         """``weights (T, m)`` with the directly measured keys put in (a copy)."""
+        return self._merged(weights, self.direct_names, self.direct_weights, lambda _, m: m)
+
+    def _merged(self, weights, names: list[str], columns: np.ndarray | None, combine):
+        """A float32 copy of ``weights (T, m)`` whose key ``names[j]`` is ``combine(its
+        weights, columns[:, j])``; unchanged where ``columns`` is None."""
         out = np.array(weights, np.float32)
-        if self.direct_weights is not None:
-            for j, name in enumerate(self.direct_names):
-                out[:, self.key_names.index(name)] = self.direct_weights[:, j]
+        if columns is not None:
+            for j, name in enumerate(names):
+                k = self.key_names.index(name)
+                out[:, k] = combine(out[:, k], columns[:, j])
         return out
 
     def examples(self) -> tuple[dict[str, np.ndarray], np.ndarray]:
