@@ -26,6 +26,9 @@ RIGHT, LEFT = 0, 1
 
 # (subject's-right end, subject's-left end, iris centre) per eye.
 _EYE_AXES = ((33, 133, 468), (362, 263, 473))
+# Points around each eye that the head-pose fit holds still (head_pose.CANTHUS_INDICES,
+# per eye): where they move after frontalisation, the face mesh itself has tilted.
+_CANTHUS = ((130, 243, 244, 226, 112), (359, 463, 464, 446, 341))
 # Lid pairs (upper, lower) at the middle of each eye, for the lid gap.
 _LID_PAIRS = (((159, 145), (158, 153), (160, 144)), ((386, 374), (385, 380), (387, 373)))
 
@@ -36,7 +39,9 @@ _LID_PAIRS = (((159, 145), (158, 153), (160, 144)), ((386, 374), (385, 380), (38
 # which moves the pupil by 0.24 (horizontal) and 0.19 (vertical) of the rig's own eye
 # width; MediaPipe reads about 60% of the horizontal motion against its wider eye
 # corners, 40% upwards and 25% downwards (the lowered upper lid covers the iris).
-# For other faces, measure: offset at a known extreme look minus the rest offset.
+# For other faces, measure: offset at a known extreme look minus the rest offset. (Measured
+# before the canthus drift was taken out of the vertical offset, which reads the sample
+# head's vertical glances a little smaller: bench_head_pose, docs/benchmarks.md.)
 GAIN_HORIZONTAL = 0.14
 GAIN_UP = 0.08
 GAIN_DOWN = 0.045
@@ -106,7 +111,9 @@ def iris_offsets(points: np.ndarray, reference: np.ndarray | None = None) -> np.
             corners give every frame's eye middle, axis and width. Recommended with
             frontalised points: there the eye does not move, and a frame's own corners
             jitter with the iris (MediaPipe drags them along), which shrinks and
-            blurs the offsets. Default: each frame's own corners.
+            blurs the offsets. With it, the vertical offset also discounts the drift of
+            the eye's canthus points from the reference (the mesh tilting with an
+            expression). Default: each frame's own corners.
     Returns:
         0 is the middle of the eye; horizontal positive towards the subject's left,
         vertical positive up (module docstring). Missing points give NaN.
@@ -119,6 +126,14 @@ def iris_offsets(points: np.ndarray, reference: np.ndarray | None = None) -> np.
         mid, u, width = _eye_frame(frame_xy, eye)
         up = np.stack([u[:, 1], -u[:, 0]], axis=-1)  # u turned a quarter towards image up
         d = xy[:, _EYE_AXES[eye][2]] - mid
+        if corners is not None:
+            # The face mesh tilts a little with expressions (a smile reads as a 2-3 degree
+            # nod), which fixed reference corners would read as a glance; the eye's own
+            # canthus points tilt with it. Vertically only: sideways the same shift cost the
+            # horizontal gaze (docs/benchmarks.md, "Gaze that a smile does not move").
+            canthus = list(_CANTHUS[eye])
+            drift = (xy[:, canthus] - corners[:, canthus]).mean(axis=1)
+            d = d - np.einsum("tc,tc->t", drift, up)[:, None] * up
         with np.errstate(invalid="ignore", divide="ignore"):
             out[:, eye, 0] = np.einsum("tc,tc->t", d, u) / width
             out[:, eye, 1] = np.einsum("tc,tc->t", d, up) / width

@@ -63,6 +63,24 @@ def test_reference_corners() -> None:
     np.testing.assert_allclose(off[0, 0], [0.2, 0.0], atol=1e-12)
 
 
+def test_reference_offsets_follow_the_mesh_tilting_around_the_eye() -> None:
+    """A face mesh that tilts with an expression moves the iris and the eye's canthus
+    points together: no glance. The iris moving alone is one; the canthus points moving
+    sideways leave the horizontal gaze as it was."""
+    rest = synthetic(np.zeros(1), np.zeros(1))[0]
+    pts = synthetic(np.array([0.1, 0.1, 0.1]), np.array([0.0, 0.05, 0.0]))
+    right, left = (130, 243, 244, 226, 112), (359, 463, 464, 446, 341)
+    for eye, iris in ((right, 468), (left, 473)):
+        pts[0, [*eye, iris], 1] -= 0.05 * WIDTH  # frame 0: the whole eye region up
+        pts[2, list(eye), 0] += 0.05 * WIDTH  # frame 2: the canthus points sideways
+    off = gaze.iris_offsets(pts, reference=rest)
+    np.testing.assert_allclose(off[0], [[0.1, 0.0], [0.1, 0.0]], atol=1e-12)
+    np.testing.assert_allclose(off[1], [[0.1, 0.05], [0.1, 0.05]], atol=1e-12)
+    np.testing.assert_allclose(off[2], [[0.1, 0.0], [0.1, 0.0]], atol=1e-12)
+    # without a reference the frame's own corners measure, as before
+    np.testing.assert_allclose(gaze.iris_offsets(pts)[0], [[0.1, 0.05], [0.1, 0.05]], atol=1e-12)
+
+
 def test_in_out_up_down_keys() -> None:
     h = np.array([0.0, 0.1, -0.1, 0.0, 0.0])
     v = np.array([0.0, 0.0, 0.0, 0.06, -0.04])
