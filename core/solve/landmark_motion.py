@@ -13,6 +13,11 @@ weights (to 0.02 px), and a key's basis row predicts its motion on the rig.
 Each half reads the points its keys move: the upper half the brows, eyes and nose
 (``noseSneer``), the lower half the mouth and the jaw line below the ears (``jawOpen``,
 ``jawLeft``/``jawRight`` move the chin more than the lips).
+
+Points already frontalised by a 3-D head pose (a face-mesh take, or a rig's projections,
+whose head is still) keep their upper half as it is (``frontal``): a similarity on the
+anchors would move the brows with the eye corners, which the face mesh drags along with
+squints and blinks.
 """
 
 from __future__ import annotations
@@ -63,31 +68,41 @@ def interocular(rest: np.ndarray) -> float:
     return iod
 
 
-def motion_offsets(landmarks: np.ndarray, rest: np.ndarray) -> dict[str, np.ndarray]:
+def motion_offsets(
+    landmarks: np.ndarray, rest: np.ndarray, frontal: bool = False
+) -> dict[str, np.ndarray]:
     """Half -> ``(T, 2 P)`` float32: each frame of ``landmarks (T, 68, 2)`` put onto
     ``rest (68, 2)`` by a similarity on :data:`ANCHORS`, minus the rest face, over the
     rest's inter-ocular distance; the half's :data:`FIT_POINTS`, (x, y) interleaved.
-    Frames with a NaN anchor come back NaN."""
+    ``frontal``: the landmarks are frontalised already, and the upper half is read
+    without the similarity (module docstring). Frames with a NaN anchor come back NaN."""
     lm = _landmarks("landmarks", landmarks, 3)
     ref = _landmarks("rest", rest, 2)
     iod = interocular(ref)
     idx = list(ANCHORS)
     scale, rot, trans = fit_similarity(lm[:, idx], ref[idx])
     aligned = scale[:, None, None] * np.einsum("tij,tnj->tni", rot, lm) + trans[:, None]
-    moved = (aligned - ref) / iod
+    # NaN anchors give a NaN similarity, so the frame stays NaN read as it is too.
+    unaligned = np.where(np.isfinite(scale)[:, None, None], lm, np.nan)
+    read = {UPPER: unaligned if frontal else aligned, LOWER: aligned}
     return {
-        h: moved[:, list(points)].reshape(len(lm), -1).astype(np.float32)
+        h: ((read[h][:, list(points)] - ref[list(points)]) / iod)
+        .reshape(len(lm), -1)
+        .astype(np.float32)
         for h, points in FIT_POINTS.items()
     }
 
 
-def key_basis(single_key_landmarks: np.ndarray, halves: list[str]) -> dict[str, np.ndarray]:
+def key_basis(
+    single_key_landmarks: np.ndarray, halves: list[str], frontal: bool = False
+) -> dict[str, np.ndarray]:
     """Half -> ``(m, 2 P)``: each key's motion at weight 1 (:func:`motion_offsets` of
     ``single_key_landmarks (1 + m, 68, 2)``: the neutral, then key j alone at 1) against
-    the neutral; rows of the other half's keys are zero."""
+    the neutral; rows of the other half's keys are zero. ``frontal``: as the take's
+    (a still head's projections are frontal)."""
     lm = _landmarks("single_key_landmarks", single_key_landmarks, 3)
     if len(halves) != len(lm) - 1:
         raise LandmarkMotionError(f"{len(lm) - 1} single-key poses but {len(halves)} key halves")
-    offsets = motion_offsets(lm[1:], lm[0])
+    offsets = motion_offsets(lm[1:], lm[0], frontal)
     side = np.asarray(halves)
     return {h: np.where((side == h)[:, None], offsets[h], 0.0) for h in FIT_POINTS}

@@ -72,12 +72,15 @@ def _project_evaluated(objects, weights, key_names, size, framing) -> np.ndarray
     return out
 
 
-def key_basis(target, rig, key_names: list[str], framing=None) -> dict[str, np.ndarray]:
+def key_basis(
+    target, rig, key_names: list[str], framing=None, frontal: bool = True
+) -> dict[str, np.ndarray]:
     """Half -> ``(m, D)``: each key's landmark motion at weight 1 on ``target`` from its
     neutral (projected, no render; :func:`core.solve.landmark_motion.key_basis`); rows of
-    the other half's keys are zero."""
+    the other half's keys are zero. ``frontal``: measured as a face-mesh take's motion
+    is (False: as a landmark file's)."""
     lms = project_landmarks([target], single_key_poses(len(key_names)), key_names, 256, framing)[0]
-    return landmark_motion.key_basis(lms, list(rig.halves))
+    return landmark_motion.key_basis(lms, list(rig.halves), frontal)
 
 
 def library_codes(
@@ -92,6 +95,7 @@ def library_codes(
     keypoint_cache: Path | None = None,
     notify: Callable[[str], None] = lambda _m: None,
     should_cancel: Callable[[], bool] | None = None,
+    frontal: bool = True,
 ):
     """Codes of every library pose on ``target``: half -> ``(M, c)``, thumbnail paths
     relative to ``cache_dir`` (rendered small with Workbench; existing ones are reused),
@@ -100,7 +104,8 @@ def library_codes(
     :data:`DENSE_EXAMPLES`) Sec. 4.3 augmented poses of the library and each key alone,
     on ``target`` too. Exact landmarks are projected (no render). A landmark-model
     encoder reads renders instead (:func:`.motion_library.rig_keypoints`, kept in
-    ``keypoint_cache``; ``progress`` hears each render)."""
+    ``keypoint_cache``; ``progress`` hears each render). ``frontal``: the fit basis is
+    measured as the take's motion is (:func:`key_basis`)."""
     key_names = list(library.key_names)
     examples = DENSE_EXAMPLES if examples is None else examples
     thumbs: list[str] = []
@@ -136,7 +141,8 @@ def library_codes(
         lib_codes = {h: c[1 : 1 + len(library)] for h, c in codes.items()}
         if rig is None:
             return lib_codes, thumbs, None
-        return lib_codes, thumbs, (codes, poses, key_basis(target, rig, key_names))
+        basis = key_basis(target, rig, key_names, frontal=frontal)
+        return lib_codes, thumbs, (codes, poses, basis)
     # A landmark model reads renders: each key alone, the library and, with ``rig``, the
     # examples, rendered once per rig and model (cached in ``keypoint_cache``).
     found = rig_keypoints(
@@ -201,6 +207,7 @@ def solve_inputs(
             keypoint_cache=keypoint_cache,
             notify=notify,
             should_cancel=should_cancel,
+            frontal=motion.calibration is not None and motion.calibration.reference is not None,
         )
     except ft.FeatureError as exc:
         raise PipelineError(f"{take.folder}: {exc}") from exc

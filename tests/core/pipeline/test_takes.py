@@ -213,6 +213,27 @@ def test_fit_offsets_per_half_from_each_half_rest_frame():
         takes.fit_offsets(takes.TakeMotion(lm), rest_frame=5)
 
 
+def test_fit_offsets_read_a_face_mesh_upper_half_as_frontal():
+    """A calibration with a head reference (a face-mesh take) reads the upper half without
+    the per-frame similarity; a landmark file's (no reference) keeps it."""
+    from fpc.core.solve.landmark_motion import motion_offsets
+
+    lm, _ = _expressive_take()
+    lm[3, [36, 39, 42, 45], 1] += 2.0  # a squint drags the eye corners
+    file_cal = calibration.face_calibration(lm)
+    mesh_cal = calibration.face_calibration(lm)
+    mesh_cal.reference = np.zeros((478, 3))
+    rest = file_cal.rest_landmarks["upper"]
+    for cal, frontal in ((file_cal, False), (mesh_cal, True)):
+        off = calibration.fit_offsets(lm, cal)
+        want = motion_offsets(lm, rest, frontal)["upper"]
+        np.testing.assert_allclose(off["upper"], want, atol=1e-6)
+    assert not np.allclose(
+        calibration.fit_offsets(lm, file_cal)["upper"][3],
+        calibration.fit_offsets(lm, mesh_cal)["upper"][3],
+    )
+
+
 def test_a_damaged_landmarks_npy_is_a_clean_refusal(tmp_path):
     path = tmp_path / "lm.npy"
     np.save(path, np.zeros((3, 68, 2), np.float32))

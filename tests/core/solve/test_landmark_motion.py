@@ -48,6 +48,33 @@ def test_offsets_in_interocular_units_and_blind_to_pose_and_size():
     )
 
 
+def test_frontal_upper_half_is_read_without_the_anchors_similarity():
+    """A squint drags the eye corners (anchors) down 2 px with the brows still: aligned on
+    the anchors, the brows would seem to rise; read frontal, they stay. The lower half is
+    aligned either way."""
+    rest = _face()
+    frame = rest.copy()
+    frame[[36, 39, 42, 45], 1] += 2.0
+    frame[57, 1] += 6.0
+    upper = FIT_POINTS["upper"]
+    aligned = motion_offsets(frame[None], rest)
+    frontal = motion_offsets(frame[None], rest, frontal=True)
+    iod = interocular(rest)
+    brows = frontal["upper"][0].reshape(-1, 2)[[upper.index(i) for i in range(17, 27)]]
+    np.testing.assert_allclose(brows, 0.0, atol=1e-9)
+    corner = frontal["upper"][0].reshape(-1, 2)[upper.index(36)]
+    np.testing.assert_allclose(corner, [0.0, 2.0 / iod], atol=1e-9)
+    seeming = aligned["upper"][0].reshape(-1, 2)[[upper.index(i) for i in range(17, 27)], 1]
+    assert (seeming < -0.5 / iod).all()  # the similarity lifted the still brows
+    np.testing.assert_array_equal(frontal["lower"], aligned["lower"])
+    # a frame without its anchors stays NaN; a rig's basis reads as the take does
+    missing = frame.copy()
+    missing[27] = np.nan
+    assert np.isnan(motion_offsets(missing[None], rest, frontal=True)["upper"]).all()
+    basis = key_basis(np.stack([rest, frame]), ["upper"], frontal=True)
+    np.testing.assert_allclose(basis["upper"][0], frontal["upper"][0], atol=1e-6)
+
+
 def test_fit_points_cover_brows_eyes_nose_mouth_and_chin_but_not_anchors_twice():
     assert set(range(17, 27)) <= set(FIT_POINTS["upper"])
     assert set(range(36, 48)) <= set(FIT_POINTS["upper"])
