@@ -2,9 +2,9 @@
 rig (numpy only).
 
 A frame's motion is its 68 points' displacement from the rest face, after a similarity
-fitted on points that expressions barely move (eye corners and nose bridge) has put the
-frame onto the rest face, in units of the rest face's inter-ocular distance (outer eye
-corners 36-45). Both sides go through :func:`motion_offsets`: the take's frames against
+fitted on points that expressions barely move (the outer eye corners and the nose bridge)
+has put the frame onto the rest face, in units of the rest face's inter-ocular distance
+(outer eye corners 36-45). Both sides go through :func:`motion_offsets`: the take's frames against
 the actor's rest frame, and each shape key at weight 1 against the rig's neutral
 (:func:`key_basis`). So the basis and the take agree in alignment and units whatever the
 size of the face, its crop or its position; the rig's landmarks are linear in the
@@ -39,8 +39,11 @@ from ..common.regions import (
 )
 from ..take.landmark_geometry import fit_similarity
 
-# Points that expressions move least: the four eye corners and the nose bridge.
-ANCHORS: tuple[int, ...] = (36, 39, 42, 45, 27, 28)
+# Points that expressions move least: the outer eye corners and the nose bridge. Not the
+# inner corners (39, 42): the face mesh moves them with squints, frowns and blinks, and
+# aligning on them cost lip press and smile (docs/benchmarks.md, "The lower half's
+# anchors").
+ANCHORS: tuple[int, ...] = (36, 45, 27, 28, 29, 30)
 FIT_POINTS: dict[str, tuple[int, ...]] = {
     UPPER: RIGHT_BROW + LEFT_BROW + NOSE[4:] + RIGHT_EYE_POINTS + LEFT_EYE_POINTS,
     LOWER: JAW[3:14] + OUTER_LIPS + INNER_LIPS,
