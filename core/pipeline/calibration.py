@@ -55,6 +55,12 @@ class Calibration:
     rest_openness: np.ndarray | None = None
     fit_zero: dict[str, np.ndarray] | None = None
 
+    @property
+    def frontal(self) -> bool:
+        """The frames were read against a head reference, so their landmarks are
+        frontalised (a face-mesh take; a landmark file's are not)."""
+        return self.reference is not None
+
 
 @dataclass
 class FrameReadings:
@@ -231,18 +237,17 @@ def fit_offsets(landmarks: np.ndarray, cal: Calibration) -> dict[str, np.ndarray
     """Half -> ``(T, D)`` the landmark motion of frames ``(T, 68, 2)`` from that half's rest
     face (:func:`core.solve.landmark_motion.motion_offsets`), the input of
     :mod:`core.solve.landmark_fit`; :data:`BLOCK_FRAMES` frames at a time (each frame's
-    offsets depend on that frame alone). Landmarks read against a head reference are
-    frontal (``motion_offsets``' ``frontal``); a landmark file's are not."""
+    offsets depend on that frame alone), read as frontal where ``cal`` is
+    (:attr:`Calibration.frontal`)."""
     from ..solve.landmark_motion import LandmarkMotionError, motion_offsets
 
     count = len(landmarks)
-    frontal = cal.reference is not None
     out: dict[str, np.ndarray] = {}
     try:
         for a in range(0, max(count, 1), BLOCK_FRAMES):
             for h in HALVES:
                 block = landmarks[a : a + BLOCK_FRAMES]
-                part = motion_offsets(block, cal.rest_landmarks[h], frontal)[h]
+                part = motion_offsets(block, cal.rest_landmarks[h], cal.frontal)[h]
                 if h not in out:
                     out[h] = np.empty((count, part.shape[1]), part.dtype)
                 out[h][a : a + len(part)] = part

@@ -21,14 +21,17 @@ from collections.abc import Iterable, Mapping
 
 import numpy as np
 
+from ..take.head_pose import CANTHUS_INDICES
+
 N_POINTS = 478
 RIGHT, LEFT = 0, 1
 
 # (subject's-right end, subject's-left end, iris centre) per eye.
 _EYE_AXES = ((33, 133, 468), (362, 263, 473))
-# Points around each eye that the head-pose fit holds still (head_pose.CANTHUS_INDICES,
-# per eye): where they move after frontalisation, the face mesh itself has tilted.
-_CANTHUS = ((130, 243, 244, 226, 112), (359, 463, 464, 446, 341))
+# Points around each eye that the head-pose fit holds still (its canthus anchors, which
+# alternate right, left): where they move after frontalisation, the face mesh itself has
+# tilted.
+_CANTHUS = (CANTHUS_INDICES[0::2], CANTHUS_INDICES[1::2])
 # Lid pairs (upper, lower) at the middle of each eye, for the lid gap.
 _LID_PAIRS = (((159, 145), (158, 153), (160, 144)), ((386, 374), (385, 380), (387, 373)))
 

@@ -4,8 +4,8 @@ rig (numpy only).
 A frame's motion is its 68 points' displacement from the rest face, after a similarity
 fitted on points that expressions barely move (the outer eye corners and the nose bridge)
 has put the frame onto the rest face, in units of the rest face's inter-ocular distance
-(outer eye corners 36-45). Both sides go through :func:`motion_offsets`: the take's frames against
-the actor's rest frame, and each shape key at weight 1 against the rig's neutral
+(outer eye corners 36-45). Both sides go through :func:`motion_offsets`: the take's frames
+against the actor's rest frame, and each shape key at weight 1 against the rig's neutral
 (:func:`key_basis`). So the basis and the take agree in alignment and units whatever the
 size of the face, its crop or its position; the rig's landmarks are linear in the
 weights (to 0.02 px), and a key's basis row predicts its motion on the rig.
@@ -85,9 +85,9 @@ def motion_offsets(
     idx = list(ANCHORS)
     scale, rot, trans = fit_similarity(lm[:, idx], ref[idx])
     aligned = scale[:, None, None] * np.einsum("tij,tnj->tni", rot, lm) + trans[:, None]
-    # NaN anchors give a NaN similarity, so the frame stays NaN read as it is too.
-    unaligned = np.where(np.isfinite(scale)[:, None, None], lm, np.nan)
-    read = {UPPER: unaligned if frontal else aligned, LOWER: aligned}
+    read = {UPPER: aligned, LOWER: aligned}
+    if frontal:  # NaN anchors give a NaN similarity: such a frame stays NaN here too
+        read[UPPER] = np.where(np.isfinite(scale)[:, None, None], lm, np.nan)
     return {
         h: ((read[h][:, list(points)] - ref[list(points)]) / iod)
         .reshape(len(lm), -1)

@@ -207,7 +207,7 @@ def solve_inputs(
             keypoint_cache=keypoint_cache,
             notify=notify,
             should_cancel=should_cancel,
-            frontal=motion.calibration is not None and motion.calibration.reference is not None,
+            frontal=motion.calibration is not None and motion.calibration.frontal,
         )
     except ft.FeatureError as exc:
         raise PipelineError(f"{take.folder}: {exc}") from exc
