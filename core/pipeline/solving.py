@@ -237,9 +237,9 @@ def solve_dense(
     """Weights of every frame (:func:`blend_weights`), One-Euro filtered forward and back
     at the take's fps (blinks and plosives kept; :func:`filter_settings`), then
     ``keyframes`` (the user's picks) override the result within ``radius_s`` seconds of
-    each. Keys measured directly on
-    the take (gaze) replace the result for those keys. ``fit_share``: the landmark fit's
-    share of every key (0: matching alone, 1: the fit alone; None: :func:`fit_shares`)."""
+    each. Keys measured directly on the take (gaze) replace the result for those keys.
+    ``fit_share``: the landmark fit's share of every key (0: matching alone, 1: the fit
+    alone; None: :func:`fit_shares`)."""
     out = blend_weights(inputs, k, fit_share, ridge, sparsity)
     try:
         if temporal_filter and inputs.frame_count > 2:
