@@ -642,6 +642,7 @@ def live_rig(
     examples and landmark-fit basis, projected on the rig as :func:`prepare` does."""
     from .core.expression.encoder import EncoderBundle
     from .core.pipeline.live import RigExamples
+    from .core.pipeline.solving import unseen_names
     from .fpc_addon.bpy_io.rig import rig_spec_from_object
     from .fpc_addon.render.library import library_codes
 
@@ -659,7 +660,9 @@ def live_rig(
         raise FPCError("live capture reads the face mesh: it needs the rig's landmark encoder")
     _, _, examples = library_codes(target, library, encoder, None, 0, rig=spec)
     codes, weights, basis = examples
-    return RigExamples(list(spec.key_names), list(spec.halves), codes, weights, basis), encoder
+    keys = list(spec.key_names)
+    held = unseen_names(keys)
+    return RigExamples(keys, list(spec.halves), codes, weights, basis, held), encoder
 
 
 def live(

@@ -50,19 +50,28 @@ CALIBRATING, TRACKING, HOLDING, EASING, RESTING = (
 class RigExamples:
     """What a rig brings to the solve, the same for every frame: its ``key_names`` and
     their ``halves``, the dense solve's examples (half -> codes ``(N, c)``, weights
-    ``(N, m)``) and the landmark fit's basis (half -> ``(m, D)``, or None)."""
+    ``(N, m)``), the landmark fit's basis (half -> ``(m, D)``, or None) and the keys the
+    solve holds at 0 (:attr:`SolveInputs.held_names`)."""
 
     key_names: list[str]
     halves: list[str]
     example_codes: dict[str, np.ndarray]
     example_weights: np.ndarray
     fit_basis: dict[str, np.ndarray] | None = None
+    held_names: list[str] = field(default_factory=list)
 
     @classmethod
     def of_inputs(cls, inputs: SolveInputs) -> RigExamples:
         """The rig's part of a take's solve inputs."""
         codes, weights = inputs.examples()
-        return cls(list(inputs.key_names), list(inputs.halves), codes, weights, inputs.fit_basis)
+        return cls(
+            list(inputs.key_names),
+            list(inputs.halves),
+            codes,
+            weights,
+            inputs.fit_basis,
+            list(inputs.held_names),
+        )
 
 
 @dataclass
@@ -258,6 +267,7 @@ class LiveSolver:
             direct_weights=key_columns(direct),
             floor_names=list(floor or {}),
             floor_weights=key_columns(floor or {}),
+            held_names=rig.held_names,
         )
 
     def _solve(self, readings: FrameReadings) -> np.ndarray:

@@ -88,6 +88,28 @@ KEY_FIT_SHARES: dict[str, float] = {
 }
 
 
+# Keys (ARKit base names) the face mesh does not see, held at 0 by the dense solve of
+# landmark takes (SolveInputs.held_names): their rows leave the landmark fit, so the motion
+# goes to keys that make it, and the matching's weight for them is dropped. cheekPuff is
+# a bulge in depth: a full 0 -> 1 -> 0 sweep of it alone read 0.00-0.02 on the ICT rig
+# (four renders) and at most 0.17 on the sample head, while the solve gave it 0.02-0.07
+# on average where the truth held it at 0. Holding it lowered the ground-truth weight
+# error from 1.051 to 1.029 (ICT) and 1.059 to 1.039 (sample head) of all-neutral and
+# false activation from 0.0222 to 0.0209 / 0.0213 to 0.0201; the 16 shared clips'
+# signals moved by 0.004 at most (docs/benchmarks.md, "Keys the face mesh does not
+# see"). Keyframe picks still set them.
+UNSEEN_KEYS: tuple[str, ...] = ("cheekPuff",)
+
+
+def unseen_names(key_names: list[str]) -> list[str]:
+    """The names among ``key_names`` of the keys in :data:`UNSEEN_KEYS` (by base name,
+    whatever the case, separators or side suffix): a landmark take's ``held_names``."""
+    table = dict.fromkeys(UNSEEN_KEYS, True)
+    return [
+        n for n, held in zip(key_names, by_base_name(key_names, table, False), strict=True) if held
+    ]
+
+
 # Keys (ARKit base names) with their own One-Euro settings (min_cutoff Hz, beta, d_cutoff
 # Hz), offline and live; the others use core.solve.dense's defaults. jawOpen: a faster
 # speed estimate lets short lip closures through (on the renders' replayed speech their
@@ -123,9 +145,11 @@ def _half_fit(
 ) -> tuple[np.ndarray, np.ndarray]:
     """``(offsets (T, D), basis (m, D))`` of one half (its ``frames``) with the directly
     measured keys' motion (the lids follow the eyes) taken out of the offsets and their
-    rows zeroed."""
+    rows zeroed, and the rows of the keys held at 0 (:attr:`SolveInputs.held_names`)
+    zeroed."""
     basis = np.array(inputs.fit_basis[half], np.float64)
     offsets = np.array(inputs.fit_offsets[half][frames], np.float64)
+    basis[[inputs.key_names.index(n) for n in inputs.held_names]] = 0.0
     direct = [inputs.key_names.index(n) for n in inputs.direct_names]
     if direct and inputs.direct_weights is not None:
         offsets -= inputs.direct_weights[frames].astype(np.float64) @ basis[direct]
@@ -209,8 +233,9 @@ def blend_weights(
     """Raw weights ``(T, m)`` of every frame, before any filter: the nearest examples in
     latent space (:func:`core.solve.dense.dense_solve`, ``k`` neighbours per half), blended
     with the direct landmark fit (:func:`fit_landmark_motion`, each key's share from
-    :func:`fit_shares`) where the inputs have it, and the floor keys raised to their floor
-    (blinks, :meth:`SolveInputs.with_floor`). The one solve of a frame, offline
+    :func:`fit_shares`) where the inputs have it, the held keys at 0
+    (:attr:`SolveInputs.held_names`), and the floor keys raised to their floor (blinks,
+    :meth:`SolveInputs.with_floor`). The one solve of a frame, offline
     (:func:`solve_dense`) and live (:mod:`core.pipeline.live`)."""
     codes, weights = inputs.examples()
     shares = fit_shares(inputs.key_names, fit_share).astype(np.float32)
@@ -221,6 +246,7 @@ def blend_weights(
             out = (1.0 - shares) * out + shares * fit
     except (dense.DenseSolveError, landmark_fit.LandmarkFitError) as exc:
         raise PipelineError(f"dense solve: {exc}") from exc
+    out[:, [inputs.key_names.index(n) for n in inputs.held_names]] = 0.0
     return inputs.with_floor(out)
 
 

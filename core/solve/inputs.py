@@ -41,6 +41,8 @@ class SolveInputs:
     on the take (gaze from the irises), which replace the solve's values for those keys;
     ``floor_names`` / ``floor_weights`` ``(T, len(names))``: rig keys given a least value
     measured on the take (blinks from the lid gap, :mod:`core.solve.blinks`);
+    ``held_names``: rig keys the take's landmarks do not see, which the dense solve holds
+    at 0 (:data:`core.pipeline.solving.UNSEEN_KEYS`);
     ``head_euler`` ``(T, 3)`` degrees (yaw, pitch, roll) of the actor's head, or None;
     ``fit_rest``: half -> ``(D,)`` the fit's offsets of the actor's neutral when a
     calibration chose it (None: the solve chooses it over the take).
@@ -67,6 +69,7 @@ class SolveInputs:
     direct_weights: np.ndarray | None = None
     floor_names: list[str] = field(default_factory=list)
     floor_weights: np.ndarray | None = None
+    held_names: list[str] = field(default_factory=list)
     head_euler: np.ndarray | None = None
     fit_rest: dict[str, np.ndarray] | None = None
 
@@ -118,6 +121,7 @@ class SolveInputs:
             "thumbnails": self.thumbnails,
             "direct_names": self.direct_names,
             "floor_names": self.floor_names,
+            "held_names": self.held_names,
             "arrays": checksum,
         }
         return write_json(folder / "solve_inputs.json", meta)
@@ -163,6 +167,7 @@ class SolveInputs:
             direct_weights=arrays.get("direct_weights"),
             floor_names=list(meta.get("floor_names", [])),
             floor_weights=arrays.get("floor_weights"),
+            held_names=list(meta.get("held_names", [])),
             head_euler=arrays.get("head_euler"),
             fit_rest={h: arrays[f"fit_rest_{h}"] for h in halves}
             if fit and all(f"fit_rest_{h}" in arrays for h in halves)

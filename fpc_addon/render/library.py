@@ -15,7 +15,7 @@ from ...core.common.regions import HALVES, LANDMARK_COUNT
 from ...core.expression import features as ft
 from ...core.pipeline.errors import PipelineError
 from ...core.pipeline.feature_sets import landmark_features
-from ...core.pipeline.solving import fit_rest_offsets
+from ...core.pipeline.solving import fit_rest_offsets, unseen_names
 from ...core.pipeline.takes import (
     fit_offsets,
     take_keypoint_codes,
@@ -179,7 +179,8 @@ def solve_inputs(
 ) -> SolveInputs:
     """Everything the solve needs for ``take`` on ``target`` (rig spec ``rig``, pose
     ``library``, encoder ``bundle``): take codes, library codes and thumbnails, the dense
-    solve's examples and fit, the head pose and the gaze.
+    solve's examples and fit, the head pose and the gaze; a landmark take's inputs hold
+    the keys landmarks do not see at 0 (:data:`core.pipeline.solving.UNSEEN_KEYS`).
     ``shifted``: a landmark-model encoder reads the take through the shifted detector
     (Sec. 5.4; :func:`core.pipeline.takes.take_codes`), and the rig's renders through
     the model once per rig and model, kept in ``keypoint_cache``
@@ -238,6 +239,8 @@ def solve_inputs(
         direct_weights=key_columns(direct),
         floor_names=list(floor),
         floor_weights=key_columns(floor),
+        # measured on the face mesh's landmarks; a landmark model's keypoints may see them
+        held_names=unseen_names(list(rig.key_names)) if exact else [],
         head_euler=None if motion is None else motion.head_euler,
     )
     if calibration_frames is not None and inputs.fit_basis is not None:

@@ -97,6 +97,22 @@ def test_live_frames_are_the_offline_solve_through_a_causal_filter(clip_mesh):
     np.testing.assert_allclose(got[-1].head_euler, readings.head_euler[-1], atol=1e-4)
 
 
+def test_live_holds_the_keys_the_rig_holds(clip_mesh):
+    rig = _rig(clip_mesh)
+    rig.key_names[4] = "cheekPuff_L"  # a lower-half key
+    rig.held_names = ["cheekPuff_L"]
+    solver = live.LiveSolver(rig, _FlatEncoder(), 25.0, gaze_keys=False)
+    got = [solver.step(m, i / 25.0) for i, m in enumerate(clip_mesh)]
+    tracked = np.array([f.weights for f in got if f.state == live.TRACKING])
+    assert len(tracked) and not tracked[:, 4].any()
+    assert tracked[:, 3].std() > 0 and tracked[:, 5].std() > 0  # its neighbours still move
+    inputs = solver._inputs(
+        calibration.read_frames(clip_mesh[:3], solver.calibration.reference), solver.calibration, {}
+    )
+    assert inputs.held_names == ["cheekPuff_L"]
+    assert live.RigExamples.of_inputs(inputs).held_names == ["cheekPuff_L"]
+
+
 def test_live_blinks_are_the_offline_floor(clip_mesh):
     """A 3-frame blink of the right eye put in: the live eyeBlink reaches the lid gap's
     floor (:mod:`core.solve.blinks`), frame by frame as the offline take reads it."""

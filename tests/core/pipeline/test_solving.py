@@ -129,3 +129,37 @@ def test_the_landmark_fit_and_the_matching_do_not_depend_on_the_block_size(monke
     monkeypatch.setattr(landmark_fit, "CHUNK_FRAMES", 7)
     monkeypatch.setattr(dense, "_MAX_ELEMENTS", 20)  # 2 queries a block against 9 examples
     np.testing.assert_array_equal(solving.blend_weights(inputs, k=3), whole)
+
+
+def test_unseen_keys_are_found_by_base_name():
+    names = ["cheekPuff_L", "cheek_puff", "CheekPuffRight", "mouthSmile_L", "cheekSquint_L"]
+    assert solving.unseen_names(names) == ["cheekPuff_L", "cheek_puff", "CheekPuffRight"]
+    assert solving.unseen_names(KEYS) == []
+
+
+def test_held_keys_are_zero_and_their_motion_goes_to_the_keys_that_make_it(tmp_path):
+    truth = _truth()
+    truth[:, 3] = 0.0  # the smile never moves: only the jaw makes the lower half's motion
+    inputs = _inputs(truth, True)
+    # the smile's row is the jaw's, a little weaker: a fit may explain the jaw by it
+    inputs.fit_basis["lower"][3] = 0.9 * inputs.fit_basis["lower"][2]
+    # the matching's one example is the take's every frame (codes 0) with the smile at 1
+    inputs.library_weights = np.array([[0.0, 0.0, 0.0, 1.0]], np.float32)
+    free = solving.blend_weights(inputs, fit_share=0.5)
+    assert free[:, 3].min() >= 0.5  # the matching's smile, and the fit's share of it
+    inputs.held_names = ["mouthSmileLeft"]
+    held = solving.blend_weights(inputs, fit_share=0.5)
+    assert not held[:, 3].any()
+    fit = solving.fit_landmark_motion(inputs, ridge=1e-4, sparsity=0.0)
+    assert not fit[:, 3].any()
+    np.testing.assert_allclose(fit[:, 2], truth[:, 2], atol=0.02)  # the jaw explains it all
+    np.testing.assert_array_equal(held[:, :2], free[:, :2])  # the other half is untouched
+    inputs.save(tmp_path)
+    assert SolveInputs.load(tmp_path).held_names == ["mouthSmileLeft"]
+    # a picked keyframe still sets a held key
+    from fpc.core.solve import keyframes as kf
+
+    pose = kf.Pick("smile", np.array([0.0, 0.0, 0.2, 0.8], np.float32))
+    pick = kf.Keyframe(frame=10, picks={"lower": pose})
+    out = solving.solve_dense(inputs, [pick], temporal_filter=False).weights
+    assert out[10, 3] == pytest.approx(0.8, abs=1e-6)

@@ -142,6 +142,8 @@ def test_solve_writes_a_new_action_and_weights(workspace, capsys):
     # (this encoder trains for 1 % of the schedule: quality is measured in the demo/bench)
     assert dense.shape == perf_weights.shape and 0 <= dense.min() and dense.max() <= 1
     assert dense.std(0).max() > 0.05  # it moves with the performance, not a flat pose
+    held = [j for j, n in enumerate(keys) if n.startswith("cheekPuff")]
+    assert held and not dense[:, held].any()  # landmarks do not see it (UNSEEN_KEYS)
 
 
 def test_cli_errors_are_clear(workspace, tmp_path, capsys):
