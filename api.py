@@ -393,13 +393,15 @@ def prepare(
 
 def _calibration_frames(seconds: float | None, take, rest_frame: int | None) -> int | None:
     """Take frames in the first ``seconds`` (None: no window)."""
+    from .core.pipeline.calibration import window_frames
+
     if seconds is None:
         return None
     if rest_frame is not None:
         raise FPCError("give a rest frame or calibration seconds, not both")
     if not seconds > 0:
         raise FPCError(f"calibration seconds must be positive, not {seconds}")
-    frames = max(3, int(round(seconds * take.fps)))
+    frames = window_frames(seconds, take.fps)
     if frames > take.frame_count:
         raise FPCError(
             f"the calibration's {seconds:g} s are longer than the take ({take.frame_count} frames)"

@@ -118,6 +118,13 @@ def read_frames(mesh, reference: np.ndarray) -> FrameReadings:
     return out
 
 
+def window_frames(seconds: float, fps: float) -> int:
+    """Frames in a calibration window of ``seconds`` at ``fps`` (at least 3): the same
+    count offline (the take's first frames) and live (the first frames with a face), so
+    both choose the actor's neutral among the same frames."""
+    return max(3, int(round(seconds * fps)))
+
+
 def check_rest_frame(rest_frame: int | None, frame_count: int) -> None:
     """Raise :class:`PipelineError` when a user's rest frame is outside the take."""
     if rest_frame is not None and not 0 <= rest_frame < frame_count:

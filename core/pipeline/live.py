@@ -29,6 +29,7 @@ from .calibration import (
     face_features,
     fit_offsets,
     read_frames,
+    window_frames,
 )
 from .errors import PipelineError
 from .solving import blend_weights, filter_settings, fit_rest_offsets
@@ -92,7 +93,6 @@ class LiveFrame:
 
 @dataclass
 class _Collecting:
-    until: float | None = None  # set at the first face
     meshes: list[np.ndarray] = field(default_factory=list)
 
 
@@ -101,7 +101,8 @@ class LiveSolver:
 
     ``rig``: the rig's :class:`RigExamples`; ``encoder``: its expression encoder bundle
     (exact landmarks); ``fps``: the camera's rate, for the filter. The first
-    ``calibration_s`` seconds with a face calibrate the actor's rest face (they should
+    ``calibration_s`` seconds' worth of frames with a face (``calibration_s * fps``, as
+    the offline capture's window counts them) calibrate the actor's rest face (they should
     hold a neutral face); :meth:`calibrate` starts another calibration, during which the
     old one stays in use. ``gaze_keys``: eyeLook keys from the irises (as ``fpc capture``);
     ``temporal_filter``: the causal One-Euro filter on the weights (off: each frame's own
@@ -144,7 +145,8 @@ class LiveSolver:
         return self._collecting is not None
 
     def calibrate(self) -> None:
-        """Measure the rest face again from the next ``calibration_s`` seconds of faces."""
+        """Measure the rest face again from the next ``calibration_s`` seconds' worth of
+        frames with a face."""
         self._collecting = _Collecting()
 
     def use_calibration(self, cal: Calibration) -> None:
@@ -159,7 +161,7 @@ class LiveSolver:
         no face was found; ``time`` in seconds (monotonic) when the frame was read."""
         found = bool(mesh is not None and np.isfinite(mesh).all())
         if found and self._collecting is not None:
-            self._collect(np.asarray(mesh, np.float32), time)
+            self._collect(np.asarray(mesh, np.float32))
         if self.calibration is None:
             return LiveFrame(time, self._shown.copy(), self._head.copy(), CALIBRATING, found)
         readings = (
@@ -179,11 +181,12 @@ class LiveSolver:
 
     # ------------------------------------------------------------------ internals
 
-    def _collect(self, mesh: np.ndarray, time: float) -> None:
+    def _collect(self, mesh: np.ndarray) -> None:
         c = self._collecting
-        if c.until is None:
-            c.until = time + self.calibration_s
-        if time < c.until or len(c.meshes) < 3:  # the frames of the calibration's seconds
+        # A count of frames, not a span of clock time: the offline capture's window
+        # (`calibration_s`) is the take's first frames, and the neutral is chosen among
+        # them; one frame more or less in a real-time second changed that choice.
+        if len(c.meshes) < window_frames(self.calibration_s, self.fps):
             c.meshes.append(mesh)
             return
         # the first frame after them: calibrate on what came before, then solve it

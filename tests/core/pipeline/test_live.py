@@ -172,16 +172,29 @@ def test_a_lost_face_holds_then_eases_to_rest(clip_mesh):
 
 
 def test_calibrate_again_keeps_solving_with_the_old_one(clip_mesh):
-    solver = live.LiveSolver(_rig(clip_mesh), _FlatEncoder(), 25.0)
+    solver = live.LiveSolver(_rig(clip_mesh), _FlatEncoder(), 25.0, calibration_s=0.4)
     for i, m in enumerate(clip_mesh[:30]):
         solver.step(m, i / 25.0)
     old = solver.calibration
     solver.calibrate()
     frame = solver.step(clip_mesh[30], 30 / 25.0)
     assert frame.state == live.CALIBRATING and solver.calibration is old
-    for i in range(31, 50):  # a second and a half later
-        solver.step(clip_mesh[i], 30 / 25.0 + (i - 30) * 0.08)
+    for i in range(31, 40):  # 10 frames in all: 0.4 s worth at 25 fps
+        solver.step(clip_mesh[i], i / 25.0)
+    assert solver.calibration is old and solver.calibrating
+    solver.step(clip_mesh[40], 40 / 25.0)  # the frame after them calibrates
     assert solver.calibration is not old and not solver.calibrating
+
+
+def test_the_calibration_counts_frames_as_the_offline_window_does(clip_mesh):
+    """A real-time second holds 29-31 frames; the window is always fps * calibration_s,
+    as the offline capture's ``calibration_s`` is, so both choose their neutral among
+    the same frames."""
+    solver = live.LiveSolver(_rig(clip_mesh), _FlatEncoder(), 25.0)
+    times = np.arange(40) * 0.038  # frames come a little fast: 27 in the first second
+    states = [solver.step(m, t).state for m, t in zip(clip_mesh[:40], times, strict=True)]
+    assert states[:25] == [live.CALIBRATING] * 25 and states[25] == live.TRACKING
+    assert calibration.window_frames(1.0, 25.0) == 25 and calibration.window_frames(0.01, 25) == 3
 
 
 def test_a_calibration_from_another_source_needs_its_fit_zero(clip_mesh):
