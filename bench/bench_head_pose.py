@@ -347,11 +347,13 @@ def measure_gaze(points: np.ndarray, specs: Sequence[Spec]) -> dict:
     for name, off in offsets.items():
         rows[name] = _gaze_row(off - off[rest_frame], ang_h, ang_v, found)
     rec = offsets["offsets, frontalised + ref corners"]
-    per_eye = _signed(gaze.gaze_weights(rec, rest_frame, conjugate_vertical=False))
+    per_eye = _signed(
+        gaze.gaze_weights(rec, rest_frame, conjugate_vertical=False, conjugate_horizontal=False)
+    )
     conj = _signed(gaze.gaze_weights(rec, rest_frame))
     for label, m in (("all heads", found), ("frontal head", found & frontal)):
         row = _gaze_row(per_eye, ang_h, ang_v, m)
-        row["v_mean"] = _r(_corr(conj[m, 0, 1], ang_v[m]))  # the default: conjugate vertical
+        row["v_mean"] = _r(_corr(conj[m, 0, 1], ang_v[m]))  # the default: both eyes as one
         rows[f"gaze_weights, {label}"] = row
     if (~frontal).any():
         rows["  offsets (frontalised), turned heads"] = _gaze_row(
@@ -447,10 +449,12 @@ def print_gaze_table(res: dict) -> None:
     if "weight_mae" in res:
         mae = res["weight_mae"]
         print(
-            "gaze_weights (default gains, conjugate vertical) MAE vs the true signed key "
+            "gaze_weights (default gains, both eyes as one) MAE vs the true signed key "
             f"weight: h R {mae['h_R']:.3f}, h L {mae['h_L']:.3f}, v {mae['v']:.3f}"
         )
-    print("gaze_weights v_R / v_L: conjugate_vertical=False; v_mean: the default (conjugate)")
+    print(
+        "gaze_weights h_R / h_L, v_R / v_L: each eye alone; v_mean: the default (both eyes as one)"
+    )
     per_head = res.get("gaze_weights_per_head_pose", {})
     if per_head:
         print(

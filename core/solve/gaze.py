@@ -183,12 +183,14 @@ def gaze_angles(
     closed_ratio: float = CLOSED_RATIO,
     conjugate_vertical: bool = True,
     start: tuple[np.ndarray, np.ndarray] | None = None,
+    conjugate_horizontal: bool = True,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Horizontal and vertical gaze ``(T, 2)`` each (eye widths from ``straight_ahead
     (2, 2)``, + towards the subject's left and up) of :func:`iris_offsets` ``(T, 2, 2)``,
     held where an eye is closed (``openness (T, 2)`` below ``closed_ratio`` x
-    ``rest_openness (2,)``) or its iris is missing (:func:`gaze_weights` has the rules).
-    ``start``: the ``(h (2,), v (2,))`` a stream held at its previous frame."""
+    ``rest_openness (2,)``) or its iris is missing, and by default the same for both eyes
+    (:func:`gaze_weights` has the rules). ``start``: the ``(h (2,), v (2,))`` a stream
+    held at its previous frame."""
     off = np.asarray(offsets, dtype=np.float64)
     zero = np.asarray(straight_ahead, np.float64)
     if zero.shape != (2, 2) or not np.isfinite(zero).all():
@@ -210,11 +212,20 @@ def gaze_angles(
     for eye in (RIGHT, LEFT):
         h[:, eye] = _hold(rel[:, eye, 0], bad[:, eye], None if h0 is None else h0[eye])
         v[:, eye] = _hold(rel[:, eye, 1], bad[:, eye], None if v0 is None else v0[eye])
+    if conjugate_horizontal:
+        h[:] = _conjugate(rel[..., 0], bad, h0)
     if conjugate_vertical:
-        none_open = bad.all(axis=1)
-        fresh = np.where(bad, 0.0, rel[..., 1]).sum(axis=1) / np.maximum((~bad).sum(axis=1), 1)
-        v[:] = _hold(fresh, none_open, None if v0 is None else float(np.mean(v0)))[:, None]
+        v[:] = _conjugate(rel[..., 1], bad, v0)
     return h, v
+
+
+def _conjugate(rel: np.ndarray, bad: np.ndarray, start: np.ndarray | None) -> np.ndarray:
+    """``(T, 1)``: the mean over the eyes of one axis of ``rel (T, 2)`` that are not
+    ``bad (T, 2)`` (closed or missing), held where neither eye can be read (from
+    ``start``'s mean, a stream's previous frame)."""
+    none_open = bad.all(axis=1)
+    fresh = np.where(bad, 0.0, rel).sum(axis=1) / np.maximum((~bad).sum(axis=1), 1)
+    return _hold(fresh, none_open, None if start is None else float(np.mean(start)))[:, None]
 
 
 def gaze_ramps(
@@ -257,6 +268,7 @@ def gaze_weights(
     conjugate_vertical: bool = True,
     straight_ahead: np.ndarray | None = None,
     dead_zone: float = DEAD_ZONE,
+    conjugate_horizontal: bool = True,
 ) -> dict[str, np.ndarray]:
     """ARKit eyeLook weights ``{name: (T,)}`` in [0, 1] from :func:`iris_offsets`.
 
@@ -273,6 +285,11 @@ def gaze_weights(
         conjugate_vertical: give both eyes the mean of their vertical offsets (eyes
             move vertically together; one eye's vertical reading is noisy); an eye
             that is held or missing does not count towards the mean.
+        conjugate_horizontal: the same for the horizontal offsets. The eyes of an actor
+            facing a camera turn together; one eye's reading was noisy enough that the
+            mean followed the dlib judge's gaze better on real clips (docs/benchmarks.md,
+            "Both eyes read as one"). A change of vergence (a look at something near)
+            is lost.
         straight_ahead: ``(2, 2)`` offsets taken as gaze zero instead of the rest frame's
             (e.g. the take's median over open-eye frames: one frame's reading is noisy).
         dead_zone: offset (eye widths) below which a key stays 0, so the detector's
@@ -292,7 +309,10 @@ def gaze_weights(
         rest_open = np.asarray(openness, np.float64)[rest_frame]
         if not (np.isfinite(rest_open).all() and (rest_open > 0).all()):
             raise GazeError(f"rest frame {rest_frame} has closed or missing eyes")
-    h, v = gaze_angles(off, zero, openness, rest_open, closed_ratio, conjugate_vertical)
+    h, v = gaze_angles(
+        off, zero, openness, rest_open, closed_ratio, conjugate_vertical,
+        conjugate_horizontal=conjugate_horizontal,
+    )  # fmt: skip
     return gaze_ramps(h, v, gain_horizontal, gain_up, gain_down, dead_zone)
 
 

@@ -173,6 +173,20 @@ def test_conjugate_vertical_averages_eyes() -> None:
     assert w["eyeLookUpLeft"][1] == pytest.approx(0.75)
 
 
+def test_conjugate_horizontal_averages_the_open_eyes() -> None:
+    off = np.zeros((3, 2, 2))
+    off[1:, gaze.RIGHT, 0] = 0.07  # both look towards the subject's left, one eye more
+    off[1:, gaze.LEFT, 0] = 0.21
+    openness = np.full((3, 2), 0.3)
+    openness[2, gaze.LEFT] = 0.01  # the left eye shuts: the right one is read alone
+    w = gaze.gaze_weights(off, 0, gain_horizontal=0.28, openness=openness, dead_zone=0.0)
+    assert w["eyeLookInRight"][1] == pytest.approx(0.5) == w["eyeLookOutLeft"][1]
+    assert w["eyeLookInRight"][2] == pytest.approx(0.25) == w["eyeLookOutLeft"][2]
+    w = gaze.gaze_weights(off, 0, gain_horizontal=0.28, dead_zone=0.0, conjugate_horizontal=False)
+    assert w["eyeLookInRight"][1] == pytest.approx(0.25)
+    assert w["eyeLookOutLeft"][1] == pytest.approx(0.75)
+
+
 def test_name_mapping_for_rig_styles() -> None:
     arkit = list(gaze.GAZE_KEYS)
     assert gaze.match_key_names(arkit, arkit) == {k: k for k in arkit}
