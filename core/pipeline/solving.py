@@ -149,8 +149,8 @@ def _half_fit(
     zeroed."""
     basis = np.array(inputs.fit_basis[half], np.float64)
     offsets = np.array(inputs.fit_offsets[half][frames], np.float64)
-    basis[[inputs.key_names.index(n) for n in inputs.held_names]] = 0.0
-    direct = [inputs.key_names.index(n) for n in inputs.direct_names]
+    basis[inputs.key_indices(inputs.held_names)] = 0.0
+    direct = inputs.key_indices(inputs.direct_names)
     if direct and inputs.direct_weights is not None:
         offsets -= inputs.direct_weights[frames].astype(np.float64) @ basis[direct]
         basis[direct] = 0.0
@@ -246,7 +246,7 @@ def blend_weights(
             out = (1.0 - shares) * out + shares * fit
     except (dense.DenseSolveError, landmark_fit.LandmarkFitError) as exc:
         raise PipelineError(f"dense solve: {exc}") from exc
-    out[:, [inputs.key_names.index(n) for n in inputs.held_names]] = 0.0
+    out[:, inputs.key_indices(inputs.held_names)] = 0.0
     return inputs.with_floor(out)
 
 

@@ -174,6 +174,10 @@ class SolveInputs:
             else None,
         )
 
+    def key_indices(self, names: list[str]) -> list[int]:
+        """The columns of ``names`` (rig keys, e.g. :attr:`held_names`) in the weights."""
+        return [self.key_names.index(name) for name in names]
+
     def with_floor(self, weights: np.ndarray) -> np.ndarray:
         """``weights (T, m)`` with the floor keys raised to their floor (a copy)."""
         return self._merged(weights, self.floor_names, self.floor_weights, np.maximum)
@@ -187,8 +191,7 @@ class SolveInputs:
         weights, columns[:, j])``; unchanged where ``columns`` is None."""
         out = np.array(weights, np.float32)
         if columns is not None:
-            for j, name in enumerate(names):
-                k = self.key_names.index(name)
+            for j, k in enumerate(self.key_indices(names)):
                 out[:, k] = combine(out[:, k], columns[:, j])
         return out
 
