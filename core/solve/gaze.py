@@ -206,17 +206,20 @@ def gaze_angles(
             raise GazeError("the rest face has closed or missing eyes")
         with np.errstate(invalid="ignore"):
             bad |= ~(op >= closed_ratio * rest_open)
-    h = np.empty((len(off), 2))  # + towards the subject's left
-    v = np.empty((len(off), 2))  # + up
-    h0, v0 = (None, None) if start is None else start
-    for eye in (RIGHT, LEFT):
-        h[:, eye] = _hold(rel[:, eye, 0], bad[:, eye], None if h0 is None else h0[eye])
-        v[:, eye] = _hold(rel[:, eye, 1], bad[:, eye], None if v0 is None else v0[eye])
-    if conjugate_horizontal:
-        h[:] = _conjugate(rel[..., 0], bad, h0)
-    if conjugate_vertical:
-        v[:] = _conjugate(rel[..., 1], bad, v0)
-    return h, v
+    starts = (None, None) if start is None else start
+    out = []  # h: + towards the subject's left; v: + up
+    for axis, both in ((0, conjugate_horizontal), (1, conjugate_vertical)):
+        first = starts[axis]
+        angle = np.empty((len(off), 2))
+        if both:
+            angle[:] = _conjugate(rel[..., axis], bad, first)
+        else:
+            for eye in (RIGHT, LEFT):
+                angle[:, eye] = _hold(
+                    rel[:, eye, axis], bad[:, eye], None if first is None else first[eye]
+                )
+        out.append(angle)
+    return out[0], out[1]
 
 
 def _conjugate(rel: np.ndarray, bad: np.ndarray, start: np.ndarray | None) -> np.ndarray:
