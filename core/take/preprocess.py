@@ -210,8 +210,12 @@ def _detect(
     def save() -> None:
         if spool is not None:
             spool.sync()  # the mesh frames first: the resume file never counts more
+        # SIGTERM may land between one frame's appends: save the frames every column has
+        count = min(len(column) for column in columns.values())
+        if spool is not None:
+            count = min(count, len(spool))
         arrays = {"signature": np.array(signature), "mesh": no_mesh}
-        arrays.update({name: column.view() for name, column in columns.items()})
+        arrays.update({name: column.view()[:count] for name, column in columns.items()})
         fileio.save_npz(partial, arrays, _PARTIAL_FORMAT, _PARTIAL_VERSION, compress=False)
 
     progress = Progress(max(source.info.frame_count, 1), on_update, should_cancel)

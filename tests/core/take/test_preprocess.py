@@ -174,6 +174,34 @@ def test_cancel_then_resume(clip, tmp_path):
     assert np.allclose(take.raw_landmarks, fresh.raw_landmarks, equal_nan=True)
 
 
+def test_an_interrupt_between_one_frames_appends_saves_whole_frames(clip, tmp_path, monkeypatch):
+    """SIGTERM lands anywhere: here after frame 6's first two columns. The resume file
+    holds the five whole frames, and the rerun resumes there, not from scratch."""
+    from fpc.core.take import preprocess
+
+    video, _ = clip
+    out = tmp_path / "r.fpctake"
+    appends, plain_append = [], preprocess.FrameBuffer.append
+
+    def append(buffer, value):
+        appends.append(1)
+        if len(appends) == 5 * len(columns) + 3:
+            raise KeyboardInterrupt
+        plain_append(buffer, value)
+
+    columns = ("examined", "detected", "faces", "landmarks", "boxes")
+    monkeypatch.setattr(preprocess.FrameBuffer, "append", append)
+    with pytest.raises(KeyboardInterrupt):
+        preprocess_haar(video, out)
+    monkeypatch.setattr(preprocess.FrameBuffer, "append", plain_append)
+    seen = []
+    take = preprocess_haar(video, out, on_update=lambda d, t, m: seen.append(d))
+    assert seen[0] == 6 and not (out / "detect.partial.npz.damaged").exists()
+    fresh = preprocess_haar(video, tmp_path / "f.fpctake")
+    assert np.allclose(take.raw_landmarks, fresh.raw_landmarks, equal_nan=True)
+    assert (take.detected == fresh.detected).all()
+
+
 def test_a_damaged_resume_file_or_take_is_set_aside_and_the_rerun_starts_over(clip, tmp_path):
     video, _ = clip
     out = tmp_path / "r.fpctake"
