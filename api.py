@@ -109,6 +109,8 @@ class CaptureResult:
     keyframes: list = field(default_factory=list)  # the keyframes the solve used
     sigma: dict[str, float] = field(default_factory=dict)  # the GP's sigma per half
     stats: dict = field(default_factory=dict)  # a live run's figures (LiveStats.as_dict)
+    # a live run's weights as they were shown, causally filtered (T, m); None otherwise
+    shown_weights: np.ndarray | None = None
 
     @property
     def frame_count(self) -> int:
@@ -687,6 +689,7 @@ def live(
     record: str | Path | None = None,
     seconds: float | None = None,
     keep: bool = True,
+    lag_free: bool = True,
     examples=None,
     on_start: Callable[[list[str], float], None] | None = None,
     on_frame: Callable | None = None,
@@ -708,12 +711,16 @@ def live(
     ``record-stop``, ``stop``); ``on_stats(LiveStats)`` the figures every second. Runs
     until the source ends, ``seconds`` pass or ``stop``. Returns the solved frames
     (``keep``) as a :class:`CaptureResult` at the source's rate, with ``stats``; nothing in
-    Blender changes (:func:`apply` writes an action). ``examples``: the rig's
+    Blender changes (:func:`apply` writes an action). With ``lag_free`` (and the filter
+    on) its weights are filtered forward and back over the run once it ends, as the
+    offline capture's are, without the causal filter's lag
+    (:func:`core.pipeline.live.lag_free_weights`); ``result.shown_weights`` holds them as
+    they were shown, frame by frame. ``examples``: the rig's
     :class:`core.pipeline.live.RigExamples` with ``encoder``, as :func:`live_rig` gave them;
     ``on_start(key_names, fps)`` hears the rig's keys and the source's rate before the
     first frame; ``on_recorded(path, frames, first, last)`` each finished recording (its
     source frames ``first`` to ``last``; a frame's ``recorded`` says it is in one)."""
-    from .core.pipeline.live import LiveSolver
+    from .core.pipeline.live import LiveSolver, lag_free_weights
     from .core.pipeline.live_run import run_live
     from .core.take.face_mesh import FaceMeshDetector, FaceMeshUnavailable
     from .core.take.live_source import FrameGrabber, LiveSourceError
@@ -742,17 +749,21 @@ def live(
     except LiveSourceError as exc:
         detector.close()
         raise FPCError(str(exc)) from exc
-    weights, heads = [], []
+    names = list(examples.key_names)
+    weights, heads, raws, segments = [], [], [], []
+    unsolved = np.full(len(names), np.nan, np.float32)  # a frame without a face's raw
 
     def take(frame, index: int) -> None:
         if keep:
             weights.append(frame.weights)
             heads.append(frame.head_euler)
+            raws.append(frame.raw if frame.raw is not None else unsolved)
+            segments.append(frame.segment)
         if on_frame is not None:
             on_frame(frame, index)
 
     if on_start is not None:
-        on_start(list(examples.key_names), float(source.fps))
+        on_start(names, float(source.fps))
     try:
         solver = LiveSolver(examples, encoder, source.fps, calibration_s, gaze_keys=gaze,
                             temporal_filter=temporal_filter)  # fmt: skip
@@ -765,17 +776,21 @@ def live(
         notify(f"recorded {source.recorded} frames to {recorded}")
         if on_recorded is not None and source.record_span is not None:
             on_recorded(str(recorded), source.recorded, *source.record_span)
-    m = len(examples.key_names)
     name = Path(video).stem if video is not None else f"camera{camera}"
+    shown = np.array(weights, np.float32).reshape(-1, len(names))
+    out = shown
+    if lag_free and temporal_filter and len(shown):
+        out = lag_free_weights(shown, np.array(raws), np.array(segments), float(source.fps), names)
     result = CaptureResult(
-        list(examples.key_names),
-        np.array(weights, np.float32).reshape(-1, m),
+        names,
+        out,
         float(source.fps),
         head_euler=np.array(heads, np.float32).reshape(-1, 3),
         take_name=f"{name}_live",
         target=target,
     )
     result.stats = stats.as_dict()
+    result.shown_weights = shown
     return result
 
 

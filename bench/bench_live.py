@@ -11,7 +11,10 @@ keys in this process, as Blender's timer does. The offline capture of the same v
 from the first second, as live: then only the filter differs) and with its default (the
 rest face chosen over the whole take). Per key that moves (std > 0.02) the Pearson r of
 live against offline is reported at lag 0-2 frames (the causal filter's delay), and with
-each key at its own best lag of the three (keys have their own filter settings).
+each key at its own best lag of the three (keys have their own filter settings). The
+run's recorded weights (the frames' own before the filters, filtered forward and back
+when the run ends: what Record writes and ``fpc live --json`` saves) are compared at lag
+0.
 
 usage: python bench/bench_live.py --out DIR [--minutes 1] [--fps 30]
 """
@@ -81,7 +84,6 @@ def main(argv: list[str] | None = None) -> int:
 
     result = api.live(
         target, video=video, realtime=True, encoder=encoder, examples=examples, on_frame=apply,
-        keep=False,
     )  # fmt: skip
     stats = result.stats
     lat = np.array(latencies) * 1000.0
@@ -93,7 +95,12 @@ def main(argv: list[str] | None = None) -> int:
     live_w = np.array(weights, np.float32)
     idx = np.array(index)
     rows = np.arange(idx[0], idx[-1] + 1)
-    live_full = np.stack([np.interp(rows, idx, live_w[:, j]) for j in range(live_w.shape[1])], 1)
+
+    def per_source_frame(solved: np.ndarray) -> np.ndarray:  # dropped frames filled
+        return np.stack([np.interp(rows, idx, solved[:, j]) for j in range(solved.shape[1])], 1)
+
+    live_full = per_source_frame(live_w)
+    recorded_full = per_source_frame(result.weights)
     calibrated = int(args.fps)  # the first second calibrates the rest face
     offline_s, comparisons = {}, {}
     for name, seconds in (("same neutral", 1.0), ("whole take", None)):
@@ -104,11 +111,24 @@ def main(argv: list[str] | None = None) -> int:
         ).weights[rows]  # fmt: skip
         offline_s[name] = time.monotonic() - t0
         moving = np.flatnonzero(offline[calibrated:].std(0) > 0.02)
-        by_lag = {}
-        for lag in (0, 1, 2):
-            a, b = offline[calibrated : len(offline) - lag], live_full[calibrated + lag :]
-            by_lag[lag] = np.array([np.corrcoef(a[:, j], b[:, j])[0, 1] for j in moving])
+
+        def keys_r(a: np.ndarray, b: np.ndarray, keys=moving) -> np.ndarray:
+            return np.array([np.corrcoef(a[:, j], b[:, j])[0, 1] for j in keys])
+
+        def below(r: np.ndarray, keys=moving) -> dict[str, float]:
+            return {names[j]: round(float(x), 3) for j, x in zip(keys, r, strict=True) if x < 0.95}
+
+        def summary(r: np.ndarray) -> dict:
+            return {"median": float(np.median(r)), "min": float(r.min()), "below_0.95": below(r)}
+
+        by_lag = {
+            lag: keys_r(offline[calibrated : len(offline) - lag], live_full[calibrated + lag :])
+            for lag in (0, 1, 2)
+        }
         best = max(by_lag, key=lambda k: np.median(by_lag[k]))
+        solved = np.isin(rows, idx)[calibrated:]  # leaving out the frames the live run dropped
+        recorded = keys_r(offline[calibrated:], recorded_full[calibrated:])
+        recorded_solved = keys_r(offline[calibrated:][solved], recorded_full[calibrated:][solved])
         # each key at its own filter's delay (the jaw's faster filter lags less)
         own = np.max(np.stack(list(by_lag.values())), 0)
         comparisons[name] = {
@@ -118,20 +138,9 @@ def main(argv: list[str] | None = None) -> int:
                 for k, v in by_lag.items()
             },
             "best_lag": int(best),
-            "below_0.95_at_best_lag": {
-                names[j]: round(float(r), 3)
-                for j, r in zip(moving, by_lag[best], strict=False)
-                if r < 0.95
-            },
-            "own_lag": {
-                "median": float(np.median(own)),
-                "min": float(own.min()),
-                "below_0.95": {
-                    names[j]: round(float(r), 3)
-                    for j, r in zip(moving, own, strict=False)
-                    if r < 0.95
-                },
-            },
+            "below_0.95_at_best_lag": below(by_lag[best]),
+            "recorded": {**summary(recorded), "solved_frames_only": summary(recorded_solved)},
+            "own_lag": summary(own),
         }
     report = {
         "machine": machine_line(),
@@ -173,6 +182,17 @@ def main(argv: list[str] | None = None) -> int:
         print(
             f"    each key at its best lag (0-2): median r {o['median']:.3f}, min {o['min']:.3f}; "
             f"below 0.95: {len(o['below_0.95'])} {o['below_0.95']}"
+        )
+        o = c["recorded"]
+        print(
+            f"    recorded (filtered forward and back at the end), lag 0: median r "
+            f"{o['median']:.3f}, min {o['min']:.3f}; below 0.95: {len(o['below_0.95'])} "
+            f"{o['below_0.95']}"
+        )
+        o = o["solved_frames_only"]
+        print(
+            f"      on the frames live solved (not the dropped ones): median r {o['median']:.3f}, "
+            f"min {o['min']:.3f}; below 0.95: {len(o['below_0.95'])} {o['below_0.95']}"
         )
     return 0
 

@@ -3,7 +3,9 @@
 The camera and the solve run in the worker (``fpc live --stream``,
 :class:`fpc_addon.jobs.live_session.LiveSession`); the jobs' timer applies each new frame
 to the target's shape keys and the head target. Record saves the raw video as a take
-(it becomes the Capture panel's video) and the live keys as a new action when it stops;
+(it becomes the Capture panel's video) and the live keys as a new action when it stops,
+filtered forward and back over the recording as the offline capture's are (the viewport
+shows them causally filtered, a frame or so behind the face);
 the rig's own actions and values are kept (the values it had come back on Stop when
 nothing was recorded).
 """
@@ -17,6 +19,7 @@ import bpy
 import numpy as np
 
 from .. import api
+from ..core.pipeline.live import lag_free_weights
 from ..core.take.video import video_exists
 from ..fpc_addon.bpy_io.head import local_rotations, resolve_head_target
 from ..fpc_addon.jobs import registry
@@ -98,9 +101,15 @@ def frames_to_result(
 ):
     """A :class:`fpc.api.CaptureResult` of recorded worker frames: one row per source frame
     of ``span`` (first, last; default the frames' own), frames the solve dropped
-    interpolated (the ends held)."""
+    interpolated (the ends held). The weights are the frames' own before the filters
+    (``raw``), filtered forward and back (:func:`core.pipeline.live.lag_free_weights`);
+    frames without them keep the weights as shown (``w``)."""
     index = np.array([f["i"] for f in frames], np.float64)
-    weights = np.array([f["w"] for f in frames], np.float32)
+    shown = np.array([f["w"] for f in frames], np.float32)
+    unsolved = [np.nan] * shown.shape[1]
+    raw = np.array([f.get("raw") or unsolved for f in frames], np.float32)
+    segments = np.array([f.get("seg", 0) for f in frames])
+    weights = lag_free_weights(shown, raw, segments, fps, list(keys))
     head = np.array([f["head"] for f in frames], np.float32)
     first, last = span if span is not None else (int(index[0]), int(index[-1]))
     rows = np.arange(int(first), int(last) + 1, dtype=np.float64)

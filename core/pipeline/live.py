@@ -8,6 +8,11 @@ frame, :func:`core.pipeline.solving.blend_weights` solves it); only two things d
 - the weights are One-Euro filtered causally, frame by frame (:class:`core.solve.dense.OneEuro`),
   instead of forward and back over the take.
 
+Each tracked frame also carries its weights before the filters (:attr:`LiveFrame.raw`),
+so a recording can be filtered forward and back once it ends (:func:`lag_free_weights`):
+the same weights as the offline capture with the same rest face, without the causal
+filter's lag (docs/benchmarks.md, "Recorded keys without the filter's lag").
+
 Where the face is lost, the last pose holds for ``hold_s`` seconds, then eases to rest
 over ``ease_s``. Numpy and the encoder only: no camera, no Blender (those are the
 caller's, :mod:`core.take.live_source` and ``fpc live``).
@@ -78,10 +83,14 @@ class RigExamples:
 @dataclass
 class LiveFrame:
     """One solved frame: ``time`` (s, when it was read), ``weights`` ``(m,)`` in the rig's
-    key order, ``head_euler`` ``(3,)`` degrees (yaw, pitch, roll) from the calibrated
-    head, ``state`` (calibrating, tracking, holding, easing or resting), whether a face
-    was ``found``, and whether its image went into a recording (``recorded``, set by the
-    loop that reads the camera)."""
+    key order (as shown: causally filtered), ``head_euler`` ``(3,)`` degrees (yaw, pitch,
+    roll) from the calibrated head, ``state`` (calibrating, tracking, holding, easing or
+    resting), whether a face was ``found``, and whether its image went into a recording
+    (``recorded``, set by the loop that reads the camera). ``raw`` ``(m,)``: the frame's
+    weights before the temporal filters, on frames solved from a face (None on the
+    others); ``segment``: the filter's run, counted up each time the filter starts again
+    (a calibration ends, the face comes back), where a forward-and-back filter of the raw
+    weights must start again too."""
 
     time: float
     weights: np.ndarray
@@ -89,6 +98,8 @@ class LiveFrame:
     state: str
     found: bool
     recorded: bool = False
+    raw: np.ndarray | None = None
+    segment: int = 0
 
 
 @dataclass
@@ -138,6 +149,7 @@ class LiveSolver:
         self._head = np.zeros(3, np.float32)
         self._lost_since: float | None = None
         self._lost_from: tuple[np.ndarray, np.ndarray] | None = None
+        self._segment = 0  # the filter's run (LiveFrame.segment)
 
     @property
     def calibrating(self) -> bool:
@@ -174,10 +186,14 @@ class LiveSolver:
         if self._lost_since is not None:  # the face is back: go on from what is shown
             self._weights_filter.reset(self._shown)
             self._lost_since = self._lost_from = None
-        self._shown = self._solve(readings)
+            self._segment += 1
+        self._shown, raw = self._solve(readings)
         self._head = readings.head_euler[0].astype(np.float32)
         state = CALIBRATING if self._collecting is not None else TRACKING
-        return LiveFrame(time, self._shown.copy(), self._head.copy(), state, True)
+        return LiveFrame(
+            time, self._shown.copy(), self._head.copy(), state, True, raw=raw,
+            segment=self._segment,
+        )  # fmt: skip
 
     # ------------------------------------------------------------------ internals
 
@@ -194,6 +210,7 @@ class LiveSolver:
         self._weights_filter.reset()
         self._gaze_filter.reset()
         self._gaze_state = None
+        self._segment += 1
 
     def _calibration_of(self, meshes: np.ndarray) -> Calibration:
         cal, readings = calibrate(meshes)
@@ -201,7 +218,7 @@ class LiveSolver:
         if cal.rest_openness is not None:
             closures = blinks.lid_closure(readings.openness, cal.rest_openness)
             self._closures = closures[-blinks.window_frames(self.fps) :]
-        inputs = self._inputs(readings, cal, self._gaze(readings, cal, stream=False))
+        inputs = self._inputs(readings, cal, self._gaze(readings, cal, stream=False)[0])
         if inputs.fit_basis is not None:
             cal.fit_zero = fit_rest_offsets(inputs)
         else:
@@ -210,11 +227,12 @@ class LiveSolver:
 
     def _gaze(
         self, readings: FrameReadings, cal: Calibration, stream: bool = True
-    ) -> dict[str, np.ndarray]:
-        """Rig key -> ``(T,)`` eyeLook weights of ``readings``; held over blinks from the
-        stream's last frame and causally filtered when ``stream``."""
+    ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+        """Rig key -> ``(T,)`` eyeLook weights of ``readings``, as shown and before the
+        filter: held over blinks from the stream's last frame, and the first causally
+        filtered, when ``stream``."""
         if not self.gaze_keys or cal.gaze_zero is None:
-            return {}
+            return {}, {}
         try:
             h, v = gaze.gaze_angles(
                 readings.iris,
@@ -224,14 +242,15 @@ class LiveSolver:
                 start=self._gaze_state if stream else None,
             )
         except gaze.GazeError:
-            return {}
+            return {}, {}
         weights = gaze.weights_for_rig(gaze.gaze_ramps(h, v), self.rig.key_names)
         if not stream or not weights:
-            return weights
+            return weights, weights
         self._gaze_state = (h[-1], v[-1])
         names = list(weights)
         smooth = self._gaze_filter.step(np.array([weights[k][-1] for k in names]))
-        return {k: np.clip(smooth[j : j + 1], 0.0, 1.0) for j, k in enumerate(names)}
+        shown = {k: np.clip(smooth[j : j + 1], 0.0, 1.0) for j, k in enumerate(names)}
+        return shown, weights
 
     def _blinks(self, readings: FrameReadings, cal: Calibration) -> dict[str, np.ndarray]:
         """Rig key -> ``(1,)`` blink floor of the frame (:mod:`core.solve.blinks`), against
@@ -273,13 +292,17 @@ class LiveSolver:
             held_names=rig.held_names,
         )
 
-    def _solve(self, readings: FrameReadings) -> np.ndarray:
+    def _solve(self, readings: FrameReadings) -> tuple[np.ndarray, np.ndarray]:
+        """The frame's weights ``(m,)`` as shown (filtered) and before the filters."""
         cal = self.calibration
-        inputs = self._inputs(readings, cal, self._gaze(readings, cal), self._blinks(readings, cal))
+        shown_gaze, raw_gaze = self._gaze(readings, cal)
+        inputs = self._inputs(readings, cal, shown_gaze, self._blinks(readings, cal))
         rest = cal.fit_zero if inputs.fit_basis is not None else None
         raw = blend_weights(inputs, self.neighbours, self.fit_share, rest_offsets=rest)
         smooth = self._weights_filter.step(raw[0]) if self.temporal_filter else raw[0]
-        return inputs.with_direct(np.clip(smooth, 0.0, 1.0)[None])[0]
+        shown = inputs.with_direct(np.clip(smooth, 0.0, 1.0)[None])[0]
+        inputs.direct_weights = key_columns(raw_gaze)
+        return shown, inputs.with_direct(np.clip(raw, 0.0, 1.0))[0]
 
     def _lost(self, time: float, found: bool) -> LiveFrame:
         """No usable face: hold the last pose, then ease it (and the head) to rest."""
@@ -297,3 +320,36 @@ class LiveSolver:
         self._shown = (weights * left).astype(np.float32)
         self._head = (head * left).astype(np.float32)
         return LiveFrame(time, self._shown.copy(), self._head.copy(), state, found)
+
+
+def lag_free_weights(
+    shown: np.ndarray, raw: np.ndarray, segments: np.ndarray, fps: float, key_names: list[str]
+) -> np.ndarray:
+    """A live run's weights ``(T, m)`` float32 filtered forward and back, as the offline
+    capture filters a take (:func:`core.solve.dense.filter_weights` with each key's
+    :func:`core.pipeline.solving.filter_settings`; the eyeLook keys' are the gaze
+    filter's), from its frames' weights before the filters ``raw (T, m)`` (NaN rows:
+    frames without a solved face). Each run of solved frames of one ``segments (T,)``
+    value is filtered alone; the other frames, and runs too short to filter (fewer than 3
+    frames), keep ``shown (T, m)``, the weights as the live filter gave them."""
+    shown = np.asarray(shown, np.float32)
+    raw = np.asarray(raw, np.float64)
+    segments = np.asarray(segments)
+    if raw.shape != shown.shape or raw.ndim != 2 or segments.shape != (len(raw),):
+        raise PipelineError(
+            f"raw {raw.shape}, shown {shown.shape} and segments {segments.shape} must be "
+            "(T, m), (T, m) and (T,)"
+        )
+    out = shown.copy()
+    solved = np.isfinite(raw).all(axis=1)
+    settings = filter_settings(list(key_names))
+    # runs: consecutive solved frames of one segment
+    starts = np.flatnonzero(solved & ~np.r_[False, solved[:-1] & (segments[1:] == segments[:-1])])
+    for start in starts:
+        end = start + 1
+        while end < len(raw) and solved[end] and segments[end] == segments[start]:
+            end += 1
+        if end - start >= 3:
+            smooth = dense.filter_weights(raw[start:end], fps, *settings)
+            out[start:end] = np.clip(smooth, 0.0, 1.0)
+    return out

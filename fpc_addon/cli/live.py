@@ -44,7 +44,17 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--width", type=int_range(64, 7680), default=640, help="camera width px")
     p.add_argument("--height", type=int_range(48, 4320), default=480, help="camera height px")
     p.add_argument("--record", help="also save the raw video here (.mp4)")
-    p.add_argument("--json", help="write the live weights here at the end (as fpc capture)")
+    p.add_argument(
+        "--json",
+        help="write the weights here at the end (as fpc capture), filtered forward and back "
+        "over the run as the offline capture's are, without the live filter's lag",
+    )
+    p.add_argument(
+        "--as-shown",
+        action="store_true",
+        help="--json gets the weights as they were shown live (causally filtered, a frame "
+        "or so behind the face)",
+    )
     p.add_argument("--seconds", type=positive_float(86_400.0), help="stop after this long")
     p.add_argument("--target", help="target rig object (default: fpc_identity == 0 or first rig)")
     p.add_argument("--poses", default="builtin", help="pose library: builtin | ACTION | file.json")
@@ -133,6 +143,9 @@ def run_live(args: argparse.Namespace) -> int:
                     "i": index,
                     "t": round(frame.time, 4),
                     "w": [round(float(x), 4) for x in frame.weights],
+                    # before the filters, for the recording's forward-and-back filter
+                    "raw": None if frame.raw is None else [round(float(x), 4) for x in frame.raw],
+                    "seg": frame.segment,
                     "head": [round(float(x), 2) for x in frame.head_euler],
                     "state": frame.state,
                     "found": frame.found,
@@ -199,6 +212,7 @@ def run_live(args: argparse.Namespace) -> int:
                 record=args.record,
                 seconds=args.seconds,
                 keep=bool(args.json),
+                lag_free=not args.as_shown,
                 on_frame=on_frame,
                 commands=commands,
                 on_stats=on_stats,

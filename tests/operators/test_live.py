@@ -59,6 +59,35 @@ def _session():
     return None if entry is None else entry.task
 
 
+def test_a_recording_is_filtered_forward_and_back_from_its_raw_frames():
+    """The recording's action: the frames' weights before the filter, filtered forward and
+    back (no causal lag); a dropped frame filled between its neighbours; frames without
+    a solved face (and a stand-in worker's, with no ``raw``) as shown."""
+    from fpc.core.pipeline import solving
+    from fpc.core.solve import dense
+    from fpc.operators.live import frames_to_result
+
+    keys = ["jawOpen", "mouthSmile_L"]
+    rng = np.random.default_rng(3)
+    raw = rng.uniform(0, 1, (12, 2)).round(4)
+    frames = [
+        {"i": i, "w": [0.5, 0.5], "raw": list(raw[i]), "seg": 1, "head": [0, 0, 0]}
+        for i in range(12)
+        if i != 7  # dropped by the solve
+    ]
+    frames[0]["raw"] = None  # no face at the first frame
+    result = frames_to_result(frames, keys, 25.0, "rec", 1)
+    assert result.frame_count == 12 and result.key_names == keys
+    solved = [i for i in range(1, 12) if i != 7]
+    want = dense.filter_weights(raw[solved], 25.0, *solving.filter_settings(keys))
+    np.testing.assert_allclose(result.weights[solved], np.clip(want, 0, 1), atol=1e-6)
+    np.testing.assert_allclose(result.weights[7], (result.weights[6] + result.weights[8]) / 2)
+    np.testing.assert_allclose(result.weights[0], [0.5, 0.5])
+    for frame in frames:
+        del frame["raw"], frame["seg"]
+    np.testing.assert_allclose(frames_to_result(frames, keys, 25.0, "rec", 1).weights, 0.5)
+
+
 def test_live_command_of_the_panel(live_scene, tmp_path):
     from fpc.operators.live import live_argv
 

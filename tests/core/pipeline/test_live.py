@@ -97,6 +97,49 @@ def test_live_frames_are_the_offline_solve_through_a_causal_filter(clip_mesh):
     np.testing.assert_allclose(got[-1].head_euler, readings.head_euler[-1], atol=1e-4)
 
 
+def test_raw_frames_filtered_forward_and_back_are_the_offline_weights(clip_mesh):
+    """Each tracked frame's weights before the filter, filtered forward and back over the
+    run (a recording's keys): the offline solve of the same frames, with no lag."""
+    rig = _rig(clip_mesh)
+    solver = live.LiveSolver(rig, _FlatEncoder(), 25.0, gaze_keys=False)
+    got = [solver.step(m, i / 25.0) for i, m in enumerate(clip_mesh)]
+    first = next(i for i, f in enumerate(got) if f.state == live.TRACKING)
+    assert all(f.raw is None for f in got[:first]) and got[first].raw is not None
+    assert {f.segment for f in got[first:]} == {got[first].segment}
+    cal = solver.calibration
+    inputs = solver._inputs(calibration.read_frames(clip_mesh[first:], cal.reference), cal, {})
+    raw = solving.blend_weights(inputs, rest_offsets=cal.fit_zero)
+    np.testing.assert_allclose([f.raw for f in got[first:]], np.clip(raw, 0, 1), atol=1e-5)
+    offline = np.clip(
+        dense.filter_weights(raw, 25.0, *solving.filter_settings(rig.key_names)), 0, 1
+    )
+    shown = np.array([f.weights for f in got])
+    frames_raw = np.array([f.raw if f.raw is not None else [np.nan] * 6 for f in got])
+    segments = np.array([f.segment for f in got])
+    recorded = live.lag_free_weights(shown, frames_raw, segments, 25.0, rig.key_names)
+    np.testing.assert_allclose(recorded[first:], offline, atol=1e-5)
+    np.testing.assert_array_equal(recorded[:first], shown[:first])  # calibrating: as shown
+    assert np.abs(recorded[first:] - shown[first:]).max() > 1e-3  # not the causal filter's
+
+
+def test_lag_free_weights_restart_at_each_segment_and_keep_short_runs():
+    """Runs of one segment are filtered alone; unsolved frames and runs under 3 frames keep
+    the weights as shown."""
+    rng = np.random.default_rng(0)
+    raw = rng.uniform(0, 1, (20, 2))
+    shown = np.full((20, 2), 0.5, np.float32)
+    raw[8] = np.nan  # the face lost for a frame
+    segments = np.array([0] * 6 + [1] * 2 + [1] * 12)  # a calibration ended at frame 6
+    out = live.lag_free_weights(shown, raw, segments, 25.0, ["jawOpen", "mouthSmile_L"])
+    settings = solving.filter_settings(["jawOpen", "mouthSmile_L"])
+    for a, b in ((0, 6), (9, 20)):
+        want = np.clip(dense.filter_weights(raw[a:b], 25.0, *settings), 0, 1)
+        np.testing.assert_allclose(out[a:b], want, atol=1e-6)
+    np.testing.assert_array_equal(out[6:9], shown[6:9])  # two frames, then the lost one
+    with pytest.raises(live.PipelineError, match=r"must be \(T, m\), \(T, m\) and \(T,\)"):
+        live.lag_free_weights(shown, raw[:5], segments, 25.0, ["a", "b"])
+
+
 def test_live_holds_the_keys_the_rig_holds(clip_mesh):
     rig = _rig(clip_mesh)
     rig.key_names[4] = "cheekPuff_L"  # a lower-half key

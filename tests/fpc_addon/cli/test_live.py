@@ -49,6 +49,7 @@ def test_live_stream_speaks_json_lines(rendered_performance, capsys, tmp_path):
     args = ["live", "--blend", str(blend), "--video", str(frames / "%05d.png"), "--stream"]
     args += ["--schedule-scale", "0.02", "--calibration", "0.1", "--cache", str(tmp_path)]
     import io
+    import os
     import sys
 
     stdin = sys.stdin
@@ -61,6 +62,20 @@ def test_live_stream_speaks_json_lines(rendered_performance, capsys, tmp_path):
     rig = [json.loads(x[len("FPC-LIVE-RIG ") :]) for x in lines if x.startswith("FPC-LIVE-RIG ")]
     assert rig and rig[0]["keys"] == keys and rig[0]["fps"] == 25.0
     assert any(x.startswith("FPC-LIVE-STATS ") for x in lines)  # ... after the last figures
+    read_end, write_end = os.pipe()  # stdin open (Blender there): the video plays to its end
+    sys.stdin = os.fdopen(read_end)
+    try:
+        assert cli.main(args) == 0
+    finally:
+        sys.stdin = stdin
+        os.close(write_end)
+    lines = capsys.readouterr().out.splitlines()
+    frames = [json.loads(x[len("FPC-LIVE ") :]) for x in lines if x.startswith("FPC-LIVE {")]
+    assert len(frames) == len(truth)
+    for f in frames:  # each frame's weights before the filters, where a face was solved
+        assert (f["raw"] is None) == (f["state"] == "calibrating"), f
+        assert f["raw"] is None or (len(f["raw"]) == len(keys) and f["seg"] == 1)
+    assert frames[-1]["raw"] is not None
 
 
 def test_live_names_a_missing_camera_or_video(rendered_performance, capsys, tmp_path):
@@ -88,20 +103,30 @@ def test_live_is_the_offline_capture_with_the_same_neutral_but_for_the_filter(
     common += ["--schedule-scale", "0.02", "--calibration", "0.2"]  # 5 frames at 25 fps
     take = ["--take", str(tmp_path / "perf.fpctake")]
     for flags, name in (([], "f"), (["--no-filter", "--no-gaze"], "raw")):
-        out = ["--json", str(tmp_path / f"live_{name}.json")]
-        assert cli.main(["live", *common, *flags, *out]) == 0
         out = ["--json", str(tmp_path / f"off_{name}.json")]
         assert cli.main(["capture", *common, *take, *flags, *out]) == 0
+    for flags, name in (
+        ([], "f"),
+        (["--as-shown"], "shown"),
+        (["--no-filter", "--no-gaze"], "raw"),
+    ):
+        out = ["--json", str(tmp_path / f"live_{name}.json")]
+        assert cli.main(["live", *common, *flags, *out]) == 0
 
     def weights(name: str) -> np.ndarray:
         return wx.read_weights_json(tmp_path / f"{name}.json")[3][5:]  # after the calibration
 
     # Without the filters (and the gaze, which offline filters on its own), the same numbers.
     np.testing.assert_allclose(weights("live_raw"), weights("off_raw"), atol=1e-3)
-    # With them: the causal filter (it lags about a frame) against forward and back.
-    online, offline = weights("live_f"), weights("off_f")
+    # As shown: the causal filter (it lags about a frame) against forward and back.
+    shown, offline = weights("live_shown"), weights("off_f")
     jaw = keys.index("jawOpen")
-    r = [np.corrcoef(online[lag:, jaw], offline[: len(offline) - lag, jaw])[0, 1] for lag in (0, 1)]
+    r = [np.corrcoef(shown[lag:, jaw], offline[: len(offline) - lag, jaw])[0, 1] for lag in (0, 1)]
     assert max(r) > 0.9  # the jaw opens twice a second here: the filters part most there
+    # The run's weights filtered forward and back at its end: the offline filter, but for
+    # where it starts (offline's forward pass has the calibration's frames behind it).
+    lag_free = weights("live_f")
+    assert np.abs(lag_free - offline).max() < 0.5 * np.abs(shown - offline).max()  # 0.04, 0.16
+    np.testing.assert_allclose(lag_free[10:], offline[10:], atol=0.005)  # 0.003 here
     bad = ["capture", *common[:-1], "60", *take, "--json", str(tmp_path / "x.json"), "--overwrite"]
     assert cli.main(bad) == 2  # a calibration longer than the take
