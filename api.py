@@ -781,17 +781,16 @@ def live(
     out = shown
     if lag_free and temporal_filter and len(shown):
         out = lag_free_weights(shown, np.array(raws), np.array(segments), float(source.fps), names)
-    result = CaptureResult(
+    return CaptureResult(
         names,
         out,
         float(source.fps),
         head_euler=np.array(heads, np.float32).reshape(-1, 3),
         take_name=f"{name}_live",
         target=target,
+        stats=stats.as_dict(),
+        shown_weights=shown,
     )
-    result.stats = stats.as_dict()
-    result.shown_weights = shown
-    return result
 
 
 WORKER_PACKAGES = ("torch", "cv2", "mediapipe")

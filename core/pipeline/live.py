@@ -20,7 +20,7 @@ caller's, :mod:`core.take.live_source` and ``fpc live``).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -301,8 +301,8 @@ class LiveSolver:
         raw = blend_weights(inputs, self.neighbours, self.fit_share, rest_offsets=rest)
         smooth = self._weights_filter.step(raw[0]) if self.temporal_filter else raw[0]
         shown = inputs.with_direct(np.clip(smooth, 0.0, 1.0)[None])[0]
-        inputs.direct_weights = key_columns(raw_gaze)
-        return shown, inputs.with_direct(np.clip(raw, 0.0, 1.0))[0]
+        unfiltered = replace(inputs, direct_weights=key_columns(raw_gaze))
+        return shown, unfiltered.with_direct(np.clip(raw, 0.0, 1.0))[0]
 
     def _lost(self, time: float, found: bool) -> LiveFrame:
         """No usable face: hold the last pose, then ease it (and the head) to rest."""
@@ -343,13 +343,9 @@ def lag_free_weights(
     out = shown.copy()
     solved = np.isfinite(raw).all(axis=1)
     settings = filter_settings(list(key_names))
-    # runs: consecutive solved frames of one segment
-    starts = np.flatnonzero(solved & ~np.r_[False, solved[:-1] & (segments[1:] == segments[:-1])])
-    for start in starts:
-        end = start + 1
-        while end < len(raw) and solved[end] and segments[end] == segments[start]:
-            end += 1
-        if end - start >= 3:
-            smooth = dense.filter_weights(raw[start:end], fps, *settings)
-            out[start:end] = np.clip(smooth, 0.0, 1.0)
+    # the runs: split wherever a frame is unsolved or the segment changes
+    same = solved[1:] & solved[:-1] & (segments[1:] == segments[:-1])
+    for run in np.split(np.arange(len(raw)), np.flatnonzero(~same) + 1):
+        if len(run) >= 3 and solved[run[0]]:
+            out[run] = np.clip(dense.filter_weights(raw[run], fps, *settings), 0.0, 1.0)
     return out
