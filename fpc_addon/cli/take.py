@@ -7,7 +7,7 @@ import json
 from pathlib import Path
 
 from ...core.common import outputs
-from ...core.common.progress import Cancelled, cli_progress, sigterm_as_interrupt
+from ...core.common.progress import Cancelled, cancel_on_signals, cli_progress
 from .arguments import add_overwrite, finite_float, nonneg_float, positive_float, positive_int
 from .main import CommandError
 
@@ -171,7 +171,9 @@ def run_preprocess(args: argparse.Namespace) -> int:
     if args.sheet:
         outputs.check_output(args.sheet, outputs.PNG, overwrite=args.overwrite, option="--sheet")
     try:
-        with sigterm_as_interrupt():  # a cancelled background job keeps what it detected
+        # Ctrl-C and the UI's Cancel (SIGTERM) stop it after the frame in hand, which keeps
+        # what it detected
+        with cancel_on_signals() as should_cancel:
             take = preprocess_take(
                 args.video,
                 args.out,
@@ -184,6 +186,7 @@ def run_preprocess(args: argparse.Namespace) -> int:
                 detector=args.detector,
                 overwrite=args.overwrite,
                 face=args.face,
+                should_cancel=should_cancel,
             )
     except (Cancelled, KeyboardInterrupt):
         print("fpc: preprocess cancelled; re-run the same command to resume")
