@@ -16,6 +16,8 @@ has the measured effect).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 DEFAULT_RIDGE = 0.01  # lam, in squared motion units (inter-ocular distances)
@@ -76,16 +78,34 @@ def fit_weights(
         rhs = y[a : a + CHUNK_FRAMES] @ b.T - sparsity  # (frames, m)
         if prior is not None:
             rhs = rhs + ridge * p[a : a + CHUNK_FRAMES]
-        w = np.zeros_like(rhs)
-        z, t = w.copy(), 1.0
-        for _ in range(int(iterations)):
-            w_next = np.clip(z - step * (z @ gram - rhs), 0.0, 1.0)
-            t_next = (1.0 + np.sqrt(1.0 + 4.0 * t * t)) / 2.0
-            z = w_next + ((t - 1.0) / t_next) * (w_next - w)
-            w, t = w_next, t_next
-        out[a : a + CHUNK_FRAMES] = w
+        out[a : a + CHUNK_FRAMES] = _fista(gram, rhs, step, int(iterations))
     out[:, ~np.any(b != 0, axis=1)] = 0.0
     return out
+
+
+def _fista(gram: np.ndarray, rhs: np.ndarray, step: float, iterations: int) -> np.ndarray:
+    """``w (frames, m)`` in [0, 1] minimising ``w gram w^T / 2 - rhs w^T`` row by row:
+    accelerated projected gradient from 0, ``iterations`` steps of ``step``. In place in
+    preallocated buffers: a live frame is one row, where numpy's per-call cost, not the
+    arithmetic, is the time (the same operations in the same order as written out)."""
+    w = np.zeros_like(rhs)
+    z, w_next, scratch = w.copy(), np.empty_like(rhs), np.empty_like(rhs)
+    t = 1.0
+    for _ in range(iterations):
+        # w_next = clip(z - step * (z @ gram - rhs), 0, 1)
+        np.matmul(z, gram, out=scratch)
+        np.subtract(scratch, rhs, out=scratch)
+        np.multiply(scratch, step, out=scratch)
+        np.subtract(z, scratch, out=w_next)
+        np.maximum(w_next, 0.0, out=w_next)
+        np.minimum(w_next, 1.0, out=w_next)
+        t_next = (1.0 + math.sqrt(1.0 + 4.0 * t * t)) / 2.0
+        # z = w_next + ((t - 1) / t_next) * (w_next - w)
+        np.subtract(w_next, w, out=scratch)
+        np.multiply(scratch, (t - 1.0) / t_next, out=scratch)
+        np.add(w_next, scratch, out=z)
+        w, w_next, t = w_next, w, t_next
+    return w
 
 
 def best_rest_frame(
