@@ -19,6 +19,8 @@ import time
 from collections import deque
 from collections.abc import Callable
 
+import numpy as np
+
 from ...core.common.progress import PROGRESS_PREFIX
 from ...core.pipeline.live_run import (
     FRAME_PREFIX,
@@ -206,7 +208,7 @@ class LiveSession:
                 if prefix == FRAME_PREFIX:
                     self.state = str(data.get("state", ""))
                     if data.get("rec"):
-                        self.recorded.append(data)
+                        self.recorded.append(recorded_frame(data))
                     return data
                 if prefix == RECORDED_PREFIX:
                     self._recorded(data)
@@ -260,3 +262,18 @@ class LiveSession:
         if code is not None and code < 0:
             return f"the live worker was killed (signal {-code}); Start again to go on"
         return self.log[-1] if self.log else f"the live worker ended with code {code}"
+
+
+def recorded_frame(data: dict) -> dict:
+    """A worker frame as a recording keeps it until it ends: its index ``i``, filter run
+    ``seg``, and weights ``w``, ``raw`` (None without a solved face) and ``head`` as
+    float32 arrays. As parsed, the lists of Python floats took 4.5 kB a frame of 53 keys
+    (490 MB an hour at 30 fps); this takes 1 kB."""
+    raw = data.get("raw")
+    return {
+        "i": int(data["i"]),
+        "seg": int(data.get("seg", 0)),
+        "w": np.asarray(data["w"], np.float32),
+        "raw": None if raw is None else np.asarray(raw, np.float32),
+        "head": np.asarray(data["head"], np.float32),
+    }

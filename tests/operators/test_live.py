@@ -119,6 +119,8 @@ def test_start_record_stop_writes_an_action_and_a_take(live_scene):
     assert bpy.ops.fpc.live_record() == {"FINISHED"}
     assert _run_until(lambda: len(_session().recorded) >= 30)
     assert "recording" in _session().status_text()
+    kept = _session().recorded[0]  # as compact arrays until the recording ends
+    assert kept["w"].dtype == np.float32 and kept["w"].shape == (len(keys),)
     assert bpy.ops.fpc.live_record() == {"FINISHED"}  # stop recording; live goes on
     shape_keys = target.data.shape_keys
     assert _run_until(lambda: shape_keys.animation_data and shape_keys.animation_data.action)
