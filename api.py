@@ -751,13 +751,12 @@ def live(
         raise FPCError(str(exc)) from exc
     names = list(examples.key_names)
     weights, heads, raws, segments = [], [], [], []
-    unsolved = np.full(len(names), np.nan, np.float32)  # a frame without a face's raw
 
     def take(frame, index: int) -> None:
         if keep:
             weights.append(frame.weights)
             heads.append(frame.head_euler)
-            raws.append(frame.raw if frame.raw is not None else unsolved)
+            raws.append(frame.raw)
             segments.append(frame.segment)
         if on_frame is not None:
             on_frame(frame, index)
@@ -780,7 +779,7 @@ def live(
     shown = np.array(weights, np.float32).reshape(-1, len(names))
     out = shown
     if lag_free and temporal_filter and len(shown):
-        out = lag_free_weights(shown, np.array(raws), np.array(segments), float(source.fps), names)
+        out = lag_free_weights(shown, raws, np.array(segments), float(source.fps), names)
     return CaptureResult(
         names,
         out,

@@ -106,10 +106,8 @@ def frames_to_result(
     frames without them keep the weights as shown (``w``)."""
     index = np.array([f["i"] for f in frames], np.float64)
     shown = np.array([f["w"] for f in frames], np.float32)
-    unsolved = np.full(shown.shape[1], np.nan, np.float32)
-    raw = np.array([unsolved if f.get("raw") is None else f["raw"] for f in frames], np.float32)
     segments = np.array([f.get("seg", 0) for f in frames])
-    weights = lag_free_weights(shown, raw, segments, fps, list(keys))
+    weights = lag_free_weights(shown, [f.get("raw") for f in frames], segments, fps, list(keys))
     head = np.array([f["head"] for f in frames], np.float32)
     first, last = span if span is not None else (int(index[0]), int(index[-1]))
     rows = np.arange(int(first), int(last) + 1, dtype=np.float64)

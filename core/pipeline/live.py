@@ -20,6 +20,7 @@ caller's, :mod:`core.take.live_source` and ``fpc live``).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -323,25 +324,33 @@ class LiveSolver:
 
 
 def lag_free_weights(
-    shown: np.ndarray, raw: np.ndarray, segments: np.ndarray, fps: float, key_names: list[str]
+    shown: np.ndarray,
+    raw: Sequence[np.ndarray | None],
+    segments: np.ndarray,
+    fps: float,
+    key_names: list[str],
 ) -> np.ndarray:
     """A live run's weights ``(T, m)`` float32 filtered forward and back, as the offline
     capture filters a take (:func:`core.solve.dense.filter_weights` with each key's
     :func:`core.pipeline.solving.filter_settings`; the eyeLook keys' are the gaze
-    filter's), from its frames' weights before the filters ``raw (T, m)`` (NaN rows:
-    frames without a solved face). Each run of solved frames of one ``segments (T,)``
-    value is filtered alone; the other frames, and runs too short to filter (fewer than 3
-    frames), keep ``shown (T, m)``, the weights as the live filter gave them."""
+    filter's), from its frames' weights before the filters: ``raw``, a ``(m,)`` row a
+    frame (:attr:`LiveFrame.raw`), None where no face was solved. Each run of solved
+    frames of one ``segments (T,)`` value is filtered alone; the other frames, and runs
+    too short to filter (fewer than 3 frames), keep ``shown (T, m)``, the weights as the
+    live filter gave them."""
     shown = np.asarray(shown, np.float32)
-    raw = np.asarray(raw, np.float64)
     segments = np.asarray(segments)
-    if raw.shape != shown.shape or raw.ndim != 2 or segments.shape != (len(raw),):
+    if shown.ndim != 2 or len(raw) != len(shown) or segments.shape != (len(shown),):
         raise PipelineError(
-            f"raw {raw.shape}, shown {shown.shape} and segments {segments.shape} must be "
-            "(T, m), (T, m) and (T,)"
+            f"{len(raw)} raw rows, shown {shown.shape} and segments {segments.shape} must "
+            "be T rows, (T, m) and (T,)"
         )
+    solved = np.array([row is not None for row in raw], bool)
+    unsolved = np.full(shown.shape[1], np.nan)
+    raw = np.array([unsolved if row is None else row for row in raw], np.float64)
+    if raw.shape != shown.shape:
+        raise PipelineError(f"raw rows of {raw.shape[1:]} keys, shown {shown.shape}")
     out = shown.copy()
-    solved = np.isfinite(raw).all(axis=1)
     settings = filter_settings(list(key_names))
     # the runs: split wherever a frame is unsolved or the segment changes
     same = solved[1:] & solved[:-1] & (segments[1:] == segments[:-1])

@@ -114,9 +114,8 @@ def test_raw_frames_filtered_forward_and_back_are_the_offline_weights(clip_mesh)
         dense.filter_weights(raw, 25.0, *solving.filter_settings(rig.key_names)), 0, 1
     )
     shown = np.array([f.weights for f in got])
-    frames_raw = np.array([f.raw if f.raw is not None else [np.nan] * 6 for f in got])
     segments = np.array([f.segment for f in got])
-    recorded = live.lag_free_weights(shown, frames_raw, segments, 25.0, rig.key_names)
+    recorded = live.lag_free_weights(shown, [f.raw for f in got], segments, 25.0, rig.key_names)
     np.testing.assert_allclose(recorded[first:], offline, atol=1e-5)
     np.testing.assert_array_equal(recorded[:first], shown[:first])  # calibrating: as shown
     assert np.abs(recorded[first:] - shown[first:]).max() > 1e-3  # not the causal filter's
@@ -128,16 +127,16 @@ def test_lag_free_weights_restart_at_each_segment_and_keep_short_runs():
     rng = np.random.default_rng(0)
     raw = rng.uniform(0, 1, (20, 2))
     shown = np.full((20, 2), 0.5, np.float32)
-    raw[8] = np.nan  # the face lost for a frame
     segments = np.array([0] * 6 + [1] * 2 + [1] * 12)  # a calibration ended at frame 6
-    out = live.lag_free_weights(shown, raw, segments, 25.0, ["jawOpen", "mouthSmile_L"])
+    rows = [None if t == 8 else raw[t] for t in range(20)]  # the face lost for frame 8
+    out = live.lag_free_weights(shown, rows, segments, 25.0, ["jawOpen", "mouthSmile_L"])
     settings = solving.filter_settings(["jawOpen", "mouthSmile_L"])
     for a, b in ((0, 6), (9, 20)):
         want = np.clip(dense.filter_weights(raw[a:b], 25.0, *settings), 0, 1)
         np.testing.assert_allclose(out[a:b], want, atol=1e-6)
     np.testing.assert_array_equal(out[6:9], shown[6:9])  # two frames, then the lost one
-    with pytest.raises(live.PipelineError, match=r"must be \(T, m\), \(T, m\) and \(T,\)"):
-        live.lag_free_weights(shown, raw[:5], segments, 25.0, ["a", "b"])
+    with pytest.raises(live.PipelineError, match=r"must be T rows, \(T, m\) and \(T,\)"):
+        live.lag_free_weights(shown, rows[:5], segments, 25.0, ["a", "b"])
 
 
 def test_live_holds_the_keys_the_rig_holds(clip_mesh):
