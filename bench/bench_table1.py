@@ -32,7 +32,8 @@ recordings (the user's flow: the actor's own footage in training).
 Everything is kept in ``--out``; a re-run reuses it (models resume).
 
 Usage: ``python bench/bench_table1.py [--out DIR] [--data SHARED] [--iterations 3000]
-[--rows ours,no-seg,no-extra,fomm] [--samples 200] [--schedule-scale 0.2] [--threads 2]``
+[--rows ours,no-seg,no-extra,fomm] [--samples 200] [--schedule-scale 0.2] [--threads 2]
+[--image-size 96] [--no-extras]``
 """
 
 from __future__ import annotations
@@ -161,6 +162,7 @@ def train_motion(out: Path, row: str, data: Path, takes: list[Path], args) -> Pa
         "train-motion", "--data", str(data), "--takes", *map(str, takes),
         "--sample-faces", "15", "--out", str(path), "--ablation", ABLATION[row],
         "--iterations", str(args.iterations), "--threads", str(args.threads),
+        *(["--set", f"image_size={args.image_size}"] if args.image_size else []),
     )  # fmt: skip
     print(f"  {ROWS[row]}: trained in {(time.monotonic() - t0) / 60:.1f} min", flush=True)
     return path
@@ -352,6 +354,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--samples", type=int, default=200, help="rendered poses per identity")
     parser.add_argument("--schedule-scale", type=float, default=0.2, help="encoder schedule")
     parser.add_argument("--threads", type=int, default=2, help="torch threads")
+    parser.add_argument(
+        "--image-size", type=int, default=None, help="motion models' px (default: the preset's)"
+    )
+    parser.add_argument(
+        "--no-extras",
+        action="store_true",
+        help="Ours's range, transfer and held-out recordings only (no direct keypoints, "
+        "training recordings, equal-footing parts or speed): to compare trainings",
+    )
     args = parser.parse_args(argv)
     data = args.data or Path(os.environ.get("FPC_BENCH_DATA", HERE.parent.parent / "shared/data"))
     if not (data / "videos").is_dir():
@@ -399,7 +410,7 @@ def main(argv: list[str] | None = None) -> int:
             model_path = train_motion(out, row, path_a, train_takes, args)
             encoder = train_encoder(out, row, model_path, path_a, train_takes, args)
             key = read_status(model_path)["checksum"] + f" {encoder.stat().st_mtime_ns}"
-            key += f" v{SOLVE_PATH_VERSION}"
+            key += f" v{SOLVE_PATH_VERSION}" + (" no-extras" if args.no_extras else "")
         cached = out / "rows" / f"{row}.json"
         if cached.is_file() and json.loads(cached.read_text()).get("key") == key:
             results[row] = json.loads(cached.read_text())
@@ -410,14 +421,19 @@ def main(argv: list[str] | None = None) -> int:
             res["recordings"] = capture_scores(out, row, blend, held, takes, judge, [])
             res["seen"] = capture_scores(out, row, blend, training, takes, judge, [])
         else:
-            res = motion_row(out, row, model_path, encoder, blend, clips, takes, judge, worn_ours)
+            res = motion_row(
+                out, row, model_path, encoder, blend, clips, takes, judge, worn_ours,
+                extras=not args.no_extras,
+            )  # fmt: skip
         res["key"] = key
         results[row] = res
         cached.parent.mkdir(exist_ok=True)
         cached.write_text(json.dumps(res, indent=1))
         print(f"  {NAMES[row]}: done in {time.monotonic() - t0:.0f} s", flush=True)
     speed = None
-    if "ours" in results:  # timed afresh on every run (its caches are warm by now)
+    if (
+        "ours" in results and not args.no_extras
+    ):  # timed afresh on every run (its caches are warm by now)
         encoder = out / "models" / "ours_encoder.pt"
         speed = capture_speed(out, blend, held[::SPEED_STEP], encoder)
     (out / "table1.json").write_text(json.dumps({**results, "speed": speed}, indent=1))
@@ -425,8 +441,10 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def motion_row(out, row, model_path, encoder, blend, clips, takes, judge, worn_ours) -> dict:
-    """Columns 1-3 of one motion-model row (and Ours's extra solves)."""
+def motion_row(
+    out, row, model_path, encoder, blend, clips, takes, judge, worn_ours, extras: bool = True
+) -> dict:
+    """Columns 1-3 of one motion-model row (and Ours's extra solves, unless not ``extras``)."""
     ds_a, ds_b, training, held = clips["A"], clips["B"], clips["training"], clips["held"]
     model = MotionModel.load(model_path, device="cpu")
     bundle = EncoderBundle.load(encoder)
@@ -441,7 +459,7 @@ def motion_row(out, row, model_path, encoder, blend, clips, takes, judge, worn_o
         "transfer": transfer_eq11(model, ds_b, actors, bundle.encode, feats_a[0], keep),
         "recordings": capture_scores(out, row, blend, held, takes, judge, with_encoder),
     }
-    if row == "ours":
+    if row == "ours" and extras:
         res["direct"] = capture_scores(
             out, "ours_direct", blend, held, takes, judge, [*with_encoder, "--direct-keypoints"]
         )
@@ -503,7 +521,7 @@ def _print(results: dict, talking: set[str], args, speed: dict | None) -> None:
         for clip, times in speed.items():
             cells = [f"{times[p]:22.1f} s ({times[p] / times[paths[0]]:4.2f}x)" for p in paths]
             print(f"  {clip:24s} " + " | ".join(cells))
-    if ours and sup:
+    if ours and sup and "seen" in ours:
         print("\nOurs on real recordings, mean r " + " ".join(f"{s:>5s}" for s in SIGNALS))
         print(f"{'  held out, shifted detector':44s} {fmt_r(mean_scores(ours['recordings']))}")
         print(f"{'  held out, direct keypoints':44s} {fmt_r(mean_scores(ours['direct']))}")
