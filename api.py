@@ -693,7 +693,7 @@ def live(
     examples=None,
     on_start: Callable[[list[str], float], None] | None = None,
     on_frame: Callable | None = None,
-    on_recorded: Callable[[str, int, int, int], None] | None = None,
+    on_recorded: Callable[[str, int, int, int, float], None] | None = None,
     commands: Callable[[], list[str]] | None = None,
     on_stats: Callable | None = None,
     progress: ProgressCallback | None = None,
@@ -710,7 +710,9 @@ def live(
     ``commands()`` the commands since its last call (``calibrate``, ``record PATH``,
     ``record-stop``, ``stop``); ``on_stats(LiveStats)`` the figures every second. Runs
     until the source ends, ``seconds`` pass or ``stop``. Returns the solved frames
-    (``keep``) as a :class:`CaptureResult` at the source's rate, with ``stats``; nothing in
+    (``keep``) as a :class:`CaptureResult` with a row for every source frame from the
+    first solved to the last (frames the solve dropped interpolated) at the source's rate
+    (a camera's as measured), with ``stats``; nothing in
     Blender changes (:func:`apply` writes an action). With ``lag_free`` (and the filter
     on) its weights are filtered forward and back over the run once it ends, as the
     offline capture's are, without the causal filter's lag
@@ -718,10 +720,12 @@ def live(
     they were shown, frame by frame. ``examples``: the rig's
     :class:`core.pipeline.live.RigExamples` with ``encoder``, as :func:`live_rig` gave them;
     ``on_start(key_names, fps)`` hears the rig's keys and the source's rate before the
-    first frame; ``on_recorded(path, frames, first, last)`` each finished recording (its
-    source frames ``first`` to ``last``; a frame's ``recorded`` says it is in one)."""
-    from .core.pipeline.live import LiveSolver, lag_free_weights
-    from .core.pipeline.live_run import run_live
+    first frame; ``on_recorded(path, frames, first, last, fps)`` each finished recording
+    (its source frames ``first`` to ``last``, a frame's ``recorded`` says it is in one;
+    ``fps``: the rate its video was written at, a camera's as measured, which its keys
+    are to be played at)."""
+    from .core.pipeline.live import LiveSolver, lag_free_weights, on_every_frame
+    from .core.pipeline.live_run import finish_recording, run_live
     from .core.take.face_mesh import FaceMeshDetector, FaceMeshUnavailable
     from .core.take.live_source import FrameGrabber, LiveSourceError
     from .core.take.video import video_exists
@@ -750,10 +754,11 @@ def live(
         detector.close()
         raise FPCError(str(exc)) from exc
     names = list(examples.key_names)
-    weights, heads, raws, segments = [], [], [], []
+    weights, heads, raws, segments, indices = [], [], [], [], []
 
     def take(frame, index: int) -> None:
         if keep:
+            indices.append(index)
             weights.append(frame.weights)
             heads.append(frame.head_euler)
             raws.append(frame.raw)
@@ -772,19 +777,22 @@ def live(
         detector.close()
         recorded = source.close()
     if recorded is not None:
-        notify(f"recorded {source.recorded} frames to {recorded}")
-        if on_recorded is not None and source.record_span is not None:
-            on_recorded(str(recorded), source.recorded, *source.record_span)
+        finish_recording(source, recorded, notify, on_recorded)
     name = Path(video).stem if video is not None else f"camera{camera}"
+    fps = source.measured_fps()  # a camera's as it delivered, not as its driver claims
     shown = np.array(weights, np.float32).reshape(-1, len(names))
     out = shown
     if lag_free and temporal_filter and len(shown):
-        out = lag_free_weights(shown, raws, np.array(segments), float(source.fps), names)
+        out = lag_free_weights(shown, raws, np.array(segments), fps, names)
+    head = np.array(heads, np.float32).reshape(-1, 3)
+    if indices:  # a row for every source frame, those the solve dropped filled in
+        span = indices[0], indices[-1]
+        shown, out, head = (on_every_frame(indices, v, *span) for v in (shown, out, head))
     return CaptureResult(
         names,
         out,
-        float(source.fps),
-        head_euler=np.array(heads, np.float32).reshape(-1, 3),
+        fps,
+        head_euler=head,
         take_name=f"{name}_live",
         target=target,
         stats=stats.as_dict(),

@@ -58,6 +58,7 @@ def main(argv: list[str] | None = None) -> int:
     import bpy
 
     from fpc import api
+    from fpc.core.pipeline.live import on_every_frame
     from fpc.fpc_addon.bpy_io.sample_rig import save_sample_rig
 
     blend = args.out / "sample_rig.blend"
@@ -92,15 +93,11 @@ def main(argv: list[str] | None = None) -> int:
     mem = np.array(memory)
     slope = float(np.polyfit(mem[1:, 0] / 60.0, mem[1:, 1], 1)[0]) if len(mem) > 3 else 0.0
 
-    live_w = np.array(weights, np.float32)
     idx = np.array(index)
     rows = np.arange(idx[0], idx[-1] + 1)
-
-    def per_source_frame(solved: np.ndarray) -> np.ndarray:  # dropped frames filled
-        return np.stack([np.interp(rows, idx, solved[:, j]) for j in range(solved.shape[1])], 1)
-
-    live_full = per_source_frame(live_w)
-    recorded_full = per_source_frame(result.weights)
+    # a row for each source frame, those the solve dropped filled in (as result.weights)
+    live_full = on_every_frame(idx, np.array(weights, np.float32), idx[0], idx[-1])
+    recorded_full = result.weights
     calibrated = int(args.fps)  # the first second calibrates the rest face
     offline_s, comparisons = {}, {}
     for name, seconds in (("same neutral", 1.0), ("whole take", None)):

@@ -19,7 +19,7 @@ import bpy
 import numpy as np
 
 from .. import api
-from ..core.pipeline.live import lag_free_weights
+from ..core.pipeline.live import lag_free_weights, on_every_frame
 from ..core.take.video import video_exists
 from ..fpc_addon.bpy_io.head import local_rotations, resolve_head_target
 from ..fpc_addon.jobs import registry
@@ -110,14 +110,9 @@ def frames_to_result(
     weights = lag_free_weights(shown, [f.get("raw") for f in frames], segments, fps, list(keys))
     head = np.array([f["head"] for f in frames], np.float32)
     first, last = span if span is not None else (int(index[0]), int(index[-1]))
-    rows = np.arange(int(first), int(last) + 1, dtype=np.float64)
-
-    def fill(values: np.ndarray) -> np.ndarray:
-        return np.stack([np.interp(rows, index, values[:, j]) for j in range(values.shape[1])], 1)
-
     return api.CaptureResult(
-        list(keys), fill(weights).astype(np.float32), float(fps), int(start),
-        fill(head).astype(np.float32), name,
+        list(keys), on_every_frame(index, weights, first, last), float(fps), int(start),
+        on_every_frame(index, head, first, last), name,
     )  # fmt: skip
 
 
@@ -126,16 +121,19 @@ def _session() -> LiveSession | None:
     return entry.task if entry is not None else None
 
 
-def _recording_done(session: LiveSession, driver: _Driver, frames, path: str, first, last):
-    """A finished recording (the worker closed its video): its frames as a new action on
-    the target, the video as the Capture panel's take; the message is shown."""
+def _recording_done(
+    session: LiveSession, driver: _Driver, frames, path: str, first, last, fps: float
+):
+    """A finished recording (the worker closed its video, written at ``fps``): its frames
+    as a new action on the target at that rate, the video as the Capture panel's take;
+    the message is shown."""
     scene = bpy.context.scene
     target = bpy.data.objects.get(driver.target_name)
     if target is None or scene is None:
         registry.set_message("WARNING", "the target rig is gone: the live keys were not written")
         return
-    result = frames_to_result(frames, session.keys, session.fps or 30.0, Path(path).stem,
-                              scene.frame_start, (first, last))  # fmt: skip
+    result = frames_to_result(frames, session.keys, fps, Path(path).stem, scene.frame_start,
+                              (first, last))  # fmt: skip
     action = api.apply(result, target, driver.head or None)
     driver.recordings.append(path)
     scene.fpc_capture.video = path  # the take: Capture Video works on it

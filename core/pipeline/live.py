@@ -358,3 +358,18 @@ def lag_free_weights(
         if len(run) >= 3 and solved[run[0]]:
             out[run] = np.clip(dense.filter_weights(raw[run], fps, *settings), 0.0, 1.0)
     return out
+
+
+def on_every_frame(index: np.ndarray, values: np.ndarray, first: int, last: int) -> np.ndarray:
+    """Rows ``values (N, m)`` of the source frames ``index (N,)`` (increasing) as one row
+    for every source frame ``first`` to ``last``: frames the solve dropped interpolated
+    between their neighbours, frames beyond the ends holding the nearest -> ``(last -
+    first + 1, m)`` float32."""
+    index = np.asarray(index, np.float64)
+    values = np.asarray(values, np.float64)
+    if values.ndim != 2 or len(values) != len(index) or not len(index):
+        raise PipelineError(f"{len(index)} frame indices for values of shape {values.shape}")
+    rows = np.arange(int(first), int(last) + 1, dtype=np.float64)
+    return np.stack(
+        [np.interp(rows, index, values[:, j]) for j in range(values.shape[1])], 1
+    ).astype(np.float32)

@@ -25,7 +25,7 @@ RIG_PREFIX = "FPC-LIVE-RIG "
 FRAME_PREFIX = "FPC-LIVE "
 STATS_PREFIX = "FPC-LIVE-STATS "
 NOTE_PREFIX = "FPC-LIVE-NOTE "
-RECORDED_PREFIX = "FPC-LIVE-RECORDED "  # a finished recording: path, frames, first, last
+RECORDED_PREFIX = "FPC-LIVE-RECORDED "  # a finished recording: path, frames, first, last, fps
 
 
 def percentile_ms(seconds, q: float) -> float:
@@ -89,7 +89,7 @@ def run_live(
     on_stats: Callable[[LiveStats], None] | None = None,
     stats_every_s: float = 1.0,
     on_note: Callable[[str], None] | None = None,
-    on_recorded: Callable[[str, int, int, int], None] | None = None,
+    on_recorded: Callable[[str, int, int, int, float], None] | None = None,
 ) -> LiveStats:
     """Run until the source ends, ``seconds`` pass or a ``stop`` command comes.
 
@@ -97,8 +97,8 @@ def run_live(
     ``on_frame(frame, index)`` gets every solved frame and the source frame's index;
     ``commands()`` returns the commands that came in since its last call; ``on_stats``
     hears the figures every ``stats_every_s`` seconds and at the end; ``on_note`` hears
-    what the commands did; ``on_recorded(path, frames, first, last)`` each recording a
-    ``record-stop`` finished (its source frames ``first`` to ``last``). Returns the final
+    what the commands did; ``on_recorded(path, frames, first, last, fps)`` each recording a
+    ``record-stop`` finished (:func:`finish_recording`). Returns the final
     :class:`LiveStats`."""
     stats = LiveStats()
     started = last_stats = time.monotonic()
@@ -150,8 +150,16 @@ def _command(command: str, grabber, solver: LiveSolver, note, on_recorded) -> No
         if path is None:
             note("no recording to stop")
             return
-        note(f"recorded {grabber.recorded} frames to {path}")
-        if on_recorded is not None and grabber.record_span is not None:
-            on_recorded(str(path), grabber.recorded, *grabber.record_span)
+        finish_recording(grabber, path, note, on_recorded)
     elif word:
         note(f"unknown command {word!r} (calibrate, record PATH, record-stop, stop)")
+
+
+def finish_recording(grabber, path, note, on_recorded) -> None:
+    """A recording ``grabber`` closed at ``path``: ``note`` says so (with its rate, and a
+    warning if a camera's rate changed during it), ``on_recorded(path, frames, first,
+    last, fps)`` gets its frame count, its source frames ``first`` to ``last`` and the rate
+    its video was written at (a camera's as measured)."""
+    note(grabber.recording_note(path))
+    if on_recorded is not None and grabber.record_span is not None:
+        on_recorded(str(path), grabber.recorded, *grabber.record_span, grabber.record_fps)

@@ -6,6 +6,11 @@ solve falls behind by frames, never by seconds. Every frame read can also be wri
 a recording (:meth:`FrameGrabber.record`), which is kept up to the last frame when the
 camera stops delivering (unplugged): it is written under a temporary name and renamed
 when it is closed.
+
+A camera's recording is written at the rate the camera delivers, measured over a second
+of frames (:func:`recording_rate`), not the rate its driver claims: a webcam in dim
+light may claim 30 fps and deliver 15, and a video marked 30 would then play twice as
+fast as the performance.
 """
 
 from __future__ import annotations
@@ -13,6 +18,7 @@ from __future__ import annotations
 import os
 import threading
 import time
+from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -23,6 +29,21 @@ from .video import video_exists
 
 RECORD_FOURCC = "mp4v"  # OpenCV writes it without extra codecs; .mp4 and .avi both read back
 FIRST_FRAME_TIMEOUT_S = 10.0
+RATE_WINDOW_S = 1.0  # a camera's rate is measured over this much of its frames
+RATE_TOLERANCE = 0.05  # a measured rate this close to the claimed one is the claimed one
+# Above this many pixels a camera is asked for MJPG: uncompressed YUYV over USB 2 gives
+# most webcams 5-10 fps at 1280 x 720, MJPG their full rate.
+MJPG_ABOVE_PIXELS = 640 * 480
+
+
+def recording_rate(frames: int, span_s: float, claimed: float) -> float:
+    """Frames per second of ``frames`` frames read over ``span_s`` seconds (first read to
+    last): the ``claimed`` rate when within :data:`RATE_TOLERANCE` of it, or when they
+    span less than half of :data:`RATE_WINDOW_S` (too little to tell); at most 240."""
+    if frames < 2 or span_s < RATE_WINDOW_S / 2:
+        return float(claimed)
+    rate = min((frames - 1) / span_s, 240.0)
+    return float(claimed) if abs(rate / claimed - 1.0) <= RATE_TOLERANCE else rate
 
 
 class LiveSourceError(RuntimeError):
@@ -51,7 +72,10 @@ class FrameGrabber:
     every frame is handed over in order (a file processed as fast as it goes); ``camera``:
     a failed read is a camera that stopped (:attr:`error`), not the end of a file;
     ``record``: record from the first frame on (:meth:`record`).
-    ``name`` names the source in messages. Use as a context manager, or :meth:`close`."""
+    ``name`` names the source in messages. Use as a context manager, or :meth:`close`.
+    A camera's recording is written at its measured rate (:attr:`record_fps`): from the
+    second of frames before the recording began, or, without one, from its own first
+    second, held in memory until then."""
 
     def __init__(
         self,
@@ -77,6 +101,11 @@ class FrameGrabber:
         self._record_tmp: Path | None = None
         self.recorded = 0
         self.record_span: tuple[int, int] | None = None  # first and last frame recorded
+        self.record_fps = self.fps  # the recording's rate (a camera's: measured)
+        self.record_times: tuple[float, float] | None = None  # its first and last read
+        self._read_times: deque[float] = deque()  # the last RATE_WINDOW_S of reads
+        self._reads: tuple[float, float] | None = None  # the first and last read
+        self._held: list[np.ndarray] = []  # a camera's first frames, until its rate is known
         if record is not None:  # from the first frame on
             self.record(record)
         self._thread = threading.Thread(target=self._run, daemon=True, name=f"fpc-grab-{name}")
@@ -97,6 +126,8 @@ class FrameGrabber:
                 f"camera {index}: no camera there, or another program is using it; close "
                 "that program, or try another --camera number (0 is the first)"
             )
+        if int(width) * int(height) > MJPG_ABOVE_PIXELS:
+            capture.set(cv2.CAP_PROP_FOURCC, cv2.VideoWriter_fourcc(*"MJPG"))
         capture.set(cv2.CAP_PROP_FRAME_WIDTH, int(width))
         capture.set(cv2.CAP_PROP_FRAME_HEIGHT, int(height))
         fps = capture.get(cv2.CAP_PROP_FPS)
@@ -144,7 +175,11 @@ class FrameGrabber:
                 frame = GrabbedFrame(self.read_count, now, image, clock)
                 self.read_count += 1
                 with self._cond:
-                    frame.recorded = self._write(image, frame.index)
+                    self._read_times.append(now)
+                    self._reads = (self._reads or (now, now))[0], now
+                    while now - self._read_times[0] > RATE_WINDOW_S:
+                        self._read_times.popleft()
+                    frame.recorded = self._write(image, frame.index, now)
                     if not self.drop:
                         while self._frames and not self._closing:
                             self._cond.wait(0.1)  # every frame handed over, in order
@@ -181,33 +216,101 @@ class FrameGrabber:
         tmp = path.with_name(f"{path.stem}.partial{path.suffix or '.mp4'}")
         with self._cond:
             self._record_path, self._record_tmp, self.recorded = path, tmp, 0
-            self.record_span = None
+            self.record_span = self.record_times = None
+            self.record_fps = self.fps
         return path
 
-    def _write(self, image: np.ndarray, index: int) -> bool:
-        """Add frame ``index`` to the recording, if one is on (called holding the lock);
-        whether it was written."""
-        tmp = self._record_tmp
-        if tmp is None:
+    def _write(self, image: np.ndarray, index: int, now: float) -> bool:
+        """Add frame ``index`` (read at ``now``) to the recording, if one is on (called
+        holding the lock); whether it is in it. A camera's first frames are held until
+        its rate is known (:meth:`_open_writer`)."""
+        if self._record_tmp is None:
             return False
-        if self._writer is None:
-            h, w = image.shape[:2]
-            fourcc = cv2.VideoWriter_fourcc(*RECORD_FOURCC)
-            self._writer = cv2.VideoWriter(str(tmp), fourcc, self.fps, (w, h))
-            if not self._writer.isOpened():
-                self.error = f"{tmp}: cannot write the recording there"
-                self._writer, self._record_tmp = None, None
+        if self.record_span is None:
+            self.record_span, self.record_times = (index, index), (now, now)
+            before = self._read_times  # this frame is its last
+            span = before[-1] - before[0]
+            if not self.is_camera:
+                self._open_writer(image.shape[:2], self.fps)
+            elif span >= RATE_WINDOW_S * 0.9:  # a second of frames before: the rate at once
+                self._open_writer(image.shape[:2], recording_rate(len(before), span, self.fps))
+            if self._record_tmp is None:
                 return False
-            self.record_span = (index, index)
-        self._writer.write(image)
+        self.record_span, self.record_times = (
+            (self.record_span[0], index),
+            (self.record_times[0], now),
+        )
         self.recorded += 1
-        self.record_span = (self.record_span[0], index)
+        if self._writer is None:
+            self._held.append(image)
+            if now - self.record_times[0] >= RATE_WINDOW_S:
+                self._open_writer(image.shape[:2], self._held_rate())
+            return self._record_tmp is not None
+        self._writer.write(image)
         return True
+
+    def _held_rate(self) -> float:
+        """The rate of the held frames: their count over the time they took."""
+        first, last = self.record_times
+        return recording_rate(len(self._held), last - first, self.fps)
+
+    def _open_writer(self, shape: tuple[int, int], fps: float) -> None:
+        """Open the recording's video at ``fps`` and write the held frames into it; on
+        failure the recording ends (:attr:`error` says where)."""
+        h, w = shape
+        tmp = self._record_tmp
+        fourcc = cv2.VideoWriter_fourcc(*RECORD_FOURCC)
+        writer = cv2.VideoWriter(str(tmp), fourcc, float(fps), (w, h))
+        if not writer.isOpened():
+            self.error = f"{tmp}: cannot write the recording there"
+            self._record_tmp, self._held = None, []
+            return
+        self._writer, self.record_fps = writer, float(fps)
+        for held in self._held:
+            writer.write(held)
+        self._held = []
+
+    def delivered_fps(self) -> float | None:
+        """Frames per second the recording's frames came at (first read to last), None
+        before two frames were recorded."""
+        if self.record_times is None or self.recorded < 2:
+            return None
+        first, last = self.record_times
+        return (self.recorded - 1) / (last - first) if last > first else None
+
+    def measured_fps(self) -> float:
+        """The source's rate over every frame read so far: a camera's as measured
+        (:func:`recording_rate`), a file's own."""
+        if not self.is_camera or self._reads is None:
+            return self.fps
+        return recording_rate(self.read_count, self._reads[1] - self._reads[0], self.fps)
+
+    def recording_note(self, path: str | Path) -> str:
+        """``recorded N frames to PATH at R fps``, and a warning when a camera's rate
+        changed during the recording by more than twice :data:`RATE_TOLERANCE` (its
+        video then runs faster or slower than the performance)."""
+        text = f"recorded {self.recorded} frames to {path} at {self.record_fps:.4g} fps"
+        delivered = self.delivered_fps()
+        if (
+            self.is_camera
+            and delivered is not None
+            and self.record_times[1] - self.record_times[0] >= RATE_WINDOW_S
+            and abs(delivered / self.record_fps - 1.0) > 2 * RATE_TOLERANCE
+        ):
+            text += (
+                f"; warning: {self.name} delivered {delivered:.1f} fps over the recording, "
+                f"so the video runs {self.record_fps / delivered:.2f}x as fast as the "
+                "performance (the camera lowers its rate in dim light: light the face, or "
+                "ask for a smaller size)"
+            )
+        return text
 
     def stop_recording(self) -> Path | None:
         """End the recording; returns its path (None when none was made). Its frames are
         :attr:`recorded`, from index ``record_span[0]`` to ``record_span[1]``."""
         with self._cond:
+            if self._writer is None and self._held:  # under a second: the rate it had
+                self._open_writer(self._held[0].shape[:2], self._held_rate())
             writer, tmp, path = self._writer, self._record_tmp, self._record_path
             self._writer = self._record_tmp = self._record_path = None
         if writer is not None:

@@ -153,11 +153,11 @@ def run_live(args: argparse.Namespace) -> int:
                 },
             )
 
-    def on_recorded(path: str, frames: int, first: int, last: int) -> None:
+    def on_recorded(path: str, frames: int, first: int, last: int, fps: float) -> None:
         if stream:
             _emit(
                 live_run.RECORDED_PREFIX,
-                {"path": path, "frames": frames, "first": first, "last": last},
+                {"path": path, "frames": frames, "first": first, "last": last, "fps": fps},
             )
 
     def on_stats(stats) -> None:

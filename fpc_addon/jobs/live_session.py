@@ -43,9 +43,9 @@ class LiveSession:
     ``apply_frame(frame, keys)`` gets the newest frame (the worker's JSON: ``w`` weights
     in ``keys`` order, ``head`` degrees, ``state``, ``found``, ``t`` read time, ``i``
     source frame index, ``rec`` in a recording) on Blender's main thread;
-    ``on_recording(frames, path, first, last)`` each finished recording: the solved frames
-    of the video ``path`` (source frames ``first`` to ``last``; the solve may have dropped
-    some), also on the main thread."""
+    ``on_recording(frames, path, first, last, fps)`` each finished recording: the solved
+    frames of the video ``path`` (source frames ``first`` to ``last``; the solve may have
+    dropped some) and the rate the video was written at, also on the main thread."""
 
     label = "Live capture"
     done = 0
@@ -73,7 +73,7 @@ class LiveSession:
         self.recording = False  # between Record and its stop (the panel's state)
         self.record_path = ""
         self.recorded: list[dict] = []  # solved frames of the recording being made
-        self.on_recording: Callable[[list[dict], str, int, int], None] | None = None
+        self.on_recording: Callable[[list[dict], str, int, int, float], None] | None = None
         self.applied = 0
         self.last_frame: dict | None = None  # the frame shown last
         self.latencies: deque = deque(maxlen=300)  # s, frame read to applied in Blender
@@ -226,10 +226,11 @@ class LiveSession:
     def _recorded(self, data: dict) -> None:
         """A finished recording: its frames to ``on_recording``."""
         first, last = int(data["first"]), int(data["last"])
+        fps = float(data.get("fps") or self.fps or 30.0)  # an older worker: the source's
         frames = [f for f in self.recorded if first <= f["i"] <= last]
         self.recorded = [f for f in self.recorded if f["i"] > last]
         if self.on_recording is not None and frames:
-            self.on_recording(frames, str(data["path"]), first, last)
+            self.on_recording(frames, str(data["path"]), first, last, fps)
 
     def latency_ms(self, q: float) -> float:
         """The ``q``-th percentile of frame read to applied in Blender, milliseconds."""

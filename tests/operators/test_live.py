@@ -224,9 +224,9 @@ def test_a_video_as_the_camera_through_the_panel(
     spans = []  # the source frames each recording covers, as the worker said
     done = live_ops._recording_done
 
-    def recording_done(session, driver, frames, path, first, last):
+    def recording_done(session, driver, frames, path, first, last, fps):
         spans.append((first, last))
-        return done(session, driver, frames, path, first, last)
+        return done(session, driver, frames, path, first, last, fps)
 
     monkeypatch.setattr(live_ops, "_recording_done", recording_done)
     assert bpy.ops.fpc.live_start() == {"FINISHED"}

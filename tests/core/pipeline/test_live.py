@@ -261,3 +261,14 @@ def test_the_offline_calibration_window_is_the_live_calibration(clip_mesh):
     assert readings.landmarks.shape == (50, 68, 2)  # all frames, read against the window's head
     with pytest.raises(Exception, match="not both"):
         calibration.calibrate(clip_mesh, rest_frame=3, frames=25)
+
+
+def test_on_every_frame_fills_the_frames_the_solve_dropped_and_holds_the_ends():
+    index = np.array([1, 3, 4])
+    values = np.array([[0.0, 10.0], [0.2, 30.0], [0.3, 40.0]])
+    out = live.on_every_frame(index, values, 0, 6)
+    assert out.dtype == np.float32 and out.shape == (7, 2)
+    np.testing.assert_allclose(out[:, 0], [0.0, 0.0, 0.1, 0.2, 0.3, 0.3, 0.3], atol=1e-7)
+    np.testing.assert_allclose(out[:, 1], [10, 10, 20, 30, 40, 40, 40])
+    with pytest.raises(live.PipelineError, match=r"3 frame indices for values of shape \(2, 2\)"):
+        live.on_every_frame(index, values[:2], 0, 6)

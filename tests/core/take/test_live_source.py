@@ -1,5 +1,6 @@
 """Frames as they come: the newest frame for a busy consumer (the rest counted), every
-frame in order for a file, and a recording kept when the camera stops mid-take."""
+frame in order for a file, a recording kept when the camera stops mid-take, and a
+camera's recording written at the rate the camera delivers."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ import cv2
 import numpy as np
 import pytest
 
-from fpc.core.take.live_source import FrameGrabber, LiveSourceError
+from fpc.core.take.live_source import FrameGrabber, LiveSourceError, recording_rate
 
 
 class _Capture:
@@ -29,6 +30,87 @@ class _Capture:
 
     def release(self) -> None:
         self.released = True
+
+
+class _PacedCamera(_Capture):
+    """A camera whose frame ``i`` comes at ``start + i / fps`` (``fps(i)``: the rate from
+    frame ``i`` on, e.g. lower once the light dims), whatever its driver claims."""
+
+    def __init__(self, frames: int, fps) -> None:
+        super().__init__(frames)
+        self.fps, self.start, self.due = fps, None, 0.0
+
+    def read(self):
+        now = time.monotonic()
+        if self.start is None:
+            self.start = self.due = now
+        else:
+            self.due += 1.0 / self.fps(self.read_at)
+        time.sleep(max(0.0, self.due - now))
+        return super().read()
+
+
+def _video_rate_and_frames(path) -> tuple[float, int]:
+    video = cv2.VideoCapture(str(path))
+    rate, count = video.get(cv2.CAP_PROP_FPS), int(video.get(cv2.CAP_PROP_FRAME_COUNT))
+    video.release()
+    return rate, count
+
+
+def test_recording_rate_is_the_count_over_the_time_unless_near_the_claimed_rate():
+    assert recording_rate(16, 1.0, 30.0) == pytest.approx(15.0)  # 15 intervals in 1 s
+    assert recording_rate(31, 1.0, 30.0) == 30.0  # 30 fps is what it claims: kept exactly
+    assert recording_rate(30, 1.0, 30.0) == 30.0  # 29 fps: within 5 %, the claimed rate
+    assert recording_rate(28, 1.0, 30.0) == pytest.approx(27.0)  # 10 % off: as measured
+    assert recording_rate(10, 0.3, 30.0) == 30.0  # too short to tell
+    assert recording_rate(1, 5.0, 25.0) == 25.0
+    assert recording_rate(5000, 1.0, 30.0) == 240.0
+
+
+def test_a_camera_slower_than_it_claims_is_recorded_at_its_own_rate(tmp_path):
+    path = tmp_path / "take.mp4"
+    camera = _PacedCamera(24, lambda i: 15.0)  # claims 30, delivers 15 (dim light)
+    grabber = FrameGrabber(camera, 30.0, "camera 0", drop=False, camera=True, record=path)
+    while grabber.get(timeout=2.0) is not None:
+        pass
+    assert grabber.close() == path
+    assert 12.0 < grabber.record_fps < 15.5
+    rate, count = _video_rate_and_frames(path)
+    assert rate == pytest.approx(grabber.record_fps, rel=0.01) and count == 24
+    assert f"recorded 24 frames to {path} at" in grabber.recording_note(path)
+    assert "warning" not in grabber.recording_note(path)
+    assert grabber.measured_fps() == pytest.approx(grabber.record_fps, rel=0.05)
+
+
+def test_a_camera_at_its_claimed_rate_is_recorded_at_exactly_that_rate(tmp_path):
+    path = tmp_path / "take.mp4"
+    grabber = FrameGrabber(
+        _PacedCamera(40, lambda i: 30.0), 30.0, "camera 0", drop=False, camera=True, record=path
+    )
+    while grabber.get(timeout=2.0) is not None:
+        pass
+    grabber.close()
+    assert grabber.record_fps == 30.0 and _video_rate_and_frames(path) == (30.0, 40)
+
+
+def test_a_recording_started_after_a_second_takes_the_rate_at_once_and_warns_of_a_change(
+    tmp_path,
+):
+    # 20 fps for the first 1.5 s, then 10 fps: the recording starts at 1.2 s
+    camera = _PacedCamera(45, lambda i: 20.0 if i < 30 else 10.0)
+    grabber = FrameGrabber(camera, 30.0, "camera 0", drop=False, camera=True)
+    while (frame := grabber.get(timeout=2.0)) is not None and frame.index < 24:
+        pass
+    path = grabber.record(tmp_path / "take.mp4")
+    time.sleep(0.15)
+    assert grabber.record_fps == pytest.approx(20.0, rel=0.1)  # the second before it
+    while grabber.get(timeout=2.0) is not None:
+        pass
+    grabber.close()
+    rate, count = _video_rate_and_frames(path)
+    assert rate == pytest.approx(grabber.record_fps, rel=0.01) and count == grabber.recorded
+    note = grabber.recording_note(path)
+    assert "warning: camera 0 delivered" in note and "as fast as the performance" in note
 
 
 def test_a_busy_consumer_gets_the_newest_frame_and_the_rest_are_counted():
