@@ -144,6 +144,7 @@ def main(argv: list[str] | None = None) -> int:
         "minutes": args.minutes,
         "video": f"{SIZE[0]}x{SIZE[1]} at {args.fps:g} fps",
         "stats": stats,
+        "dropped_frames": [int(i) for i in np.setdiff1d(rows, idx)],  # source frame indices
         "latency_applied_ms": {
             "p50": float(np.percentile(lat, 50)),
             "p95": float(np.percentile(lat, 95)),
@@ -162,6 +163,8 @@ def main(argv: list[str] | None = None) -> int:
         f"  {stats['fps']} fps sustained, {stats['dropped']} of {stats['read']} frames dropped, "
         f"face in {stats['faces']} of {stats['solved']}"
     )
+    if report["dropped_frames"]:
+        print(f"  dropped: source frames {report['dropped_frames']}")
     print(
         f"  latency read -> applied: {lm['p50']:.0f} ms median, {lm['p95']:.0f} ms p95 "
         f"(first minute {lm['p95_first_minute']:.0f}, last {lm['p95_last_minute']:.0f})"

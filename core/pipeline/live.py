@@ -157,6 +157,13 @@ class LiveSolver:
         """True while a calibration is collecting frames."""
         return self._collecting is not None
 
+    @property
+    def calibration_due(self) -> bool:
+        """True when the next frame with a face completes a calibration: that frame's step
+        measures the rest face (about 0.1 s on 2 cores, a few frames' time)."""
+        c = self._collecting
+        return c is not None and len(c.meshes) >= window_frames(self.calibration_s, self.fps)
+
     def calibrate(self) -> None:
         """Measure the rest face again from the next ``calibration_s`` seconds' worth of
         frames with a face."""

@@ -9,6 +9,7 @@ frames, faces found) are measured as it runs (:class:`LiveStats`).
 
 from __future__ import annotations
 
+import contextlib
 import time
 from collections import deque
 from collections.abc import Callable
@@ -119,7 +120,10 @@ def run_live(
                     return stats
                 continue
             face = detector.detect(frame.image)
-            solved = solver.step(None if face is None else face.points, frame.clock)
+            # the frame that ends a calibration takes a few frames' time: none is dropped
+            slow = grabber.excusing() if solver.calibration_due else contextlib.nullcontext()
+            with slow:
+                solved = solver.step(None if face is None else face.points, frame.clock)
             solved.recorded = frame.recorded
             now = time.monotonic()
             stats.solved += 1

@@ -1,8 +1,9 @@
 """Frames as they come: a camera, or a video file played at its own rate as if it were one.
 
-A :class:`FrameGrabber` reads on a thread. The consumer (:meth:`FrameGrabber.get`) always
-gets the newest frame; frames it had no time for are dropped and counted, so a slow
-solve falls behind by frames, never by seconds. Every frame read can also be written to
+A :class:`FrameGrabber` reads on a thread. The consumer (:meth:`FrameGrabber.get`) gets
+the frames in order while they are fresh, and the newest once they are not: frames that
+waited longer than :data:`MAX_WAIT_S` are dropped and counted, so one slow solve costs no
+frame, and a slow machine falls behind by frames, never by seconds. Every frame read can also be written to
 a recording (:meth:`FrameGrabber.record`), which is kept up to the last frame when the
 camera stops delivering (unplugged): it is written under a temporary name and renamed
 when it is closed.
@@ -15,10 +16,13 @@ fast as the performance.
 
 from __future__ import annotations
 
+import contextlib
+import math
 import os
 import threading
 import time
 from collections import deque
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -29,6 +33,10 @@ from .video import video_exists
 
 RECORD_FOURCC = "mp4v"  # OpenCV writes it without extra codecs; .mp4 and .avi both read back
 FIRST_FRAME_TIMEOUT_S = 10.0
+# A live frame is handed over while it has waited at most this long (a frame and a half
+# at 30 fps), else dropped for a newer one: one slow solve (the face tracker re-detecting,
+# a garbage collection) then costs no frame, at most this much latency for a frame or two.
+MAX_WAIT_S = 0.05
 RATE_WINDOW_S = 1.0  # a camera's rate is measured over this much of its frames
 RATE_TOLERANCE = 0.05  # a measured rate this close to the claimed one is the claimed one
 # Above this many pixels a camera is asked for MJPG: uncompressed YUYV over USB 2 gives
@@ -68,8 +76,9 @@ class FrameGrabber:
     """Frames of ``capture`` (an opened ``cv2.VideoCapture``) read on a thread.
 
     ``fps``: the source's frame rate; ``paced``: wait ``1 / fps`` between frames (a video
-    file played as a camera); ``drop``: keep only the newest unread frame (live), else
-    every frame is handed over in order (a file processed as fast as it goes); ``camera``:
+    file played as a camera); ``drop``: drop unread frames older than ``max_wait_s`` (live;
+    the newest is always kept), else every frame is handed over in order (a file processed
+    as fast as it goes); ``camera``:
     a failed read is a camera that stopped (:attr:`error`), not the end of a file;
     ``record``: record from the first frame on (:meth:`record`).
     ``name`` names the source in messages. Use as a context manager, or :meth:`close`.
@@ -86,14 +95,16 @@ class FrameGrabber:
         drop: bool = True,
         camera: bool = False,
         record: str | Path | None = None,
+        max_wait_s: float = MAX_WAIT_S,
     ) -> None:
         self.capture, self.fps, self.name, self.is_camera = capture, float(fps), name, camera
-        self.paced, self.drop = paced, drop
+        self.paced, self.drop, self.max_wait_s = paced, drop, float(max_wait_s)
         self.read_count = 0
         self.dropped = 0
         self.ended = False
         self.error = ""  # why the source stopped early, "" at a clean end
         self._frames: list[GrabbedFrame] = []
+        self._excused = (math.inf, math.inf)  # frames read in this span are never stale
         self._cond = threading.Condition()
         self._closing = False
         self._writer = None
@@ -183,8 +194,8 @@ class FrameGrabber:
                     if not self.drop:
                         while self._frames and not self._closing:
                             self._cond.wait(0.1)  # every frame handed over, in order
-                    self.dropped += len(self._frames)
-                    self._frames = [frame]
+                    self._frames.append(frame)
+                    self._drop_stale(now)
                     self._cond.notify_all()
         except cv2.error as exc:
             self.error = f"{self.name}: {exc}"
@@ -194,16 +205,48 @@ class FrameGrabber:
                 self._cond.notify_all()
 
     def get(self, timeout: float = FIRST_FRAME_TIMEOUT_S) -> GrabbedFrame | None:
-        """The newest frame not yet taken, waiting up to ``timeout`` s; None at the end of
-        the source (see :attr:`error`) or when nothing came in time."""
+        """The oldest frame not yet taken that is still fresh (the newest when all waited
+        longer than ``max_wait_s``), waiting up to ``timeout`` s for one; None at the end
+        of the source (see :attr:`error`) or when nothing came in time."""
         with self._cond:
             if not self._cond.wait_for(lambda: self._frames or self.ended, timeout):
                 return None
             if not self._frames:
                 return None
-            frame = self._frames.pop()
+            if self.drop:
+                self._drop_stale(time.monotonic())
+            frame = self._frames.pop(0)
             self._cond.notify_all()
             return frame
+
+    def _drop_stale(self, now: float) -> None:
+        """Drop the waiting frames read more than ``max_wait_s`` before ``now``, all but
+        the newest (called holding the lock)."""
+        first, last = self._excused
+        stale = 0
+        while stale < len(self._frames) - 1:
+            read = self._frames[stale].time
+            if now - read <= self.max_wait_s or first <= read <= last:
+                break
+            stale += 1
+        if stale:
+            self.dropped += stale
+            del self._frames[:stale]
+
+    @contextlib.contextmanager
+    def excusing(self) -> Iterator[None]:
+        """Frames read while this block runs (a solve known to be slow, such as the one
+        that ends a calibration), and for as long again while the consumer catches up on
+        them, are not dropped as stale: they are handed over in order, a little late."""
+        start = time.monotonic()
+        with self._cond:
+            self._excused = (start, math.inf)
+        try:
+            yield
+        finally:
+            end = time.monotonic()
+            with self._cond:
+                self._excused = (start, end + (end - start))
 
     # -------------------------------------------------------------- recording
 

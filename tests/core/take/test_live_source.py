@@ -1,5 +1,5 @@
-"""Frames as they come: the newest frame for a busy consumer (the rest counted), every
-frame in order for a file, a recording kept when the camera stops mid-take, and a
+"""Frames as they come: fresh frames in order and only the newest for a busy consumer (the
+rest counted), no frame lost to one slow solve, every frame in order for a file, a recording kept when the camera stops mid-take, and a
 camera's recording written at the rate the camera delivers."""
 
 from __future__ import annotations
@@ -113,17 +113,50 @@ def test_a_recording_started_after_a_second_takes_the_rate_at_once_and_warns_of_
     assert "warning: camera 0 delivered" in note and "as fast as the performance" in note
 
 
-def test_a_busy_consumer_gets_the_newest_frame_and_the_rest_are_counted():
+def test_a_busy_consumer_gets_a_fresh_frame_and_the_stale_ones_are_counted():
     with FrameGrabber(_Capture(40), fps=200.0, name="cam", paced=True) as grabber:
         first = grabber.get()
         time.sleep(0.2)  # the solve is busy: about 40 frames come meanwhile
         newest = grabber.get()
         assert newest.index > first.index + 5 and newest.image[0, 0, 0] == newest.index
+        assert time.monotonic() - newest.time <= grabber.max_wait_s + 0.02
         while grabber.get(timeout=1.0) is not None:
             pass
         assert grabber.ended and grabber.error == "" and grabber.read_count == 40
         assert grabber.dropped > 5
         assert newest.clock == newest.time  # live: the clock is the wall clock
+
+
+def test_one_slow_solve_costs_no_frame_and_a_slow_machine_stays_fresh():
+    camera = _PacedCamera(30, lambda i: 30.0)
+    with FrameGrabber(camera, 30.0, "camera 0", camera=True) as grabber:
+        got = []
+        while (frame := grabber.get(timeout=2.0)) is not None:
+            got.append(frame.index)
+            time.sleep(0.045 if frame.index == 10 else 0.005)  # once slower than a frame
+    assert got == list(range(30)) and grabber.dropped == 0
+    camera = _PacedCamera(30, lambda i: 30.0)
+    with FrameGrabber(camera, 30.0, "camera 0", camera=True) as grabber:
+        waits = []
+        while (frame := grabber.get(timeout=2.0)) is not None:
+            waits.append(time.monotonic() - frame.time)
+            time.sleep(0.07)  # every solve slower than two frames
+    # (the source's last frame is handed over however long it waited: nothing came after)
+    assert grabber.dropped > 5 and max(waits[:-2]) <= grabber.max_wait_s + 0.035
+
+
+def test_frames_read_during_an_excused_slow_solve_are_all_handed_over():
+    camera = _PacedCamera(30, lambda i: 30.0)
+    with FrameGrabber(camera, 30.0, "camera 0", camera=True) as grabber:
+        got = []
+        while (frame := grabber.get(timeout=2.0)) is not None:
+            got.append(frame.index)
+            if frame.index == 5:
+                with grabber.excusing():  # a calibration's end: four frames' time
+                    time.sleep(0.13)
+            else:
+                time.sleep(0.005)
+    assert got == list(range(30)) and grabber.dropped == 0
 
 
 def test_a_file_read_as_fast_as_it_goes_hands_over_every_frame_in_order():
