@@ -25,6 +25,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from ..common.frame_rate import measured_rate
 from ..common.regions import HALVES
 from ..solve import blinks, dense, gaze
 from ..solve.inputs import SolveInputs, key_columns
@@ -106,6 +107,7 @@ class LiveFrame:
 @dataclass
 class _Collecting:
     meshes: list[np.ndarray] = field(default_factory=list)
+    times: list[float] = field(default_factory=list)  # s, when each was read
 
 
 class LiveSolver:
@@ -136,13 +138,13 @@ class LiveSolver:
         if not fps > 0:
             raise PipelineError(f"the camera's frame rate must be positive, not {fps}")
         self.rig, self.encoder, self.fps = rig, encoder, float(fps)
+        self.claimed_fps = self.fps  # the camera's own word; fps is measured at calibrations
         self.calibration_s, self.hold_s, self.ease_s = calibration_s, hold_s, ease_s
         self.gaze_keys, self.neighbours, self.fit_share = gaze_keys, neighbours, fit_share
         self.temporal_filter = temporal_filter
         self.calibration: Calibration | None = None
         self._collecting: _Collecting | None = _Collecting()
-        self._weights_filter = dense.OneEuro(self.fps, *filter_settings(rig.key_names))
-        self._gaze_filter = dense.OneEuro(self.fps)
+        self._make_filters()
         self._gaze_state: tuple[np.ndarray, np.ndarray] | None = None
         self._gaze_names: list[str] = []
         self._closures = np.zeros((0, 2))  # the lid closures of the frames before (blinks)
@@ -181,7 +183,7 @@ class LiveSolver:
         no face was found; ``time`` in seconds (monotonic) when the frame was read."""
         found = bool(mesh is not None and np.isfinite(mesh).all())
         if found and self._collecting is not None:
-            self._collect(np.asarray(mesh, np.float32))
+            self._collect(np.asarray(mesh, np.float32), time)
         if self.calibration is None:
             return LiveFrame(time, self._shown.copy(), self._head.copy(), CALIBRATING, found)
         readings = (
@@ -205,18 +207,26 @@ class LiveSolver:
 
     # ------------------------------------------------------------------ internals
 
-    def _collect(self, mesh: np.ndarray) -> None:
+    def _make_filters(self) -> None:
+        self._weights_filter = dense.OneEuro(self.fps, *filter_settings(self.rig.key_names))
+        self._gaze_filter = dense.OneEuro(self.fps)
+
+    def _collect(self, mesh: np.ndarray, time: float) -> None:
         c = self._collecting
         # A count of frames, not a span of clock time: the offline capture's window
         # (`calibration_s`) is the take's first frames, and the neutral is chosen among
         # them; one frame more or less in a real-time second changed that choice.
         if len(c.meshes) < window_frames(self.calibration_s, self.fps):
             c.meshes.append(mesh)
+            c.times.append(time)
             return
-        # the first frame after them: calibrate on what came before, then solve it
+        # The first frame after them. The filters and blink windows count frames at the
+        # rate the camera delivered them: a webcam in dim light may claim 30 fps and
+        # deliver 15, and the filter's cutoffs in Hz would then be halved.
+        self.fps = measured_rate(len(c.times), c.times[-1] - c.times[0], self.claimed_fps)
+        self._make_filters()
+        # calibrate on the frames before this one, then solve it
         self.use_calibration(self._calibration_of(np.stack(c.meshes)))
-        self._weights_filter.reset()
-        self._gaze_filter.reset()
         self._gaze_state = None
         self._segment += 1
 

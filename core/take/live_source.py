@@ -9,7 +9,7 @@ camera stops delivering (unplugged): it is written under a temporary name and re
 when it is closed.
 
 A camera's recording is written at the rate the camera delivers, measured over a second
-of frames (:func:`recording_rate`), not the rate its driver claims: a webcam in dim
+of frames (:func:`measured_rate`), not the rate its driver claims: a webcam in dim
 light may claim 30 fps and deliver 15, and a video marked 30 would then play twice as
 fast as the performance.
 """
@@ -29,6 +29,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from ..common.frame_rate import RATE_TOLERANCE, RATE_WINDOW_S, measured_rate
 from .video import video_exists
 
 RECORD_FOURCC = "mp4v"  # OpenCV writes it without extra codecs; .mp4 and .avi both read back
@@ -37,21 +38,9 @@ FIRST_FRAME_TIMEOUT_S = 10.0
 # at 30 fps), else dropped for a newer one: one slow solve (the face tracker re-detecting,
 # a garbage collection) then costs no frame, at most this much latency for a frame or two.
 MAX_WAIT_S = 0.05
-RATE_WINDOW_S = 1.0  # a camera's rate is measured over this much of its frames
-RATE_TOLERANCE = 0.05  # a measured rate this close to the claimed one is the claimed one
 # Above this many pixels a camera is asked for MJPG: uncompressed YUYV over USB 2 gives
 # most webcams 5-10 fps at 1280 x 720, MJPG their full rate.
 MJPG_ABOVE_PIXELS = 640 * 480
-
-
-def recording_rate(frames: int, span_s: float, claimed: float) -> float:
-    """Frames per second of ``frames`` frames read over ``span_s`` seconds (first read to
-    last): the ``claimed`` rate when within :data:`RATE_TOLERANCE` of it, or when they
-    span less than half of :data:`RATE_WINDOW_S` (too little to tell); at most 240."""
-    if frames < 2 or span_s < RATE_WINDOW_S / 2:
-        return float(claimed)
-    rate = min((frames - 1) / span_s, 240.0)
-    return float(claimed) if abs(rate / claimed - 1.0) <= RATE_TOLERANCE else rate
 
 
 class LiveSourceError(RuntimeError):
@@ -276,7 +265,7 @@ class FrameGrabber:
             if not self.is_camera:
                 self._open_writer(image.shape[:2], self.fps)
             elif span >= RATE_WINDOW_S * 0.9:  # a second of frames before: the rate at once
-                self._open_writer(image.shape[:2], recording_rate(len(before), span, self.fps))
+                self._open_writer(image.shape[:2], measured_rate(len(before), span, self.fps))
             if self._record_tmp is None:
                 return False
         self.record_span, self.record_times = (
@@ -295,7 +284,7 @@ class FrameGrabber:
     def _held_rate(self) -> float:
         """The rate of the held frames: their count over the time they took."""
         first, last = self.record_times
-        return recording_rate(len(self._held), last - first, self.fps)
+        return measured_rate(len(self._held), last - first, self.fps)
 
     def _open_writer(self, shape: tuple[int, int], fps: float) -> None:
         """Open the recording's video at ``fps`` and write the held frames into it; on
@@ -323,10 +312,10 @@ class FrameGrabber:
 
     def measured_fps(self) -> float:
         """The source's rate over every frame read so far: a camera's as measured
-        (:func:`recording_rate`), a file's own."""
+        (:func:`measured_rate`), a file's own."""
         if not self.is_camera or self._reads is None:
             return self.fps
-        return recording_rate(self.read_count, self._reads[1] - self._reads[0], self.fps)
+        return measured_rate(self.read_count, self._reads[1] - self._reads[0], self.fps)
 
     def recording_note(self, path: str | Path) -> str:
         """``recorded N frames to PATH at R fps``, and a warning when a camera's rate

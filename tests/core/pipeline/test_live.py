@@ -239,6 +239,18 @@ def test_the_calibration_counts_frames_as_the_offline_window_does(clip_mesh):
     assert calibration.window_frames(1.0, 25.0) == 25 and calibration.window_frames(0.01, 25) == 3
 
 
+def test_the_filters_run_at_the_rate_the_camera_delivered_during_the_calibration(clip_mesh):
+    """A camera that claims 30 fps and delivers 15 (dim light): from the calibration on,
+    the filters count frames at 15 fps, as the recording is written; one at its claimed
+    rate keeps it exactly."""
+    for every_s, expected in ((1 / 15, 15.0), (1 / 30.4, 30.0)):
+        solver = live.LiveSolver(_rig(clip_mesh), _FlatEncoder(), 30.0)
+        for i, mesh in enumerate(clip_mesh[:35]):
+            solver.step(mesh, 100.0 + i * every_s)
+        assert solver.claimed_fps == 30.0 and solver.fps == pytest.approx(expected)
+        assert solver._weights_filter.fps == solver.fps == solver._gaze_filter.fps
+
+
 def test_a_calibration_from_another_source_needs_its_fit_zero(clip_mesh):
     solver = live.LiveSolver(_rig(clip_mesh), _FlatEncoder(), 25.0)
     cal, _ = calibration.calibrate(clip_mesh)

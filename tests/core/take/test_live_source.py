@@ -10,7 +10,8 @@ import cv2
 import numpy as np
 import pytest
 
-from fpc.core.take.live_source import FrameGrabber, LiveSourceError, recording_rate
+from fpc.core.common.frame_rate import measured_rate
+from fpc.core.take.live_source import FrameGrabber, LiveSourceError
 
 
 class _Capture:
@@ -57,14 +58,14 @@ def _video_rate_and_frames(path) -> tuple[float, int]:
     return rate, count
 
 
-def test_recording_rate_is_the_count_over_the_time_unless_near_the_claimed_rate():
-    assert recording_rate(16, 1.0, 30.0) == pytest.approx(15.0)  # 15 intervals in 1 s
-    assert recording_rate(31, 1.0, 30.0) == 30.0  # 30 fps is what it claims: kept exactly
-    assert recording_rate(30, 1.0, 30.0) == 30.0  # 29 fps: within 5 %, the claimed rate
-    assert recording_rate(28, 1.0, 30.0) == pytest.approx(27.0)  # 10 % off: as measured
-    assert recording_rate(10, 0.3, 30.0) == 30.0  # too short to tell
-    assert recording_rate(1, 5.0, 25.0) == 25.0
-    assert recording_rate(5000, 1.0, 30.0) == 240.0
+def test_measured_rate_is_the_count_over_the_time_unless_near_the_claimed_rate():
+    assert measured_rate(16, 1.0, 30.0) == pytest.approx(15.0)  # 15 intervals in 1 s
+    assert measured_rate(31, 1.0, 30.0) == 30.0  # 30 fps is what it claims: kept exactly
+    assert measured_rate(30, 1.0, 30.0) == 30.0  # 29 fps: within 5 %, the claimed rate
+    assert measured_rate(28, 1.0, 30.0) == pytest.approx(27.0)  # 10 % off: as measured
+    assert measured_rate(10, 0.3, 30.0) == 30.0  # too short to tell
+    assert measured_rate(1, 5.0, 25.0) == 25.0
+    assert measured_rate(5000, 1.0, 30.0) == 240.0
 
 
 def test_a_camera_slower_than_it_claims_is_recorded_at_its_own_rate(tmp_path):
