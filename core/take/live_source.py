@@ -19,6 +19,7 @@ from __future__ import annotations
 import contextlib
 import math
 import os
+import sys
 import threading
 import time
 from collections import deque
@@ -45,6 +46,39 @@ MJPG_ABOVE_PIXELS = 640 * 480
 
 class LiveSourceError(RuntimeError):
     """A camera or video that cannot be read, with the fix in its message."""
+
+
+def camera_unavailable_message(
+    index: int, platform: str = sys.platform, device: Path | None = None
+) -> str:
+    """Why camera ``index`` may not open, and the fix, for ``platform``: on Linux its
+    device file (``device``, default ``/dev/video<index>``) tells a missing camera from
+    one this user may not open."""
+    text = f"camera {index}: "
+    if platform.startswith("linux"):
+        device = device or Path(f"/dev/video{index}")
+        if device.exists() and not os.access(device, os.R_OK | os.W_OK):
+            return text + (
+                f"{device} is there but this user may not open it; add yourself to its "
+                f"group ('sudo usermod -aG video $USER', then log in again)"
+            )
+        if not device.exists():
+            return text + (
+                f"no camera there ({device} does not exist); plug it in, or try another "
+                "--camera number (0 is the first)"
+            )
+    text += (
+        "no camera there, or another program is using it; close that program, or try "
+        "another --camera number (0 is the first)"
+    )
+    if platform == "darwin":
+        text += (
+            "; on macOS, allow the camera for Blender (or your terminal) in System "
+            "Settings > Privacy & Security > Camera"
+        )
+    elif platform.startswith("win"):
+        text += "; on Windows, allow desktop apps to use the camera in Settings > Privacy"
+    return text
 
 
 @dataclass
@@ -122,10 +156,7 @@ class FrameGrabber:
         capture = cv2.VideoCapture(int(index))
         if not capture.isOpened():
             capture.release()
-            raise LiveSourceError(
-                f"camera {index}: no camera there, or another program is using it; close "
-                "that program, or try another --camera number (0 is the first)"
-            )
+            raise LiveSourceError(camera_unavailable_message(int(index)))
         if int(width) * int(height) > MJPG_ABOVE_PIXELS:
             capture.set(cv2.CAP_PROP_FOURCC, cv2.VideoWriter_fourcc(*"MJPG"))
         capture.set(cv2.CAP_PROP_FRAME_WIDTH, int(width))

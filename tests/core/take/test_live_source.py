@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 from fpc.core.common.frame_rate import measured_rate
-from fpc.core.take.live_source import FrameGrabber, LiveSourceError
+from fpc.core.take import live_source
+from fpc.core.take.live_source import FrameGrabber, LiveSourceError, camera_unavailable_message
 
 
 class _Capture:
@@ -190,3 +191,19 @@ def test_missing_sources_are_named():
         FrameGrabber.video("gone.mp4")
     with pytest.raises(LiveSourceError, match="camera 63: no camera there"):
         FrameGrabber.camera(63)
+
+
+def test_a_camera_that_does_not_open_is_explained_for_the_platform(tmp_path, monkeypatch):
+    missing = camera_unavailable_message(2, "linux", tmp_path / "video2")
+    assert missing.startswith("camera 2: no camera there (") and "does not exist" in missing
+    device = tmp_path / "video0"
+    device.touch()
+    busy = camera_unavailable_message(0, "linux", device)
+    assert "another program is using it" in busy
+    monkeypatch.setattr(live_source.os, "access", lambda *a: False)
+    denied = camera_unavailable_message(0, "linux", device)
+    assert f"{device} is there but this user may not open it" in denied
+    assert "usermod -aG video" in denied
+    mac = camera_unavailable_message(0, "darwin")
+    assert "another program is using it" in mac and "Privacy & Security > Camera" in mac
+    assert "Settings > Privacy" in camera_unavailable_message(1, "win32")

@@ -89,7 +89,7 @@ def test_live_names_a_missing_camera_or_video(rendered_performance, capsys, tmp_
     assert "give one source: --camera N or --video FILE" in capsys.readouterr().err
     assert cli.main([*base, "--camera", "63"]) == 2
     err = capsys.readouterr().err
-    assert "camera 63: no camera there, or another program is using it" in err
+    assert "camera 63: no camera there" in err and "--camera number (0 is the first)" in err
 
 
 def test_live_is_the_offline_capture_with_the_same_neutral_but_for_the_filter(
