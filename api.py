@@ -737,6 +737,8 @@ def live(
     open_blend(blend)
     target = target_rig(rig)
     if examples is None or encoder is None:
+        if camera is not None:  # before the encoder's training too
+            _checked_camera(camera)
         examples, encoder = live_rig(target, encoder, cache=cache, poses=poses,
                                      schedule_scale=schedule_scale, progress=progress,
                                      notify=notify)  # fmt: skip
@@ -798,6 +800,16 @@ def live(
         stats=stats.as_dict(),
         shown_weights=shown,
     )
+
+
+def _checked_camera(index: int) -> None:
+    """:class:`FPCError` with the fix unless camera ``index`` opens."""
+    from .core.take.live_source import LiveSourceError, check_camera
+
+    try:
+        check_camera(index)
+    except LiveSourceError as exc:
+        raise FPCError(str(exc)) from exc
 
 
 WORKER_PACKAGES = ("torch", "cv2", "mediapipe")

@@ -81,6 +81,17 @@ def camera_unavailable_message(
     return text
 
 
+def check_camera(index: int) -> None:
+    """Raise :class:`LiveSourceError` (the fix in its message) unless camera ``index``
+    opens: asked before a long preparation, so a missing camera is said at once."""
+    capture = cv2.VideoCapture(int(index))
+    try:
+        if not capture.isOpened():
+            raise LiveSourceError(camera_unavailable_message(int(index)))
+    finally:
+        capture.release()
+
+
 @dataclass
 class GrabbedFrame:
     """One frame: ``index`` (0-based, counting every frame read), ``time`` (s,

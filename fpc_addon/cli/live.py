@@ -128,6 +128,13 @@ def run_live(args: argparse.Namespace) -> int:
     if args.json and not args.json.endswith(".json"):
         raise CommandError(f"--json {args.json}: give a .json file")
     api.open_blend(args.blend)
+    if args.camera is not None:  # at once, not after the rig's encoder is trained
+        from ...core.take.live_source import LiveSourceError, check_camera
+
+        try:
+            check_camera(args.camera)
+        except LiveSourceError as exc:
+            raise CommandError(str(exc)) from exc
     stream = args.stream
 
     def note(message: str) -> None:

@@ -90,6 +90,10 @@ def test_live_names_a_missing_camera_or_video(rendered_performance, capsys, tmp_
     assert cli.main([*base, "--camera", "63"]) == 2
     err = capsys.readouterr().err
     assert "camera 63: no camera there" in err and "--camera number (0 is the first)" in err
+    assert not list(tmp_path.glob("encoder-*"))  # said at once, before the rig's encoder
+    assert cli.main([*base, "--camera", "63", "--stream"]) == 2  # the Live panel's worker
+    assert "camera 63: no camera there" in capsys.readouterr().err
+    assert not list(tmp_path.glob("encoder-*"))
 
 
 def test_live_is_the_offline_capture_with_the_same_neutral_but_for_the_filter(
