@@ -129,35 +129,39 @@ def test_a_busy_consumer_gets_a_fresh_frame_and_the_stale_ones_are_counted():
         assert newest.clock == newest.time  # live: the clock is the wall clock
 
 
-def test_one_slow_solve_costs_no_frame_and_a_slow_machine_stays_fresh():
-    camera = _PacedCamera(30, lambda i: 30.0)
-    with FrameGrabber(camera, 30.0, "camera 0", camera=True) as grabber:
-        got = []
+def _solve_a_30_fps_camera(solve) -> tuple[FrameGrabber, list[int], list[float]]:
+    """30 frames of a camera at 30 fps, each handed to ``solve(frame, grabber)`` (which
+    takes its time): the grabber, the indices handed over and how long each waited."""
+    got, waits = [], []
+    with FrameGrabber(_PacedCamera(30, lambda i: 30.0), 30.0, "camera 0", camera=True) as grabber:
         while (frame := grabber.get(timeout=2.0)) is not None:
             got.append(frame.index)
-            time.sleep(0.045 if frame.index == 10 else 0.005)  # once slower than a frame
-    assert got == list(range(30)) and grabber.dropped == 0
-    camera = _PacedCamera(30, lambda i: 30.0)
-    with FrameGrabber(camera, 30.0, "camera 0", camera=True) as grabber:
-        waits = []
-        while (frame := grabber.get(timeout=2.0)) is not None:
             waits.append(time.monotonic() - frame.time)
-            time.sleep(0.07)  # every solve slower than two frames
+            solve(frame, grabber)
+    return grabber, got, waits
+
+
+def test_one_slow_solve_costs_no_frame_and_a_slow_machine_stays_fresh():
+    def once_slow(frame, _grabber) -> None:
+        time.sleep(0.045 if frame.index == 10 else 0.005)  # once slower than a frame
+
+    grabber, got, _ = _solve_a_30_fps_camera(once_slow)
+    assert got == list(range(30)) and grabber.dropped == 0
+    # every solve slower than two frames
+    grabber, _, waits = _solve_a_30_fps_camera(lambda *_: time.sleep(0.07))
     # (the source's last frame is handed over however long it waited: nothing came after)
     assert grabber.dropped > 5 and max(waits[:-2]) <= grabber.max_wait_s + 0.035
 
 
 def test_frames_read_during_an_excused_slow_solve_are_all_handed_over():
-    camera = _PacedCamera(30, lambda i: 30.0)
-    with FrameGrabber(camera, 30.0, "camera 0", camera=True) as grabber:
-        got = []
-        while (frame := grabber.get(timeout=2.0)) is not None:
-            got.append(frame.index)
-            if frame.index == 5:
-                with grabber.excusing():  # a calibration's end: four frames' time
-                    time.sleep(0.13)
-            else:
-                time.sleep(0.005)
+    def calibrating_at_5(frame, grabber) -> None:
+        if frame.index == 5:
+            with grabber.excusing():  # a calibration's end: four frames' time
+                time.sleep(0.13)
+        else:
+            time.sleep(0.005)
+
+    grabber, got, _ = _solve_a_30_fps_camera(calibrating_at_5)
     assert got == list(range(30)) and grabber.dropped == 0
 
 
