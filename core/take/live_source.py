@@ -3,10 +3,10 @@
 A :class:`FrameGrabber` reads on a thread. The consumer (:meth:`FrameGrabber.get`) gets
 the frames in order while they are fresh, and the newest once they are not: frames that
 waited longer than :data:`MAX_WAIT_S` are dropped and counted, so one slow solve costs no
-frame, and a slow machine falls behind by frames, never by seconds. Every frame read can also be written to
-a recording (:meth:`FrameGrabber.record`), which is kept up to the last frame when the
-camera stops delivering (unplugged): it is written under a temporary name and renamed
-when it is closed.
+frame, and a slow machine falls behind by frames, never by seconds. Every frame read can
+also be written to a recording (:meth:`FrameGrabber.record`), which is kept up to the
+last frame when the camera stops delivering (unplugged): it is written under a temporary
+name and renamed when it is closed.
 
 A camera's recording is written at the rate the camera delivers, measured over a second
 of frames (:func:`measured_rate`), not the rate its driver claims: a webcam in dim
@@ -112,9 +112,9 @@ class FrameGrabber:
     ``fps``: the source's frame rate; ``paced``: wait ``1 / fps`` between frames (a video
     file played as a camera); ``drop``: drop unread frames older than ``max_wait_s`` (live;
     the newest is always kept), else every frame is handed over in order (a file processed
-    as fast as it goes); ``camera``:
-    a failed read is a camera that stopped (:attr:`error`), not the end of a file;
-    ``record``: record from the first frame on (:meth:`record`).
+    as fast as it goes); ``camera``: a failed read is a camera that stopped
+    (:attr:`error`), not the end of a file; ``record``: record from the first frame on
+    (:meth:`record`).
     ``name`` names the source in messages. Use as a context manager, or :meth:`close`.
     A camera's recording is written at its measured rate (:attr:`record_fps`): from the
     second of frames before the recording began, or, without one, from its own first

@@ -129,12 +129,9 @@ def run_live(args: argparse.Namespace) -> int:
         raise CommandError(f"--json {args.json}: give a .json file")
     api.open_blend(args.blend)
     if args.camera is not None:  # at once, not after the rig's encoder is trained
-        from ...core.take.live_source import LiveSourceError, check_camera
+        from ...core.take.live_source import check_camera
 
-        try:
-            check_camera(args.camera)
-        except LiveSourceError as exc:
-            raise CommandError(str(exc)) from exc
+        check_camera(args.camera)
     stream = args.stream
 
     def note(message: str) -> None:

@@ -78,6 +78,7 @@ def user_errors() -> tuple[type[Exception], ...]:
         VideoError,
         FileNotFoundError,
         *_loaded_error("...core.motion.checkpoint", "MotionModelError"),
+        *_loaded_error("...core.take.live_source", "LiveSourceError"),  # OpenCV's
     )
 
 
