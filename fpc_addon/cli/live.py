@@ -128,11 +128,13 @@ def run_live(args: argparse.Namespace) -> int:
     if args.json and not args.json.endswith(".json"):
         raise CommandError(f"--json {args.json}: give a .json file")
     api.open_blend(args.blend)
-    if args.camera is not None:  # at once, not after the rig's encoder is trained
+    stream = args.stream
+    # The camera at once, not after the rig's encoder is trained (without --stream,
+    # api.live trains it and asks the camera first itself).
+    if stream and args.camera is not None:
         from ...core.take.live_source import check_camera
 
         check_camera(args.camera)
-    stream = args.stream
 
     def note(message: str) -> None:
         if stream:
