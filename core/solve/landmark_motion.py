@@ -18,6 +18,12 @@ Points already frontalised by a 3-D head pose (a face-mesh take, or a rig's proj
 whose head is still) keep their upper half as it is (``frontal``): a similarity on the
 anchors would move the brows with the eye corners, which the face mesh drags along with
 squints and blinks.
+
+The points of the brows and the lips lie on contours, and a detector places them along
+the contour loosely: they slide along it from frame to frame and from face to face
+(semi-landmarks), while their motion across it is the expression. So each such point's
+motion is weighed along the normal and the tangent of its contour on the rest face
+(:data:`CONTOUR_WEIGHTS`), the same way on the take and on the rig.
 """
 
 from __future__ import annotations
@@ -48,6 +54,22 @@ FIT_POINTS: dict[str, tuple[int, ...]] = {
     UPPER: RIGHT_BROW + LEFT_BROW + NOSE[4:] + RIGHT_EYE_POINTS + LEFT_EYE_POINTS,
     LOWER: JAW[3:14] + OUTER_LIPS + INNER_LIPS,
 }
+# (points along the contour, closed, weight across it, weight along it), measured on the 16
+# shared recordings and the ground-truth renders together (docs/benchmarks.md, "Points that
+# slide along their contour"). Brows: across counts 1.5 times, so that the eyes' larger
+# motion (blinks, squints), which the rig's lids never quite match, no longer leaks into the
+# brow keys; along counts half. Lips: along counts half. The eyes and the jaw line are
+# left as they are: weighed, the eyes cost the lids on the renders, the jaw line the lip
+# press on the clips.
+CONTOUR_WEIGHTS: tuple[tuple[tuple[int, ...], bool, float, float], ...] = (
+    (RIGHT_BROW, False, 1.5, 0.5),
+    (LEFT_BROW, False, 1.5, 0.5),
+    (OUTER_LIPS, True, 1.0, 0.5),
+    (INNER_LIPS, True, 1.0, 0.5),
+)
+# Where a closed contour turns too sharply to have a tangent: the mouth corners, whose
+# motion is counted as it is in every direction.
+CORNERS: tuple[int, ...] = (48, 54, 60, 64)
 
 
 class LandmarkMotionError(ValueError):
@@ -71,14 +93,56 @@ def interocular(rest: np.ndarray) -> float:
     return iod
 
 
+def _contour_neighbours() -> tuple[np.ndarray, ...]:
+    """``(points, before, after, across, along)``, one entry per weighed point of
+    :data:`CONTOUR_WEIGHTS` (not the :data:`CORNERS`): its neighbours on the contour
+    (itself at the ends of an open one) and its two weights."""
+    rows = []
+    for points, closed, across, along in CONTOUR_WEIGHTS:
+        n = len(points)
+        for k, point in enumerate(points):
+            if point in CORNERS:
+                continue
+            if closed:
+                before, after = points[(k - 1) % n], points[(k + 1) % n]
+            else:
+                before, after = points[max(k - 1, 0)], points[min(k + 1, n - 1)]
+            rows.append((point, before, after, across, along))
+    columns = list(zip(*rows, strict=True))
+    return tuple(np.array(c, np.int64 if i < 3 else np.float64) for i, c in enumerate(columns))
+
+
+def contour_metric(rest: np.ndarray) -> np.ndarray:
+    """``(68, 2, 2)``: for each point of ``rest (68, 2)``, the symmetric matrix
+    ``a n n^T + b t t^T`` that weighs its motion across (``n``) and along (``t``) its
+    contour on the rest face, by :data:`CONTOUR_WEIGHTS` ``(a, b)``; the identity for the
+    points of no weighed contour and for :data:`CORNERS`. The tangent at a point is the
+    direction from its neighbour before to its neighbour after (one-sided at the ends of
+    an open contour). A tangent of zero length (coinciding neighbours) counts as none."""
+    ref = _landmarks("rest", rest, 2)
+    points, before, after, across, along = _contour_neighbours()
+    tangent = ref[after] - ref[before]
+    length = np.linalg.norm(tangent, axis=1)
+    ok = np.isfinite(length) & (length > 1e-9)
+    t = tangent[ok] / length[ok, None]
+    n = np.stack([-t[:, 1], t[:, 0]], 1)
+    out = np.broadcast_to(np.eye(2), (LANDMARK_COUNT, 2, 2)).copy()
+    across_nn = across[ok, None, None] * np.einsum("pi,pj->pij", n, n)
+    along_tt = along[ok, None, None] * np.einsum("pi,pj->pij", t, t)
+    out[points[ok]] = across_nn + along_tt
+    return out
+
+
 def motion_offsets(
-    landmarks: np.ndarray, rest: np.ndarray, frontal: bool = False
+    landmarks: np.ndarray, rest: np.ndarray, frontal: bool = False, weighed: bool = True
 ) -> dict[str, np.ndarray]:
     """Half -> ``(T, 2 P)`` float32: each frame of ``landmarks (T, 68, 2)`` put onto
     ``rest (68, 2)`` by a similarity on :data:`ANCHORS`, minus the rest face, over the
     rest's inter-ocular distance; the half's :data:`FIT_POINTS`, (x, y) interleaved.
     ``frontal``: the landmarks are frontalised already, and the upper half is read
-    without the similarity (module docstring). Frames with a NaN anchor come back NaN."""
+    without the similarity (module docstring). ``weighed``: each point's motion weighed
+    across and along its contour (:func:`contour_metric`); False: as it is. Frames with
+    a NaN anchor come back NaN."""
     lm = _landmarks("landmarks", landmarks, 3)
     ref = _landmarks("rest", rest, 2)
     iod = interocular(ref)
@@ -88,12 +152,14 @@ def motion_offsets(
     read = {UPPER: aligned, LOWER: aligned}
     if frontal:  # NaN anchors give a NaN similarity: such a frame stays NaN here too
         read[UPPER] = np.where(np.isfinite(scale)[:, None, None], lm, np.nan)
-    return {
-        h: ((read[h][:, list(points)] - ref[list(points)]) / iod)
-        .reshape(len(lm), -1)
-        .astype(np.float32)
-        for h, points in FIT_POINTS.items()
-    }
+    metric = contour_metric(ref) if weighed else None
+    out = {}
+    for h, points in FIT_POINTS.items():
+        motion = (read[h][:, list(points)] - ref[list(points)]) / iod
+        if metric is not None:
+            motion = np.einsum("pij,tpj->tpi", metric[list(points)], motion)
+        out[h] = motion.reshape(len(lm), -1).astype(np.float32)
+    return out
 
 
 def key_basis(

@@ -188,7 +188,7 @@ def test_take_motion_frame_without_face(real_mesh):
 
 
 def test_fit_offsets_per_half_from_each_half_rest_frame():
-    from fpc.core.solve.landmark_motion import FIT_POINTS
+    from fpc.core.solve.landmark_motion import FIT_POINTS, contour_metric
 
     lm, expected = _expressive_take()
     off = takes.fit_offsets(takes.TakeMotion(lm))
@@ -198,10 +198,13 @@ def test_fit_offsets_per_half_from_each_half_rest_frame():
     np.testing.assert_allclose(off["upper"][expected["upper"]], 0.0, atol=1e-6)
     # an open jaw moves the lower lip down (+y) from the closed rest, in inter-ocular units:
     # frame 0 opens by 10 px on a face whose outer eye corners are 120 * (45 - 36) apart
+    # (weighed across and along the lip line of the rest face, frame 2)
     iod = float(np.linalg.norm(lm[2, 45] - lm[2, 36]))
     lower = off["lower"][0].reshape(-1, 2)
     lip = [FIT_POINTS["lower"].index(i) for i in _LOWER_LIP]
-    np.testing.assert_allclose(lower[lip, 1], 10.0 / iod, rtol=1e-4)
+    weighed = contour_metric(lm[2])[list(_LOWER_LIP)] @ [0.0, 10.0 / iod]
+    np.testing.assert_allclose(lower[lip], weighed, rtol=1e-4, atol=1e-7)
+    assert (lower[lip, 1] > 0.5 * 10.0 / iod).all()
     np.testing.assert_allclose(np.delete(lower, lip, 0), 0.0, atol=1e-6)
     # a given rest frame is used for both halves
     off = takes.fit_offsets(takes.TakeMotion(lm), rest_frame=5)

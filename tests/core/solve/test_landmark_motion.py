@@ -7,8 +7,11 @@ import pytest
 
 from fpc.core.solve.landmark_motion import (
     ANCHORS,
+    CONTOUR_WEIGHTS,
+    CORNERS,
     FIT_POINTS,
     LandmarkMotionError,
+    contour_metric,
     interocular,
     key_basis,
     motion_offsets,
@@ -31,7 +34,7 @@ def test_offsets_in_interocular_units_and_blind_to_pose_and_size():
     frame[57, 1] += 6.0  # the lower lip drops 6 px
     frame[19, 1] -= 3.0  # a brow rises 3 px
     iod = interocular(rest)
-    off = motion_offsets(frame[None], rest)
+    off = motion_offsets(frame[None], rest, weighed=False)
     lower = off["lower"][0].reshape(-1, 2)
     upper = off["upper"][0].reshape(-1, 2)
     np.testing.assert_allclose(lower[FIT_POINTS["lower"].index(57)], [0.0, 6.0 / iod], atol=1e-9)
@@ -39,13 +42,53 @@ def test_offsets_in_interocular_units_and_blind_to_pose_and_size():
     assert np.abs(np.delete(lower, FIT_POINTS["lower"].index(57), 0)).max() < 1e-9
     # the same face, turned, scaled and moved in the image: the same motion
     moved = _similar(frame, 0.7, 0.3, [12.0, -5.0])
-    np.testing.assert_allclose(motion_offsets(moved[None], rest)["lower"], off["lower"], atol=1e-9)
-    # a face twice the size making the same expression in proportion: the same offsets
+    np.testing.assert_allclose(
+        motion_offsets(moved[None], rest, weighed=False)["lower"], off["lower"], atol=1e-9
+    )
+    # a face twice the size making the same expression in proportion: the same offsets,
+    # weighed or not (the contours' directions do not change with the size)
     big_rest = _similar(rest, 2.0, 0.0, [0.0, 0.0])
     big = _similar(frame, 2.0, 0.0, [0.0, 0.0])
+    for weighed in (False, True):
+        np.testing.assert_allclose(
+            motion_offsets(big[None], big_rest, weighed=weighed)["upper"],
+            motion_offsets(frame[None], rest, weighed=weighed)["upper"],
+            atol=1e-7,
+        )
+
+
+def test_contour_metric_weighs_motion_across_and_along_the_contour():
+    """A point of a level brow: a rise (across) counts 1.5 times, a slide (along) half;
+    a tilted lip line turns the same weights with it; the mouth corners and the eyes are
+    counted as they move; the offsets are the weighed motion."""
+    rest = _face()
+    (_, _, across, along), _, (lips, _, lip_across, lip_along), _ = CONTOUR_WEIGHTS
+    assert (across, along, lip_across, lip_along) == (1.5, 0.5, 1.0, 0.5)
+    level = rest.copy()
+    level[18:21, 1] = 100.0  # 19's neighbours 18 and 20 on one level
+    metric = contour_metric(level)
+    np.testing.assert_allclose(metric[19], [[0.5, 0.0], [0.0, 1.5]], atol=1e-12)
+    # a lip point whose neighbours 56 -> 58 run at 45 degrees: t = (1, 1) / sqrt 2
+    tilted = rest.copy()
+    tilted[58] = tilted[56] + [10.0, 10.0]
+    t = np.array([1.0, 1.0]) / np.sqrt(2.0)
+    n = np.array([-t[1], t[0]])
+    want = lip_across * np.outer(n, n) + lip_along * np.outer(t, t)
+    np.testing.assert_allclose(contour_metric(tilted)[57], want, atol=1e-12)
+    for point in CORNERS + tuple(range(36, 48)) + tuple(range(0, 17)):
+        np.testing.assert_array_equal(contour_metric(rest)[point], np.eye(2))
+    assert set(CORNERS) <= set(lips) | set(range(60, 68))
+    # the brow at 19 rises 3 px and slides 2 px: the fit sees 1.5 x the rise, 0.5 x the slide
+    frame = level.copy()
+    frame[19] += [2.0, -3.0]
+    iod = interocular(level)
+    upper = motion_offsets(frame[None], level)["upper"][0].reshape(-1, 2)
     np.testing.assert_allclose(
-        motion_offsets(big[None], big_rest)["upper"], off["upper"], atol=1e-9
+        upper[FIT_POINTS["upper"].index(19)], [0.5 * 2.0 / iod, -1.5 * 3.0 / iod], atol=1e-7
     )
+    # a rig's basis is weighed on its own neutral, as a take is on its rest face
+    basis = key_basis(np.stack([level, frame]), ["upper"])
+    np.testing.assert_allclose(basis["upper"][0], upper.reshape(-1), atol=1e-6)
 
 
 def test_frontal_upper_half_is_read_without_the_anchors_similarity():
