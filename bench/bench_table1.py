@@ -80,8 +80,9 @@ VIDEO_SUFFIXES = (".mp4", ".mpg", ".flv", ".avi", ".mov", ".mkv", ".webm")
 HALVES = tuple(HALF_REGIONS)
 SIGNALS = tuple(REPORT_NAMES.values())
 # Bump when `fpc capture`'s solve changes, so that cached solves are not reused across it
-# (2: the landmark-model path on equal footing, issue 22; 3: the jaw's own fit share).
-SOLVE_PATH_VERSION = 3
+# (2: the landmark-model path on equal footing, issue 22; 3: the jaw's own fit share;
+# 4: the face mesh's brow and lip points weighed across and along their contour).
+SOLVE_PATH_VERSION = 4
 # Issue 22's equal footing part by part: the dense solve of one prepared take with the
 # library poses alone, with the augmented examples, and with the direct fit too.
 FOOTING = (

@@ -57,7 +57,7 @@ FIT_POINTS: dict[str, tuple[int, ...]] = {
 # (points along the contour, closed, weight across it, weight along it), measured on the 16
 # shared recordings and the ground-truth renders together (docs/benchmarks.md, "Points that
 # slide along their contour"). Brows: across counts 1.5 times, so that the eyes' larger
-# motion (blinks, squints), which the rig's lids never quite match, no longer leaks into the
+# motion (blinks, squints), which the rig's lids never quite match, leaks less into the
 # brow keys; along counts half. Lips: along counts half. The eyes and the jaw line are
 # left as they are: weighed, the eyes cost the lids on the renders, the jaw line the lip
 # press on the clips.
@@ -112,6 +112,9 @@ def _contour_neighbours() -> tuple[np.ndarray, ...]:
     return tuple(np.array(c, np.int64 if i < 3 else np.float64) for i, c in enumerate(columns))
 
 
+_NEIGHBOURS = _contour_neighbours()
+
+
 def contour_metric(rest: np.ndarray) -> np.ndarray:
     """``(68, 2, 2)``: for each point of ``rest (68, 2)``, the symmetric matrix
     ``a n n^T + b t t^T`` that weighs its motion across (``n``) and along (``t``) its
@@ -120,7 +123,7 @@ def contour_metric(rest: np.ndarray) -> np.ndarray:
     direction from its neighbour before to its neighbour after (one-sided at the ends of
     an open contour). A tangent of zero length (coinciding neighbours) counts as none."""
     ref = _landmarks("rest", rest, 2)
-    points, before, after, across, along = _contour_neighbours()
+    points, before, after, across, along = _NEIGHBOURS
     tangent = ref[after] - ref[before]
     length = np.linalg.norm(tangent, axis=1)
     ok = np.isfinite(length) & (length > 1e-9)

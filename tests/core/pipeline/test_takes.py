@@ -188,7 +188,7 @@ def test_take_motion_frame_without_face(real_mesh):
 
 
 def test_fit_offsets_per_half_from_each_half_rest_frame():
-    from fpc.core.solve.landmark_motion import FIT_POINTS, contour_metric
+    from fpc.core.solve.landmark_motion import FIT_POINTS
 
     lm, expected = _expressive_take()
     off = takes.fit_offsets(takes.TakeMotion(lm))
@@ -198,13 +198,20 @@ def test_fit_offsets_per_half_from_each_half_rest_frame():
     np.testing.assert_allclose(off["upper"][expected["upper"]], 0.0, atol=1e-6)
     # an open jaw moves the lower lip down (+y) from the closed rest, in inter-ocular units:
     # frame 0 opens by 10 px on a face whose outer eye corners are 120 * (45 - 36) apart
-    # (weighed across and along the lip line of the rest face, frame 2)
+    # (weighed across and along the lip line: the middle of the lower lip, 57, whose
+    # neighbours 56 and 58 lie level, counts its drop whole)
     iod = float(np.linalg.norm(lm[2, 45] - lm[2, 36]))
     lower = off["lower"][0].reshape(-1, 2)
     lip = [FIT_POINTS["lower"].index(i) for i in _LOWER_LIP]
-    weighed = contour_metric(lm[2])[list(_LOWER_LIP)] @ [0.0, 10.0 / iod]
-    np.testing.assert_allclose(lower[lip], weighed, rtol=1e-4, atol=1e-7)
-    assert (lower[lip, 1] > 0.5 * 10.0 / iod).all()
+    np.testing.assert_allclose(lm[2, 56, 1], lm[2, 58, 1])
+    np.testing.assert_allclose(lower[FIT_POINTS["lower"].index(57)], [0.0, 10.0 / iod], atol=1e-6)
+    # a point on a slope (55, between 54 and 56): with the unit tangent t and normal
+    # n = (-t_y, t_x), a drop d = (0, D) weighed by n n^T + 0.5 t t^T is
+    # D (-0.5 t_x t_y, t_x^2 + 0.5 t_y^2)
+    t = (lm[2, 56] - lm[2, 54]) / np.linalg.norm(lm[2, 56] - lm[2, 54])
+    want = 10.0 / iod * np.array([-0.5 * t[0] * t[1], t[0] ** 2 + 0.5 * t[1] ** 2])
+    assert abs(t[1]) > 0.1  # the template's lip does slope there
+    np.testing.assert_allclose(lower[FIT_POINTS["lower"].index(55)], want, rtol=1e-4)
     np.testing.assert_allclose(np.delete(lower, lip, 0), 0.0, atol=1e-6)
     # a given rest frame is used for both halves
     off = takes.fit_offsets(takes.TakeMotion(lm), rest_frame=5)

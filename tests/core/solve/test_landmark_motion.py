@@ -8,7 +8,6 @@ import pytest
 from fpc.core.solve.landmark_motion import (
     ANCHORS,
     CONTOUR_WEIGHTS,
-    CORNERS,
     FIT_POINTS,
     LandmarkMotionError,
     contour_metric,
@@ -40,11 +39,14 @@ def test_offsets_in_interocular_units_and_blind_to_pose_and_size():
     np.testing.assert_allclose(lower[FIT_POINTS["lower"].index(57)], [0.0, 6.0 / iod], atol=1e-9)
     np.testing.assert_allclose(upper[FIT_POINTS["upper"].index(19)], [0.0, -3.0 / iod], atol=1e-9)
     assert np.abs(np.delete(lower, FIT_POINTS["lower"].index(57), 0)).max() < 1e-9
-    # the same face, turned, scaled and moved in the image: the same motion
+    # the same face, turned, scaled and moved in the image: the same motion, weighed or not
     moved = _similar(frame, 0.7, 0.3, [12.0, -5.0])
-    np.testing.assert_allclose(
-        motion_offsets(moved[None], rest, weighed=False)["lower"], off["lower"], atol=1e-9
-    )
+    for weighed in (False, True):
+        np.testing.assert_allclose(
+            motion_offsets(moved[None], rest, weighed=weighed)["lower"],
+            motion_offsets(frame[None], rest, weighed=weighed)["lower"],
+            atol=1e-9,
+        )
     # a face twice the size making the same expression in proportion: the same offsets,
     # weighed or not (the contours' directions do not change with the size)
     big_rest = _similar(rest, 2.0, 0.0, [0.0, 0.0])
@@ -57,27 +59,64 @@ def test_offsets_in_interocular_units_and_blind_to_pose_and_size():
         )
 
 
+def _weights(across: float, along: float, tangent) -> np.ndarray:
+    t = np.asarray(tangent, np.float64) / np.linalg.norm(tangent)
+    n = np.array([-t[1], t[0]])
+    return across * np.outer(n, n) + along * np.outer(t, t)
+
+
 def test_contour_metric_weighs_motion_across_and_along_the_contour():
-    """A point of a level brow: a rise (across) counts 1.5 times, a slide (along) half;
-    a tilted lip line turns the same weights with it; the mouth corners and the eyes are
-    counted as they move; the offsets are the weighed motion."""
+    """A point of a level brow: a rise (across) counts 1.5 times, a slide (along) half; a
+    brow's ends take the tangent to their one neighbour; a tilted lip line turns the
+    weights with it; the mouth corners, the eyes and the jaw line count as they move;
+    a missing or coinciding neighbour leaves a point unweighed."""
     rest = _face()
-    (_, _, across, along), _, (lips, _, lip_across, lip_along), _ = CONTOUR_WEIGHTS
-    assert (across, along, lip_across, lip_along) == (1.5, 0.5, 1.0, 0.5)
+    weights = {points[0]: (closed, a, b) for points, closed, a, b in CONTOUR_WEIGHTS}
+    assert weights == {
+        17: (False, 1.5, 0.5),
+        22: (False, 1.5, 0.5),
+        48: (True, 1.0, 0.5),
+        60: (True, 1.0, 0.5),
+    }
     level = rest.copy()
-    level[18:21, 1] = 100.0  # 19's neighbours 18 and 20 on one level
+    level[17:27, 1] = 100.0  # both brows level
     metric = contour_metric(level)
-    np.testing.assert_allclose(metric[19], [[0.5, 0.0], [0.0, 1.5]], atol=1e-12)
-    # a lip point whose neighbours 56 -> 58 run at 45 degrees: t = (1, 1) / sqrt 2
+    for point in (17, 19, 21, 22, 24, 26):  # the ends too: one-sided, still along the brow
+        np.testing.assert_allclose(metric[point], [[0.5, 0.0], [0.0, 1.5]], atol=1e-12)
+    # the right brow's end 17 takes the direction to 18 alone, its middle 19 from 18 to 20
+    bent = level.copy()
+    bent[18] += [0.0, -5.0]
+    np.testing.assert_allclose(
+        contour_metric(bent)[17], _weights(1.5, 0.5, bent[18] - bent[17]), atol=1e-12
+    )
+    np.testing.assert_allclose(
+        contour_metric(bent)[19], _weights(1.5, 0.5, bent[20] - bent[18]), atol=1e-12
+    )
+    # lips: 57's neighbours 56 -> 58 at 45 degrees; on the closed contours, 61 lies between
+    # 60 and 62, 67 between 66 and 60, 59 between 58 and 48
     tilted = rest.copy()
     tilted[58] = tilted[56] + [10.0, 10.0]
-    t = np.array([1.0, 1.0]) / np.sqrt(2.0)
-    n = np.array([-t[1], t[0]])
-    want = lip_across * np.outer(n, n) + lip_along * np.outer(t, t)
-    np.testing.assert_allclose(contour_metric(tilted)[57], want, atol=1e-12)
-    for point in CORNERS + tuple(range(36, 48)) + tuple(range(0, 17)):
+    np.testing.assert_allclose(
+        contour_metric(tilted)[57], _weights(1.0, 0.5, [1.0, 1.0]), atol=1e-12
+    )
+    np.testing.assert_allclose(
+        contour_metric(rest)[61], _weights(1.0, 0.5, rest[62] - rest[60]), atol=1e-12
+    )
+    np.testing.assert_allclose(
+        contour_metric(rest)[67], _weights(1.0, 0.5, rest[60] - rest[66]), atol=1e-12
+    )
+    np.testing.assert_allclose(
+        contour_metric(rest)[59], _weights(1.0, 0.5, rest[48] - rest[58]), atol=1e-12
+    )
+    for point in (48, 54, 60, 64, *range(36, 48), *range(0, 17), *range(27, 36)):
         np.testing.assert_array_equal(contour_metric(rest)[point], np.eye(2))
-    assert set(CORNERS) <= set(lips) | set(range(60, 68))
+    # no tangent (neighbours coincide, or one is missing): the point counts as it moves
+    flat, missing = rest.copy(), rest.copy()
+    flat[20] = flat[18]
+    missing[18] = np.nan
+    np.testing.assert_array_equal(contour_metric(flat)[19], np.eye(2))
+    assert np.isfinite(contour_metric(missing)).all()
+    np.testing.assert_array_equal(contour_metric(missing)[19], np.eye(2))
     # the brow at 19 rises 3 px and slides 2 px: the fit sees 1.5 x the rise, 0.5 x the slide
     frame = level.copy()
     frame[19] += [2.0, -3.0]
