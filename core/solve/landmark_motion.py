@@ -58,14 +58,17 @@ FIT_POINTS: dict[str, tuple[int, ...]] = {
 # shared recordings and the ground-truth renders together (docs/benchmarks.md, "Points that
 # slide along their contour"). Brows: across counts 1.5 times, so that the eyes' larger
 # motion (blinks, squints), which the rig's lids never quite match, leaks less into the
-# brow keys; along counts half. Lips: along counts half. The eyes and the jaw line are
-# left as they are: weighed, the eyes cost the lids on the renders, the jaw line the lip
-# press on the clips.
+# brow keys; along counts half. Lips: along counts half. The jaw line, the face mesh's
+# least certain contour, counts 0.75 either way: less of its motion is explained by
+# mouth keys that do not move (false activation on the renders 0.0202 -> 0.0194, ICT),
+# and the clips lose nothing; at 0.5, or half along it, the lip press is lost. The eyes
+# are left as they are: weighed, they cost the lids on the renders.
 CONTOUR_WEIGHTS: tuple[tuple[tuple[int, ...], bool, float, float], ...] = (
     (RIGHT_BROW, False, 1.5, 0.5),
     (LEFT_BROW, False, 1.5, 0.5),
     (OUTER_LIPS, True, 1.0, 0.5),
     (INNER_LIPS, True, 1.0, 0.5),
+    (JAW, False, 0.75, 0.75),
 )
 # Where a closed contour turns too sharply to have a tangent: the mouth corners, whose
 # motion is counted as it is in every direction.

@@ -68,8 +68,8 @@ def _weights(across: float, along: float, tangent) -> np.ndarray:
 def test_contour_metric_weighs_motion_across_and_along_the_contour():
     """A point of a level brow: a rise (across) counts 1.5 times, a slide (along) half; a
     brow's ends take the tangent to their one neighbour; a tilted lip line turns the
-    weights with it; the mouth corners, the eyes and the jaw line count as they move;
-    a missing or coinciding neighbour leaves a point unweighed."""
+    weights with it; the jaw line counts 0.75 either way; the mouth corners and the eyes
+    count as they move; a missing or coinciding neighbour leaves a point unweighed."""
     rest = _face()
     weights = {points[0]: (closed, a, b) for points, closed, a, b in CONTOUR_WEIGHTS}
     assert weights == {
@@ -77,6 +77,7 @@ def test_contour_metric_weighs_motion_across_and_along_the_contour():
         22: (False, 1.5, 0.5),
         48: (True, 1.0, 0.5),
         60: (True, 1.0, 0.5),
+        0: (False, 0.75, 0.75),
     }
     level = rest.copy()
     level[17:27, 1] = 100.0  # both brows level
@@ -108,8 +109,10 @@ def test_contour_metric_weighs_motion_across_and_along_the_contour():
     np.testing.assert_allclose(
         contour_metric(rest)[59], _weights(1.0, 0.5, rest[48] - rest[58]), atol=1e-12
     )
-    for point in (48, 54, 60, 64, *range(36, 48), *range(0, 17), *range(27, 36)):
+    for point in (48, 54, 60, 64, *range(36, 48), *range(27, 36)):
         np.testing.assert_array_equal(contour_metric(rest)[point], np.eye(2))
+    for point in range(0, 17):  # the jaw line: 0.75 whichever way it moves
+        np.testing.assert_allclose(contour_metric(rest)[point], 0.75 * np.eye(2), atol=1e-12)
     # no tangent (neighbours coincide, or one is missing): the point counts as it moves
     flat, missing = rest.copy(), rest.copy()
     flat[20] = flat[18]
