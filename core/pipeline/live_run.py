@@ -29,6 +29,26 @@ NOTE_PREFIX = "FPC-LIVE-NOTE "
 RECORDED_PREFIX = "FPC-LIVE-RECORDED "  # a finished recording: path, frames, first, last, fps
 
 
+# Above this share of dropped frames a live run says why. On two free cores bench_live
+# drops none of 1,800; beside two background trainings (nice 19) it dropped 210, 12 %
+# (docs/benchmarks.md, "Points that slide along their contour, and the jaw line").
+BUSY_DROP_SHARE = 0.05
+BUSY_MIN_FRAMES = 30  # frames read before the share means anything
+
+
+def busy_hint(read: int, dropped: int) -> str:
+    """``": 12 % of frames dropped, the CPU is too busy for the camera's rate (close other
+    programs)"`` when more than :data:`BUSY_DROP_SHARE` of at least
+    :data:`BUSY_MIN_FRAMES` frames ``read`` were ``dropped``, else ``""``."""
+    if read < BUSY_MIN_FRAMES or dropped <= BUSY_DROP_SHARE * read:
+        return ""
+    share = 100.0 * dropped / read
+    return (
+        f": {share:.0f} % of frames dropped, the CPU is too busy for the camera's rate "
+        "(close other programs)"
+    )
+
+
 def percentile_ms(seconds, q: float) -> float:
     """The ``q``-th percentile (0-100) of latencies given in seconds, in milliseconds
     (0 when there are none)."""
@@ -63,7 +83,7 @@ class LiveStats:
         return (
             f"{self.fps:.1f} fps, latency {self.latency_ms(50):.0f} ms median / "
             f"{self.latency_ms(95):.0f} ms p95, {self.dropped} of {self.read} frames dropped, "
-            f"face in {self.faces} of {self.solved}"
+            f"face in {self.faces} of {self.solved}{busy_hint(self.read, self.dropped)}"
         )
 
     def as_dict(self) -> dict:

@@ -233,7 +233,8 @@ def run_live(args: argparse.Namespace) -> int:
     s = result.stats
     print(
         f"live: {s['solved']} frames solved in {time.monotonic() - started:.1f} s "
-        f"({s['fps']} fps, latency p95 {s['latency_ms_p95']} ms, {s['dropped']} dropped)",
+        f"({s['fps']} fps, latency p95 {s['latency_ms_p95']} ms, {s['dropped']} dropped)"
+        f"{live_run.busy_hint(s['read'], s['dropped'])}",
         file=sys.stderr if stream else sys.stdout,
         flush=True,
     )

@@ -28,6 +28,7 @@ from ...core.pipeline.live_run import (
     RECORDED_PREFIX,
     RIG_PREFIX,
     STATS_PREFIX,
+    busy_hint,
     percentile_ms,
 )
 from .runner import CLI_LAUNCHER, wait_or_kill
@@ -250,6 +251,7 @@ class LiveSession:
         return (
             f"{self.label}: {self.state}{rec}, {s.get('fps', 0):.0f} fps, "
             f"{self.latency_ms(95):.0f} ms p95, {s.get('dropped', 0)} dropped"
+            f"{busy_hint(s.get('read', 0), s.get('dropped', 0))}"
         )
 
     def last_error(self) -> str:
