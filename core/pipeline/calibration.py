@@ -254,7 +254,7 @@ def fit_offsets(landmarks: np.ndarray, cal: Calibration) -> dict[str, np.ndarray
         for a in range(0, max(count, 1), BLOCK_FRAMES):
             for h in HALVES:
                 block = landmarks[a : a + BLOCK_FRAMES]
-                part = motion_offsets(block, cal.rest_landmarks[h], cal.frontal)[h]
+                part = motion_offsets(block, cal.rest_landmarks[h], cal.frontal, halves=(h,))[h]
                 if h not in out:
                     out[h] = np.empty((count, part.shape[1]), part.dtype)
                 out[h][a : a + len(part)] = part

@@ -140,15 +140,20 @@ def contour_metric(rest: np.ndarray) -> np.ndarray:
 
 
 def motion_offsets(
-    landmarks: np.ndarray, rest: np.ndarray, frontal: bool = False, weighed: bool = True
+    landmarks: np.ndarray,
+    rest: np.ndarray,
+    frontal: bool = False,
+    weighed: bool = True,
+    halves: tuple[str, ...] = tuple(FIT_POINTS),
 ) -> dict[str, np.ndarray]:
     """Half -> ``(T, 2 P)`` float32: each frame of ``landmarks (T, 68, 2)`` put onto
     ``rest (68, 2)`` by a similarity on :data:`ANCHORS`, minus the rest face, over the
     rest's inter-ocular distance; the half's :data:`FIT_POINTS`, (x, y) interleaved.
     ``frontal``: the landmarks are frontalised already, and the upper half is read
     without the similarity (module docstring). ``weighed``: each point's motion weighed
-    across and along its contour (:func:`contour_metric`); False: as it is. Frames with
-    a NaN anchor come back NaN."""
+    across and along its contour (:func:`contour_metric`); False: as it is. ``halves``:
+    the halves to measure (a calibration measures each from its own rest face). Frames
+    with a NaN anchor come back NaN."""
     lm = _landmarks("landmarks", landmarks, 3)
     ref = _landmarks("rest", rest, 2)
     iod = interocular(ref)
@@ -160,7 +165,8 @@ def motion_offsets(
         read[UPPER] = np.where(np.isfinite(scale)[:, None, None], lm, np.nan)
     metric = contour_metric(ref) if weighed else None
     out = {}
-    for h, points in FIT_POINTS.items():
+    for h in halves:
+        points = FIT_POINTS[h]
         motion = (read[h][:, list(points)] - ref[list(points)]) / iod
         if metric is not None:
             motion = np.einsum("pij,tpj->tpi", metric[list(points)], motion)

@@ -128,6 +128,10 @@ def test_contour_metric_weighs_motion_across_and_along_the_contour():
     np.testing.assert_allclose(
         upper[FIT_POINTS["upper"].index(19)], [0.5 * 2.0 / iod, -1.5 * 3.0 / iod], atol=1e-7
     )
+    # one half alone, as a calibration measures each from its own rest face: the same
+    lower = motion_offsets(frame[None], level, halves=("lower",))
+    assert list(lower) == ["lower"]
+    np.testing.assert_array_equal(lower["lower"], motion_offsets(frame[None], level)["lower"])
     # a rig's basis is weighed on its own neutral, as a take is on its rest face
     basis = key_basis(np.stack([level, frame]), ["upper"])
     np.testing.assert_allclose(basis["upper"][0], upper.reshape(-1), atol=1e-6)
