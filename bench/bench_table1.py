@@ -29,10 +29,13 @@ the 6 identities plus the 8 training takes as Sec. 5.3 actors (``fpc train-expre
 (Sec. 5.4, the default) and without it (``--direct-keypoints``), and on the 8 training
 recordings (the user's flow: the actor's own footage in training).
 
+``--rows combined`` (after ``ours``): issue 22's combined path, the face mesh's landmarks
+and Ours's keypoints read together, beside each alone (:mod:`table1_combined`).
+
 Everything is kept in ``--out``; a re-run reuses it (models resume).
 
 Usage: ``python bench/bench_table1.py [--out DIR] [--data SHARED] [--iterations 3000]
-[--rows ours,no-seg,no-extra,fomm] [--samples 200] [--schedule-scale 0.2] [--threads 2]
+[--rows ours,supervised,combined,no-seg,no-extra,fomm] [--samples 200] [--schedule-scale 0.2] [--threads 2]
 [--image-size 96] [--no-extras]``
 """
 
@@ -55,6 +58,7 @@ sys.path.insert(0, str(HERE))
 from bench_motion_matching import eq11, fmt, fpc  # noqa: E402
 from judge import REPORT_NAMES, Judge, JudgeUnavailable, score  # noqa: E402
 from run_all import machine_line  # noqa: E402
+from table1_combined import combined_scores, print_table  # noqa: E402
 
 from fpc.core.common.regions import HALF_REGIONS  # noqa: E402
 from fpc.core.expression import features as ft  # noqa: E402
@@ -73,7 +77,7 @@ from fpc.core.rig.dataset import Dataset  # noqa: E402
 from fpc.core.solve.inputs import SolveInputs  # noqa: E402
 
 ROWS = {"ours": "Ours", "no-seg": "No Seg", "no-extra": "No Extra Loss", "fomm": "First Order"}
-NAMES = {**ROWS, "supervised": "Supervised"}
+NAMES = {**ROWS, "supervised": "Supervised", "combined": "Combined"}
 ABLATION = {"ours": "none", "no-seg": "no-seg", "no-extra": "no-extra", "fomm": "fomm"}
 TRAIN_IDS, HELD_IDS = 6, 2
 VIDEO_SUFFIXES = (".mp4", ".mpg", ".flv", ".avi", ".mov", ".mkv", ".webm")
@@ -349,8 +353,8 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument(
         "--rows",
-        default="ours,supervised,no-seg,no-extra,fomm",
-        help="rows, comma-separated (supervised needs ours)",
+        default="ours,supervised,combined,no-seg,no-extra,fomm",
+        help="rows, comma-separated (supervised and combined need ours)",
     )
     parser.add_argument("--samples", type=int, default=200, help="rendered poses per identity")
     parser.add_argument("--schedule-scale", type=float, default=0.2, help="encoder schedule")
@@ -407,6 +411,11 @@ def main(argv: list[str] | None = None) -> int:
         t0 = time.monotonic()
         if row == "supervised":
             key = f"exact v{SOLVE_PATH_VERSION}"
+        elif row == "combined":
+            model_path = out / "models" / "ours.pt"
+            if not model_path.is_file():
+                raise SystemExit("bench_table1: --rows combined needs Ours (--rows ours) first")
+            key = read_status(model_path)["checksum"] + f" v{SOLVE_PATH_VERSION} combined"
         else:
             model_path = train_motion(out, row, path_a, train_takes, args)
             encoder = train_encoder(out, row, model_path, path_a, train_takes, args)
@@ -421,6 +430,11 @@ def main(argv: list[str] | None = None) -> int:
             res = supervised_rows(ds_a, ds_b, worn_ours or ours_transfers(), schedule)
             res["recordings"] = capture_scores(out, row, blend, held, takes, judge, [])
             res["seen"] = capture_scores(out, row, blend, training, takes, judge, [])
+        elif row == "combined":
+            clip_sets = {"held-out": held, "training": training}
+            res = combined_scores(
+                out, blend, clip_sets, takes, judge, model_path, ds_a, ds_b, args.schedule_scale
+            )
         else:
             res = motion_row(
                 out, row, model_path, encoder, blend, clips, takes, judge, worn_ours,
@@ -487,6 +501,8 @@ def _print(results: dict, talking: set[str], args, speed: dict | None) -> None:
         f"{'row':16s} {'full  upper  lower':^22s} | {'full  upper  lower':^22s} | {signals} | {signals}"
     )
     for row, res in results.items():
+        if row == "combined":
+            continue  # its own table, below
         rng = fmt(res["range"]) if res.get("range") else f"{'n/a':^22s}"
         tra = fmt(res["transfer"]) if res.get("transfer") else f"{'n/a':^22s}"
         rec = mean_scores(res["recordings"])
@@ -522,6 +538,8 @@ def _print(results: dict, talking: set[str], args, speed: dict | None) -> None:
         for clip, times in speed.items():
             cells = [f"{times[p]:22.1f} s ({times[p] / times[paths[0]]:4.2f}x)" for p in paths]
             print(f"  {clip:24s} " + " | ".join(cells))
+    if "combined" in results:
+        print_table(results["combined"], mean_scores, fmt, SIGNALS[:6])  # no iris or pose
     if ours and sup and "seen" in ours:
         print("\nOurs on real recordings, mean r " + " ".join(f"{s:>5s}" for s in SIGNALS))
         print(f"{'  held out, shifted detector':44s} {fmt_r(mean_scores(ours['recordings']))}")

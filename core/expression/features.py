@@ -258,6 +258,52 @@ def concatenate(parts: list[Features]) -> Features:
     }
 
 
+def combine(first: Features, second: Features) -> Features:
+    """One feature set of two sources of the same frames (e.g. the face mesh's landmarks and
+    a motion model's keypoints): each region's keypoints ``(N, k1 + k2, 2)`` and Jacobians
+    ``(N, k1 + k2, 2, 2)``, ``first``'s points before ``second``'s. Both need the same
+    regions and samples."""
+    if set(first) != set(second):
+        raise FeatureError(
+            f"the two feature sets have different regions ({', '.join(first)} against "
+            f"{', '.join(second)})"
+        )
+    out: Features = {}
+    for region, (kp, jac) in first.items():
+        kp2, jac2 = second[region]
+        if len(kp) != len(kp2):
+            raise FeatureError(
+                f"region {region!r}: {len(kp)} samples against {len(kp2)}; combine features "
+                "of the same frames"
+            )
+        out[region] = (
+            np.concatenate([np.asarray(kp, np.float32), np.asarray(kp2, np.float32)], axis=1),
+            np.concatenate([np.asarray(jac, np.float32), np.asarray(jac2, np.float32)], axis=1),
+        )
+    return out
+
+
+def at_frames(frames: np.ndarray, values: np.ndarray, count: int) -> np.ndarray:
+    """``values (N, ...)`` known at the increasing frame indices ``frames (N,)``, linearly
+    interpolated to every frame ``0 .. count - 1`` (held at the ends): ``(count, ...)``
+    float32. Frames without a face get the motion of their neighbours."""
+    values = np.asarray(values, np.float32)
+    if len(frames) != len(values) or not len(frames):
+        raise FeatureError(f"{len(values)} values at {len(frames)} frames; need one per frame")
+    flat = values.reshape(len(values), -1)
+    t = np.arange(count)
+    out = np.stack([np.interp(t, frames, flat[:, j]) for j in range(flat.shape[1])], axis=1)
+    return out.reshape((count, *values.shape[1:])).astype(np.float32)
+
+
+def features_at_frames(frames: np.ndarray, features: Features, count: int) -> Features:
+    """:func:`at_frames` of every region's keypoints and Jacobians."""
+    return {
+        r: (at_frames(frames, kp, count), at_frames(frames, jac, count))
+        for r, (kp, jac) in features.items()
+    }
+
+
 def features_from_motion_model(
     model,
     images: Iterable,

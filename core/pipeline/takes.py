@@ -246,13 +246,9 @@ def take_keypoint_codes(
     feats = ft.relative_to_rest(raw, rest)
     regions = {h: list(bundle.config.regions[h]) for h in HALVES}
     offsets = keypoint_offsets(feats, regions, keypoint_spread(raw))
-    t = np.arange(take.frame_count)
-
-    def every_frame(x: np.ndarray) -> np.ndarray:
-        return np.stack([np.interp(t, frames, x[:, j]) for j in range(x.shape[1])], 1)
-
-    codes = {h: every_frame(bundle.encode(feats, h)) for h in HALVES}
-    offsets = {h: every_frame(v).astype(np.float32) for h, v in offsets.items()}
+    count = take.frame_count
+    codes = {h: ft.at_frames(frames, bundle.encode(feats, h), count) for h in HALVES}
+    offsets = {h: ft.at_frames(frames, v, count) for h, v in offsets.items()}
     return codes, take.frame_count - len(frames), offsets
 
 
