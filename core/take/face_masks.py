@@ -135,7 +135,14 @@ def hull_mask(points: np.ndarray, size: int, margin: float = 0.0) -> np.ndarray:
     r = int(round(margin))
     if r > 0:
         kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
-        mask = cv2.dilate(mask, kernel)
+        # Dilated only around the hull (the same pixels: nothing outside its box grows):
+        # an eye's box is a twentieth of the crop, and the dilations were 30 % of reading
+        # a take's frames for the landmark model.
+        x, y, w, h = cv2.boundingRect(hull)  # in 1/16 px
+        x0, y0 = max((x >> 4) - r - 1, 0), max((y >> 4) - r - 1, 0)
+        x1, y1 = min(((x + w) >> 4) + r + 2, size), min(((y + h) >> 4) + r + 2, size)
+        if x1 > x0 and y1 > y0:
+            mask[y0:y1, x0:x1] = cv2.dilate(mask[y0:y1, x0:x1], kernel)
     return mask.astype(bool)
 
 

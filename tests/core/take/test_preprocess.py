@@ -70,6 +70,20 @@ def test_hull_margin_and_crop_padding():
         face_masks.prepare_face(image, np.zeros((5, 2)))
 
 
+def test_hull_margin_grows_the_same_pixels_as_a_dilation_of_the_whole_mask():
+    rng = np.random.default_rng(3)
+    for _ in range(300):
+        size = int(rng.choice([32, 64, 256]))
+        centre = rng.uniform(-15, size + 15, 2)  # some hulls lie partly outside the crop
+        points = centre + rng.normal(0, rng.uniform(0.5, size / 3), (int(rng.integers(3, 10)), 2))
+        margin = float(rng.choice([1, 2.4, 3, 10, 17]))
+        whole = face_masks.hull_mask(points, size).astype(np.uint8)
+        r = int(round(margin))
+        kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
+        expected = cv2.dilate(whole, kernel).astype(bool)
+        np.testing.assert_array_equal(face_masks.hull_mask(points, size, margin), expected)
+
+
 # ----------------------------------------------------------------------------- takes
 
 
