@@ -50,6 +50,7 @@ __all__ = [
     "Take",
     "open_blend",
     "target_rig",
+    "find_landmarks",
     "preprocess",
     "rig_encoder",
     "prepare",
@@ -163,6 +164,43 @@ def target_rig(rig=None):
         return find_target(bpy.context.scene, name)
     except (RigError, ValueError) as exc:
         raise FPCError(f"{bpy.data.filepath or 'the open scene'}: {exc}") from exc
+
+
+def find_landmarks(
+    rig=None, *, apply: bool = True, replace: bool = False, preview: str | Path | None = None
+):
+    """Find the 68 landmark vertices of ``rig`` (object, name or None: the scene's target)
+    on a front render read by the face mesh (its face must look along the object's -Y).
+    ``apply``: mark them on the rig and every identity of the same topology (``replace``:
+    also where the rig has landmarks already, else that is refused); ``preview``: write
+    the render with the read points and the chosen vertices to this PNG. Returns the
+    :class:`fpc.fpc_addon.render.landmark_finder.FoundLandmarks` (``.summary()``,
+    ``.placement.vertices``)."""
+    import bpy
+
+    from .core.rig.spec import RigError
+    from .fpc_addon.bpy_io import landmarks
+    from .fpc_addon.bpy_io.rig import find_identities
+    from .fpc_addon.render import landmark_finder
+
+    target = target_rig(rig)
+    marked = landmarks.marked_count(target.data)
+    if apply and marked and not replace:
+        raise FPCError(
+            f"{target.name}: the rig has {marked} landmarks already; pass replace=True to "
+            "find them anew"
+        )
+    try:
+        found = landmark_finder.find_landmarks(target)
+    except RigError as exc:
+        raise FPCError(str(exc)) from exc
+    if preview is not None:
+        found.preview(preview)
+    if apply:
+        landmark_finder.apply_landmarks(
+            find_identities(bpy.context.scene, target), found.placement.vertices
+        )
+    return found
 
 
 def preprocess(

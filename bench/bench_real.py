@@ -22,8 +22,13 @@ Then the means over clips, over two halves of the clips (alternate clips in name
 choices made on one half can be checked on the other) and the issue's bars: solve >=
 0.95 x ceiling for every signal, own >= 0.80 for jaw, brow, smile and pucker.
 
+``--found-landmarks``: the rig's landmark vertices are first found by *Find Landmarks*
+(``fpc_addon/render/landmark_finder.py``) in place of its own marks (the outputs go to
+``<rig>_found/``), to measure a rig that a user brings unmarked.
+
 Usage: ``python bench/bench_real.py [--videos DIR] [--rig sample|ict] [--out DIR]
-[--clips PATTERN,...] [--rescore] [--draw N] [--extra "CAPTURE OPTIONS"]``
+[--clips PATTERN,...] [--rescore] [--draw N] [--extra "CAPTURE OPTIONS"]
+[--found-landmarks]``
 
 Under ``--out``: ``<rig>/<clip>.json`` and ``<rig>/<clip>.fpctake`` (the captures, which
 ``--rescore`` reuses), ``judge/<clip>.npz`` (the judge's versioned cache),
@@ -96,8 +101,14 @@ def select_clips(videos: list[Path], patterns: str | None) -> list[Path]:
     return [v for v in videos if any(fnmatch.fnmatch(v.stem, p) or p in v.stem for p in pats)]
 
 
-def _rig(out: Path, kind: str) -> Path:
-    """A .blend with the bench rig (made once)."""
+def _rig(out: Path, kind: str, found: bool = False) -> Path:
+    """A .blend with the bench rig (made once); ``found``: its landmarks found anew on the
+    target and given to every identity (``rig_<kind>_found.blend``)."""
+    if found:
+        blend = out / f"rig_{kind}_found.blend"
+        if not blend.is_file():
+            _find_landmarks(_rig(out, kind), blend)
+        return blend
     blend = out / f"rig_{kind}.blend"
     if blend.is_file():
         return blend
@@ -119,6 +130,18 @@ def _rig(out: Path, kind: str) -> Path:
         obj["fpc_identity"] = i
     bpy.ops.wm.save_as_mainfile(filepath=str(blend))
     return blend
+
+
+def _find_landmarks(marked: Path, blend: Path) -> None:
+    """``marked``'s rig with the landmarks *Find Landmarks* gives it, saved as ``blend``."""
+    import bpy
+
+    from fpc import api
+
+    api.open_blend(marked)
+    found = api.find_landmarks(replace=True)
+    print(f"bench_real: {api.target_rig().name}: {found.summary()}")
+    bpy.ops.wm.save_as_mainfile(filepath=str(blend))
 
 
 def own_signals(take_dir: Path, size: tuple[int, int]) -> dict[str, np.ndarray]:
@@ -235,6 +258,11 @@ def main(argv: list[str] | None = None) -> int:
         help="write N frames a clip with the judge's eye contours and irises "
         "(<out>/judge_eyes/<clip>.png)",
     )
+    parser.add_argument(
+        "--found-landmarks",
+        action="store_true",
+        help="find the rig's landmark vertices anew (Find Landmarks) instead of its own marks",
+    )
     args = parser.parse_args(argv)
     folder = args.videos or _default_videos()
     if folder is None or not folder.is_dir():
@@ -255,7 +283,7 @@ def main(argv: list[str] | None = None) -> int:
     started_all = time.monotonic()
     args.out.mkdir(parents=True, exist_ok=True)
     # outputs of each rig in their own folder: --rescore must not judge the other rig's
-    out = args.out / args.rig
+    out = args.out / (args.rig + ("_found" if args.found_landmarks else ""))
     out.mkdir(exist_ok=True)
     blend = None
     print(f"machine: {machine_line()}")
@@ -267,7 +295,7 @@ def main(argv: list[str] | None = None) -> int:
         seconds = None
         if not (args.rescore and weights_path.is_file() and take.is_dir()):
             if blend is None:
-                blend = _rig(args.out.resolve(), args.rig)
+                blend = _rig(args.out.resolve(), args.rig, args.found_landmarks)
             started = time.monotonic()
             code = _capture(args, blend, video, weights_path, take)
             seconds = round(time.monotonic() - started, 1)
@@ -300,8 +328,8 @@ def main(argv: list[str] | None = None) -> int:
     summary = summarise(rows, [v.stem for v in every])
     print_tables(rows, summary)
     print(f"\nbench_real: {len(rows)} clips in {time.monotonic() - started_all:.0f} s")
-    report = {"rig": args.rig, "clips": rows, "summary": summary}
-    (args.out / f"real_{args.rig}.json").write_text(json.dumps(report, indent=1))
+    report = {"rig": out.name, "clips": rows, "summary": summary}
+    (args.out / f"real_{out.name}.json").write_text(json.dumps(report, indent=1))
     return 0
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable
+from pathlib import Path
 
 import bpy
 
@@ -11,6 +12,7 @@ from ..core.rig.spec import LOWER, UPPER, RigError, RigSpec
 from ..fpc_addon.bpy_io import landmarks
 from ..fpc_addon.bpy_io import rig as rig_io
 from ..fpc_addon.bpy_io.poses import resolve_pose_library
+from ..fpc_addon.jobs.job_operator import JobOperatorMixin
 from ..fpc_addon.polls import allowed_unless
 from ..fpc_addon.props import rig as props_rig
 
@@ -347,6 +349,90 @@ class FPC_OT_clear_landmarks(bpy.types.Operator):
         return {"FINISHED"}
 
 
+PREVIEW_IMAGE = "FPC Landmarks Preview"
+
+
+def landmark_job_files(target) -> tuple[Path, Path]:
+    """Where *Find Landmarks*' worker writes the vertices (JSON) and the preview (PNG) of
+    ``target``: the rig's cache folder beside the saved file (``<blend>_fpc``)."""
+    if not bpy.data.filepath:
+        raise ValueError("save the .blend first: the worker reads the rig from the saved file")
+    blend = Path(bpy.data.filepath)
+    folder = blend.with_name(f"{blend.stem}_fpc")
+    stem = bpy.path.clean_name(target.name)
+    return folder / f"landmarks-{stem}.json", folder / f"landmarks-{stem}.png"
+
+
+class FPC_OT_find_landmarks(JobOperatorMixin, bpy.types.Operator):
+    """Find the rig's 68 landmark vertices: the face mesh reads a front render of the rig and each point takes the skin's vertex under it (every identity of the same topology too). Check the picture and fix points with Assign"""
+
+    bl_idname = "fpc.find_landmarks"
+    bl_label = "Find Landmarks"
+    bl_options = {"REGISTER", "UNDO"}
+
+    job_kind = "find_landmarks"
+    job_label = "Find landmarks"
+
+    @classmethod
+    def poll(cls, context):
+        obj = _target(context)
+        if not allowed_unless(
+            cls, obj is None or obj.type != "MESH", "Set a mesh as the target rig first"
+        ):
+            return False
+        if not allowed_unless(cls, context.mode != "OBJECT", "Leave Edit Mode first"):
+            return False
+        return cls.job_poll()
+
+    def invoke(self, context, event):
+        count = landmarks.marked_count(_target(context).data)
+        if count:
+            return context.window_manager.invoke_confirm(
+                self,
+                event,
+                title="Replace the rig's landmarks?",
+                message=f"{count} of {landmarks.COUNT} are set; Undo brings them back",
+                icon="WARNING",
+            )
+        return self.execute(context)
+
+    def job_argv(self, context) -> list[str]:
+        target = _target(context)
+        vertices, preview = landmark_job_files(target)
+        argv = ["find-landmarks", "--blend", bpy.data.filepath, "--target", target.name]
+        return argv + [
+            "--json",
+            str(vertices),
+            "--preview",
+            str(preview),
+            "--replace",
+            "--overwrite",
+        ]
+
+    @classmethod
+    def job_finished(cls, scene, job) -> str:
+        from ..fpc_addon.render.landmark_finder import apply_landmarks, load_vertices
+
+        target = scene.fpc_rig.target
+        vertices_path, preview_path = landmark_job_files(target)
+        vertices = load_vertices(vertices_path, target)
+        meshes = rig_io.find_identities(scene, target)
+        skipped = apply_landmarks(meshes, vertices)
+        props_rig.forget_landmarks()
+        image = bpy.data.images.get(PREVIEW_IMAGE)
+        if image is None:
+            image = bpy.data.images.load(str(preview_path))
+            image.name = PREVIEW_IMAGE
+        else:
+            image.filepath = str(preview_path)
+            image.reload()
+        note = f"; {', '.join(skipped)} left (another topology)" if skipped else ""
+        return (
+            f"{target.name}: 68 landmarks found on {len(meshes) - len(skipped)} objects{note}; "
+            f"check them in the image '{PREVIEW_IMAGE}' and fix any with Assign"
+        )
+
+
 class FPC_OT_add_sample_rig(bpy.types.Operator):
     """Build the sample head (identities sharing ARKit shape keys) and make it the target rig"""
 
@@ -402,5 +488,6 @@ CLASSES = (
     FPC_OT_check_pose_library,
     FPC_OT_assign_landmark,
     FPC_OT_clear_landmarks,
+    FPC_OT_find_landmarks,
     FPC_OT_add_sample_rig,
 )

@@ -114,6 +114,8 @@ class FPC_PT_rig(FPCSubPanel, bpy.types.Panel):
         else:
             row.label(text="Edit Mode: select a vertex to assign")
         row.operator("fpc.clear_landmarks", text="", icon="X")
+        if context.edit_object != obj:
+            box.operator("fpc.find_landmarks", icon="VIEWZOOM")
 
     def _draw_pose_source(self, layout, props) -> None:
         box = layout.box()

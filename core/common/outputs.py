@@ -147,6 +147,7 @@ _DESCRIPTIONS = {
     "fpc-weights-csv": "a weights CSV file",
     "fpc-keyframes": "a keyframes file",
     "fpc-poses": "a pose library",
+    "fpc-landmark-vertices": "a landmark-vertices file",
     "blend": "a .blend file",
     "png": "a PNG image",
     "npz": "an npz file of other arrays",
@@ -208,6 +209,9 @@ WEIGHTS_CSV = OutputKind("a weights CSV file", ("fpc-weights-csv",), (".csv",), 
 WEIGHTS_JSON = OutputKind("a weights JSON file", ("fpc-weights",), (".json",), example="w.json")
 KEYFRAMES = OutputKind("a keyframes file", ("fpc-keyframes",), (".json",), example="keys.json")
 PNG = OutputKind("a PNG image", ("png",), (".png",), example="sheet.png", min_bytes=64_000)
+LANDMARK_VERTICES = OutputKind(
+    "a landmark-vertices file", ("fpc-landmark-vertices",), (".json",), example="landmarks.json"
+)
 TAKE = OutputKind("a take", ("fpc-take",), folder=True, example="shot.fpctake", min_bytes=64_000)
 DATASET = OutputKind(
     "a rendered dataset", ("fpc-dataset",), folder=True, example="dataset", min_bytes=1_000_000

@@ -72,6 +72,7 @@ def test_every_command_that_writes_outputs_has_overwrite():
     writers = {
         "render-dataset", "preprocess", "train-motion", "keypoints", "train-expression",
         "solve", "sample-rig", "capture", "merge-dataset", "dataset-sheet", "demo", "live",
+        "find-landmarks",
     }  # fmt: skip
     for name, command in _commands().items():
         has = any(a.dest == "overwrite" for a in command._actions)
