@@ -349,9 +349,6 @@ class FPC_OT_clear_landmarks(bpy.types.Operator):
         return {"FINISHED"}
 
 
-PREVIEW_IMAGE = "FPC Landmarks Preview"
-
-
 def landmark_job_files(target) -> tuple[Path, Path]:
     """Where *Find Landmarks*' worker writes the vertices (JSON) and the preview (PNG) of
     ``target``: the rig's cache folder beside the saved file (``<blend>_fpc``)."""
@@ -419,17 +416,19 @@ class FPC_OT_find_landmarks(JobOperatorMixin, bpy.types.Operator):
         meshes = rig_io.find_identities(scene, target)
         skipped = apply_landmarks(meshes, vertices)
         props_rig.forget_landmarks()
-        image = bpy.data.images.get(PREVIEW_IMAGE)
+        image = bpy.data.images.get(props_rig.LANDMARKS_PREVIEW)
         if image is None:
             image = bpy.data.images.load(str(preview_path))
-            image.name = PREVIEW_IMAGE
+            image.name = props_rig.LANDMARKS_PREVIEW
         else:
             image.filepath = str(preview_path)
             image.reload()
+        image.preview_ensure()  # the Rig panel shows it
         note = f"; {', '.join(skipped)} left (another topology)" if skipped else ""
         return (
             f"{target.name}: 68 landmarks found on {len(meshes) - len(skipped)} objects{note}; "
-            f"check them in the image '{PREVIEW_IMAGE}' and fix any with Assign"
+            f"check them in the Rig panel or the image '{props_rig.LANDMARKS_PREVIEW}' and "
+            "fix any with Assign"
         )
 
 

@@ -7,7 +7,7 @@ import bpy
 from ..core.rig.spec import RigError
 from ..fpc_addon.bpy_io import landmarks
 from ..fpc_addon.bpy_io import rig as rig_io
-from ..fpc_addon.props.rig import landmark_count
+from ..fpc_addon.props.rig import LANDMARKS_PREVIEW, landmark_count
 from .main import FPCSubPanel
 
 
@@ -116,6 +116,9 @@ class FPC_PT_rig(FPCSubPanel, bpy.types.Panel):
         row.operator("fpc.clear_landmarks", text="", icon="X")
         if context.edit_object != obj:
             box.operator("fpc.find_landmarks", icon="VIEWZOOM")
+        image = bpy.data.images.get(LANDMARKS_PREVIEW)  # what Find Landmarks found, to check
+        if image is not None and image.preview is not None and image.preview.icon_id:
+            box.template_icon(icon_value=image.preview.icon_id, scale=8.0)
 
     def _draw_pose_source(self, layout, props) -> None:
         box = layout.box()

@@ -13,6 +13,7 @@ from ..bpy_io.poses import BUILTIN
 from . import ui_cache
 
 _LANDMARKS = "landmarks"
+LANDMARKS_PREVIEW = "FPC Landmarks Preview"  # the image Find Landmarks leaves to check
 
 
 def _is_mesh(self, obj: bpy.types.Object) -> bool:
