@@ -15,6 +15,7 @@ from ..fpc_addon.bpy_io.poses import resolve_pose_library
 from ..fpc_addon.jobs.job_operator import JobOperatorMixin
 from ..fpc_addon.polls import allowed_unless
 from ..fpc_addon.props import rig as props_rig
+from ..fpc_addon.props.capture import work_folder
 
 
 def _target(context) -> bpy.types.Object | None:
@@ -354,8 +355,7 @@ def landmark_job_files(target) -> tuple[Path, Path]:
     ``target``: the rig's cache folder beside the saved file (``<blend>_fpc``)."""
     if not bpy.data.filepath:
         raise ValueError("save the .blend first: the worker reads the rig from the saved file")
-    blend = Path(bpy.data.filepath)
-    folder = blend.with_name(f"{blend.stem}_fpc")
+    folder = work_folder(bpy.context.scene)
     stem = bpy.path.clean_name(target.name)
     return folder / f"landmarks-{stem}.json", folder / f"landmarks-{stem}.png"
 

@@ -48,6 +48,12 @@ class Placement:
         return self.residual / self.inter_ocular
 
 
+def inter_ocular(points: np.ndarray) -> float:
+    """The distance between the outer eye corners of 68 points ``(68, 2)`` (their units)."""
+    points = np.asarray(points, np.float64)
+    return float(np.linalg.norm(points[EYE_CORNERS[1]] - points[EYE_CORNERS[0]]))
+
+
 def connected_components(edges: np.ndarray, count: int) -> np.ndarray:
     """``(count,)`` int64 label of each vertex's connected piece, from ``edges (E, 2)``
     vertex pairs (labels are the smallest vertex index of each piece)."""
@@ -88,7 +94,7 @@ def choose_vertices(
         raise PlacementError(
             f"only {len(pool)} vertices face the camera on the face's skin; 68 are needed"
         )
-    iod = float(np.linalg.norm(points[EYE_CORNERS[1]] - points[EYE_CORNERS[0]]))
+    iod = inter_ocular(points)
     if not iod > 0:
         raise PlacementError("the detected eye corners coincide")
     pix = np.asarray(pixels, np.float64)[pool]

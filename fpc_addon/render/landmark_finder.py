@@ -21,9 +21,9 @@ import numpy as np
 
 from ...core.common.fileio import read_json, write_json
 from ...core.common.images import read_png, write_png
+from ...core.pipeline.solving import by_base_name
 from ...core.rig import landmark_placement as lp
 from ...core.rig.spec import RigError
-from ...core.solve.gaze import split_side
 from ..bpy_io import landmarks
 from ..bpy_io.rig import shape_key_names
 from .framing import frame_camera, project_points
@@ -77,15 +77,10 @@ class FoundLandmarks:
         return write_png(path, image[..., ::-1])
 
 
-def _render_pose(target) -> np.ndarray:
-    """The render's weights in ``shape_key_names(target)`` order: all 0, jawOpen at
+def _render_pose(names: list[str]) -> np.ndarray:
+    """The render's weights for shape keys ``names``: all 0, jawOpen (by base name) at
     :data:`JAW_OPEN`."""
-    names = shape_key_names(target)
-    weights = np.zeros(len(names), np.float32)
-    for j, name in enumerate(names):
-        if split_side(name)[0].lower().replace("_", "") == "jawopen":
-            weights[j] = JAW_OPEN
-    return weights
+    return np.array(by_base_name(names, {"jawOpen": JAW_OPEN}, 0.0), np.float32)
 
 
 def _pieces(mesh) -> tuple[np.ndarray, np.ndarray]:
@@ -141,8 +136,8 @@ def find_landmarks(target, detector=None, size: int = RENDER_SIZE) -> FoundLandm
         raise RigError("finding landmarks needs a mesh object as the target rig")
     if len(target.data.vertices) < landmarks.COUNT:
         raise RigError(f"{target.name}: the mesh has fewer than 68 vertices")
-    weights = _render_pose(target)
     names = shape_key_names(target)
+    weights = _render_pose(names)
     framing = frame_camera(target)
     own = detector is None
     try:
@@ -174,8 +169,7 @@ def find_landmarks(target, detector=None, size: int = RENDER_SIZE) -> FoundLandm
     try:
         skin = lp.skin_candidates(pixels, depth, facing, labels, open_piece, detected[lp.NOSE_TIP])
         f = framing.intrinsics(size)["fx"]
-        iod_px = float(np.linalg.norm(detected[lp.EYE_CORNERS[1]] - detected[lp.EYE_CORNERS[0]]))
-        iod_world = iod_px * float(np.median(depth[skin])) / f
+        iod_world = lp.inter_ocular(detected) * float(np.median(depth[skin])) / f
         tolerance = np.full(landmarks.COUNT, DEPTH_TOLERANCE)
         tolerance[list(INNER_LIPS)] = INNER_LIP_DEPTH_TOLERANCE
         placement = lp.choose_vertices(detected, pixels, depth, skin, tolerance * iod_world)

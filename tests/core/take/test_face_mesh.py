@@ -13,22 +13,12 @@ from types import ModuleType, SimpleNamespace
 import cv2
 import numpy as np
 import pytest
+from face_mesh_marks import needs_mediapipe
 
 from fpc.core.take import face_mesh as fm
 
 _REPO = Path(__file__).resolve().parents[3]
 DATA = Path(os.environ.get("FPC_BENCH_DATA", _REPO.parent / "shared" / "data")) / "videos"
-
-
-def _have_mediapipe() -> bool:
-    try:
-        fm._load_face_mesh()
-    except fm.FaceMeshUnavailable:
-        return False
-    return True
-
-
-needs_mediapipe = pytest.mark.skipif(not _have_mediapipe(), reason="mediapipe not installed")
 
 
 def _entries(table) -> list[tuple[int, ...]]:

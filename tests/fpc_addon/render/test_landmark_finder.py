@@ -7,22 +7,14 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
+from face_mesh_marks import needs_mediapipe  # noqa: E402
+
 from fpc.core.rig.spec import RigError  # noqa: E402
-from fpc.core.take import face_mesh  # noqa: E402
 from fpc.fpc_addon.bpy_io import landmarks  # noqa: E402
 from fpc.fpc_addon.bpy_io.sample_rig import build_sample_rig  # noqa: E402
 from fpc.fpc_addon.render import landmark_finder  # noqa: E402
 
-
-def _have_mediapipe() -> bool:
-    try:
-        face_mesh._load_face_mesh()
-    except face_mesh.FaceMeshUnavailable:
-        return False
-    return True
-
-
-pytestmark = pytest.mark.skipif(not _have_mediapipe(), reason="mediapipe not installed")
+pytestmark = needs_mediapipe
 
 GROUPS = {"eyes": range(36, 48), "nose": range(27, 36), "lips": range(48, 68)}
 
