@@ -1,8 +1,9 @@
 """Real recordings: does the default ``fpc capture`` follow the actor's whole face?
 
 For each clip in ``--videos`` (default: the shared videos), ``fpc capture`` solves it on a
-rig (the built-in sample head, or ``--rig ict`` the ICT-FaceKit identities from the shared
-data). An independent judge (:mod:`judge`: dlib's 68 points, a PnP head pose on a generic
+rig: the built-in sample head, ``--rig ict`` the ICT-FaceKit identities from the shared
+data, or ``--rig arkit`` a rig FPC was not made on (:func:`ict_rig.build_arkit_rig`: one
+identity of another topology with ARKit's 52 key names, marked by *Find Landmarks*). An independent judge (:mod:`judge`: dlib's 68 points, a PnP head pose on a generic
 3-D face and an iris locator inside dlib's eye contours; never MediaPipe, which FPC uses)
 measures the actor frame by frame: jaw (lip gap), blink (lid closure), brow (brow height
 in the frontalised face), smile (mouth width), pucker (mouth narrower than its median),
@@ -26,7 +27,7 @@ choices made on one half can be checked on the other) and the issue's bars: solv
 (``fpc_addon/render/landmark_finder.py``) in place of its own marks (the outputs go to
 ``<rig>_found/``), to measure a rig that a user brings unmarked.
 
-Usage: ``python bench/bench_real.py [--videos DIR] [--rig sample|ict] [--out DIR]
+Usage: ``python bench/bench_real.py [--videos DIR] [--rig sample|ict|arkit] [--out DIR]
 [--clips PATTERN,...] [--rescore] [--draw N] [--extra "CAPTURE OPTIONS"]
 [--found-landmarks]``
 
@@ -78,6 +79,7 @@ MEASURE_TITLES = {
 CEILING_FRACTION = 0.95  # bar: solve >= this x ceiling
 OWN_BAR = 0.80  # bar: solve vs own landmarks, for OWN_BAR_SIGNALS
 OWN_BAR_SIGNALS = ("jaw", "brow", "smile", "pucker")
+RIGS = ("sample", "ict", "arkit")
 
 
 def _videos(folder: Path) -> list[Path]:
@@ -119,12 +121,16 @@ def _rig(out: Path, kind: str, found: bool = False) -> Path:
     if kind == "sample":
         save_sample_rig(blend, identities=8)
         return blend
-    from ict_rig import build_ict_identities, find_npz
+    from ict_rig import build_arkit_rig, build_ict_identities, find_npz
 
     npz = find_npz()
     if npz is None:
-        raise SystemExit("--rig ict needs the shared ICT-FaceKit npz (FPC_BENCH_DATA)")
+        raise SystemExit(f"--rig {kind} needs the shared ICT-FaceKit npz (FPC_BENCH_DATA)")
     bpy.ops.wm.read_factory_settings(use_empty=True)
+    if kind == "arkit":
+        build_arkit_rig(npz)
+        bpy.ops.wm.save_as_mainfile(filepath=str(blend))
+        return blend
     objects = build_ict_identities(npz, 6)
     for i, obj in enumerate(objects):
         obj["fpc_identity"] = i
@@ -236,7 +242,13 @@ def _draw(video: Path, found: Measurements, count: int, path: Path) -> None:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--videos", type=Path, default=None)
-    parser.add_argument("--rig", choices=("sample", "ict"), default="sample")
+    parser.add_argument(
+        "--rig",
+        choices=RIGS,
+        default="sample",
+        help="sample: the built-in head, 8 identities; ict: 6 ICT-FaceKit identities; "
+        "arkit: another topology, one identity, ARKit's 52 names, its landmarks found",
+    )
     parser.add_argument("--out", type=Path, default=Path("bench_out/real"))
     parser.add_argument(
         "--extra", default="", help='extra `fpc capture` options, one string: "--no-filter"'
@@ -264,6 +276,8 @@ def main(argv: list[str] | None = None) -> int:
         help="find the rig's landmark vertices anew (Find Landmarks) instead of its own marks",
     )
     args = parser.parse_args(argv)
+    if args.rig == "arkit":
+        args.found_landmarks = True  # it has no marks: a user's rig is marked by Find Landmarks
     folder = args.videos or _default_videos()
     if folder is None or not folder.is_dir():
         print("bench_real: no videos (give --videos DIR or set FPC_BENCH_DATA); skipped")

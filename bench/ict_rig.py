@@ -175,3 +175,82 @@ def build_ict_identities(
             block.data.foreach_set("co", co.ravel())
         objects.append(obj)
     return objects
+
+
+# ARKit's names for ICT's keys where ARKit has one key for both sides (ICT's two halves
+# move together in it); ARKit's tongueOut has no counterpart in ICT and moves nothing here.
+ARKIT_MERGED = {
+    "browInnerUp": ("browInnerUp_L", "browInnerUp_R"),
+    "cheekPuff": ("cheekPuff_L", "cheekPuff_R"),
+}
+ARKIT_EXTRA = ("tongueOut",)
+
+
+def arkit_name(ict_name: str) -> str:
+    """ARKit's name of an ICT key: ``eyeBlink_L`` -> ``eyeBlinkLeft``."""
+    for suffix, side in (("_L", "Left"), ("_R", "Right")):
+        if ict_name.endswith(suffix):
+            return ict_name[: -len(suffix)] + side
+    return ict_name
+
+
+def build_arkit_rig(npz_path: str | Path, seed: int = 7) -> bpy.types.Object:
+    """A rig of another topology with ARKit's 52 names, for benches of a rig FPC has not
+    seen: one ICT identity (``seed``'s random identity weights, not one of
+    :func:`build_ict_identities`'), smoothed by one Catmull-Clark subdivision (about four
+    times the vertices, new indices), its keys renamed to ARKit's (:func:`arkit_name`,
+    :data:`ARKIT_MERGED` summed, :data:`ARKIT_EXTRA` with no motion) and without landmark
+    marks (find them: ``fpc find-landmarks``). Each key is the subdivided surface of the
+    ICT key at weight 1. Returns the object, ``fpc_identity`` 0, in the current scene."""
+    data = np.load(npz_path, allow_pickle=False)
+    kept, slots = _kept_faces(data)
+    faces = data["faces"][kept]
+    ident = data["identity_deltas"].astype(np.float32)
+    w = np.random.default_rng(seed).standard_normal(len(ident))
+    base = data["neutral"].astype(np.float64) + np.tensordot(w, ident, axes=1)
+    expr = dict(
+        zip((str(n) for n in data["expression_names"]), data["expression_deltas"], strict=True)
+    )
+    keys: dict[str, np.ndarray] = {}
+    for name, delta in expr.items():
+        merged = [m for m, parts in ARKIT_MERGED.items() if name in parts]
+        if merged:
+            keys[merged[0]] = keys.get(merged[0], 0.0) + delta.astype(np.float64)
+        else:
+            keys[arkit_name(name)] = delta.astype(np.float64)
+    mesh = _mesh("ARKitHead", base @ _TO_FPC.T, faces, slots[kept])
+    for mat in _materials(data, "ARKitHead_"):
+        mesh.materials.append(mat)
+    source = bpy.data.objects.new("ARKitHead_source", mesh)
+    bpy.context.scene.collection.objects.link(source)
+    source.shape_key_add(name="Basis")
+    for name, delta in keys.items():
+        block = source.shape_key_add(name=name)
+        block.data.foreach_set("co", ((base + delta) @ _TO_FPC.T).astype(np.float32).ravel())
+    subdivision = source.modifiers.new("smooth", "SUBSURF")
+    subdivision.levels = subdivision.render_levels = 1
+
+    def evaluated(key: str | None) -> bpy.types.Mesh:
+        for block in source.data.shape_keys.key_blocks[1:]:
+            block.value = 1.0 if block.name == key else 0.0
+        depsgraph = bpy.context.evaluated_depsgraph_get()
+        return bpy.data.meshes.new_from_object(source.evaluated_get(depsgraph))
+
+    smooth = evaluated(None)
+    smooth.name = "ARKitHead"
+    obj = bpy.data.objects.new("ARKitHead", smooth)
+    bpy.context.scene.collection.objects.link(obj)
+    obj["fpc_identity"] = 0
+    obj.shape_key_add(name="Basis")
+    co = np.empty(len(smooth.vertices) * 3, np.float32)
+    for name in [*keys, *ARKIT_EXTRA]:
+        block = obj.shape_key_add(name=name)
+        block.value = 0.0
+        if name in keys:
+            posed = evaluated(name)
+            posed.vertices.foreach_get("co", co)
+            block.data.foreach_set("co", co)
+            bpy.data.meshes.remove(posed)
+    bpy.data.objects.remove(source)
+    bpy.data.meshes.remove(mesh)
+    return obj

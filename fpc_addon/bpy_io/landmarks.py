@@ -12,8 +12,11 @@ operators, the panel and the renderers share one reading of the attribute.
 
 from __future__ import annotations
 
-import bmesh
+# bpy first: outside Blender, importing the bpy module is what makes bmesh importable
 import bpy
+
+# isort: split
+import bmesh
 import numpy as np
 
 ATTRIBUTE = "fpc_landmark"
