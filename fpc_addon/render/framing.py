@@ -135,6 +135,7 @@ def frame_camera(
     margin: float = 1.4,
     poses: np.ndarray | None = None,
     key_names: Sequence[str] = (),
+    points: np.ndarray | None = None,
 ) -> CameraFraming:
     """Frame ``target``'s face so that it stays in view in every expression.
 
@@ -142,14 +143,18 @@ def frame_camera(
     (world space) and spanning ``margin`` times the box's larger side across the view
     (``margin`` 1.25 for a rig without landmarks, whose box already holds the whole
     head). It depends only on the object (and ``poses``), so every caller framing the
-    same identity gets the same camera.
+    same identity gets the same camera. ``points`` ``(P, 3)`` world: frame these instead
+    of :func:`framing_points`, with ``margin`` as given.
     """
     if target is None or target.type != "MESH":
         raise RigError("frame_camera needs a mesh object")
     if len(basis_coords(target)) == 0:
         raise RigError(f"{target.name}: mesh has no vertices to frame")
     with evaluable([target, *rendered_children(target)]):
-        pts, has_landmarks = framing_points(target, poses, key_names)
+        if points is None:
+            pts, has_landmarks = framing_points(target, poses, key_names)
+        else:
+            pts, has_landmarks = np.asarray(points, np.float64).reshape(-1, 3), True
         to_object = world_matrix(target)
         corners = _geometry_corners(target)
     if not has_landmarks:

@@ -27,7 +27,7 @@ from ...core.rig.spec import RigError
 from ..bpy_io import landmarks
 from ..bpy_io.rig import shape_key_names
 from .framing import frame_camera, project_points
-from .landmark_positions import to_world
+from .landmark_positions import basis_coords, key_deltas, to_world, world_matrix
 from .scene import SceneRenderer
 
 RENDER_SIZE = 768  # px: the face spans a few hundred of them when the whole head is framed
@@ -38,6 +38,14 @@ DEPTH_TOLERANCE = 0.03  # inter-ocular distances behind the front-most vertex ne
 # own marks (16 shared clips); from 0.3 behind it, at 0.93 (docs/rigs.md).
 INNER_LIP_DEPTH_TOLERANCE = 0.3
 INNER_LIPS = range(60, 68)
+# A face on a larger mesh (a whole body) is framed alone: the vertices the shape keys move
+# (by more than MOVED_SHARE of the largest move), when they span less than FACE_SHARE of
+# the mesh across the front view. Framed with the whole body, the face of a standing
+# figure is about 70 px of the render, too small for the face mesh to find. A head (the
+# sample head's keys span 0.53 of its mesh, ICT-FaceKit's 0.95) keeps its whole box.
+MOVED_SHARE = 0.05
+FACE_SHARE = 0.4
+FACE_MARGIN = 1.6  # the moved part (mostly the face) spans 1 / 1.6 of the view
 VERTICES_FORMAT = "fpc-landmark-vertices"
 VERTICES_VERSION = 1
 
@@ -95,6 +103,25 @@ def _pieces(mesh) -> tuple[np.ndarray, np.ndarray]:
     return labels, lp.open_pieces(labels, edges.reshape(-1, 2), uses)
 
 
+def face_points(target) -> np.ndarray | None:
+    """World rest positions ``(n, 3)`` of the vertices ``target``'s shape keys move (by more
+    than :data:`MOVED_SHARE` of the largest move), when they span less than
+    :data:`FACE_SHARE` of the mesh across the front view (the object's X and Z): a face on
+    a body. None when they span more (a head, framed whole) or nothing moves."""
+    rest = basis_coords(target).astype(np.float64)
+    moved = np.zeros(len(rest))
+    for name in shape_key_names(target):  # one key at a time: a body has many vertices
+        delta = key_deltas(target, [name], None)[0]
+        np.maximum(moved, np.linalg.norm(delta, axis=1), out=moved)
+    if not moved.max() > 0:
+        return None
+    face = rest[moved > MOVED_SHARE * moved.max()]
+    across = [0, 2]  # the front view looks along the object's -Y
+    if np.ptp(face[:, across], axis=0).max() >= FACE_SHARE * np.ptp(rest[:, across], axis=0).max():
+        return None
+    return to_world(face, world_matrix(target))
+
+
 def _evaluated_geometry(target) -> tuple[np.ndarray, np.ndarray]:
     """World ``(V, 3)`` positions and normals of ``target``'s ``V`` vertices as evaluated
     now. Modifiers that keep the mesh's vertices first (armature, subdivision) are
@@ -138,7 +165,11 @@ def find_landmarks(target, detector=None, size: int = RENDER_SIZE) -> FoundLandm
         raise RigError(f"{target.name}: the mesh has fewer than 68 vertices")
     names = shape_key_names(target)
     weights = _render_pose(names)
-    framing = frame_camera(target)
+    face = face_points(target)
+    if face is None:
+        framing = frame_camera(target)
+    else:
+        framing = frame_camera(target, margin=FACE_MARGIN, points=face)
     own = detector is None
     try:
         detector = detector or FaceMeshDetector(video_mode=False, max_faces=1)

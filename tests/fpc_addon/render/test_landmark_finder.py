@@ -25,6 +25,7 @@ def test_the_sample_heads_landmarks_are_found_near_its_own_marks(tmp_path):
     marked = landmarks.landmark_vertices(heads[0].data)
     for head in heads:
         landmarks.clear_landmarks(head.data)  # a rig as a user brings it
+    assert landmark_finder.face_points(heads[0]) is None  # a head: its whole box is framed
     found = landmark_finder.find_landmarks(heads[0], size=512)
     vertices = found.placement.vertices
     assert vertices.shape == (68,) and len(set(vertices.tolist())) == 68
@@ -45,6 +46,33 @@ def test_the_sample_heads_landmarks_are_found_near_its_own_marks(tmp_path):
     assert landmark_finder.apply_landmarks(heads, vertices) == []
     for head in heads:  # the same topology: the same vertices on every identity
         np.testing.assert_array_equal(landmarks.landmark_vertices(head.data), vertices)
+
+
+def test_a_face_on_a_body_is_framed_alone():
+    """A character whose face keys live on a whole-body mesh: framed whole, its face is
+    too small for the face mesh; framed on what the keys move, it is found."""
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    head = build_sample_rig(identities=1)[0]
+    marked = landmarks.landmark_vertices(head.data)
+    landmarks.clear_landmarks(head.data)
+    co = np.array([v.co for v in head.data.vertices])
+    lo, hi = co.min(0), co.max(0)
+    bpy.ops.mesh.primitive_cylinder_add(
+        radius=0.2, depth=1.5, location=((lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, lo[2] - 0.74)
+    )
+    body = bpy.context.object
+    with bpy.context.temp_override(
+        active_object=head, object=head, selected_editable_objects=[head, body]
+    ):
+        bpy.ops.object.join()
+    assert len(head.data.vertices) > len(co)
+    face = landmark_finder.face_points(head)
+    assert face is not None and np.ptp(face[:, 2]) < 0.25 * (hi[2] - lo[2] + 1.5)
+    vertices = landmark_finder.find_landmarks(head, size=512).placement.vertices
+    iod = np.linalg.norm(co[marked[45]] - co[marked[36]])
+    apart = np.linalg.norm(co[vertices] - co[marked], axis=1) / iod  # the head's own indices
+    for group, rows in GROUPS.items():
+        assert np.median(apart[list(rows)]) < 0.12, group
 
 
 def test_a_mesh_without_a_face_is_refused_with_the_manual_way():
