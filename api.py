@@ -279,13 +279,12 @@ def rig_encoder(
     from .core.common.file_lock import exclusive
     from .core.expression.encoder import EncoderBundle
     from .core.rig.poses import augment
-    from .fpc_addon.bpy_io.rig import find_identities, rig_spec_from_object
+    from .fpc_addon.bpy_io.rig import find_identities
     from .fpc_addon.render.library import project_landmarks
     from .fpc_addon.render.scene import frame_camera
 
     target = target_rig(rig)
-    spec = rig_spec_from_object(target)
-    library = _library(poses, spec.key_names, notify)
+    spec, library = _solved_rig(target, poses, notify)
     identities = find_identities(bpy.context.scene, target)
     framing = frame_camera(target)
     neutral = project_landmarks(identities, [[0.0] * spec.size], spec.key_names, 256, framing)
@@ -358,6 +357,29 @@ def _library(poses, key_names: Sequence[str], notify: Notify):
     return library
 
 
+def _solved_rig(target, poses, notify: Notify):
+    """``(spec, library)`` over the keys of ``target`` that FPC animates: those the pose
+    library ``poses`` moves (:func:`core.rig.poses.solved_keys`); the others are noted as
+    left as they are, once (when ``poses`` is not yet narrowed to them)."""
+    from .core.rig.poses import PoseLibraryError, solved_keys
+    from .fpc_addon.bpy_io.rig import rig_spec_from_object
+
+    spec = rig_spec_from_object(target)
+    library = _library(poses, spec.key_names, notify)
+    narrowed = list(library.key_names) != list(spec.key_names)
+    try:
+        spec, library, left = solved_keys(spec, library)
+    except PoseLibraryError as exc:
+        raise FPCError(f"{target.name}: {exc}") from exc
+    if left and not narrowed:
+        shown = ", ".join(left[:8]) + (f" and {len(left) - 8} more" if len(left) > 8 else "")
+        notify(
+            f"note: rig keys left as they are, never keyed (no pose of the library moves "
+            f"them): {shown}"
+        )
+    return spec, library
+
+
 def prepare(
     take: Take | str | Path,
     rig=None,
@@ -392,12 +414,12 @@ def prepare(
 
     from .core.expression.encoder import EncoderBundle
     from .core.pipeline.takes import open_take
-    from .fpc_addon.bpy_io.rig import rig_spec_from_object
     from .fpc_addon.render.library import solve_inputs
 
     if not isinstance(take, Take):
         take = open_take(take, fps)
     target = target_rig(rig)
+    spec, poses = _solved_rig(target, poses, notify)
     if encoder is None:
         encoder = rig_encoder(target, cache, poses=poses, progress=progress, notify=notify)
     elif isinstance(encoder, str | Path):  # a path (a str has an .encode too)
@@ -405,13 +427,12 @@ def prepare(
     keypoint_cache = None
     if cache is not None or bpy.data.filepath:
         keypoint_cache = _cache_dir(cache)
-    spec = rig_spec_from_object(target)
     frames = _calibration_frames(calibration_s, take, rest_frame)
     inputs = solve_inputs(
         bpy.context.scene,
         target,
         spec,
-        _library(poses, spec.key_names, notify),
+        poses,
         take,
         encoder,
         rest_frame,
@@ -593,7 +614,6 @@ def capture(
     In a Python without torch, OpenCV and MediaPipe (Blender's own), the steps before
     :func:`apply` run as ``fpc capture`` in the worker Python (FPC's preferences) on the
     saved .blend, and the result comes back without ``inputs``."""
-    from .fpc_addon.bpy_io.rig import rig_spec_from_object
 
     open_blend(blend)
     target = target_rig(rig)
@@ -629,7 +649,7 @@ def capture(
     for note in made.notes():
         say(f"note: {note}")
     t0 = time.monotonic()
-    library = _library(poses, rig_spec_from_object(target).key_names, say)  # noted once
+    _, library = _solved_rig(target, poses, say)  # noted once
     if encoder is None:
         encoder = rig_encoder(
             target,
@@ -685,12 +705,10 @@ def live_rig(
     from .core.expression.encoder import EncoderBundle
     from .core.pipeline.live import RigExamples
     from .core.pipeline.solving import unseen_names
-    from .fpc_addon.bpy_io.rig import rig_spec_from_object
     from .fpc_addon.render.library import library_codes
 
     target = target_rig(rig)
-    spec = rig_spec_from_object(target)
-    library = _library(poses, spec.key_names, notify)
+    spec, library = _solved_rig(target, poses, notify)
     if encoder is None:
         encoder = rig_encoder(
             target, cache, poses=library, schedule_scale=schedule_scale, progress=progress,

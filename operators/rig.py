@@ -267,8 +267,12 @@ class FPC_OT_check_pose_library(bpy.types.Operator):
         except (RigError, PoseLibraryError) as exc:
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}
-        used = int((library.weights.max(axis=0) > 0).sum())
-        text = f"{library.source}: {len(library)} poses moving {used} of {len(keys)} rig keys"
+        moved = set(library.moved_keys())
+        text = f"{library.source}: {len(library)} poses moving {len(moved)} of {len(keys)} rig keys"
+        still = [k for k in keys if k not in moved]
+        if still:  # core.rig.poses.solved_keys: a capture leaves them as they are
+            shown = ", ".join(still[:6]) + (" ..." if len(still) > 6 else "")
+            text += f"; captures leave the other {len(still)} as they are ({shown})"
         if unknown:
             shown = ", ".join(unknown[:6]) + (" ..." if len(unknown) > 6 else "")
             self.report({"WARNING"}, f"{text}; {len(unknown)} library keys not on the rig: {shown}")

@@ -74,6 +74,21 @@ class PoseLibrary:
         frames = list(self.frames) if self.frames is not None else None
         return PoseLibrary(list(self.names), rig_keys, out, self.source, frames), unknown
 
+    def moved_keys(self) -> list[str]:
+        """The keys some pose sets above 0, in the library's key order."""
+        moved = (self.weights > 0).any(axis=0)
+        return [k for k, m in zip(self.key_names, moved, strict=True) if m]
+
+    def only(self, keys: list[str]) -> PoseLibrary:
+        """The same poses over ``keys`` only (a subset of :attr:`key_names`)."""
+        col = {k: j for j, k in enumerate(self.key_names)}
+        missing = [k for k in keys if k not in col]
+        if missing:
+            raise PoseLibraryError(f"pose library {self.source}: no keys {', '.join(missing)}")
+        frames = list(self.frames) if self.frames is not None else None
+        weights = self.weights[:, [col[k] for k in keys]]
+        return PoseLibrary(list(self.names), list(keys), weights, self.source, frames)
+
     def to_json(self) -> str:
         """Serialise in the versioned JSON format (only non-zero weights are written)."""
         poses = []
@@ -269,3 +284,25 @@ def augment(
         for k in range(count)
     ]
     return samples, recipes
+
+
+def solved_keys(spec: RigSpec, library: PoseLibrary) -> tuple[RigSpec, PoseLibrary, list[str]]:
+    """The rig's keys that a solve animates: those ``library`` (over the keys of ``spec``
+    or some of them) moves. Returns the spec and the library over those keys, and the
+    rig's other keys, which the solve leaves as they are: a key that no pose moves is no
+    expression FPC looks for (a body-shape morph, a viseme made of other keys, a tongue),
+    and keying it would overwrite the value the user gave it."""
+    unknown = [k for k in library.key_names if k not in spec.key_names]
+    if unknown:
+        raise PoseLibraryError(
+            f"pose library {library.source}: keys the rig lacks: {', '.join(unknown[:6])}"
+        )
+    moved = set(library.moved_keys())
+    keys = [k for k in spec.key_names if k in moved]
+    if not keys:
+        raise PoseLibraryError(
+            f"pose library {library.source}: no pose moves any of the rig's keys; use a "
+            "library whose poses set the rig's shape keys"
+        )
+    left = [k for k in spec.key_names if k not in moved]
+    return spec.subset(keys), library.only(keys), left

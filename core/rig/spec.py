@@ -195,6 +195,22 @@ class RigSpec:
         """Each left/right pair once, as (name, twin) in key order."""
         return [(self.key_names[i], self.key_names[j]) for i, j in enumerate(self.mirror) if j > i]
 
+    def subset(self, names: list[str]) -> RigSpec:
+        """The spec of keys ``names`` only (in this spec's order): their halves, and their
+        twins where both are kept (a key whose twin is dropped becomes a centre key)."""
+        wanted = set(names)
+        missing = sorted(wanted - set(self.key_names))
+        if missing:
+            raise RigError(f"no shape keys named {', '.join(missing)}")
+        keep = [i for i, n in enumerate(self.key_names) if n in wanted]
+        new = {old: k for k, old in enumerate(keep)}
+        return RigSpec(
+            [self.key_names[i] for i in keep],
+            [self.halves[i] for i in keep],
+            [new.get(self.mirror[i], k) for k, i in enumerate(keep)],
+            [n for n in self.unassigned if n in wanted],
+        )
+
     def mirror_weights(self, weights: np.ndarray) -> np.ndarray:
         """Mirror poses ``(..., m)`` by swapping the weights of every twin pair."""
         return np.asarray(weights)[..., self.mirror]

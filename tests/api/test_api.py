@@ -118,6 +118,47 @@ def test_bad_requests_name_the_problem_and_the_fix(captured, rendered_performanc
         api.preprocess(tmp_path, root / "api.fpctake")
 
 
+def test_keys_no_pose_moves_are_left_as_the_user_set_them(rendered_performance, tmp_path):
+    """A character rig also has keys that are no expression (a head-shape morph set to
+    the character's design, a viseme made of other keys): the capture neither solves nor
+    keys them, and says so."""
+    import bpy
+
+    from fpc import api
+
+    root, blend, frames, keys, _truth = rendered_performance
+    api.open_blend(blend)
+    heads = sorted((o for o in bpy.data.objects if "fpc_identity" in o), key=lambda o: o.name)
+    for head in heads:  # every identity carries the rig's keys
+        base = np.array([v.co for v in head.data.shape_keys.key_blocks["Basis"].data])
+        wide = head.shape_key_add(name="headWide", from_mix=False)
+        wide.data.foreach_set("co", (base * [1.05, 1.0, 1.0]).astype(np.float32).ravel())
+        jaw = head.data.shape_keys.key_blocks["jawOpen"]
+        aa = head.shape_key_add(name="viseme_aa", from_mix=False)
+        aa.data.foreach_set("co", np.array([v.co for v in jaw.data], np.float32).ravel())
+    target = api.target_rig()
+    target.data.shape_keys.key_blocks["headWide"].value = 0.5  # the character's design
+    notes = []
+    result = api.capture(
+        frames, take=tmp_path / "t.fpctake", cache=tmp_path / "cache", schedule_scale=0.02,
+        notify=notes.append,
+    )  # fmt: skip
+    assert result.key_names == keys  # the two new keys are not solved
+    left = [n for n in notes if "rig keys left as they are" in n]
+    assert len(left) == 1 and left[0].endswith("headWide, viseme_aa")
+    curves = {c.data_path for c in api_curves(result.action, target)}
+    assert 'key_blocks["jawOpen"].value' in curves
+    assert not {'key_blocks["headWide"].value', 'key_blocks["viseme_aa"].value'} & curves
+    bpy.context.scene.frame_set(bpy.context.scene.frame_start + 5)
+    assert target.data.shape_keys.key_blocks["headWide"].value == pytest.approx(0.5)
+
+
+def api_curves(action, target):
+    from fpc.fpc_addon.bpy_io.fcurves import action_curves
+
+    return action_curves(action, target.data.shape_keys.animation_data)
+
+
 def test_cancel_stops_and_a_rerun_resumes(rendered_performance, tmp_path):
     from fpc import api
 
@@ -311,6 +352,8 @@ def test_capture_with_a_landmark_model_encoder_on_equal_footing(
     api.open_blend(blend)
     library, _ = resolve_pose_library("builtin", shape_key_names(api.target_rig(None)))
     library.names, library.weights = library.names[:10], library.weights[:10]
+    moved = library.moved_keys()  # the keys these 10 poses move: the ones solved
+    assert 5 < len(moved) < len(keys)
     cache, notes = tmp_path / "cache", []
 
     def capture():
@@ -326,13 +369,18 @@ def test_capture_with_a_landmark_model_encoder_on_equal_footing(
         )
 
     result = capture()
-    assert rendered == [1 + len(keys) + 10 + 8]  # neutral, each key, the library, examples
+    assert rendered == [1 + len(moved) + 10 + 8]  # neutral, each key, the library, examples
     inputs = result.inputs
+    assert inputs.key_names == moved
     assert inputs.example_codes["upper"].shape[0] == 1 + 10 + 8
-    assert inputs.fit_basis["lower"].shape == (len(keys), 2 * 24)  # the mouth's keypoints
+    assert inputs.fit_basis["lower"].shape == (len(moved), 2 * 24)  # the mouth's keypoints
     assert inputs.fit_offsets["upper"].shape == (24, 2 * 2 * 12)  # both eyes' keypoints
     assert inputs.head_euler is not None and inputs.head_euler.shape == (24, 3)
-    assert result.weights.shape == (24, len(keys)) and np.isfinite(result.weights).all()
+    assert result.weights.shape == (24, len(moved)) and np.isfinite(result.weights).all()
+    (left,) = [n for n in notes if "rig keys left as they are" in n]
+    still = [k for k in keys if k not in moved]
+    named = left.split("): ")[1].split(" and ")[0].split(", ")
+    assert named == still[:8] and left.endswith(f"and {len(still) - 8} more")
     assert any("rendering" in n and "once per rig and model" in n for n in notes)
     (kept,) = cache.glob("keypoints-*.npz")
     notes.clear()

@@ -16,8 +16,9 @@ from fpc.core.rig.poses import (
     library_from_dict,
     load_library,
     match_key_names,
+    solved_keys,
 )
-from fpc.core.rig.spec import RigSpec
+from fpc.core.rig.spec import RigError, RigSpec
 
 KEYS = ["brow_L", "brow_R", "eyeBlink_L", "eyeBlink_R", "jawOpen", "mouthSmile_L", "mouthSmile_R"]
 UPPER = np.array([True, True, True, True, False, False, False])
@@ -315,3 +316,31 @@ def test_builtin_poses_avoid_contradictory_keys():
 def test_builtin_keys_are_the_sample_rig_keys():
     sample = pytest.importorskip("fpc.core.sample_head.keys")
     assert sorted(builtin_library().key_names) == sorted(sample.KEY_NAMES)
+
+
+def test_solved_keys_are_those_the_library_moves():
+    spec = RigSpec.from_names(
+        ["eyeBlink_L", "eyeBlink_R", "jawOpen", "headWide", "smile_L", "smile_R"]
+    )
+    lib = PoseLibrary(
+        ["rest", "blink", "open", "smirk"],
+        list(spec.key_names),
+        [[0, 0, 0, 0, 0, 0], [1, 1, 0, 0, 0, 0], [0, 0, 0.6, 0, 0, 0], [0, 0, 0, 0, 0.5, 0]],
+        "mine",
+    )
+    assert lib.moved_keys() == ["eyeBlink_L", "eyeBlink_R", "jawOpen", "smile_L"]
+    sub, narrowed, left = solved_keys(spec, lib)
+    assert sub.key_names == narrowed.key_names == ["eyeBlink_L", "eyeBlink_R", "jawOpen", "smile_L"]
+    assert left == ["headWide", "smile_R"]
+    assert sub.halves == ["upper", "upper", "lower", "lower"]
+    assert sub.mirror == [1, 0, 2, 3]  # smile_L's twin is left out: a centre key now
+    np.testing.assert_array_equal(narrowed.weights[3], [0, 0, 0, 0.5])
+    assert narrowed.names == lib.names
+    again = solved_keys(spec, narrowed)  # a narrowed library narrows to itself
+    assert again[0].key_names == sub.key_names and again[2] == left
+    with pytest.raises(PoseLibraryError, match="no pose moves any of the rig's keys"):
+        solved_keys(spec, PoseLibrary(["rest"], list(spec.key_names), [[0] * 6], "flat"))
+    with pytest.raises(PoseLibraryError, match="keys the rig lacks: tongueOut"):
+        solved_keys(spec, PoseLibrary(["t"], ["tongueOut"], [[1.0]], "other"))
+    with pytest.raises(RigError, match="no shape keys named nope"):
+        spec.subset(["jawOpen", "nope"])
