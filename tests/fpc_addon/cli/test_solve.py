@@ -74,7 +74,7 @@ def test_solve_writes_a_new_action_and_weights(workspace, capsys):
 
     from fpc.core.solve import export as wx
     from fpc.core.solve import keyframes as kf
-    from fpc.fpc_addon.bpy_io.fcurves import read_shape_key_action
+    from fpc.fpc_addon.bpy_io.fcurves import action_curves, read_shape_key_action
     from fpc.fpc_addon.bpy_io.poses import resolve_pose_library
     from fpc.fpc_addon.bpy_io.rig import rig_spec_from_object, shape_key_names
     from fpc.fpc_addon.cli import main as cli
@@ -93,8 +93,14 @@ def test_solve_writes_a_new_action_and_weights(workspace, capsys):
     # a small pose library file, and a known performance of its poses on identity 2
     # (held out of training)
     library, _ = resolve_pose_library("builtin", keys)
-    library.names, library.weights = library.names[:12], library.weights[:12]
+    puff = int(np.flatnonzero(library.weights[:, keys.index("cheekPuff_L")] > 0)[0])
+    chosen = [*range(12), puff]  # emotions, and a pose that puffs the cheeks
+    library.names = [library.names[i] for i in chosen]
+    library.weights = library.weights[chosen]
     library.save(root / "lib.json")
+    solved = library.moved_keys()  # the keys these poses move: the ones solved and keyed
+    assert "cheekPuff_L" in solved and "mouthLeft" not in solved
+    rig = rig.subset(solved)
     perf_weights = library.weights[[0, 5, 9, 5, 0, 11] * 5]
     lms = project_landmarks([bpy.data.objects["FPC_Head_02"]], perf_weights, keys, 256)[0]
     np.save(root / "perf.npy", lms)
@@ -107,13 +113,13 @@ def test_solve_writes_a_new_action_and_weights(workspace, capsys):
     args += ["--save-keyframes", str(root / "k.json")]
     assert cli.main([*args, "--method", "gp"]) == 0
     assert "solve (gp): 30 frames, 6 keyframes" in capsys.readouterr().out
-    assert len(list((root / "solved.solve" / "thumbnails").glob("*.png"))) == 12
+    assert len(list((root / "solved.solve" / "thumbnails").glob("*.png"))) == 13
 
     names, frames, weights = wx.read_weights_csv(root / "w.csv")
-    assert names == keys and weights.shape == (30, len(keys))
+    assert names == solved and weights.shape == (30, len(solved))
     assert frames[0] == 1
-    assert wx.read_weights_json(root / "w.json")[3].shape == (30, len(keys))
-    keyframes = kf.load_keyframes(root / "k.json", keys)
+    assert wx.read_weights_json(root / "w.json")[3].shape == (30, len(solved))
+    keyframes = kf.load_keyframes(root / "k.json", solved)
     # 1/s at 6 fps, each snapped (within 0.5 s) to the pose farthest from neutral (pose 11)
     assert [k.frame for k in keyframes] == [0, 5, 11, 17, 23, 29]
     for k in keyframes:  # the solve reproduces the picked poses at keyframes, per half
@@ -128,8 +134,10 @@ def test_solve_writes_a_new_action_and_weights(workspace, capsys):
     assert (scene.frame_start, scene.frame_end) == (1, 30)
     assert scene.render.fps / scene.render.fps_base == pytest.approx(6.0)
     assert user_action in bpy.data.actions and bpy.data.actions[user_action].use_fake_user
-    back = read_shape_key_action(key, keys, frames)
+    back = read_shape_key_action(key, solved, frames)
     np.testing.assert_allclose(back, weights, atol=1e-5)
+    curves = {c.data_path for c in action_curves(key.animation_data.action, key.animation_data)}
+    assert len(curves) == len(solved) and 'key_blocks["mouthLeft"].value' not in curves
 
     # The default dense solve follows the held-out actor's performance frame by frame.
     dense_json = root / "dense.json"
@@ -140,9 +148,10 @@ def test_solve_writes_a_new_action_and_weights(workspace, capsys):
     assert "solve (dense): 30 frames, 0 keyframes" in capsys.readouterr().out
     dense = wx.read_weights_json(dense_json)[3]
     # (this encoder trains for 1 % of the schedule: quality is measured in the demo/bench)
-    assert dense.shape == perf_weights.shape and 0 <= dense.min() and dense.max() <= 1
+    assert dense.shape == (len(perf_weights), len(solved))
+    assert 0 <= dense.min() and dense.max() <= 1
     assert dense.std(0).max() > 0.05  # it moves with the performance, not a flat pose
-    held = [j for j, n in enumerate(keys) if n.startswith("cheekPuff")]
+    held = [j for j, n in enumerate(solved) if n.startswith("cheekPuff")]
     assert held and not dense[:, held].any()  # landmarks do not see it (UNSEEN_KEYS)
 
 
