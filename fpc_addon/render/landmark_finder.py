@@ -27,7 +27,7 @@ from ...core.rig.spec import RigError
 from ..bpy_io import landmarks
 from ..bpy_io.rig import shape_key_names
 from .framing import frame_camera, project_points
-from .landmark_positions import basis_coords, key_deltas, to_world, world_matrix
+from .landmark_positions import basis_coords, key_deltas, to_world
 from .scene import SceneRenderer
 
 RENDER_SIZE = 768  # px: the face spans a few hundred of them when the whole head is framed
@@ -104,10 +104,11 @@ def _pieces(mesh) -> tuple[np.ndarray, np.ndarray]:
 
 
 def face_points(target) -> np.ndarray | None:
-    """World rest positions ``(n, 3)`` of the vertices ``target``'s shape keys move (by more
-    than :data:`MOVED_SHARE` of the largest move), when they span less than
-    :data:`FACE_SHARE` of the mesh across the front view (the object's X and Z): a face on
-    a body. None when they span more (a head, framed whole) or nothing moves."""
+    """World positions ``(n, 3)``, as evaluated now (an armature's pose followed), of the
+    vertices ``target``'s shape keys move (by more than :data:`MOVED_SHARE` of the largest
+    move), when at rest they span less than :data:`FACE_SHARE` of the mesh across the
+    front view (the object's X and Z): a face on a body. None when they span more (a head,
+    framed whole) or nothing moves."""
     rest = basis_coords(target).astype(np.float64)
     moved = np.zeros(len(rest))
     for name in shape_key_names(target):  # one key at a time: a body has many vertices
@@ -115,11 +116,12 @@ def face_points(target) -> np.ndarray | None:
         np.maximum(moved, np.linalg.norm(delta, axis=1), out=moved)
     if not moved.max() > 0:
         return None
-    face = rest[moved > MOVED_SHARE * moved.max()]
+    face = moved > MOVED_SHARE * moved.max()
     across = [0, 2]  # the front view looks along the object's -Y
-    if np.ptp(face[:, across], axis=0).max() >= FACE_SHARE * np.ptp(rest[:, across], axis=0).max():
+    span = np.ptp(rest[face][:, across], axis=0).max()
+    if span >= FACE_SHARE * np.ptp(rest[:, across], axis=0).max():
         return None
-    return to_world(face, world_matrix(target))
+    return _evaluated_geometry(target)[0][face]
 
 
 def _evaluated_geometry(target) -> tuple[np.ndarray, np.ndarray]:

@@ -66,8 +66,21 @@ def test_a_face_on_a_body_is_framed_alone():
     ):
         bpy.ops.object.join()
     assert len(head.data.vertices) > len(co)
+    # posed by an armature: the figure stands 0.3 higher than its mesh at rest
+    skeleton = bpy.data.objects.new("Skeleton", bpy.data.armatures.new("Skeleton"))
+    bpy.context.scene.collection.objects.link(skeleton)
+    bpy.context.view_layer.objects.active = skeleton
+    bpy.ops.object.mode_set(mode="EDIT")
+    bone = skeleton.data.edit_bones.new("root")
+    bone.head, bone.tail = (0.0, 0.0, 0.0), (0.0, 0.0, 0.5)
+    bpy.ops.object.mode_set(mode="OBJECT")
+    head.vertex_groups.new(name="root").add(range(len(head.data.vertices)), 1.0, "REPLACE")
+    head.modifiers.new("Armature", "ARMATURE").object = skeleton
+    skeleton.pose.bones["root"].location = (0.0, 0.3, 0.0)  # along the bone: world +Z
+    bpy.context.view_layer.update()
     face = landmark_finder.face_points(head)
     assert face is not None and np.ptp(face[:, 2]) < 0.25 * (hi[2] - lo[2] + 1.5)
+    assert face[:, 2].mean() > (lo[2] + hi[2]) / 2 + 0.2  # where the armature put it
     vertices = landmark_finder.find_landmarks(head, size=512).placement.vertices
     iod = np.linalg.norm(co[marked[45]] - co[marked[36]])
     apart = np.linalg.norm(co[vertices] - co[marked], axis=1) / iod  # the head's own indices
