@@ -93,7 +93,8 @@ class CaptureResult:
     degrees (X pitch, Y yaw, Z roll) or None; ``inputs``: the solve's inputs (for
     re-solving with keyframes; None for weights read from a file or captured in the
     worker); ``action``: the new shape-key action on ``target`` once applied;
-    ``timings``: seconds per step; ``notes``: what the steps said."""
+    ``timings``: seconds per step; ``notes``: what the steps said; ``eye_euler``: ``(T, 2,
+    2)`` degrees, each eye's turn from the irises (right, left; yaw, pitch) or None."""
 
     key_names: list[str]
     weights: np.ndarray
@@ -112,6 +113,7 @@ class CaptureResult:
     stats: dict = field(default_factory=dict)  # a live run's figures (LiveStats.as_dict)
     # a live run's weights as they were shown, causally filtered (T, m); None otherwise
     shown_weights: np.ndarray | None = None
+    eye_euler: np.ndarray | None = None
 
     @property
     def frame_count(self) -> int:
@@ -128,6 +130,7 @@ class CaptureResult:
             inputs.head_euler,
             inputs.take_name,
             inputs,
+            eye_euler=inputs.eye_euler,
         )
 
 
@@ -446,7 +449,7 @@ def prepare(
         should_cancel=should_cancel,
     )
     if not gaze:
-        inputs.direct_names, inputs.direct_weights = [], None
+        inputs.direct_names, inputs.direct_weights, inputs.eye_euler = [], None, None
         if inputs.fit_rest is not None:  # the neutral's offsets, with the lids' own motion
             inputs.fit_rest = _solving.fit_rest_offsets(inputs, frames=frames)
     return inputs
@@ -550,11 +553,19 @@ def load_keyframes(path: str | Path, inputs: SolveInputs) -> list[_keyframes.Key
         raise FPCError(f"{path}: {exc}") from exc
 
 
-def apply(result: CaptureResult, rig=None, head_target: str | None = None):
+def apply(
+    result: CaptureResult,
+    rig=None,
+    head_target: str | None = None,
+    left_eye: str | None = None,
+    right_eye: str | None = None,
+):
     """Write ``result``'s weights onto ``rig`` (default: the scene's target) as a new
     shape-key action named after the take (the rig's existing actions are kept) and fit
     the scene's frame range and rate to the take; with ``head_target`` (an object, or
-    ``ARMATURE:BONE``) also key the head rotation. Returns the action (also set on
+    ``ARMATURE:BONE``) also key the head rotation, and with ``left_eye`` / ``right_eye``
+    (the character's own, likewise) each eye's turn from the irises, for eyes turned by
+    bones or objects rather than eyeLook keys. Returns the action (also set on
     ``result``)."""
     import bpy
 
@@ -562,18 +573,41 @@ def apply(result: CaptureResult, rig=None, head_target: str | None = None):
     from .fpc_addon.bpy_io.scene_time import apply_solve
 
     target = target_rig(rig)
+    rotations = _rotation_targets(result, head_target, left_eye, right_eye)
     try:
         action = apply_solve(bpy.context.scene, target, result, result.weights)
-        if head_target and result.head_euler is not None:
-            from .fpc_addon.bpy_io.head import write_head_rotation
+        if rotations:
+            from .fpc_addon.bpy_io.head import write_rotations
 
-            write_head_rotation(
-                head_target, result.head_euler, result.frame_start, f"{result.take_name} head"
-            )
+            parts = {"head" if r[2] == "--head-target" else "eyes" for r in rotations}
+            kinds = " and ".join(k for k in ("head", "eyes") if k in parts)
+            write_rotations(rotations, result.frame_start, f"{result.take_name} {kinds}")
     except RigError as exc:
         raise FPCError(str(exc)) from exc
     result.target, result.action = target, action
     return action
+
+
+def _rotation_targets(result: CaptureResult, head, left_eye, right_eye) -> list:
+    """``(name, euler_deg (T, 3), option)`` for :func:`apply`'s head and eye targets."""
+    targets = []
+    if head and result.head_euler is not None:
+        targets.append((head, result.head_euler, "--head-target"))
+    eyes = {"--left-eye-target": (left_eye, 1), "--right-eye-target": (right_eye, 0)}
+    if (left_eye or right_eye) and result.eye_euler is None:
+        raise FPCError(
+            "the eyes cannot be keyed: these weights have no gaze (no irises on the take's "
+            "rest face, or gaze turned off); capture again with gaze on"
+        )
+    for option, (name, eye) in eyes.items():
+        if name:
+            turn = np.zeros((result.frame_count, 3))
+            turn[:, :2] = result.eye_euler[:, eye]  # yaw, pitch; an eye does not roll
+            targets.append((name, turn, option))
+    names = [t[0] for t in targets]
+    if len(set(names)) < len(names):
+        raise FPCError(f"the head and eye targets must differ, not {', '.join(names)}")
+    return targets
 
 
 def capture(
@@ -596,6 +630,8 @@ def capture(
     schedule_scale: float = _capture.SCHEDULE_SCALE,
     seed: int = 0,
     head_target: str | None = None,
+    left_eye: str | None = None,
+    right_eye: str | None = None,
     apply_to_rig: bool = True,
     overwrite: bool = False,
     progress: ProgressCallback | None = None,
@@ -609,7 +645,8 @@ def capture(
     first. ``progress(done, total, message)`` hears the take's frames, then the encoder's
     iterations when it is trained; ``message`` starts with the step (``preprocess``,
     ``encoder``). ``calibration_s``: the actor's rest face from the take's first seconds,
-    as :func:`live` measures it (:func:`prepare`).
+    as :func:`live` measures it (:func:`prepare`). ``head_target``, ``left_eye`` and
+    ``right_eye``: as in :func:`apply`.
 
     In a Python without torch, OpenCV and MediaPipe (Blender's own), the steps before
     :func:`apply` run as ``fpc capture`` in the worker Python (FPC's preferences) on the
@@ -631,7 +668,7 @@ def capture(
         )  # fmt: skip
         result = _capture_in_worker(argv, Path(video).stem, progress, should_cancel, say)
         if apply_to_rig:
-            apply(result, target, head_target)
+            apply(result, target, head_target, left_eye, right_eye)
         return result
 
     t0 = time.monotonic()
@@ -684,7 +721,7 @@ def capture(
     result.take, result.notes, result.timings = made, notes, timings
     result.target = target
     if apply_to_rig:
-        apply(result, target, head_target)
+        apply(result, target, head_target, left_eye, right_eye)
     return result
 
 
@@ -965,7 +1002,7 @@ def export_weights(result: CaptureResult, path: str | Path) -> Path:
         _export.write_weights_csv(path, r.key_names, r.weights, r.frame_start, r.fps)
     elif path.suffix.lower() == ".json":
         _export.write_weights_json(
-            path, r.key_names, r.weights, r.frame_start, r.fps, head_euler=r.head_euler
+            path, r.key_names, r.weights, r.frame_start, r.fps, r.head_euler, r.eye_euler
         )
     else:
         raise FPCError(f"{path}: weights are written as .csv or .json; change the extension")
@@ -980,9 +1017,11 @@ def read_weights(path: str | Path, take_name: str | None = None) -> CaptureResul
     try:
         names, frame_start, fps, weights = _export.read_weights_json(path)
         head = _export.read_head_euler(path)
+        eyes = _export.read_eye_euler(path)
     except (FormatError, ValueError, OSError) as exc:
         raise FPCError(f"{path}: {exc}") from exc
-    return CaptureResult(names, weights, fps, frame_start, head, take_name or Path(path).stem)
+    name = take_name or Path(path).stem
+    return CaptureResult(names, weights, fps, frame_start, head, name, eye_euler=eyes)
 
 
 def render_dataset(

@@ -77,7 +77,9 @@ class FPC_OT_capture_video(JobOperatorMixin, bpy.types.Operator):
         path = _weights_path(scene, bpy.path.abspath(s.video))
         result = api.read_weights(path, Path(s.video).stem)
         target = scene.fpc_rig.target
-        action = api.apply(result, target, props_capture.head_target_name(s) or None)
+        left, right = props_capture.eye_target_names(s)
+        head = props_capture.head_target_name(s)
+        action = api.apply(result, target, head or None, left or None, right or None)
         return f"action {action.name!r} on {target.name}: {result.frame_count} frames"
 
 

@@ -18,9 +18,12 @@ class FPC_PT_capture(FPCSubPanel, bpy.types.Panel):
         layout.use_property_split = True
         layout.use_property_decorate = False
         layout.prop(s, "video")
-        layout.prop(s, "head_target")
-        if s.head_target is not None and s.head_target.pose is not None:
-            layout.prop_search(s, "head_bone", s.head_target.pose, "bones")
+        for target, bone in (("head_target", "head_bone"), ("left_eye", "left_eye_bone"),
+                             ("right_eye", "right_eye_bone")):  # fmt: skip
+            layout.prop(s, target)
+            obj = getattr(s, target)
+            if obj is not None and obj.pose is not None:
+                layout.prop_search(s, bone, obj.pose, "bones")
         layout.prop(s, "gaze")
         draw_job_or_start(layout, "capture", "fpc.capture_video", "REC")
 

@@ -81,9 +81,12 @@ def write_weights_json(
     frame_start: int = 1,
     fps: float = 24.0,
     head_euler: np.ndarray | None = None,
+    eye_euler: np.ndarray | None = None,
 ) -> Path:
     """Write ``weights (T, m)`` as versioned JSON (6 decimals); optionally the actor's head
-    rotation ``head_euler (T, 3)`` degrees (yaw, pitch, roll) as ``"head_euler_deg"``."""
+    rotation ``head_euler (T, 3)`` degrees (yaw, pitch, roll) as ``"head_euler_deg"``, and
+    the eyes' turn ``eye_euler (T, 2, 2)`` degrees (right eye yaw, pitch, left eye yaw,
+    pitch; :func:`core.solve.gaze.eye_euler`) as ``"eye_euler_deg"``."""
     weights = _check(key_names, weights)
     data = {
         "format": WEIGHTS_FORMAT,
@@ -98,7 +101,19 @@ def write_weights_json(
         if head.shape != (len(weights), 3):
             raise ValueError(f"head_euler {head.shape} does not match {len(weights)} frames")
         data["head_euler_deg"] = JsonRows(np.nan_to_num(head), 3)
+    if eye_euler is not None:
+        eyes = np.asarray(eye_euler, np.float64)
+        if eyes.shape != (len(weights), 2, 2):
+            raise ValueError(f"eye_euler {eyes.shape} does not match {len(weights)} frames")
+        data["eye_euler_deg"] = JsonRows(np.nan_to_num(eyes.reshape(-1, 4)), 3)
     return write_json(path, data)
+
+
+def read_eye_euler(path: str | Path) -> np.ndarray | None:
+    """The ``(T, 2, 2)`` eye turn (degrees) stored by :func:`write_weights_json`, or None."""
+    data = read_json(path, WEIGHTS_FORMAT, WEIGHTS_VERSION, WEIGHTS_FIX)
+    eyes = data.get("eye_euler_deg")
+    return None if eyes is None else _table(path, eyes, 4).reshape(-1, 2, 2)
 
 
 def read_head_euler(path: str | Path) -> np.ndarray | None:

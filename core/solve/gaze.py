@@ -21,6 +21,7 @@ from collections.abc import Iterable, Mapping
 
 import numpy as np
 
+from ..sample_head.keys import EYE_LOOK_HORIZONTAL, EYE_LOOK_VERTICAL
 from ..take.head_pose import CANTHUS_INDICES
 
 N_POINTS = 478
@@ -317,6 +318,31 @@ def gaze_weights(
         conjugate_horizontal=conjugate_horizontal,
     )  # fmt: skip
     return gaze_ramps(h, v, gain_horizontal, gain_up, gain_down, dead_zone)
+
+
+# The eye rotation at weight 1 of an eyeLook key, in degrees: the sample head's, on which
+# GAIN_HORIZONTAL, GAIN_UP and GAIN_DOWN were measured; so the weights map back to the
+# actor's eye turn.
+EYE_YAW_DEG = float(np.degrees(EYE_LOOK_HORIZONTAL))
+EYE_PITCH_DEG = float(np.degrees(EYE_LOOK_VERTICAL))
+
+
+def eye_euler(weights: Mapping[str, np.ndarray]) -> np.ndarray:
+    """``(T, 2, 2)`` degrees: each eye's turn [eye (right, left), (yaw, pitch)] from ARKit
+    eyeLook weights ``{name: (T,)}`` (:func:`gaze_weights`), in :mod:`core.take.head_pose`'s
+    conventions: yaw + towards the subject's left, pitch + down. A key missing reads 0."""
+    length = max((len(v) for v in weights.values()), default=0)
+
+    def w(name: str) -> np.ndarray:
+        return np.asarray(weights.get(name, np.zeros(length)), np.float64)
+
+    out = np.zeros((length, 2, 2))
+    for eye, side in ((RIGHT, "Right"), (LEFT, "Left")):
+        inward, outward = w(f"eyeLookIn{side}"), w(f"eyeLookOut{side}")
+        towards_left = inward - outward if eye == RIGHT else outward - inward
+        out[:, eye, 0] = EYE_YAW_DEG * towards_left
+        out[:, eye, 1] = EYE_PITCH_DEG * (w(f"eyeLookDown{side}") - w(f"eyeLookUp{side}"))
+    return out
 
 
 # ---------------------------------------------------------------------------------------

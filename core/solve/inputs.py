@@ -44,6 +44,8 @@ class SolveInputs:
     ``held_names``: rig keys the take's landmarks do not see, which the dense solve holds
     at 0 (:data:`core.pipeline.solving.UNSEEN_KEYS`);
     ``head_euler`` ``(T, 3)`` degrees (yaw, pitch, roll) of the actor's head, or None;
+    ``eye_euler`` ``(T, 2, 2)`` degrees: each eye's turn from the irises (right, left; yaw,
+    pitch; :func:`core.solve.gaze.eye_euler`), for eyes turned by bones, or None;
     ``fit_rest``: half -> ``(D,)`` the fit's offsets of the actor's neutral when a
     calibration chose it (None: the solve chooses it over the take).
     Files: ``solve_inputs.json`` (format "fpc-solve-inputs", version 2) + ``arrays.npz``,
@@ -72,6 +74,7 @@ class SolveInputs:
     held_names: list[str] = field(default_factory=list)
     head_euler: np.ndarray | None = None
     fit_rest: dict[str, np.ndarray] | None = None
+    eye_euler: np.ndarray | None = None
 
     @property
     def frame_count(self) -> int:
@@ -105,6 +108,8 @@ class SolveInputs:
             arrays["floor_weights"] = self.floor_weights
         if self.head_euler is not None:
             arrays["head_euler"] = self.head_euler
+        if self.eye_euler is not None:
+            arrays["eye_euler"] = self.eye_euler
         checksum = save_npz(
             folder / "arrays.npz", arrays, SOLVE_INPUTS_ARRAYS_FORMAT, SOLVE_INPUTS_VERSION
         )
@@ -169,6 +174,7 @@ class SolveInputs:
             floor_weights=arrays.get("floor_weights"),
             held_names=list(meta.get("held_names", [])),
             head_euler=arrays.get("head_euler"),
+            eye_euler=arrays.get("eye_euler"),
             fit_rest={h: arrays[f"fit_rest_{h}"] for h in halves}
             if fit and all(f"fit_rest_{h}" in arrays for h in halves)
             else None,
@@ -226,4 +232,6 @@ def _array_spec(meta: dict, examples: bool, fit: bool, arrays: dict) -> dict:
         spec["floor_weights"] = ("f", ("T", len(meta.get("floor_names", []))))
     if "head_euler" in arrays:
         spec["head_euler"] = ("f", ("T", 3))
+    if "eye_euler" in arrays:
+        spec["eye_euler"] = ("f", ("T", 2, 2))
     return spec

@@ -11,6 +11,8 @@ the same head motion in world space.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import bpy
 import numpy as np
 from mathutils import Matrix
@@ -31,30 +33,30 @@ def world_rotations(euler_deg: np.ndarray) -> list[Matrix]:
     return out
 
 
-def resolve_head_target(name: str):
+def resolve_head_target(name: str, option: str = "--head-target"):
     """``"Object"`` or ``"Armature:Bone"`` -> ``(object, pose bone or None)``; RigError with
-    the names that exist otherwise."""
+    the names that exist otherwise (naming ``option``, the setting it came from)."""
     obj_name, _, bone_name = name.partition(":")
     obj = bpy.data.objects.get(obj_name)
     if obj is None:
-        raise RigError(f"--head-target {name!r}: no object {obj_name!r} in the file")
+        raise RigError(f"{option} {name!r}: no object {obj_name!r} in the file")
     if not bone_name:
         return obj, None
     if obj.type != "ARMATURE" or obj.pose is None:
-        raise RigError(f"--head-target {name!r}: {obj_name!r} is not an armature")
+        raise RigError(f"{option} {name!r}: {obj_name!r} is not an armature")
     bone = obj.pose.bones.get(bone_name)
     if bone is None:
         bones = ", ".join(b.name for b in obj.pose.bones) or "none"
-        raise RigError(f"--head-target {name!r}: no bone {bone_name!r} (bones: {bones})")
+        raise RigError(f"{option} {name!r}: no bone {bone_name!r} (bones: {bones})")
     return obj, bone
 
 
-def local_rotations(name: str, euler_deg: np.ndarray):
+def local_rotations(name: str, euler_deg: np.ndarray, option: str = "--head-target"):
     """Target ``name``'s own Euler rotations ``(T, 3)`` radians (its rotation mode; a
     quaternion mode becomes XYZ) that turn the head by ``euler_deg (T, 3)`` in world
     space from its current pose. Returns ``(object, pose bone or None, data path,
     eulers)``."""
-    obj, bone = resolve_head_target(name)
+    obj, bone = resolve_head_target(name, option)
     rotations = world_rotations(euler_deg)
     quaternion_modes = ("QUATERNION", "AXIS_ANGLE")
     if bone is None:
@@ -81,6 +83,21 @@ def write_head_rotation(
     """Key the head rotation of every frame on target ``name`` (see
     :func:`resolve_head_target`) into a new action (the target's old action is kept with a
     fake user). Returns the action."""
-    obj, _, path, eulers = local_rotations(name, euler_deg)
-    curves = [(path, axis, eulers[:, axis]) for axis in range(3)]
-    return write_action(obj, curves, frame_start, action_name)
+    (action,) = write_rotations([(name, euler_deg, "--head-target")], frame_start, action_name)
+    return action
+
+
+def write_rotations(
+    targets: Sequence[tuple[str, np.ndarray, str]], frame_start: int = 1, action_name: str = "FPC"
+) -> list[bpy.types.Action]:
+    """Key rotations on several targets at once: ``(name, euler_deg (T, 3), option)`` each,
+    as :func:`write_head_rotation` keys one (an eye turns as a head does, from its current
+    pose, in world axes). The targets of one object (the head and eye bones of one
+    armature) share one new action, so that none replaces another's. Returns the new
+    actions, one per object."""
+    resolved = [local_rotations(name, euler, option) for name, euler, option in targets]
+    owners: dict[str, tuple[bpy.types.Object, list]] = {}
+    for obj, _, path, eulers in resolved:
+        curves = owners.setdefault(obj.name, (obj, []))[1]
+        curves += [(path, axis, eulers[:, axis]) for axis in range(3)]
+    return [write_action(obj, curves, frame_start, action_name) for obj, curves in owners.values()]

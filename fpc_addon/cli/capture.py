@@ -26,7 +26,7 @@ from .arguments import (
     positive_int,
 )
 from .main import CommandError
-from .solve import add_direct_keypoints_argument
+from .solve import add_direct_keypoints_argument, add_rotation_targets
 from .take import add_face_argument
 
 
@@ -62,10 +62,7 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
         help="seconds at the take's start where the actor holds a neutral face: the rest "
         "face is measured there, as fpc live does (default: over the whole take)",
     )
-    p.add_argument(
-        "--head-target",
-        help="also key the head rotation on this object or armature bone (OBJECT or ARM:BONE)",
-    )
+    add_rotation_targets(p)
     p.add_argument("--no-gaze", action="store_true", help="leave eyeLook keys to the solve")
     add_direct_keypoints_argument(p)
     p.add_argument(
@@ -155,6 +152,8 @@ def run_capture(args: argparse.Namespace) -> int:
                 schedule_scale=args.schedule_scale,
                 seed=args.seed,
                 head_target=args.head_target,
+                left_eye=args.left_eye_target,
+                right_eye=args.right_eye_target,
                 overwrite=args.overwrite,
                 progress=staged_progress("capture"),
                 should_cancel=should_cancel,

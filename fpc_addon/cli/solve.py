@@ -143,6 +143,7 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--csv", help="also write per-frame weights as CSV")
     p.add_argument("--json", help="also write per-frame weights as JSON")
     p.add_argument("--save-keyframes", help="write the keyframes used as JSON")
+    add_rotation_targets(p)
     sigma = nonneg_float(1e6)
     p.add_argument("--sigma-upper", type=sigma, default=0.0, help="GP sigma (0: heuristic)")
     p.add_argument("--sigma-lower", type=sigma, default=0.0, help="GP sigma (0: heuristic)")
@@ -182,6 +183,20 @@ def _solve_inputs_args(p: argparse.ArgumentParser) -> None:
         help=f"library thumbnail size in px, 0 for none (default {THUMBNAIL_SIZE})",
     )
     add_direct_keypoints_argument(p)
+
+
+def add_rotation_targets(p: argparse.ArgumentParser) -> None:
+    """``--head-target``, ``--left-eye-target`` and ``--right-eye-target`` (:func:`fpc.api.apply`)."""
+    p.add_argument(
+        "--head-target",
+        help="also key the head rotation on this object or armature bone (OBJECT or ARM:BONE)",
+    )
+    for side in ("left", "right"):
+        p.add_argument(
+            f"--{side}-eye-target",
+            help=f"also key the character's {side} eye's turn from the irises on this object "
+            "or armature bone (OBJECT or ARM:BONE), for eyes turned by bones, not eyeLook keys",
+        )
 
 
 def add_direct_keypoints_argument(p: argparse.ArgumentParser) -> None:
@@ -294,7 +309,9 @@ def run_solve(args: argparse.Namespace) -> int:
         sigma_lower=args.sigma_lower,
         smoothing=args.smoothing,
     )
-    action = api.apply(result, target)
+    action = api.apply(
+        result, target, args.head_target, args.left_eye_target, args.right_eye_target
+    )
     out = save_blend(args.out)
     if args.save_keyframes:
         kf.save_keyframes(args.save_keyframes, inputs.key_names, result.keyframes)

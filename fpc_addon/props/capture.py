@@ -1,11 +1,26 @@
 """Settings of the one-step capture (``bpy.types.Scene.fpc_capture``): the video, where
-its take goes, and an optional head target for the actor's head rotation."""
+its take goes, and optional head and eye targets for the actor's head rotation and gaze."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
 import bpy
+
+
+def _eye_target(side: str):
+    return bpy.props.PointerProperty(
+        name=f"{side.title()} Eye",
+        description=f"Optional: an object or armature turned by the character's {side} eye's "
+        "gaze (for eyes turned by bones or objects, not eyeLook keys)",
+        type=bpy.types.Object,
+    )
+
+
+def _eye_bone(side: str):
+    return bpy.props.StringProperty(
+        name="Bone", description=f"The {side} eye's bone when it is an armature", default=""
+    )
 
 
 class FPC_PG_capture(bpy.types.PropertyGroup):
@@ -27,6 +42,10 @@ class FPC_PG_capture(bpy.types.PropertyGroup):
         description="The head bone when the head target is an armature",
         default="",
     )
+    left_eye: _eye_target("left")
+    left_eye_bone: _eye_bone("left")
+    right_eye: _eye_target("right")
+    right_eye_bone: _eye_bone("right")
     gaze: bpy.props.BoolProperty(
         name="Gaze from Irises",
         description="Drive the eyeLook keys from the irises instead of the expression solve",
@@ -42,11 +61,23 @@ def work_folder(scene: bpy.types.Scene) -> Path:
 
 def head_target_name(settings: FPC_PG_capture) -> str:
     """``"Object"`` or ``"Armature:Bone"`` for ``fpc capture --head-target``, or ""."""
-    obj = settings.head_target
+    return target_name(settings.head_target, settings.head_bone)
+
+
+def eye_target_names(settings: FPC_PG_capture) -> tuple[str, str]:
+    """``(left, right)`` eye targets for :func:`fpc.api.apply`, as :func:`target_name`."""
+    return (
+        target_name(settings.left_eye, settings.left_eye_bone),
+        target_name(settings.right_eye, settings.right_eye_bone),
+    )
+
+
+def target_name(obj, bone: str) -> str:
+    """``"Object"``, ``"Armature:Bone"`` (an armature with ``bone``), or "" without one."""
     if obj is None:
         return ""
-    if obj.type == "ARMATURE" and settings.head_bone:
-        return f"{obj.name}:{settings.head_bone}"
+    if obj.type == "ARMATURE" and bone:
+        return f"{obj.name}:{bone}"
     return obj.name
 
 

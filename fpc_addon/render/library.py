@@ -24,7 +24,7 @@ from ...core.pipeline.takes import (
 )
 from ...core.rig.poses import augment, single_key_poses
 from ...core.solve import landmark_motion
-from ...core.solve.gaze import weights_for_rig
+from ...core.solve.gaze import eye_euler, weights_for_rig
 from ...core.solve.inputs import THUMBNAIL_SIZE, SolveInputs, key_columns
 from .framing import framings_for, project_points
 from .landmark_positions import landmark_world_positions
@@ -242,6 +242,7 @@ def solve_inputs(
         # measured on the face mesh's landmarks; a landmark model's keypoints may see them
         held_names=unseen_names(list(rig.key_names)) if exact else [],
         head_euler=None if motion is None else motion.head_euler,
+        eye_euler=None if motion is None or motion.gaze is None else eye_euler(motion.gaze),
     )
     if calibration_frames is not None and inputs.fit_basis is not None:
         inputs.fit_rest = fit_rest_offsets(inputs, frames=calibration_frames)

@@ -97,6 +97,43 @@ def test_export_weights_round_trips(captured, tmp_path):
     np.testing.assert_allclose(weights, result.weights, atol=1e-6)
     csv = api.export_weights(result, tmp_path / "w.csv").read_text().splitlines()
     assert len(csv) == 1 + result.frame_count and "jawOpen" in csv[0]
+    back = api.read_weights(tmp_path / "w.json")  # what the Capture panel applies
+    assert result.eye_euler is not None and result.eye_euler.shape == (result.frame_count, 2, 2)
+    np.testing.assert_allclose(back.eye_euler, result.eye_euler, atol=1e-3)
+
+
+def test_eyes_turned_by_bones_are_keyed_from_the_irises(captured):
+    import bpy
+
+    from fpc import api
+
+    result, _, _ = captured
+    arm = bpy.data.objects.new("Eyes", bpy.data.armatures.new("Eyes"))
+    bpy.context.scene.collection.objects.link(arm)
+    bpy.context.view_layer.objects.active = arm
+    bpy.ops.object.mode_set(mode="EDIT")
+    for name, x in (("eye.L", 0.03), ("eye.R", -0.03)):
+        bone = arm.data.edit_bones.new(name)
+        bone.head, bone.tail = (x, -0.08, 0.1), (x, -0.1, 0.1)
+    bpy.ops.object.mode_set(mode="OBJECT")
+    api.apply(result, left_eye="Eyes:eye.L", right_eye="Eyes:eye.R")
+    action = arm.animation_data.action
+    assert action.name == f"{result.take_name} eyes"
+    curves = {(c.data_path, c.array_index) for c in every_curve(action)}
+    assert curves == {
+        (f'pose.bones["{b}"].rotation_euler', i) for b in ("eye.L", "eye.R") for i in range(3)
+    }
+    with pytest.raises(api.FPCError, match="the head and eye targets must differ"):
+        api.apply(result, left_eye="Eyes:eye.L", right_eye="Eyes:eye.L")
+    flat = api.CaptureResult(result.key_names, result.weights, result.fps)
+    with pytest.raises(api.FPCError, match="no gaze.*capture again with gaze on"):
+        api.apply(flat, right_eye="Eyes:eye.R")
+
+
+def every_curve(action):
+    from fpc.fpc_addon.bpy_io.fcurves import every_curve as curves
+
+    return curves(action)
 
 
 def test_bad_requests_name_the_problem_and_the_fix(captured, rendered_performance, tmp_path):

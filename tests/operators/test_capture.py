@@ -62,10 +62,17 @@ def test_capture_result_becomes_an_action_and_a_head_rotation(rig_scene, tmp_pat
     head = np.zeros((6, 3), np.float32)
     head[:, 0] = np.linspace(0, 20, 6)  # a turn to the actor's left
     path = tmp_path / "scene_fpc" / "shot1_weights.json"
-    write_weights_json(path, keys, weights, frame_start=1, fps=30.0, head_euler=head)
+    eyes = np.zeros((6, 2, 2), np.float32)
+    eyes[:, :, 0] = np.linspace(0, -15, 6)[:, None]  # both eyes to the actor's right
+    write_weights_json(path, keys, weights, 1, 30.0, head_euler=head, eye_euler=eyes)
     empty = bpy.data.objects.new("HeadCtl", None)
     scene.collection.objects.link(empty)
     scene.fpc_capture.head_target = empty
+    eye_objects = []
+    for side in ("left", "right"):  # eyes as objects of their own, turned by the gaze
+        eye_objects.append(bpy.data.objects.new(f"Eye_{side}", None))
+        scene.collection.objects.link(eye_objects[-1])
+        setattr(scene.fpc_capture, f"{side}_eye", eye_objects[-1])
     said = FPC_OT_capture_video.job_finished(scene, None)
     assert said == "action 'shot1' on FPC_Head_00: 6 frames"
     key = target.data.shape_keys
@@ -74,3 +81,5 @@ def test_capture_result_becomes_an_action_and_a_head_rotation(rig_scene, tmp_pat
     assert (scene.frame_start, scene.frame_end, scene.render.fps) == (1, 6, 30)
     scene.frame_set(6)
     assert empty.rotation_euler.z == pytest.approx(np.radians(20), abs=1e-4)
+    for eye in eye_objects:
+        assert eye.rotation_euler.z == pytest.approx(np.radians(-15), abs=1e-4)

@@ -138,16 +138,19 @@ def make_solve_inputs(root: Path) -> None:
         library_weights=np.eye(4, 3, dtype=np.float32),
         library_names=["a", "b", "c", "d"],
         head_euler=rng.normal(size=(5, 3)).astype(np.float32),
+        eye_euler=rng.normal(size=(5, 2, 2)).astype(np.float32),
     ).save(root)
 
 
 def make_weights(root: Path) -> None:
     weights = np.random.default_rng(2).uniform(0, 1, (6, 3))
-    export.write_weights_json(root / "w.json", KEYS, weights, 1, 24.0, np.ones((6, 3)))
+    eyes = np.full((6, 2, 2), 2.5)
+    export.write_weights_json(root / "w.json", KEYS, weights, 1, 24.0, np.ones((6, 3)), eyes)
 
 
 def load_weights(root: Path):
-    return export.read_weights_json(root / "w.json"), export.read_head_euler(root / "w.json")
+    path = root / "w.json"
+    return export.read_weights_json(path), export.read_head_euler(path), export.read_eye_euler(path)
 
 
 def make_keyframes(root: Path) -> None:

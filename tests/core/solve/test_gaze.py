@@ -227,3 +227,22 @@ def test_typed_errors() -> None:
         gaze.gaze_weights(bad, rest_frame=0)
     with pytest.raises(gaze.GazeError, match="openness"):
         gaze.gaze_weights(off, openness=np.ones((3, 2)))
+
+
+def test_eye_euler_turns_each_eye_by_the_weights_at_the_sample_heads_angles():
+    weights = {
+        "eyeLookOutLeft": np.array([0.0, 1.0, 0.0]),  # both look to the subject's left
+        "eyeLookInRight": np.array([0.0, 1.0, 0.0]),
+        "eyeLookInLeft": np.array([0.5, 0.0, 0.0]),  # both to their right, half way
+        "eyeLookOutRight": np.array([0.5, 0.0, 0.0]),
+        "eyeLookDownLeft": np.array([0.0, 0.0, 1.0]),
+        "eyeLookUpRight": np.array([0.0, 0.0, 0.25]),
+    }
+    e = gaze.eye_euler(weights)
+    assert e.shape == (3, 2, 2)
+    yaw, pitch = np.degrees(0.5), np.degrees(0.38)  # the sample head's eyeLook turns at 1
+    np.testing.assert_allclose(e[0, :, 0], [-0.5 * yaw, -0.5 * yaw])  # yaw + : their left
+    np.testing.assert_allclose(e[1, :, 0], [yaw, yaw])
+    np.testing.assert_allclose(e[2, gaze.LEFT], [0.0, pitch])  # pitch + : down
+    np.testing.assert_allclose(e[2, gaze.RIGHT], [0.0, -0.25 * pitch])
+    assert gaze.eye_euler({}).shape == (0, 2, 2)

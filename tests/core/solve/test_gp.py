@@ -122,6 +122,12 @@ def test_weights_csv_and_json_round_trip(tmp_path):
     names, start, fps, back = wx.read_weights_json(tmp_path / "w.json")
     assert (names, start, fps) == (KEYS, 10, 25.0)
     np.testing.assert_allclose(back, w)
+    assert wx.read_eye_euler(tmp_path / "w.json") is None
+    eyes = np.array([[[10.0, -3.5], [9.0, -3.0]], [[0.0, 0.0], [np.nan, 1.25]]])
+    wx.write_weights_json(tmp_path / "e.json", KEYS, w, eye_euler=eyes)
+    np.testing.assert_allclose(wx.read_eye_euler(tmp_path / "e.json"), np.nan_to_num(eyes))
+    with pytest.raises(ValueError, match=r"eye_euler \(1, 2, 2\) does not match 2 frames"):
+        wx.write_weights_json(tmp_path / "x.json", KEYS, w, eye_euler=eyes[:1])
     with pytest.raises(ValueError, match="do not match 3 key names"):
         wx.write_weights_csv(tmp_path / "x.csv", KEYS[:3], w)
     (tmp_path / "bad.csv").write_text("a,b\n1,2\n")

@@ -191,3 +191,37 @@ def test_head_target_errors_name_what_exists(clean_scene):
     obj, bone = head.resolve_head_target("Arm:Jaw")
     assert obj.name == "Arm" and bone.name == "Jaw"
     assert head.resolve_head_target("Plain") == (mesh, None)
+
+
+def test_head_and_eye_bones_of_one_armature_share_one_action(clean_scene):
+    """The eyes turn from the head's pose (children of the head bone), by their own gaze."""
+    arm = _armature(clean_scene, {"Head": ((0, 0, 0), (0, 0, 0.2), 0.0)})
+    bpy.context.view_layer.objects.active = arm
+    bpy.ops.object.mode_set(mode="EDIT")
+    try:
+        for name, x in (("eye.L", 0.03), ("eye.R", -0.03)):
+            eb = arm.data.edit_bones.new(name)
+            eb.head, eb.tail = (x, -0.08, 0.1), (x, -0.1, 0.1)  # pointing out of the face
+            eb.parent = arm.data.edit_bones["Head"]
+    finally:
+        bpy.ops.object.mode_set(mode="OBJECT")
+    bpy.context.view_layer.update()
+    bones = {n: arm.pose.bones[n] for n in ("Head", "eye.L", "eye.R")}
+    rest = {n: _m((arm.matrix_world @ b.matrix).to_3x3().normalized()) for n, b in bones.items()}
+    look = np.zeros((len(EULER), 3))
+    look[:, 0], look[:, 1] = np.linspace(-20, 20, len(EULER)), 7.0  # yaw across, a bit down
+    actions = head.write_rotations(
+        [("Arm:Head", EULER, "--head-target"), ("Arm:eye.L", look, "--left-eye-target"),
+         ("Arm:eye.R", -look, "--right-eye-target")],
+        frame_start=1, action_name="take head and eyes",
+    )  # fmt: skip
+    assert len(actions) == 1 and arm.animation_data.action == actions[0]
+    head_rot = _expected(rest["Head"])
+    for name, turn in (("eye.L", look), ("eye.R", -look)):
+        got = _world_at_frames(lambda n=name: arm.matrix_world @ bones[n].matrix, range(1, 7))
+        eye = np.stack([_m(r) for r in head.world_rotations(turn)])
+        head_turn = np.einsum("tij,jk->tik", head_rot, rest["Head"].T)  # the head's own turn
+        want = np.einsum("tij,tjk,kl->til", head_turn, eye, rest[name])
+        np.testing.assert_allclose(got, want, atol=1e-5)
+    with pytest.raises(RigError, match=r"--left-eye-target 'Arm:eye.X': no bone 'eye.X'"):
+        head.write_rotations([("Arm:eye.X", look, "--left-eye-target")])
