@@ -588,6 +588,22 @@ def apply(
     return action
 
 
+def _check_rotation_targets(head, left_eye, right_eye, gaze: bool) -> None:
+    """FPCError for a head or eye target that is not in the file, or eyes without gaze."""
+    from .core.rig.spec import RigError
+    from .fpc_addon.bpy_io.head import resolve_head_target
+
+    if (left_eye or right_eye) and not gaze:
+        raise FPCError("the eye targets turn with the gaze from the irises: leave gaze on")
+    targets = (("--head-target", head), ("--left-eye-target", left_eye))
+    for option, name in (*targets, ("--right-eye-target", right_eye)):
+        if name:
+            try:
+                resolve_head_target(name, option)
+            except RigError as exc:
+                raise FPCError(str(exc)) from exc
+
+
 def _rotation_targets(result: CaptureResult, head, left_eye, right_eye) -> list:
     """``(name, euler_deg (T, 3), option)`` for :func:`apply`'s head and eye targets."""
     targets = []
@@ -654,6 +670,7 @@ def capture(
 
     open_blend(blend)
     target = target_rig(rig)
+    _check_rotation_targets(head_target, left_eye, right_eye, gaze)  # before the long steps
     timings: dict[str, float] = {}
     notes: list[str] = []
 

@@ -130,6 +130,18 @@ def test_eyes_turned_by_bones_are_keyed_from_the_irises(captured):
         api.apply(flat, right_eye="Eyes:eye.R")
 
 
+def test_capture_refuses_bad_rotation_targets_before_it_starts(rendered_performance, tmp_path):
+    from fpc import api
+
+    _root, blend, frames, _keys, _truth = rendered_performance
+    take = tmp_path / "never.fpctake"
+    with pytest.raises(api.FPCError, match=r"--left-eye-target 'Nobody': no object 'Nobody'"):
+        api.capture(frames, blend=blend, take=take, left_eye="Nobody")
+    with pytest.raises(api.FPCError, match="eye targets turn with the gaze.*leave gaze on"):
+        api.capture(frames, blend=blend, take=take, right_eye="FPC_Head_01", gaze=False)
+    assert not take.exists()  # refused before the take was read
+
+
 def every_curve(action):
     from fpc.fpc_addon.bpy_io.fcurves import every_curve as curves
 
