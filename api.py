@@ -595,8 +595,12 @@ def _check_rotation_targets(head, left_eye, right_eye, gaze: bool) -> None:
 
     if (left_eye or right_eye) and not gaze:
         raise FPCError("the eye targets turn with the gaze from the irises: leave gaze on")
-    targets = (("--head-target", head), ("--left-eye-target", left_eye))
-    for option, name in (*targets, ("--right-eye-target", right_eye)):
+    options = {
+        "--head-target": head,
+        "--left-eye-target": left_eye,
+        "--right-eye-target": right_eye,
+    }
+    for option, name in options.items():
         if name:
             try:
                 resolve_head_target(name, option)

@@ -164,3 +164,10 @@ def add_overwrite(parser: argparse.ArgumentParser, what: str = "existing outputs
         action="store_true",
         help=f"replace {what}; without it an existing output is refused",
     )
+
+
+def add_target(parser: argparse.ArgumentParser) -> None:
+    """``--target``: the target rig object (:func:`fpc.api.target_rig`'s default otherwise)."""
+    parser.add_argument(
+        "--target", help="target rig object (default: fpc_identity == 0 or first rig)"
+    )

@@ -21,6 +21,7 @@ from .arguments import (
     BLEND_OVERWRITE,
     SEED,
     add_overwrite,
+    add_target,
     nonneg_int,
     positive_float,
     positive_int,
@@ -43,7 +44,7 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--json", help="also write per-frame weights as JSON")
     p.add_argument("--csv", help="also write per-frame weights as CSV")
     p.add_argument("--take", help="take folder (default: <video name>.fpctake beside --out)")
-    p.add_argument("--target", help="target rig object (default: fpc_identity == 0 or first rig)")
+    add_target(p)
     p.add_argument("--poses", default="builtin", help="pose library: builtin | ACTION | file.json")
     p.add_argument("--encoder", help="an expression encoder to use instead of the rig's cache")
     p.add_argument("--cache", help="folder of the rig's cached encoder (default: beside --blend)")

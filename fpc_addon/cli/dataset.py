@@ -7,7 +7,7 @@ import argparse
 
 from ...core.common import outputs
 from ...core.common.progress import Cancelled, cancel_on_signals, cli_progress
-from .arguments import FRACTION, SEED, add_overwrite, int_range, positive_int
+from .arguments import FRACTION, SEED, add_overwrite, add_target, int_range, positive_int
 from .main import CommandError
 
 
@@ -49,7 +49,7 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
         "--poses", default="builtin", help="pose library: builtin | ACTION name | file.json"
     )
     p.add_argument("--identities", help="comma-separated identity object names (default: all)")
-    p.add_argument("--target", help="target rig object (default: fpc_identity == 0 or first rig)")
+    add_target(p)
     p.add_argument(
         "--overwrite",
         action="store_true",

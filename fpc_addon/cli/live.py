@@ -20,7 +20,7 @@ from pathlib import Path
 from ...core.common.progress import Cancelled, cancel_on_signals, cli_progress
 from ...core.pipeline import capture as cap
 from ...core.pipeline import live_run
-from .arguments import add_overwrite, int_range, nonneg_int, positive_float
+from .arguments import add_overwrite, add_target, int_range, nonneg_int, positive_float
 from .main import CommandError
 from .take import add_face_argument
 
@@ -56,7 +56,7 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
         "or so behind the face)",
     )
     p.add_argument("--seconds", type=positive_float(86_400.0), help="stop after this long")
-    p.add_argument("--target", help="target rig object (default: fpc_identity == 0 or first rig)")
+    add_target(p)
     p.add_argument("--poses", default="builtin", help="pose library: builtin | ACTION | file.json")
     p.add_argument("--encoder", help="an expression encoder to use instead of the rig's cache")
     p.add_argument("--cache", help="folder of the rig's cached encoder (default: beside --blend)")

@@ -7,7 +7,7 @@ import argparse
 import time
 
 from ...core.common import outputs
-from .arguments import BLEND_OVERWRITE, SEED, add_overwrite, positive_int
+from .arguments import BLEND_OVERWRITE, SEED, add_overwrite, add_target, positive_int
 from .main import CommandError
 
 MAX_IDENTITIES = 64  # about 10 MB of shape keys each in Blender
@@ -47,7 +47,7 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
         ),
     )
     p.add_argument("--blend", required=True, help="the .blend with the rig")
-    p.add_argument("--target", help="target rig object (default: fpc_identity == 0 or first rig)")
+    add_target(p)
     p.add_argument("--out", help="write the .blend with the landmarks set here")
     p.add_argument("--json", help="write the vertex indices here (a landmark-vertices file)")
     p.add_argument("--preview", help="write the render with the found points here (PNG)")

@@ -28,6 +28,7 @@ from .arguments import (
     BLEND_OVERWRITE,
     SEED,
     add_overwrite,
+    add_target,
     nonneg_float,
     nonneg_int,
     positive_float,
@@ -175,7 +176,7 @@ def _solve_inputs_args(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--encoder", required=True, help="expression encoder (fpc train-expression)")
     p.add_argument("--poses", default="builtin", help="pose library: builtin | ACTION | file.json")
-    p.add_argument("--target", help="target rig object (default: fpc_identity == 0 or first rig)")
+    add_target(p)
     p.add_argument(
         "--thumbnails",
         type=nonneg_int(1024),
