@@ -56,6 +56,7 @@ __all__ = [
     "prepare",
     "solve",
     "apply",
+    "check_rotation_targets",
     "capture",
     "render_dataset",
     "train_expression",
@@ -573,6 +574,7 @@ def apply(
     from .fpc_addon.bpy_io.scene_time import apply_solve
 
     target = target_rig(rig)
+    check_rotation_targets(head_target, left_eye, right_eye, gaze=True)  # before any write
     rotations = _rotation_targets(result, head_target, left_eye, right_eye)
     try:
         action = apply_solve(bpy.context.scene, target, result, result.weights)
@@ -588,8 +590,11 @@ def apply(
     return action
 
 
-def _check_rotation_targets(head, left_eye, right_eye, gaze: bool) -> None:
-    """FPCError for a head or eye target that is not in the file, or eyes without gaze."""
+def check_rotation_targets(
+    head: str | None, left_eye: str | None, right_eye: str | None, gaze: bool
+) -> None:
+    """:class:`FPCError` for a head or eye target (``"Object"`` or ``"Armature:Bone"``)
+    that is not in the file, one named twice, or eye targets without ``gaze``."""
     from .core.rig.spec import RigError
     from .fpc_addon.bpy_io.head import resolve_head_target
 
@@ -606,6 +611,9 @@ def _check_rotation_targets(head, left_eye, right_eye, gaze: bool) -> None:
                 resolve_head_target(name, option)
             except RigError as exc:
                 raise FPCError(str(exc)) from exc
+    names = [name for name in options.values() if name]
+    if len(set(names)) < len(names):
+        raise FPCError(f"the head and eye targets must differ, not {', '.join(names)}")
 
 
 def _rotation_targets(result: CaptureResult, head, left_eye, right_eye) -> list:
@@ -624,9 +632,6 @@ def _rotation_targets(result: CaptureResult, head, left_eye, right_eye) -> list:
             turn = np.zeros((result.frame_count, 3))
             turn[:, :2] = result.eye_euler[:, eye]  # yaw, pitch; an eye does not roll
             targets.append((name, turn, option))
-    names = [t[0] for t in targets]
-    if len(set(names)) < len(names):
-        raise FPCError(f"the head and eye targets must differ, not {', '.join(names)}")
     return targets
 
 
@@ -674,7 +679,7 @@ def capture(
 
     open_blend(blend)
     target = target_rig(rig)
-    _check_rotation_targets(head_target, left_eye, right_eye, gaze)  # before the long steps
+    check_rotation_targets(head_target, left_eye, right_eye, gaze)  # before the long steps
     timings: dict[str, float] = {}
     notes: list[str] = []
 
@@ -826,8 +831,9 @@ def live(
     until the source ends, ``seconds`` pass or ``stop``. Returns the solved frames
     (``keep``) as a :class:`CaptureResult` with a row for every source frame from the
     first solved to the last (frames the solve dropped interpolated) at the source's rate
-    (a camera's as measured), with ``stats``; nothing in
-    Blender changes (:func:`apply` writes an action). With ``lag_free`` (and the filter
+    (a camera's as measured), with ``stats`` and, with ``gaze``, the eyes' turn
+    (``eye_euler``) for :func:`apply`'s eye targets; nothing in Blender changes
+    (:func:`apply` writes an action). With ``lag_free`` (and the filter
     on) its weights are filtered forward and back over the run once it ends, as the
     offline capture's are, without the causal filter's lag
     (:func:`core.pipeline.live.lag_free_weights`); ``result.shown_weights`` holds them as
@@ -838,7 +844,7 @@ def live(
     (its source frames ``first`` to ``last``, a frame's ``recorded`` says it is in one;
     ``fps``: the rate its video was written at, a camera's as measured, which its keys
     are to be played at)."""
-    from .core.pipeline.live import LiveSolver, lag_free_weights, on_every_frame
+    from .core.pipeline.live import LiveSolver, eye_turns, lag_free_weights, on_every_frame
     from .core.pipeline.live_run import finish_recording, run_live
     from .core.take.face_mesh import FaceMeshDetector, FaceMeshUnavailable
     from .core.take.live_source import FrameGrabber, LiveSourceError
@@ -870,7 +876,7 @@ def live(
         detector.close()
         raise FPCError(str(exc)) from exc
     names = list(examples.key_names)
-    weights, heads, raws, segments, indices = [], [], [], [], []
+    weights, heads, raws, segments, indices, gazes, raw_gazes = [], [], [], [], [], [], []
 
     def take(frame, index: int) -> None:
         if keep:
@@ -879,6 +885,8 @@ def live(
             heads.append(frame.head_euler)
             raws.append(frame.raw)
             segments.append(frame.segment)
+            gazes.append(frame.gaze)
+            raw_gazes.append(frame.raw_gaze)
         if on_frame is not None:
             on_frame(frame, index)
 
@@ -901,9 +909,12 @@ def live(
     if lag_free and temporal_filter and len(shown):
         out = lag_free_weights(shown, raws, np.array(segments), fps, names)
     head = np.array(heads, np.float32).reshape(-1, 3)
+    eyes = None
     if indices:  # a row for every source frame, those the solve dropped filled in
         span = indices[0], indices[-1]
         shown, out, head = (on_every_frame(indices, v, *span) for v in (shown, out, head))
+        eyes = eye_turns(indices, gazes, raw_gazes, np.array(segments), fps, span,
+                         lag_free and temporal_filter)  # fmt: skip
     return CaptureResult(
         names,
         out,
@@ -913,6 +924,7 @@ def live(
         target=target,
         stats=stats.as_dict(),
         shown_weights=shown,
+        eye_euler=eyes,
     )
 
 

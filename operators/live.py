@@ -2,7 +2,7 @@
 
 The camera and the solve run in the worker (``fpc live --stream``,
 :class:`fpc_addon.jobs.live_session.LiveSession`); the jobs' timer applies each new frame
-to the target's shape keys and the head target. Record saves the raw video as a take
+to the target's shape keys, the head target and the eye targets (the Capture panel's). Record saves the raw video as a take
 (it becomes the Capture panel's video) and the live keys as a new action when it stops,
 filtered forward and back over the recording as the offline capture's are (the viewport
 shows them causally filtered, a frame or so behind the face);
@@ -19,9 +19,10 @@ import bpy
 import numpy as np
 
 from .. import api
-from ..core.pipeline.live import lag_free_weights, on_every_frame
+from ..core.pipeline.live import eye_turns, lag_free_weights, on_every_frame
+from ..core.solve.gaze import eye_euler_rows
 from ..core.take.video import video_exists
-from ..fpc_addon.bpy_io.head import local_rotations, resolve_head_target
+from ..fpc_addon.bpy_io.head import TurnFrame
 from ..fpc_addon.jobs import registry
 from ..fpc_addon.jobs import runner as jobs
 from ..fpc_addon.jobs.live_session import LiveSession
@@ -54,24 +55,23 @@ def live_argv(scene, blend_path: str) -> list[str]:
 
 class _Driver:
     """What a session changes in the file, and how it gives it back: the target's shape-key
-    values and the head target's rotation as they were at Start."""
+    values and the head and eye targets' rotations as they were at Start. The head and
+    eyes turn from their Start pose, in the axes they had then (:class:`TurnFrame`), so
+    that an eye bone's turn rides on the head's as in a recording's action."""
 
-    def __init__(self, target, head: str) -> None:
+    def __init__(self, target, head: str, eyes: tuple[str, str] = ("", "")) -> None:
         self.target_name, self.head = target.name, head
+        self.left_eye, self.right_eye = eyes
         blocks = target.data.shape_keys.key_blocks
         self.values = {b.name: b.value for b in blocks}
-        self.head_rotation = None
-        if head:
-            self.head_rotation = tuple(self._head_posed().rotation_euler)
+        options = (("--head-target", head), ("--left-eye-target", self.left_eye),
+                   ("--right-eye-target", self.right_eye))  # fmt: skip
+        self.turns = {option: TurnFrame(name, option) for option, name in options if name}
         self.recordings: list[str] = []
         self.said = ""  # what the last recording's action was
 
-    def _head_posed(self):
-        obj, bone = resolve_head_target(self.head)
-        return bone if bone is not None else obj
-
     def apply(self, frame: dict, keys: list[str]) -> None:
-        """Show one worker frame on the rig (and the head)."""
+        """Show one worker frame on the rig (and the head and eyes)."""
         target = bpy.data.objects.get(self.target_name)
         if target is None or target.data.shape_keys is None:
             return
@@ -80,20 +80,30 @@ class _Driver:
             block = blocks.get(name)
             if block is not None:
                 block.value = value
-        if self.head and self.head_rotation is not None:
-            self._head_posed().rotation_euler = self.head_rotation  # turn from the rest
-            _, _, _, eulers = local_rotations(self.head, np.array([frame["head"]], np.float64))
-            self._head_posed().rotation_euler = tuple(float(x) for x in eulers[0])
+        turns = {"--head-target": np.array(frame["head"], np.float64)}
+        if frame.get("gaze") is not None:
+            eyes = eye_euler_rows(np.array([frame["gaze"]]))[0]  # (right, left; yaw, pitch)
+            for option, eye in (("--right-eye-target", 0), ("--left-eye-target", 1)):
+                turns[option] = np.array([*eyes[eye], 0.0])  # an eye does not roll
+        for option, frame_of in list(self.turns.items()):
+            if option in turns:
+                try:
+                    frame_of.turn(turns[option])
+                except ReferenceError:  # deleted during the session: nothing to turn
+                    del self.turns[option]
 
     def restore(self) -> None:
-        """Put back the values the rig and head had at Start."""
+        """Put back the values the rig, head and eyes had at Start."""
         target = bpy.data.objects.get(self.target_name)
         if target is not None and target.data.shape_keys is not None:
             for block in target.data.shape_keys.key_blocks:
                 if block.name in self.values:
                     block.value = self.values[block.name]
-        if self.head and self.head_rotation is not None:
-            self._head_posed().rotation_euler = self.head_rotation
+        for frame_of in self.turns.values():
+            try:
+                frame_of.restore()
+            except ReferenceError:
+                pass
 
 
 def frames_to_result(
@@ -110,10 +120,17 @@ def frames_to_result(
     weights = lag_free_weights(shown, [f.get("raw") for f in frames], segments, fps, list(keys))
     head = np.array([f["head"] for f in frames], np.float32)
     first, last = span if span is not None else (int(index[0]), int(index[-1]))
+    gaze = [_row(f.get("gaze")) for f in frames]
+    eyes = eye_turns(index, gaze, [_row(f.get("rawgaze")) for f in frames], segments, fps,
+                     (first, last))  # fmt: skip
     return api.CaptureResult(
         list(keys), on_every_frame(index, weights, first, last), float(fps), int(start),
-        on_every_frame(index, head, first, last), name,
+        on_every_frame(index, head, first, last), name, eye_euler=eyes,
     )  # fmt: skip
+
+
+def _row(values) -> np.ndarray | None:
+    return None if values is None else np.array(values, np.float32)
 
 
 def _session() -> LiveSession | None:
@@ -134,7 +151,10 @@ def _recording_done(
         return
     result = frames_to_result(frames, session.keys, fps, Path(path).stem, scene.frame_start,
                               (first, last))  # fmt: skip
-    action = api.apply(result, target, driver.head or None)
+    eyes = (driver.left_eye or None, driver.right_eye or None)
+    if result.eye_euler is None:  # no iris on the rest face: the eyes are not keyed
+        eyes = (None, None)
+    action = api.apply(result, target, driver.head or None, *eyes)
     driver.recordings.append(path)
     scene.fpc_capture.video = path  # the take: Capture Video works on it
     driver.said = (
@@ -190,12 +210,13 @@ class FPC_OT_live_start(bpy.types.Operator):
         if not bpy.data.is_saved:
             self.report({"ERROR"}, "save the .blend first: the worker reads the rig from the file")
             return {"CANCELLED"}
+        s = scene.fpc_capture
+        head, eyes = props_capture.head_target_name(s), props_capture.eye_target_names(s)
         try:
             argv = live_argv(scene, bpy.data.filepath)
-            driver = _Driver(
-                scene.fpc_rig.target, props_capture.head_target_name(scene.fpc_capture)
-            )
-        except (ValueError, RuntimeError) as exc:  # RigError is a ValueError
+            api.check_rotation_targets(head, *eyes, gaze=s.gaze)
+            driver = _Driver(scene.fpc_rig.target, head, eyes)
+        except (ValueError, RuntimeError) as exc:  # RigError and FPCError are ValueErrors
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}
         session = LiveSession(argv, driver.apply, preferred=get_prefs(context).worker_python)

@@ -92,7 +92,11 @@ class LiveFrame:
     weights before the temporal filters, on frames solved from a face (None on the
     others); ``segment``: the filter's run, counted up each time the filter starts again
     (a calibration ends, the face comes back), where a forward-and-back filter of the raw
-    weights must start again too."""
+    weights must start again too. ``gaze`` ``(8,)``: the eyes' ARKit eyeLook weights in
+    :data:`core.solve.gaze.GAZE_KEYS` order, as shown (what eyes turned by bones follow,
+    whatever keys the rig has: :func:`core.solve.gaze.eye_euler`), None while the irises
+    give no gaze (gaze off, no iris at rest); ``raw_gaze`` before their filter, on frames
+    solved from a face."""
 
     time: float
     weights: np.ndarray
@@ -102,6 +106,8 @@ class LiveFrame:
     recorded: bool = False
     raw: np.ndarray | None = None
     segment: int = 0
+    gaze: np.ndarray | None = None
+    raw_gaze: np.ndarray | None = None
 
 
 @dataclass
@@ -149,6 +155,8 @@ class LiveSolver:
         self._gaze_names: list[str] = []
         self._closures = np.zeros((0, 2))  # the lid closures of the frames before (blinks)
         self._shown = np.zeros(len(rig.key_names), np.float32)
+        self._gaze_shown: np.ndarray | None = None  # (8,) GAZE_KEYS weights, as shown
+        self._gaze_lost_from: np.ndarray | None = None
         self._head = np.zeros(3, np.float32)
         self._lost_since: float | None = None
         self._lost_from: tuple[np.ndarray, np.ndarray] | None = None
@@ -197,12 +205,12 @@ class LiveSolver:
             self._weights_filter.reset(self._shown)
             self._lost_since = self._lost_from = None
             self._segment += 1
-        self._shown, raw = self._solve(readings)
+        self._shown, raw, raw_gaze = self._solve(readings)
         self._head = readings.head_euler[0].astype(np.float32)
         state = CALIBRATING if self._collecting is not None else TRACKING
         return LiveFrame(
             time, self._shown.copy(), self._head.copy(), state, True, raw=raw,
-            segment=self._segment,
+            segment=self._segment, gaze=_copy(self._gaze_shown), raw_gaze=raw_gaze,
         )  # fmt: skip
 
     # ------------------------------------------------------------------ internals
@@ -236,7 +244,8 @@ class LiveSolver:
         if cal.rest_openness is not None:
             closures = blinks.lid_closure(readings.openness, cal.rest_openness)
             self._closures = closures[-blinks.window_frames(self.fps) :]
-        inputs = self._inputs(readings, cal, self._gaze(readings, cal, stream=False)[0])
+        rest_gaze = self._gaze(readings, cal, stream=False)[0]
+        inputs = self._inputs(readings, cal, gaze.weights_for_rig(rest_gaze, self.rig.key_names))
         if inputs.fit_basis is not None:
             cal.fit_zero = fit_rest_offsets(inputs)
         else:
@@ -246,9 +255,10 @@ class LiveSolver:
     def _gaze(
         self, readings: FrameReadings, cal: Calibration, stream: bool = True
     ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
-        """Rig key -> ``(T,)`` eyeLook weights of ``readings``, as shown and before the
-        filter: held over blinks from the stream's last frame, and the first causally
-        filtered, when ``stream``."""
+        """ARKit eyeLook name (:data:`core.solve.gaze.GAZE_KEYS`) -> ``(T,)`` weights of
+        ``readings``, as shown and before the filter: held over blinks from the stream's
+        last frame, and the first causally filtered, when ``stream``; both empty without
+        a gaze."""
         if not self.gaze_keys or cal.gaze_zero is None:
             return {}, {}
         try:
@@ -261,14 +271,13 @@ class LiveSolver:
             )
         except gaze.GazeError:
             return {}, {}
-        weights = gaze.weights_for_rig(gaze.gaze_ramps(h, v), self.rig.key_names)
-        if not stream or not weights:
-            return weights, weights
+        ramps = gaze.gaze_ramps(h, v)
+        if not stream:
+            return ramps, ramps
         self._gaze_state = (h[-1], v[-1])
-        names = list(weights)
-        smooth = self._gaze_filter.step(np.array([weights[k][-1] for k in names]))
-        shown = {k: np.clip(smooth[j : j + 1], 0.0, 1.0) for j, k in enumerate(names)}
-        return shown, weights
+        smooth = self._gaze_filter.step(_gaze_row(ramps))
+        shown = {k: np.clip(smooth[j : j + 1], 0.0, 1.0) for j, k in enumerate(gaze.GAZE_KEYS)}
+        return shown, ramps
 
     def _blinks(self, readings: FrameReadings, cal: Calibration) -> dict[str, np.ndarray]:
         """Rig key -> ``(1,)`` blink floor of the frame (:mod:`core.solve.blinks`), against
@@ -310,22 +319,29 @@ class LiveSolver:
             held_names=rig.held_names,
         )
 
-    def _solve(self, readings: FrameReadings) -> tuple[np.ndarray, np.ndarray]:
-        """The frame's weights ``(m,)`` as shown (filtered) and before the filters."""
-        cal = self.calibration
+    def _solve(self, readings: FrameReadings):
+        """The frame's weights ``(m,)`` as shown (filtered) and before the filters, and its
+        gaze ``(8,)`` before its filter (None without one); keeps the gaze as shown."""
+        cal, keys = self.calibration, self.rig.key_names
         shown_gaze, raw_gaze = self._gaze(readings, cal)
-        inputs = self._inputs(readings, cal, shown_gaze, self._blinks(readings, cal))
+        direct = gaze.weights_for_rig(shown_gaze, keys)
+        inputs = self._inputs(readings, cal, direct, self._blinks(readings, cal))
         rest = cal.fit_zero if inputs.fit_basis is not None else None
         raw = blend_weights(inputs, self.neighbours, self.fit_share, rest_offsets=rest)
         smooth = self._weights_filter.step(raw[0]) if self.temporal_filter else raw[0]
         shown = inputs.with_direct(np.clip(smooth, 0.0, 1.0)[None])[0]
-        unfiltered = replace(inputs, direct_weights=key_columns(raw_gaze))
-        return shown, unfiltered.with_direct(np.clip(raw, 0.0, 1.0))[0]
+        raw_direct = gaze.weights_for_rig(raw_gaze, keys)  # in the columns' order:
+        raw_direct = key_columns({k: raw_direct[k] for k in inputs.direct_names})
+        unfiltered = replace(inputs, direct_weights=raw_direct)
+        self._gaze_shown = _gaze_row(shown_gaze) if shown_gaze else None
+        raw_row = _gaze_row(raw_gaze) if raw_gaze else None
+        return shown, unfiltered.with_direct(np.clip(raw, 0.0, 1.0))[0], raw_row
 
     def _lost(self, time: float, found: bool) -> LiveFrame:
         """No usable face: hold the last pose, then ease it (and the head) to rest."""
         if self._lost_since is None:
             self._lost_since, self._lost_from = time, (self._shown.copy(), self._head.copy())
+            self._gaze_lost_from = _copy(self._gaze_shown)
         gone = time - self._lost_since
         weights, head = self._lost_from
         if gone <= self.hold_s:
@@ -337,7 +353,22 @@ class LiveSolver:
             state, left = RESTING, 0.0
         self._shown = (weights * left).astype(np.float32)
         self._head = (head * left).astype(np.float32)
-        return LiveFrame(time, self._shown.copy(), self._head.copy(), state, found)
+        if self._gaze_lost_from is not None:
+            self._gaze_shown = (self._gaze_lost_from * left).astype(np.float32)
+        return LiveFrame(
+            time, self._shown.copy(), self._head.copy(), state, found,
+            gaze=_copy(self._gaze_shown),
+        )  # fmt: skip
+
+
+def _gaze_row(weights: dict[str, np.ndarray]) -> np.ndarray:
+    """The last frame of ``{name: (T,)}`` eyeLook weights as ``(8,)`` float32 in
+    :data:`core.solve.gaze.GAZE_KEYS` order."""
+    return np.array([weights[k][-1] for k in gaze.GAZE_KEYS], np.float32)
+
+
+def _copy(row: np.ndarray | None) -> np.ndarray | None:
+    return None if row is None else row.copy()
 
 
 def lag_free_weights(
@@ -375,6 +406,30 @@ def lag_free_weights(
         if len(run) >= 3 and solved[run[0]]:
             out[run] = np.clip(dense.filter_weights(raw[run], fps, *settings), 0.0, 1.0)
     return out
+
+
+def eye_turns(
+    index: np.ndarray,
+    shown: Sequence[np.ndarray | None],
+    raw: Sequence[np.ndarray | None],
+    segments: np.ndarray,
+    fps: float,
+    span: tuple[int, int],
+    lag_free: bool = True,
+) -> np.ndarray | None:
+    """A live run's eye turns ``(last - first + 1, 2, 2)`` degrees (right, left; yaw,
+    pitch: :func:`core.solve.gaze.eye_euler`) for every source frame of ``span`` (first,
+    last), from its frames' (source frames ``index (N,)``) gaze as shown and before the
+    filter (:attr:`LiveFrame.gaze`, :attr:`LiveFrame.raw_gaze`), filtered forward and back
+    as the weights are when ``lag_free`` (:func:`lag_free_weights`); frames without a gaze
+    (the first calibration) look straight ahead. None when no frame had a gaze."""
+    if all(row is None for row in shown):
+        return None
+    rest = np.zeros(len(gaze.GAZE_KEYS), np.float32)
+    rows = np.array([rest if row is None else row for row in shown], np.float32)
+    if lag_free:
+        rows = lag_free_weights(rows, list(raw), segments, fps, list(gaze.GAZE_KEYS))
+    return gaze.eye_euler_rows(on_every_frame(index, rows, *span))
 
 
 def on_every_frame(index: np.ndarray, values: np.ndarray, first: int, last: int) -> np.ndarray:

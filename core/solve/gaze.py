@@ -345,6 +345,15 @@ def eye_euler(weights: Mapping[str, np.ndarray]) -> np.ndarray:
     return out
 
 
+def eye_euler_rows(rows: np.ndarray) -> np.ndarray:
+    """:func:`eye_euler` ``(T, 2, 2)`` degrees of ``rows (T, 8)`` eyeLook weights in
+    :data:`GAZE_KEYS` order."""
+    rows = np.asarray(rows, np.float64)
+    if rows.ndim != 2 or rows.shape[1] != len(GAZE_KEYS):
+        raise GazeError(f"gaze rows of shape {rows.shape}; expected (T, {len(GAZE_KEYS)})")
+    return eye_euler({k: rows[:, j] for j, k in enumerate(GAZE_KEYS)})
+
+
 # ---------------------------------------------------------------------------------------
 # key names
 

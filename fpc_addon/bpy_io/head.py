@@ -51,30 +51,56 @@ def resolve_head_target(name: str, option: str = "--head-target"):
     return obj, bone
 
 
+class TurnFrame:
+    """Where a target's own rotation lives, taken from its pose when made: the object or
+    pose bone, its data path, its current rotation (the pose it turns from) and the frame,
+    in world axes, that its local rotation lives in (parent, parent inverse, bone rest and
+    the parent bones' pose included: world = frame @ basis). Made once, it turns the
+    target the same way however its parents have moved since: an eye bone's turn is then
+    carried by the head's (a live session makes one at Start and turns by it every frame).
+    """
+
+    def __init__(self, name: str, option: str = "--head-target") -> None:
+        self.obj, self.bone = resolve_head_target(name, option)
+        bone = self.bone
+        if bone is None:
+            posed, world = self.obj, self.obj.matrix_world
+            self.path = "rotation_euler"
+        else:
+            posed, world = bone, self.obj.matrix_world @ bone.matrix  # the parents' pose
+            self.path = f'pose.bones["{bpy.utils.escape_identifier(bone.name)}"].rotation_euler'
+        if posed.rotation_mode in ("QUATERNION", "AXIS_ANGLE"):
+            posed.rotation_mode = "XYZ"
+        self.posed, self.mode = posed, posed.rotation_mode
+        self.start = tuple(posed.rotation_euler)
+        self.rest = posed.matrix_basis.to_3x3().normalized()
+        self.frame = world.to_3x3().normalized() @ self.rest.inverted()
+
+    def eulers(self, euler_deg: np.ndarray) -> np.ndarray:
+        """The target's own Euler rotations ``(T, 3)`` radians (its rotation mode) that
+        turn it by ``euler_deg (T, 3)`` (yaw, pitch, roll degrees) in world space from the
+        pose it had when this was made; no 360-degree jumps between frames."""
+        inverse = self.frame.inverted()
+        local = [inverse @ r @ self.frame @ self.rest for r in world_rotations(euler_deg)]
+        eulers = np.array([tuple(m.to_euler(self.mode)) for m in local], np.float32)
+        return np.unwrap(eulers, axis=0)
+
+    def turn(self, euler_deg: np.ndarray) -> None:
+        """Pose the target turned by one frame's ``euler_deg (3,)`` (as :meth:`eulers`)."""
+        self.posed.rotation_euler = tuple(float(x) for x in self.eulers(euler_deg[None])[0])
+
+    def restore(self) -> None:
+        """Put back the rotation the target had when this was made."""
+        self.posed.rotation_euler = self.start
+
+
 def local_rotations(name: str, euler_deg: np.ndarray, option: str = "--head-target"):
     """Target ``name``'s own Euler rotations ``(T, 3)`` radians (its rotation mode; a
     quaternion mode becomes XYZ) that turn the head by ``euler_deg (T, 3)`` in world
-    space from its current pose. Returns ``(object, pose bone or None, data path,
-    eulers)``."""
-    obj, bone = resolve_head_target(name, option)
-    rotations = world_rotations(euler_deg)
-    quaternion_modes = ("QUATERNION", "AXIS_ANGLE")
-    if bone is None:
-        posed, world = obj, obj.matrix_world
-        path = "rotation_euler"
-    else:
-        posed, world = bone, obj.matrix_world @ bone.matrix  # includes the parents' pose
-        path = f'pose.bones["{bpy.utils.escape_identifier(bone.name)}"].rotation_euler'
-    rest = posed.matrix_basis.to_3x3().normalized()  # the pose the head turns from
-    # The frame the local rotation lives in, in world axes: parent, parent inverse, bone
-    # rest and parent bones' pose included (world = frame @ basis).
-    frame = world.to_3x3().normalized() @ rest.inverted()
-    local = [frame.inverted() @ r @ frame @ rest for r in rotations]
-    if posed.rotation_mode in quaternion_modes:
-        posed.rotation_mode = "XYZ"
-    mode = posed.rotation_mode
-    eulers = np.array([tuple(m.to_euler(mode)) for m in local], np.float32)
-    return obj, bone, path, np.unwrap(eulers, axis=0)  # no 360-degree jumps between frames
+    space from its current pose (:class:`TurnFrame`). Returns ``(object, pose bone or
+    None, data path, eulers)``."""
+    frame = TurnFrame(name, option)
+    return frame.obj, frame.bone, frame.path, frame.eulers(euler_deg)
 
 
 def write_head_rotation(

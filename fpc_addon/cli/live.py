@@ -148,11 +148,14 @@ def run_live(args: argparse.Namespace) -> int:
                 {
                     "i": index,
                     "t": round(frame.time, 4),
-                    "w": [round(float(x), 4) for x in frame.weights],
+                    "w": _rounded(frame.weights),
                     # before the filters, for the recording's forward-and-back filter
-                    "raw": None if frame.raw is None else [round(float(x), 4) for x in frame.raw],
+                    "raw": _rounded(frame.raw),
                     "seg": frame.segment,
                     "head": [round(float(x), 2) for x in frame.head_euler],
+                    # the eyes' eyeLook weights (GAZE_KEYS order), for eye bones
+                    "gaze": _rounded(frame.gaze),
+                    "rawgaze": _rounded(frame.raw_gaze),
                     "state": frame.state,
                     "found": frame.found,
                     "rec": frame.recorded,
@@ -239,6 +242,10 @@ def run_live(args: argparse.Namespace) -> int:
         flush=True,
     )
     return 0
+
+
+def _rounded(row) -> list[float] | None:
+    return None if row is None else [round(float(x), 4) for x in row]
 
 
 def _saved_file() -> bool:

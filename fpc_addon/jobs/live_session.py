@@ -269,14 +269,21 @@ class LiveSession:
 
 def recorded_frame(data: dict) -> dict:
     """A worker frame as a recording keeps it until it ends: its index ``i``, filter run
-    ``seg``, and weights ``w``, ``raw`` (None without a solved face) and ``head`` as
-    float32 arrays. As parsed, the lists of Python floats took 4.5 kB a frame of 53 keys
-    (490 MB an hour at 30 fps); this takes 1 kB."""
-    raw = data.get("raw")
+    ``seg``, and weights ``w``, ``raw`` (None without a solved face), ``head`` and the
+    eyes' ``gaze`` and ``rawgaze`` (None without one) as float32 arrays. As parsed, the
+    lists of Python floats took 4.5 kB a frame of 53 keys (490 MB an hour at 30 fps);
+    this takes 1 kB."""
+
+    def array(name: str) -> np.ndarray | None:
+        values = data.get(name)
+        return None if values is None else np.asarray(values, np.float32)
+
     return {
         "i": int(data["i"]),
         "seg": int(data.get("seg", 0)),
         "w": np.asarray(data["w"], np.float32),
-        "raw": None if raw is None else np.asarray(raw, np.float32),
+        "raw": array("raw"),
         "head": np.asarray(data["head"], np.float32),
+        "gaze": array("gaze"),
+        "rawgaze": array("rawgaze"),
     }

@@ -2,7 +2,8 @@
 
 ``python fake_live_worker.py live ... --target NAME ... --stream`` prints the rig's keys
 (``--keys a,b,c`` after the fpc arguments), then a frame every 10 ms whose weights ramp
-with the frame index (key j of frame i: ``(i % 50) / 50 * (j + 1) / len(keys)``), and
+with the frame index (key j of frame i: ``(i % 50) / 50 * (j + 1) / len(keys)``), as do
+the eyes' (eyeLookInRight and eyeLookOutLeft: both eyes turn to the actor's left), and
 follows the commands on stdin: ``record PATH`` starts a "video" (a JSON list of frame
 indices, written to PATH at ``record-stop`` or the end, then announced), ``calibrate``
 and ``stop``. ``--unplug-after N``: the camera stops delivering at frame N.
@@ -73,8 +74,11 @@ def main() -> int:
         w = [(i % 50) / 50 * (j + 1) / len(keys) for j in range(len(keys))]
         if recording:
             frames.append(i)
+        look = (i % 50) / 50  # both eyes turn to the actor's left (eyeLookOut/InLeft, ...)
+        gaze = [0.0, look, look, 0.0, 0.0, 0.0, 0.0, 0.0]
         emit(FRAME, {"i": i, "t": time.monotonic(), "w": w, "head": [i * 0.1, 0.0, 0.0],
-                     "state": state, "found": True, "rec": bool(recording)})  # fmt: skip
+                     "gaze": gaze, "state": state, "found": True,
+                     "rec": bool(recording)})  # fmt: skip
         if i == 5:
             state = "tracking"
         if i % 25 == 0:

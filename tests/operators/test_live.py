@@ -278,3 +278,50 @@ def test_a_camera_unplugged_mid_take_keeps_the_recording(live_scene, monkeypatch
     recorded = eval_json(Path(scene.fpc_capture.video))
     action = target.data.shape_keys.animation_data.action
     assert recorded[-1] == 59 and action.frame_range[1] - action.frame_range[0] + 1 == len(recorded)
+
+
+def test_eye_bones_turn_live_and_a_recording_keys_them(live_scene):
+    """The Capture panel's eye targets follow the worker's gaze in the viewport and are
+    keyed with the recording; Stop puts them back."""
+    from fpc.core.solve.gaze import EYE_YAW_DEG
+    from fpc.fpc_addon.jobs import registry
+
+    scene, target, _ = live_scene
+    arm = bpy.data.objects.new("Arm", bpy.data.armatures.new("Arm"))
+    scene.collection.objects.link(arm)
+    bpy.context.view_layer.objects.active = arm
+    bpy.ops.object.mode_set(mode="EDIT")
+    for name, x in (("eye.L", 0.03), ("eye.R", -0.03)):
+        eb = arm.data.edit_bones.new(name)
+        eb.head, eb.tail = (x, -0.08, 0.1), (x, -0.1, 0.1)
+    bpy.ops.object.mode_set(mode="OBJECT")
+    bpy.context.view_layer.update()
+    rest = {n: (arm.matrix_world @ b.matrix).to_3x3() for n, b in arm.pose.bones.items()}
+    s = scene.fpc_capture
+    s.left_eye, s.left_eye_bone, s.right_eye, s.right_eye_bone = arm, "eye.L", arm, "eye.R"
+    s.gaze = False
+    with pytest.raises(RuntimeError, match="eye targets turn with the gaze"):
+        bpy.ops.fpc.live_start()
+    s.gaze = True
+    assert bpy.ops.fpc.live_start() == {"FINISHED"}
+    assert _run_until(lambda: _session() is not None and _session().applied > 3)
+    look = _session().last_frame["gaze"][2]  # eyeLookOutLeft
+    bpy.context.view_layer.update()
+    assert look > 0
+    for name, bone in arm.pose.bones.items():  # both turn to the actor's left: world +Z
+        turn = (arm.matrix_world @ bone.matrix).to_3x3() @ rest[name].inverted()
+        assert np.degrees(turn.to_euler().z) == pytest.approx(EYE_YAW_DEG * look, abs=1e-3)
+    assert bpy.ops.fpc.live_record() == {"FINISHED"}
+    assert _run_until(lambda: len(_session().recorded) >= 20)
+    assert bpy.ops.fpc.live_record() == {"FINISHED"}
+    assert _run_until(lambda: arm.animation_data and arm.animation_data.action)
+    paths = {fc.data_path for fc in _fcurves(arm.animation_data.action)}
+    assert paths == {f'pose.bones["{n}"].rotation_euler' for n in ("eye.L", "eye.R")}
+    bpy.ops.fpc.live_stop()
+    assert _run_until(lambda: "live" not in registry.JOBS)
+
+
+def _fcurves(action):
+    from fpc.fpc_addon.bpy_io.fcurves import every_curve
+
+    return every_curve(action)

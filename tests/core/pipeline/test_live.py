@@ -193,6 +193,44 @@ def test_live_blinks_are_the_offline_floor(clip_mesh):
     assert online[t : t + 3, 0].max() > 0.8 * floor["eyeBlink_R"][t : t + 3].max()
 
 
+def test_live_gaze_is_the_offline_gaze_on_a_rig_without_eye_keys(clip_mesh):
+    """Eyes turned by bones need the gaze whatever keys the rig has: each tracked frame
+    carries the eight eyeLook weights before the filter (the offline capture's ramps) and
+    as shown (their causal One-Euro filter)."""
+    solver = live.LiveSolver(_rig(clip_mesh), _FlatEncoder(), 25.0)
+    got = [solver.step(m, i / 25.0) for i, m in enumerate(clip_mesh)]
+    first = next(i for i, f in enumerate(got) if f.state == live.TRACKING)
+    assert all(f.gaze is None and f.raw_gaze is None for f in got[:first])
+    cal = solver.calibration
+    readings = calibration.read_frames(clip_mesh[first:], cal.reference)
+    h, v = gaze.gaze_angles(readings.iris, cal.gaze_zero, readings.openness, cal.rest_openness)
+    ramps = gaze.gaze_ramps(h, v)
+    offline = np.stack([ramps[k] for k in gaze.GAZE_KEYS], 1)
+    raw = np.array([f.raw_gaze for f in got[first:]])
+    assert raw.shape == (len(offline), 8) and offline.max() > 0.05  # the actor looks about
+    np.testing.assert_allclose(raw, offline, atol=1e-5)
+    shown = np.array([f.gaze for f in got[first:]])
+    np.testing.assert_allclose(shown, np.clip(dense.one_euro(offline, 25.0), 0, 1), atol=1e-5)
+
+
+def test_eye_turns_of_a_live_run_fill_the_dropped_frames_and_read_the_calibration_as_ahead():
+    out_left = np.zeros(8, np.float32)
+    out_left[gaze.GAZE_KEYS.index("eyeLookOutLeft")] = 1.0  # the left eye turns to its left
+    down_right = np.zeros(8, np.float32)
+    down_right[gaze.GAZE_KEYS.index("eyeLookDownRight")] = 0.5
+    shown = [None, out_left, down_right]  # the first frame calibrating: no gaze yet
+    turns = live.eye_turns(np.array([0, 1, 3]), shown, [None] * 3, np.zeros(3), 25.0, (0, 3),
+                           lag_free=False)  # fmt: skip
+    assert turns.shape == (4, 2, 2)
+    np.testing.assert_allclose(turns[0], 0.0)
+    np.testing.assert_allclose(turns[1], [[0.0, 0.0], [gaze.EYE_YAW_DEG, 0.0]], atol=1e-5)
+    np.testing.assert_allclose(turns[3], [[0.0, gaze.EYE_PITCH_DEG / 2], [0.0, 0.0]], atol=1e-5)
+    np.testing.assert_allclose(turns[2], (turns[1] + turns[3]) / 2, atol=1e-5)  # dropped
+    assert live.eye_turns(np.arange(2), [None, None], [None] * 2, np.zeros(2), 25.0, (0, 1)) is None
+    with pytest.raises(gaze.GazeError, match="expected"):
+        gaze.eye_euler_rows(np.zeros((3, 4)))
+
+
 def test_a_lost_face_holds_then_eases_to_rest(clip_mesh):
     solver = live.LiveSolver(_rig(clip_mesh), _FlatEncoder(), 25.0, hold_s=0.2, ease_s=0.4)
     for i, m in enumerate(clip_mesh[:40]):
@@ -207,6 +245,7 @@ def test_a_lost_face_holds_then_eases_to_rest(clip_mesh):
     assert easing.state == live.EASING
     np.testing.assert_allclose(easing.weights, last.weights * 0.5, atol=1e-6)
     np.testing.assert_allclose(easing.head_euler, last.head_euler * 0.5, atol=1e-5)
+    np.testing.assert_allclose(easing.gaze, last.gaze * 0.5, atol=1e-6)  # the eyes too
     rest = solver.step(None, t0 + 0.7)
     assert rest.state == live.RESTING and not rest.weights.any() and not rest.head_euler.any()
     back = solver.step(clip_mesh[40], t0 + 0.74)  # the face is back: from rest, no jump

@@ -225,3 +225,33 @@ def test_head_and_eye_bones_of_one_armature_share_one_action(clean_scene):
         np.testing.assert_allclose(got, want, atol=1e-5)
     with pytest.raises(RigError, match=r"--left-eye-target 'Arm:eye.X': no bone 'eye.X'"):
         head.write_rotations([("Arm:eye.X", look, "--left-eye-target")])
+
+
+def test_a_turn_frame_turns_a_bone_from_its_start_pose_however_often_it_is_posed(clean_scene):
+    """Live capture poses the head every frame from one TurnFrame made at Start: each turn
+    is from the Start pose in world space, not from the pose the frame before left (the
+    bone's world matrix has moved with it by then)."""
+    arm = _armature(clean_scene, {"Root": ((0, 0, -1), (0, 0, 0), 0.0)})
+    bpy.context.view_layer.objects.active = arm
+    bpy.ops.object.mode_set(mode="EDIT")
+    try:
+        eb = arm.data.edit_bones.new("Head")
+        eb.head, eb.tail, eb.roll = (0, 0, 0), (0, -0.5, 1.0), 0.4
+        eb.parent = arm.data.edit_bones["Root"]
+    finally:
+        bpy.ops.object.mode_set(mode="OBJECT")
+    pb = arm.pose.bones["Head"]
+    pb.rotation_mode = "XYZ"
+    pb.rotation_euler = (0.2, 0.0, -0.1)  # the pose the head turns from
+    bpy.context.view_layer.update()
+    rest = _m((arm.matrix_world @ pb.matrix).to_3x3().normalized())
+    start = tuple(pb.rotation_euler)
+    frame = head.TurnFrame("Arm:Head")
+    want = _expected(rest)
+    for t in (1, 2, 3, 4, 3, 0):  # out of order, as a live face moves
+        frame.turn(EULER[t])
+        bpy.context.view_layer.update()
+        got = _m((arm.matrix_world @ pb.matrix).to_3x3().normalized())
+        np.testing.assert_allclose(got, want[t], atol=1e-5)
+    frame.restore()
+    assert tuple(pb.rotation_euler) == pytest.approx(start)

@@ -76,6 +76,8 @@ def test_live_stream_speaks_json_lines(rendered_performance, capsys, tmp_path):
         assert (f["raw"] is None) == (f["state"] == "calibrating"), f
         assert f["raw"] is None or (len(f["raw"]) == len(keys) and f["seg"] == 1)
     assert frames[-1]["raw"] is not None
+    solved = [f for f in frames if f["raw"] is not None]  # the eyes, for eye bones:
+    assert all(len(f["gaze"]) == len(f["rawgaze"]) == 8 for f in solved)
 
 
 def test_live_names_a_missing_camera_or_video(rendered_performance, capsys, tmp_path):
@@ -132,5 +134,12 @@ def test_live_is_the_offline_capture_with_the_same_neutral_but_for_the_filter(
     lag_free = weights("live_f")
     assert np.abs(lag_free - offline).max() < 0.5 * np.abs(shown - offline).max()  # 0.04, 0.16
     np.testing.assert_allclose(lag_free[10:], offline[10:], atol=0.005)  # 0.003 here
+    # The eyes' turn (for eye bones) likewise: the offline gaze, filtered forward and back.
+    eyes, eyes_offline = (
+        wx.read_eye_euler(tmp_path / f"{n}.json")[5:] for n in ("live_f", "off_f")
+    )
+    assert eyes.shape == eyes_offline.shape == (len(offline), 2, 2)
+    assert np.abs(eyes_offline).max() > 5.0  # degrees: the head looks about (19 here)
+    np.testing.assert_allclose(eyes[10:], eyes_offline[10:], atol=0.05)  # 0.015 here
     bad = ["capture", *common[:-1], "60", *take, "--json", str(tmp_path / "x.json"), "--overwrite"]
     assert cli.main(bad) == 2  # a calibration longer than the take
