@@ -44,14 +44,27 @@ $(STAMP): $(REQUIREMENTS)
 
 test-blender: test-blender-$(BPY)
 
+# Every Blender-facing test, the worker's end to end included.
 test-blender-%: .venv-bpy-%/.fpc-installed
 	OMP_NUM_THREADS=1 .venv-bpy-$*/bin/python -m pytest -q -p no:cacheprovider \
 		-m "worker or not worker" $(BLENDER_TESTS)
 
+# What `make test` runs on an LTS release: the Blender-facing tests but the worker's end
+# to end (test-worker-%, run beside the 5.0 suite) and the whole captures and trainings
+# (marker `pipeline`), whose Blender calls the other tests make too; 5.0 runs them all.
+test-lts-%: .venv-bpy-%/.fpc-installed
+	OMP_NUM_THREADS=1 .venv-bpy-$*/bin/python -m pytest -q -p no:cacheprovider \
+		-m "not worker and not pipeline" $(BLENDER_TESTS)
+
 # A zip install with Install Worker running a take, an encoder and a solve end to end
-# (builds a worker environment with pip: about a minute; its own pytest marker).
+# (builds a worker environment with pip: about a minute; its own pytest marker);
+# test-worker-4.2.0 on another bpy release.
 test-worker: $(STAMP)
 	OMP_NUM_THREADS=1 $(PY) -m pytest -q -p no:cacheprovider -m worker tests/extension/test_worker.py
+
+test-worker-%: .venv-bpy-%/.fpc-installed
+	OMP_NUM_THREADS=1 .venv-bpy-$*/bin/python -m pytest -q -p no:cacheprovider -m worker \
+		tests/extension/test_worker.py
 
 # The OpenCV wheels the manifest lists, for Blender's own Python (pip download).
 wheels: $(STAMP)
@@ -63,17 +76,18 @@ extension: wheels
 	$(PY) $(BLENDER_EXT) build --split-platforms --source-dir . --output-dir dist
 
 # Two at a time on 2 cores: bpy 5.0's suite beside the LTS environments' build and the
-# worker end to end, then the LTS suites side by side. Each job's output is printed when
-# it ends.
+# worker end to end on each release, then the LTS suites side by side. Each job's output
+# is printed when it ends.
 test: $(STAMP)
-	@echo "make test: bpy 5.0 suite; beside it the LTS environments, then the worker test"
+	@echo "make test: bpy 5.0 suite; beside it the LTS environments, then the worker tests"
 	$(MAKE) --no-print-directory -j2 --output-sync=target test-main lts-venvs-then-worker
 	@echo "make test: bpy $(BLENDER_LTS) side by side"
 	$(MAKE) --no-print-directory -j2 --output-sync=target \
-		$(foreach v,$(BLENDER_LTS),test-blender-$(v))
+		$(foreach v,$(BLENDER_LTS),test-lts-$(v))
 
 lts-venvs-then-worker: lts-venvs
 	$(MAKE) --no-print-directory test-worker
+	for v in $(BLENDER_LTS); do $(MAKE) --no-print-directory test-worker-$$v || exit 1; done
 
 test-main: $(STAMP)
 	OMP_NUM_THREADS=2 $(PY) -m pytest -q -p no:cacheprovider tests

@@ -3,7 +3,7 @@
 operators, installs its OpenCV wheel, and Apply Animation animates the sample head.
 
 Runs in a subprocess with its own ``HOME`` (so Blender's user folders are new) on whatever
-bpy this environment has: 5.0 in ``make test``, 4.2 / 4.5 in ``make test-blender``.
+bpy this environment has: 5.0 in ``make test``, 4.2 / 4.5 in its LTS runs.
 """
 
 from __future__ import annotations

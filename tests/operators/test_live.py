@@ -201,6 +201,7 @@ def test_the_panel_shows_a_running_session(live_scene):
 
 
 @pytest.mark.usefixtures("one_torch_thread")
+@pytest.mark.pipeline
 def test_a_video_as_the_camera_through_the_panel(
     rendered_performance, registered, tmp_path, monkeypatch
 ):

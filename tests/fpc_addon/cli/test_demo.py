@@ -13,6 +13,7 @@ from fpc.fpc_addon.cli import main as cli  # noqa: E402
 STAGE_1 = ["demo", "--stage", "1", "--identities", "3", "--held-out", "1", "--size", "32"]
 
 
+@pytest.mark.pipeline
 def test_demo_resumes_refuses_other_settings_and_overwrites(clean_scene, tmp_path, capsys):
     out = tmp_path / "demo"
     assert cli.main([*STAGE_1, "--samples", "2", "--out", str(out)]) == 0

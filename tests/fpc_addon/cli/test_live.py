@@ -8,7 +8,7 @@ import json
 import numpy as np
 import pytest
 
-pytestmark = pytest.mark.usefixtures("one_torch_thread")
+pytestmark = [pytest.mark.usefixtures("one_torch_thread"), pytest.mark.pipeline]
 
 
 def test_live_follows_a_video_played_as_a_camera(rendered_performance, capsys, tmp_path):

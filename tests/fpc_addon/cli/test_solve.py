@@ -239,6 +239,7 @@ def test_train_expression_on_motion_model_features(workspace, tmp_path, monkeypa
         EncoderBundle.load(old)
 
 
+@pytest.mark.pipeline
 def test_landmark_model_reads_the_rig_once_per_rig_and_model(workspace, tmp_path, monkeypatch):
     """Equal footing (issue 22): the library, the augmented examples and each key alone are
     rendered and read by the landmark model once, then come from the rig's cache; another
@@ -318,6 +319,7 @@ def test_landmark_model_reads_the_rig_once_per_rig_and_model(workspace, tmp_path
         codes()
 
 
+@pytest.mark.pipeline
 def test_cancelled_train_expression_keeps_a_resumable_state(workspace, tmp_path):
     """SIGTERM (the panel's Cancel) stops training at a safe point with its state saved."""
     import json
