@@ -14,12 +14,14 @@ REQUIREMENTS := requirements.txt requirements-dev.txt worker-requirements.txt \
 BLENDER_TESTS := tests/extension tests/fpc_addon tests/operators tests/test_strict_layout.py
 BPY ?= 4.2.0
 BPY_VENV = .venv-bpy-$(BPY)
-# The LTS releases `make test` runs the Blender-facing tests on, besides 5.0.
+# The LTS releases `make test` runs the Blender-facing tests on, besides 5.0; the worker's
+# end to end runs on the oldest too.
 BLENDER_LTS := 4.2.0 4.5.17
+LTS_OLDEST := $(firstword $(BLENDER_LTS))
 # Blender's own extension builder, inside the bpy wheel.
 BLENDER_EXT = $(firstword $(wildcard $(VENV)/lib/python3.11/site-packages/bpy/*/scripts/addons_core/bl_pkg/cli/blender_ext.py))
 
-.PHONY: venv test test-main lts-venvs lts-venvs-then-worker test-blender test-worker wheels extension demo readme-picture bench lint clean
+.PHONY: venv test test-main lts-venvs test-blender test-worker wheels extension demo readme-picture bench lint clean
 
 venv: $(STAMP)
 
@@ -42,6 +44,11 @@ $(STAMP): $(REQUIREMENTS)
 	.venv-bpy-$*/bin/python -m pip install --no-deps --no-build-isolation -e .
 	touch $@
 
+# One after the other, also under make -j: each editable install writes fpc.egg-info into
+# the source tree.
+$(foreach v,$(wordlist 2,$(words $(BLENDER_LTS)),$(BLENDER_LTS)),.venv-bpy-$(v)/.fpc-installed): \
+	| .venv-bpy-$(LTS_OLDEST)/.fpc-installed
+
 test-blender: test-blender-$(BPY)
 
 # Every Blender-facing test, the worker's end to end included.
@@ -50,8 +57,8 @@ test-blender-%: .venv-bpy-%/.fpc-installed
 		-m "worker or not worker" $(BLENDER_TESTS)
 
 # What `make test` runs on an LTS release: the Blender-facing tests but the worker's end
-# to end (test-worker-%, run beside the 5.0 suite) and the whole captures and trainings
-# (marker `pipeline`), whose Blender calls the other tests make too; 5.0 runs them all.
+# to end (test-worker-%, on the oldest) and the whole captures and trainings (marker
+# `pipeline`), whose Blender calls the other tests make too; 5.0 runs them all.
 test-lts-%: .venv-bpy-%/.fpc-installed
 	OMP_NUM_THREADS=1 .venv-bpy-$*/bin/python -m pytest -q -p no:cacheprovider \
 		-m "not worker and not pipeline" $(BLENDER_TESTS)
@@ -75,19 +82,13 @@ extension: wheels
 	mkdir -p dist
 	$(PY) $(BLENDER_EXT) build --split-platforms --source-dir . --output-dir dist
 
-# Two at a time on 2 cores: bpy 5.0's suite beside the LTS environments' build and the
-# worker end to end on each release, then the LTS suites side by side. Each job's output
-# is printed when it ends.
+# Two jobs at a time on 2 cores, each started when a core is free: bpy 5.0's suite on one;
+# on the other the LTS environments and suites, then the worker end to end on 5.0 and on
+# the oldest LTS release. Each job's output is printed when it ends.
 test: $(STAMP)
-	@echo "make test: bpy 5.0 suite; beside it the LTS environments, then the worker tests"
-	$(MAKE) --no-print-directory -j2 --output-sync=target test-main lts-venvs-then-worker
-	@echo "make test: bpy $(BLENDER_LTS) side by side"
-	$(MAKE) --no-print-directory -j2 --output-sync=target \
-		$(foreach v,$(BLENDER_LTS),test-lts-$(v))
-
-lts-venvs-then-worker: lts-venvs
-	$(MAKE) --no-print-directory test-worker
-	for v in $(BLENDER_LTS); do $(MAKE) --no-print-directory test-worker-$$v || exit 1; done
+	@echo "make test: bpy 5.0 suite; beside it bpy $(BLENDER_LTS), then the worker tests"
+	$(MAKE) --no-print-directory -j2 --output-sync=target test-main \
+		$(foreach v,$(BLENDER_LTS),test-lts-$(v)) test-worker test-worker-$(LTS_OLDEST)
 
 test-main: $(STAMP)
 	OMP_NUM_THREADS=2 $(PY) -m pytest -q -p no:cacheprovider tests

@@ -27,9 +27,14 @@ choices made on one half can be checked on the other) and the issue's bars: solv
 (``fpc_addon/render/landmark_finder.py``) in place of its own marks (the outputs go to
 ``<rig>_found/``), to measure a rig that a user brings unmarked.
 
+``--scale S``: FPC captures each clip shrunk to S of its size (area-averaged, as a face
+further from a webcam or a smaller camera), while the judge still reads the clip as it
+is (outputs in ``<rig>_x<S>/``): how much of each signal survives a small face, and
+whether what is lost is lost by the landmarks (ceiling) or by the solve (own).
+
 Usage: ``python bench/bench_real.py [--videos DIR] [--rig sample|ict|arkit] [--out DIR]
 [--clips PATTERN,...] [--rescore] [--draw N] [--extra "CAPTURE OPTIONS"]
-[--found-landmarks]``
+[--found-landmarks] [--scale S]``
 
 Under ``--out``: ``<rig>/<clip>.json`` and ``<rig>/<clip>.fpctake`` (the captures, which
 ``--rescore`` reuses), ``judge/<clip>.npz`` (the judge's versioned cache),
@@ -212,6 +217,37 @@ def _capture(args, blend: Path, video: Path, weights_path: Path, take: Path) -> 
     )
 
 
+def scaled_video(video: Path, scale: float, folder: Path) -> Path:
+    """``video`` shrunk to ``scale`` of its width and height (area-averaged, even sizes,
+    at its frame rate) as ``folder/<clip>.mp4``, made once."""
+    import cv2
+
+    path = folder / f"{video.stem}.mp4"
+    if path.is_file():
+        return path
+    folder.mkdir(parents=True, exist_ok=True)
+    cap = cv2.VideoCapture(str(video))
+    fps = cap.get(cv2.CAP_PROP_FPS) or 25.0
+    size = None
+    partial = path.with_suffix(".partial.mp4")
+    writer = None
+    while True:
+        ok, frame = cap.read()
+        if not ok:
+            break
+        if size is None:
+            h, w = frame.shape[:2]
+            size = (max(2, round(w * scale / 2) * 2), max(2, round(h * scale / 2) * 2))
+            writer = cv2.VideoWriter(str(partial), cv2.VideoWriter_fourcc(*"mp4v"), fps, size)
+        writer.write(cv2.resize(frame, size, interpolation=cv2.INTER_AREA))
+    cap.release()
+    if writer is None:
+        raise SystemExit(f"bench_real: {video}: no frames to scale")
+    writer.release()
+    partial.replace(path)
+    return path
+
+
 def _draw(video: Path, found: Measurements, count: int, path: Path) -> None:
     """``count`` frames of ``video`` spread over the clip, eyes with the judge's contours
     and irises, stacked in one PNG."""
@@ -275,7 +311,16 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="find the rig's landmark vertices anew (Find Landmarks) instead of its own marks",
     )
+    parser.add_argument(
+        "--scale",
+        type=float,
+        default=None,
+        metavar="S",
+        help="capture each clip shrunk to S (0-1) of its size; the judge reads it as it is",
+    )
     args = parser.parse_args(argv)
+    if args.scale is not None and not 0.0 < args.scale <= 1.0:
+        parser.error(f"--scale {args.scale}: give a factor in (0, 1]")
     if args.rig == "arkit":
         args.found_landmarks = True  # it has no marks: a user's rig is marked by Find Landmarks
     folder = args.videos or _default_videos()
@@ -297,7 +342,11 @@ def main(argv: list[str] | None = None) -> int:
     started_all = time.monotonic()
     args.out.mkdir(parents=True, exist_ok=True)
     # outputs of each rig in their own folder: --rescore must not judge the other rig's
-    out = args.out / (args.rig + ("_found" if args.found_landmarks else ""))
+    out = args.out / (
+        args.rig
+        + ("_found" if args.found_landmarks else "")
+        + (f"_x{args.scale:g}" if args.scale is not None else "")
+    )
     out.mkdir(exist_ok=True)
     blend = None
     print(f"machine: {machine_line()}")
@@ -310,8 +359,11 @@ def main(argv: list[str] | None = None) -> int:
         if not (args.rescore and weights_path.is_file() and take.is_dir()):
             if blend is None:
                 blend = _rig(args.out.resolve(), args.rig, args.found_landmarks)
+            source = video
+            if args.scale is not None:
+                source = scaled_video(video, args.scale, args.out / f"videos_x{args.scale:g}")
             started = time.monotonic()
-            code = _capture(args, blend, video, weights_path, take)
+            code = _capture(args, blend, source, weights_path, take)
             seconds = round(time.monotonic() - started, 1)
             if code != 0:
                 rows[clip] = {"error": code}
@@ -320,7 +372,7 @@ def main(argv: list[str] | None = None) -> int:
         head = read_head_euler(weights_path)
         found = judge.cached_video(video, args.out / "judge" / f"{clip}.npz")
         ref = signals(found.landmarks, found.size, found.iris)
-        own = own_signals(take, found.size)
+        own = own_signals(take, _take_size(take, found.size))
         if head is not None and "head_yaw" in own:
             # the JSON writes frames without a face as 0: leave them out as the take does
             head = np.where(np.isfinite(np.stack([own[n] for n in POSE_SIGNALS], 1)), head, np.nan)
@@ -345,6 +397,16 @@ def main(argv: list[str] | None = None) -> int:
     report = {"rig": out.name, "clips": rows, "summary": summary}
     (args.out / f"real_{out.name}.json").write_text(json.dumps(report, indent=1))
     return 0
+
+
+def _take_size(take: Path, size: tuple[int, int]) -> tuple[int, int]:
+    """The frame size ``(width, height)`` px FPC's take was read at (a scaled clip's),
+    else ``size``."""
+    from fpc.core.take.store import Take
+
+    meta = Take.open(take).meta
+    width, height = meta.get("width"), meta.get("height")
+    return (int(width), int(height)) if width and height else size
 
 
 def _mean(values: list[float]) -> float:

@@ -203,6 +203,8 @@ class LiveSolver:
             return self._lost(time, found)
         if self._lost_since is not None:  # the face is back: go on from what is shown
             self._weights_filter.reset(self._shown)
+            if self._gaze_shown is not None:
+                self._gaze_filter.reset(self._gaze_shown)
             self._lost_since = self._lost_from = None
             self._segment += 1
         self._shown, raw, raw_gaze = self._solve(readings)
@@ -338,7 +340,7 @@ class LiveSolver:
         return shown, unfiltered.with_direct(np.clip(raw, 0.0, 1.0))[0], raw_row
 
     def _lost(self, time: float, found: bool) -> LiveFrame:
-        """No usable face: hold the last pose, then ease it (and the head) to rest."""
+        """No usable face: hold the last pose, then ease it (and the head and eyes) to rest."""
         if self._lost_since is None:
             self._lost_since, self._lost_from = time, (self._shown.copy(), self._head.copy())
             self._gaze_lost_from = _copy(self._gaze_shown)

@@ -72,3 +72,30 @@ def test_print_tables_prints_every_measure_and_the_bars(capsys):
         assert title in out
     assert "b                        failed (exit 2)" in out
     assert "PASS" in out
+
+
+def test_a_scaled_clip_is_shrunk_by_area_at_its_rate_once(tmp_path):
+    cv2 = pytest.importorskip("cv2")
+    video = tmp_path / "clip.avi"
+    writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), 30.0, (101, 80))
+    for i in range(6):
+        frame = np.zeros((80, 101, 3), np.uint8)
+        frame[:, : 10 * (i + 1)] = 200  # a bar that grows frame by frame
+        writer.write(frame)
+    writer.release()
+    small = B.scaled_video(video, 0.5, tmp_path / "x0.5")
+    cap = cv2.VideoCapture(str(small))
+    frames = []
+    while True:
+        ok, frame = cap.read()
+        if not ok:
+            break
+        frames.append(frame)
+    assert (cap.get(cv2.CAP_PROP_FPS), len(frames)) == (30.0, 6)
+    cap.release()
+    assert frames[0].shape == (40, 50, 3)  # even sizes
+    widths = [int((f[20, :, 1] > 100).sum()) for f in frames]
+    assert widths == sorted(widths) and widths[-1] > widths[0] + 20  # frame order kept
+    stamp = small.stat().st_mtime_ns
+    assert B.scaled_video(video, 0.5, tmp_path / "x0.5") == small  # made once
+    assert small.stat().st_mtime_ns == stamp and not list(small.parent.glob("*.partial*"))

@@ -250,6 +250,8 @@ def test_a_lost_face_holds_then_eases_to_rest(clip_mesh):
     assert rest.state == live.RESTING and not rest.weights.any() and not rest.head_euler.any()
     back = solver.step(clip_mesh[40], t0 + 0.74)  # the face is back: from rest, no jump
     assert back.state == live.TRACKING and back.weights.max() < last.weights.max() + 1e-6
+    moved = back.raw_gaze > 0.05
+    assert moved.any() and (back.gaze[moved] < 0.8 * back.raw_gaze[moved]).all()  # the eyes too
 
 
 def test_calibrate_again_keeps_solving_with_the_old_one(clip_mesh):
