@@ -218,10 +218,16 @@ def test_a_video_as_the_camera_through_the_panel(
     scene.fpc_live.source = "VIDEO"
     scene.fpc_live.video = str(frames / "%05d.png")
     quick = live_ops.live_argv
-    monkeypatch.setattr(
-        live_ops, "live_argv",
-        lambda *a: [*quick(*a), "--schedule-scale", "0.02", "--calibration", "0.1"],
-    )  # fmt: skip  # a small encoder, a short calibration: the take is 24 frames
+
+    def argv(*args):
+        # A small encoder, a short calibration: the take is 24 frames. Every frame solved
+        # (not --realtime): on a machine busy with other suites, the video played at its
+        # rate dropped the first frames, and the calibration took a half-open jaw as the
+        # neutral (r 0.50); frames dropped are test_live_run's and frames_to_result's.
+        played = [a for a in quick(*args) if a != "--realtime"]
+        return [*played, "--schedule-scale", "0.02", "--calibration", "0.1"]
+
+    monkeypatch.setattr(live_ops, "live_argv", argv)
     spans = []  # the source frames each recording covers, as the worker said
     done = live_ops._recording_done
 
@@ -246,7 +252,7 @@ def test_a_video_as_the_camera_through_the_panel(
     first, last = spans[0]
     assert last - first + 1 == len(got)  # one row per source frame, dropped ones filled
     jaw = keys.index("jawOpen")
-    performed = truth[first : last + 1, jaw]  # frames dropped under load do not shift it
+    performed = truth[first : last + 1, jaw]
     assert np.corrcoef(got[:, jaw], performed)[0, 1] > 0.7
 
 
