@@ -14,10 +14,8 @@ REQUIREMENTS := requirements.txt requirements-dev.txt worker-requirements.txt \
 BLENDER_TESTS := tests/extension tests/fpc_addon tests/operators tests/test_strict_layout.py
 BPY ?= 4.2.0
 BPY_VENV = .venv-bpy-$(BPY)
-# The LTS releases `make test` runs the Blender-facing tests on, besides 5.0; the worker's
-# end to end runs on the oldest too.
+# The LTS releases `make test` runs the Blender-facing tests on, besides 5.0.
 BLENDER_LTS := 4.2.0 4.5.17
-LTS_OLDEST := $(firstword $(BLENDER_LTS))
 # Blender's own extension builder, inside the bpy wheel.
 BLENDER_EXT = $(firstword $(wildcard $(VENV)/lib/python3.11/site-packages/bpy/*/scripts/addons_core/bl_pkg/cli/blender_ext.py))
 
@@ -47,7 +45,7 @@ $(STAMP): $(REQUIREMENTS)
 # One after the other, also under make -j: each editable install writes fpc.egg-info into
 # the source tree.
 $(foreach v,$(wordlist 2,$(words $(BLENDER_LTS)),$(BLENDER_LTS)),.venv-bpy-$(v)/.fpc-installed): \
-	| .venv-bpy-$(LTS_OLDEST)/.fpc-installed
+	| .venv-bpy-$(firstword $(BLENDER_LTS))/.fpc-installed
 
 test-blender: test-blender-$(BPY)
 
@@ -57,8 +55,10 @@ test-blender-%: .venv-bpy-%/.fpc-installed
 		-m "worker or not worker" $(BLENDER_TESTS)
 
 # What `make test` runs on an LTS release: the Blender-facing tests but the worker's end
-# to end (test-worker-%, on the oldest) and the whole captures and trainings (marker
-# `pipeline`), whose Blender calls the other tests make too; 5.0 runs them all.
+# to end (test-worker-%) and the whole captures and trainings (marker `pipeline`), whose
+# Blender calls the other tests make too; 5.0 runs them all, and test-blender-% runs them
+# all on an LTS release (about 3 minutes more each, which `make test` leaves out to stay
+# under 12 minutes on 2 cores).
 test-lts-%: .venv-bpy-%/.fpc-installed
 	OMP_NUM_THREADS=1 .venv-bpy-$*/bin/python -m pytest -q -p no:cacheprovider \
 		-m "not worker and not pipeline" $(BLENDER_TESTS)
@@ -83,12 +83,12 @@ extension: wheels
 	$(PY) $(BLENDER_EXT) build --split-platforms --source-dir . --output-dir dist
 
 # Two jobs at a time on 2 cores, each started when a core is free: bpy 5.0's suite on one;
-# on the other the LTS environments and suites, then the worker end to end on 5.0 and on
-# the oldest LTS release. Each job's output is printed when it ends.
+# on the other the LTS environments and suites and the worker end to end. Each job's
+# output is printed when it ends.
 test: $(STAMP)
-	@echo "make test: bpy 5.0 suite; beside it bpy $(BLENDER_LTS), then the worker tests"
+	@echo "make test: bpy 5.0 suite; beside it bpy $(BLENDER_LTS) and the worker test"
 	$(MAKE) --no-print-directory -j2 --output-sync=target test-main \
-		$(foreach v,$(BLENDER_LTS),test-lts-$(v)) test-worker test-worker-$(LTS_OLDEST)
+		$(foreach v,$(BLENDER_LTS),test-lts-$(v)) test-worker
 
 test-main: $(STAMP)
 	OMP_NUM_THREADS=2 $(PY) -m pytest -q -p no:cacheprovider tests
