@@ -103,19 +103,12 @@ def test_export_weights_round_trips(captured, tmp_path):
 
 
 def test_eyes_turned_by_bones_are_keyed_from_the_irises(captured):
-    import bpy
+    from eye_rig import eye_armature
 
     from fpc import api
 
     result, _, _ = captured
-    arm = bpy.data.objects.new("Eyes", bpy.data.armatures.new("Eyes"))
-    bpy.context.scene.collection.objects.link(arm)
-    bpy.context.view_layer.objects.active = arm
-    bpy.ops.object.mode_set(mode="EDIT")
-    for name, x in (("eye.L", 0.03), ("eye.R", -0.03)):
-        bone = arm.data.edit_bones.new(name)
-        bone.head, bone.tail = (x, -0.08, 0.1), (x, -0.1, 0.1)
-    bpy.ops.object.mode_set(mode="OBJECT")
+    arm = eye_armature("Eyes")
     api.apply(result, left_eye="Eyes:eye.L", right_eye="Eyes:eye.R")
     action = arm.animation_data.action
     assert action.name == f"{result.take_name} eyes"

@@ -290,18 +290,13 @@ def test_a_camera_unplugged_mid_take_keeps_the_recording(live_scene, monkeypatch
 def test_eye_bones_turn_live_and_a_recording_keys_them(live_scene):
     """The Capture panel's eye targets follow the worker's gaze in the viewport and are
     keyed with the recording; Stop puts them back."""
+    from eye_rig import eye_armature
+
     from fpc.core.solve.gaze import EYE_YAW_DEG
     from fpc.fpc_addon.jobs import registry
 
     scene, target, _ = live_scene
-    arm = bpy.data.objects.new("Arm", bpy.data.armatures.new("Arm"))
-    scene.collection.objects.link(arm)
-    bpy.context.view_layer.objects.active = arm
-    bpy.ops.object.mode_set(mode="EDIT")
-    for name, x in (("eye.L", 0.03), ("eye.R", -0.03)):
-        eb = arm.data.edit_bones.new(name)
-        eb.head, eb.tail = (x, -0.08, 0.1), (x, -0.1, 0.1)
-    bpy.ops.object.mode_set(mode="OBJECT")
+    arm = eye_armature("Arm", scene)
     bpy.context.view_layer.update()
     rest = {n: (arm.matrix_world @ b.matrix).to_3x3() for n, b in arm.pose.bones.items()}
     s = scene.fpc_capture
