@@ -2,10 +2,10 @@
 
 The camera and the solve run in the worker (``fpc live --stream``,
 :class:`fpc_addon.jobs.live_session.LiveSession`); the jobs' timer applies each new frame
-to the target's shape keys, the head target and the eye targets (the Capture panel's). Record saves the raw video as a take
-(it becomes the Capture panel's video) and the live keys as a new action when it stops,
-filtered forward and back over the recording as the offline capture's are (the viewport
-shows them causally filtered, a frame or so behind the face);
+to the target's shape keys and the Capture panel's head and eye targets. Record saves the
+raw video as a take (it becomes the Capture panel's video) and the live keys as a new
+action when it stops, filtered forward and back over the recording as the offline
+capture's are (the viewport shows them causally filtered, a frame or so behind the face);
 the rig's own actions and values are kept (the values it had come back on Stop when
 nothing was recorded).
 """
