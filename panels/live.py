@@ -5,6 +5,7 @@ from __future__ import annotations
 import bpy
 
 from ..fpc_addon.jobs import registry
+from .capture import draw_rotation_targets
 from .main import FPCSubPanel
 
 
@@ -29,6 +30,7 @@ class FPC_PT_live(FPCSubPanel, bpy.types.Panel):
             row.prop(s, "height")
         else:
             col.prop(s, "video")
+        draw_rotation_targets(col, context.scene.fpc_capture)  # shared with Capture
         layout.prop(s, "capture_after")
         if entry is None:
             layout.operator("fpc.live_start", icon="PLAY")

@@ -197,7 +197,10 @@ def test_the_panel_shows_a_running_session(live_scene):
     assert any(label.startswith("Live capture: ") and "fps" in label for label in drawn.labels())
     bpy.ops.fpc.live_stop()
     assert _run_until(lambda: "live" not in registry.JOBS)
-    assert draw_panel(FPC_PT_live, bpy.context).operators() == ["fpc.live_start"]
+    drawn = draw_panel(FPC_PT_live, bpy.context)
+    assert drawn.operators() == ["fpc.live_start"]
+    # the head and eye targets it turns: the Capture panel's own settings, drawn here too
+    assert {"head_target", "left_eye", "right_eye", "gaze"} <= set(drawn.props())
 
 
 @pytest.mark.usefixtures("one_torch_thread")
