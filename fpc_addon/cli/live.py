@@ -1,7 +1,10 @@
 """``fpc live``: a camera (or a video played as one) drives the rig frame by frame.
 
 Prints the frame rate, the latency from frame read to weights solved and the dropped
-frames every second. ``--stream`` writes every solved frame to stdout as one JSON line
+frames every second. It runs until the source ends, ``--seconds`` pass or Ctrl-C, then
+writes what it captured: the weights (``--json``), the rig with the run as a new action
+and the head and eye targets keyed (``--out``), and the raw video (``--record``).
+``--stream`` writes every solved frame to stdout as one JSON line
 (how Blender's Live panel hears the worker) and reads commands from stdin:
 ``calibrate``, ``record PATH``, ``record-stop``, ``stop``. Argument parsing and printing
 over :func:`fpc.api.live`.
@@ -17,11 +20,13 @@ import threading
 import time
 from pathlib import Path
 
+from ...core.common import outputs
 from ...core.common.progress import Cancelled, cancel_on_signals, cli_progress
 from ...core.pipeline import capture as cap
 from ...core.pipeline import live_run
 from .arguments import add_overwrite, add_target, int_range, nonneg_int, positive_float
 from .main import CommandError
+from .solve import add_rotation_targets, save_blend
 from .take import add_face_argument
 
 
@@ -49,6 +54,12 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
         help="write the weights here at the end (as fpc capture), filtered forward and back "
         "over the run as the offline capture's are, without the live filter's lag",
     )
+    p.add_argument(
+        "--out",
+        help="write the .blend with the run as a new action at the end (weights as --json "
+        "gets them), the head and eye targets keyed too",
+    )
+    add_rotation_targets(p)
     p.add_argument(
         "--as-shown",
         action="store_true",
@@ -82,7 +93,7 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
         action="store_true",
         help="solved frames to stdout as JSON lines, commands from stdin",
     )
-    add_overwrite(p, "an existing --record video or --json file")
+    add_overwrite(p, "an existing --record video, --json file or --out .blend")
     p.set_defaults(func=run_live)
 
 
@@ -127,7 +138,13 @@ def run_live(args: argparse.Namespace) -> int:
     _check_new(args.json, "--json", args.overwrite)
     if args.json and not args.json.endswith(".json"):
         raise CommandError(f"--json {args.json}: give a .json file")
+    targets = (args.head_target, args.left_eye_target, args.right_eye_target)
+    if args.out:
+        outputs.check_output(args.out, outputs.BLEND, overwrite=args.overwrite)
+    elif any(targets):
+        raise CommandError("the head and eye targets are keyed into --out: give --out OUT.blend")
     api.open_blend(args.blend)
+    api.check_rotation_targets(*targets, gaze=not args.no_gaze)  # before the encoder
     stream = args.stream
     # The camera at once, not after the rig's encoder is trained (without --stream,
     # api.live trains it and asks the camera first itself).
@@ -182,15 +199,25 @@ def run_live(args: argparse.Namespace) -> int:
             print(f"live: {len(keys)} keys at {fps:g} fps; hold a neutral face for a second")
 
     started = time.monotonic()
-    commands = _stdin_commands() if stream else None
+    stdin = _stdin_commands() if stream else None
     cache = args.cache
     if cache is None and not _saved_file():
         cache = (
-            Path(args.json or args.record or "fpc_live").resolve().with_suffix("").as_posix()
+            Path(args.json or args.out or args.record or "fpc_live")
+            .resolve()
+            .with_suffix("")
+            .as_posix()
             + "_fpc"
         )
     try:
-        with cancel_on_signals():
+        with cancel_on_signals() as should_cancel:
+
+            def commands() -> list[str]:
+                # Ctrl-C (or SIGTERM) ends the run as "stop" does: what was captured is
+                # written (--json, --out, --record), as at the source's end
+                said = stdin() if stdin is not None else []
+                return [*said, "stop"] if should_cancel() else said
+
             if stream:
                 examples, encoder = api.live_rig(
                     args.target, args.encoder, cache=cache, poses=args.poses,
@@ -220,7 +247,7 @@ def run_live(args: argparse.Namespace) -> int:
                 progress=cli_progress("live: encoder"),
                 record=args.record,
                 seconds=args.seconds,
-                keep=bool(args.json),
+                keep=bool(args.json or args.out),
                 lag_free=not args.as_shown,
                 on_frame=on_frame,
                 commands=commands,
@@ -233,6 +260,14 @@ def run_live(args: argparse.Namespace) -> int:
     if args.json:
         api.export_weights(result, args.json)
         note(f"{result.frame_count} frames of weights -> {Path(args.json).resolve()}")
+    if args.out and result.frame_count:
+        action = api.apply(result, result.target, *targets)
+        saved = save_blend(args.out)
+        note(
+            f"action {action.name!r} on {result.target.name}: {result.frame_count} frames -> {saved}"
+        )
+    elif args.out:
+        note(f"no frame was solved: {args.out} was not written")
     s = result.stats
     print(
         f"live: {s['solved']} frames solved in {time.monotonic() - started:.1f} s "

@@ -143,3 +143,75 @@ def test_live_is_the_offline_capture_with_the_same_neutral_but_for_the_filter(
     np.testing.assert_allclose(eyes[10:], eyes_offline[10:], atol=0.05)  # 0.015 here
     bad = ["capture", *common[:-1], "60", *take, "--json", str(tmp_path / "x.json"), "--overwrite"]
     assert cli.main(bad) == 2  # a calibration longer than the take
+
+
+def test_live_out_keys_the_rig_and_eyes_and_ctrl_c_keeps_the_run(
+    rendered_performance, capsys, tmp_path
+):
+    """``--out`` writes the rig with the run's action and the eye bones keyed; Ctrl-C
+    (the only way to end a camera from a shell without --seconds) stops the run and keeps
+    it; the targets are checked before the rig's encoder is trained."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    import bpy
+    import cv2
+    from eye_rig import eye_armature
+
+    from fpc.core.solve import export as wx
+    from fpc.fpc_addon.bpy_io.fcurves import every_curve
+    from fpc.fpc_addon.cli import main as cli
+
+    root, blend, frames, keys, truth = rendered_performance
+    bpy.ops.wm.open_mainfile(filepath=str(blend))
+    eye_armature("Eyes")
+    rig = tmp_path / "eyes.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(rig))
+    video = tmp_path / "long.mp4"  # the performance 8 times over: about 8 s at 25 fps
+    images = [cv2.imread(str(p)) for p in sorted(frames.glob("*.png"))]
+    h, w = images[0].shape[:2]
+    writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"mp4v"), 25.0, (w, h))
+    for image in images * 8:
+        writer.write(image)
+    writer.release()
+    base = ["live", "--blend", str(rig), "--video", str(video), "--cache", str(tmp_path)]
+    base += ["--schedule-scale", "0.02", "--calibration", "0.1"]
+    eyes = ["--left-eye-target", "Eyes:eye.L", "--right-eye-target", "Eyes:eye.R"]
+    assert cli.main([*base, *eyes]) == 2
+    assert "keyed into --out: give --out OUT.blend" in capsys.readouterr().err
+    out = tmp_path / "live.blend"
+    bad = [*base, "--out", str(out), "--left-eye-target", "Eyes:eye.X"]
+    assert cli.main(bad) == 2
+    assert "--left-eye-target 'Eyes:eye.X': no bone 'eye.X'" in capsys.readouterr().err
+    assert not list(tmp_path.glob("encoder-*")) and not out.exists()  # said at once
+
+    weights = tmp_path / "live.json"
+    argv = [*base, "--realtime", "--json", str(weights), "--out", str(out), *eyes]
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    worker = subprocess.Popen(
+        [sys.executable, "-m", "fpc.fpc_addon.cli", *argv], stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT, text=True, env=env,
+    )  # fmt: skip
+    said = []
+    for line in worker.stdout:  # the run starts once the encoder is trained
+        said.append(line)
+        if "keys at 25 fps" in line:
+            break
+    time.sleep(2.0)
+    worker.send_signal(signal.SIGINT)  # Ctrl-C
+    rest, _ = worker.communicate(timeout=120)
+    said = "".join(said) + rest
+    assert worker.returncode == 0, said[-2000:]
+    names, _, fps, solved = wx.read_weights_json(weights)
+    assert names == keys and 10 < len(solved) < 8 * len(images) - 10, said[-2000:]
+    assert wx.read_eye_euler(weights).shape == (len(solved), 2, 2)
+    bpy.ops.wm.open_mainfile(filepath=str(out))
+    eyes_action = bpy.data.objects["Eyes"].animation_data.action
+    paths = {c.data_path for c in every_curve(eyes_action)}
+    assert paths == {f'pose.bones["{n}"].rotation_euler' for n in ("eye.L", "eye.R")}
+    shape_keys = bpy.data.objects["FPC_Head_00"].data.shape_keys
+    first, last = shape_keys.animation_data.action.frame_range
+    assert int(last - first) + 1 == len(solved)
