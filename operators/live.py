@@ -120,17 +120,12 @@ def frames_to_result(
     weights = lag_free_weights(shown, [f.get("raw") for f in frames], segments, fps, list(keys))
     head = np.array([f["head"] for f in frames], np.float32)
     first, last = span if span is not None else (int(index[0]), int(index[-1]))
-    gaze = [_row(f.get("gaze")) for f in frames]
-    eyes = eye_turns(index, gaze, [_row(f.get("rawgaze")) for f in frames], segments, fps,
-                     (first, last))  # fmt: skip
+    gaze, raw_gaze = ([f.get(k) for f in frames] for k in ("gaze", "rawgaze"))
+    eyes = eye_turns(index, gaze, raw_gaze, segments, fps, (first, last))
     return api.CaptureResult(
         list(keys), on_every_frame(index, weights, first, last), float(fps), int(start),
         on_every_frame(index, head, first, last), name, eye_euler=eyes,
     )  # fmt: skip
-
-
-def _row(values) -> np.ndarray | None:
-    return None if values is None else np.array(values, np.float32)
 
 
 def _session() -> LiveSession | None:
